@@ -1,0 +1,56 @@
+"""Pydantic models for everything that crosses a process boundary of the ARTgrid service.
+
+Imports nothing of the project; holds no logic beyond validation.
+"""
+
+from schemas._types import CELL_PATTERN, MAX_COORD, MAX_FRAMES, MAX_IMAGE_BYTES, MAX_OBJECTS
+from schemas.arm import MAX_LINE_BYTES, ArmNotice, ArmReply, ArmRequest, ErrorCode, Verb
+from schemas.build import BuildEvent, BuildOrder
+from schemas.cells import CategoryInfo, CategoryTree, CellConfig, CellInfo, Ga1Node, LevelParams
+from schemas.objects import AssemblyStep, MTOObject, ObjectPose, SeenObject
+from schemas.observe import (
+    CandidateOutcome,
+    Demonstration,
+    ErrorReply,
+    Frame,
+    ImageData,
+    LevelOutcome,
+    Mode,
+    Observation,
+    ObserveReply,
+)
+
+__all__ = [
+    "CELL_PATTERN",
+    "MAX_COORD",
+    "MAX_FRAMES",
+    "MAX_IMAGE_BYTES",
+    "MAX_LINE_BYTES",
+    "MAX_OBJECTS",
+    "ArmNotice",
+    "ArmReply",
+    "ArmRequest",
+    "AssemblyStep",
+    "BuildEvent",
+    "BuildOrder",
+    "CandidateOutcome",
+    "CategoryInfo",
+    "CategoryTree",
+    "CellConfig",
+    "CellInfo",
+    "Demonstration",
+    "ErrorCode",
+    "ErrorReply",
+    "Frame",
+    "Ga1Node",
+    "ImageData",
+    "LevelOutcome",
+    "LevelParams",
+    "MTOObject",
+    "Mode",
+    "ObjectPose",
+    "Observation",
+    "ObserveReply",
+    "SeenObject",
+    "Verb",
+]

@@ -1,0 +1,46 @@
+"""Constrained field types shared by every model.
+
+Every number that crosses a process boundary is finite and bounded, every string and list is bounded, and cell
+names match a pattern that is safe in a URL path, a file name and a Zenoh key expression.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from pydantic import Field, StringConstraints
+
+#: Largest workspace coordinate accepted, in workspace units (the workspace is 200 x 200; this leaves room for
+#: supply areas and calibrated images while still rejecting absurd values).
+MAX_COORD = 10_000.0
+#: Largest number of objects in one scene.
+MAX_OBJECTS = 256
+#: Largest number of frames in one demonstration.
+MAX_FRAMES = 64
+#: Largest encoded image accepted inside JSON (bytes, before base64).
+MAX_IMAGE_BYTES = 20 * 1024 * 1024
+
+CELL_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$"
+TYPE_NAME_PATTERN = r"^[a-z][a-z0-9_-]{0,31}$"
+
+CellName = Annotated[
+    str,
+    StringConstraints(pattern=CELL_PATTERN),
+    Field(description="Cell (robot workcell) name: 1-64 of A-Z a-z 0-9 _ -, starting with a letter or digit."),
+]
+Coordinate = Annotated[float, Field(allow_inf_nan=False, ge=-MAX_COORD, le=MAX_COORD)]
+Angle = Annotated[
+    float,
+    Field(allow_inf_nan=False, ge=-3600.0, le=3600.0, description="Degrees, counter-clockwise in the image."),
+]
+Unit = Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=1.0)]
+Signed = Annotated[float, Field(allow_inf_nan=False, ge=-1.0, le=1.0)]
+Scale = Annotated[float, Field(allow_inf_nan=False, ge=0.25, le=4.0)]
+TypeId = Annotated[int, Field(ge=0, le=65_535)]
+TypeName = Annotated[str, StringConstraints(pattern=TYPE_NAME_PATTERN)]
+TypeRef = Annotated[
+    TypeId | TypeName,
+    Field(description="Object type, by catalog id (e.g. 100) or name (e.g. 'cube')."),
+]
+CategoryId = Annotated[int, Field(ge=0, le=2**31 - 1)]
+ShortText = Annotated[str, StringConstraints(max_length=1000)]

@@ -1,0 +1,135 @@
+"""Cells, their configuration and their learned categories."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from schemas._types import CategoryId, CellName, Unit
+from schemas.objects import AssemblyStep, MTOObject
+
+
+class LevelParams(BaseModel):
+    """Parameters of one ARTgrid level; any field left out takes the network's default."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"vigilance": 0.81, "beta": 0.08}]})
+
+    vigilance: Unit | None = None
+    beta: Unit | None = None
+    law: Literal["proportional", "fuzzy"] | None = None
+    shadow_alpha: Unit | None = None
+    shadow_lmax: int | None = Field(default=None, ge=1, le=64)
+    shadow_k: Literal[1, 2] | None = None
+    ras_weights: tuple[float, float, float, float] | None = None
+    ras_limit: Unit | None = None
+    d_min: float | None = Field(default=None, ge=0.0, le=1000.0, allow_inf_nan=False)
+    d_max: float | None = Field(default=None, ge=0.0, le=1000.0, allow_inf_nan=False)
+
+
+class CellConfig(BaseModel):
+    """A cell's network configuration (what `POST /cells/{cell}` takes). Omitted fields take defaults."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={"examples": [{"ga1": {"vigilance": 0.58}, "ga2": {"vigilance": 0.81}}]},
+    )
+
+    ga1: LevelParams | None = None
+    ga2: LevelParams | None = None
+    registration: bool | None = None
+    flat: bool | None = None
+    choice: Literal["score", "fuzzy"] | None = None
+
+
+class CellInfo(BaseModel):
+    """A cell as listed by `GET /cells`."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "examples": [
+                {
+                    "name": "cell-1",
+                    "ga1_categories": 2,
+                    "ga2_categories": 5,
+                    "observations": 45,
+                    "config": {"ga1": {"vigilance": 0.58}},
+                    "owner": None,
+                }
+            ]
+        },
+    )
+
+    name: CellName
+    ga1_categories: int = Field(ge=0)
+    ga2_categories: int = Field(ge=0)
+    observations: int = Field(ge=0)
+    config: dict[str, object] = Field(default_factory=dict)
+    owner: str | None = Field(default=None, max_length=128)
+
+
+class CategoryInfo(BaseModel):
+    """One learned category: its place in the Ga1 -> Ga2 tree, how often it won, its MTO and sequence."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "examples": [
+                {
+                    "id": 1,
+                    "level": 2,
+                    "parent": 0,
+                    "children": [],
+                    "count": 7,
+                    "mto": [],
+                    "assembly_sequence": [],
+                    "prototype_url": "/cells/cell-1/categories/1/prototype.png",
+                }
+            ]
+        },
+    )
+
+    id: CategoryId
+    level: Literal[1, 2]
+    parent: CategoryId | None
+    children: list[CategoryId] = Field(default_factory=list)
+    count: int = Field(ge=0, description="Learning events that resonated with it, its creation included.")
+    mto: list[MTOObject] = Field(default_factory=list)
+    assembly_sequence: list[AssemblyStep] = Field(
+        default_factory=list, description="Stored sequence (Ga2 only), registered frame (x_obs = x)."
+    )
+    prototype_url: str = Field(max_length=300)
+
+
+class Ga1Node(BaseModel):
+    """A Ga1 category with its Ga2 children."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={
+            "examples": [
+                {
+                    "category": {"id": 0, "level": 1, "parent": None, "count": 3, "prototype_url": "/p.png"},
+                    "children": [{"id": 1, "level": 2, "parent": 0, "count": 3, "prototype_url": "/q.png"}],
+                }
+            ]
+        },
+    )
+
+    category: CategoryInfo
+    children: list[CategoryInfo]
+
+
+class CategoryTree(BaseModel):
+    """`GET /cells/{cell}/categories`: the whole memory of a cell as a Ga1 -> Ga2 tree."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra={"examples": [{"cell": "cell-1", "ga1_count": 0, "ga2_count": 0, "tree": []}]},
+    )
+
+    cell: CellName
+    ga1_count: int = Field(ge=0)
+    ga2_count: int = Field(ge=0)
+    tree: list[Ga1Node]
