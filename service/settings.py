@@ -1,0 +1,141 @@
+"""Settings of one service instance, from ``ARTGRID_*`` environment variables and ``artgrid serve`` flags.
+
+Flags win over the environment, the environment wins over the defaults. Lists (``zenoh_listen``,
+``zenoh_connect``, ``cells``) are JSON in the environment (``ARTGRID_CELLS='["line-*"]'``) and repeatable
+flags on the command line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import Field, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+__all__ = ["Settings", "build_parser"]
+
+MiB = 1024 * 1024
+
+
+class Settings(BaseSettings):
+    """Everything an instance needs to know to run.
+
+    Parameters
+    ----------
+    host, port
+        Where the REST API listens.
+    data_dir
+        Folder of the SQLite memory file (``artgrid.sqlite3``); created when missing.
+    api_token, token_file
+        Bearer token required for every request that changes memory; ``token_file`` holds it on its first
+        line (a file keeps it out of ``ps`` and shell history). ``api_token`` wins when both are given.
+    insecure
+        Allow listening on a non-loopback address without a token.
+    protect_reads
+        Also require the token for reads and recognize (health, readiness and metrics stay open).
+    zenoh_*
+        The Zenoh endpoint: enabled, session mode, listen and connect locators, multicast scouting.
+    max_body_bytes, max_image_pixels
+        Request body limit (413 above it) and the largest image (width x height) that is decoded.
+    instance_name
+        Name reported as ``served_by`` and ``owner``; defaults to ``<hostname>:<port>``.
+    cells
+        fnmatch patterns of the cell names this instance owns; other names are refused with 404.
+    checkpoint_every
+        Learning events between two checkpoints of a cell's whole network in the store.
+    """
+
+    model_config = SettingsConfigDict(env_prefix="ARTGRID_", extra="ignore")
+
+    host: str = "127.0.0.1"
+    port: int = Field(default=8000, ge=0, le=65535)
+    data_dir: Path = Path("artgrid-data")
+    api_token: str | None = None
+    token_file: Path | None = None
+    insecure: bool = False
+    protect_reads: bool = False
+    zenoh_enabled: bool = True
+    zenoh_mode: Literal["peer", "client", "router"] = "peer"
+    zenoh_listen: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
+    zenoh_connect: list[str] = Field(default_factory=list)
+    zenoh_scouting: bool = False
+    max_body_bytes: int = Field(default=25 * MiB, ge=1024)
+    max_image_pixels: int = Field(default=4096 * 4096, ge=1)
+    instance_name: str = ""
+    cells: list[str] = Field(default_factory=lambda: ["*"])
+    checkpoint_every: int = Field(default=100, ge=1)
+    log_level: Literal["critical", "error", "warning", "info", "debug"] = "info"
+
+    @model_validator(mode="after")
+    def _default_instance_name(self) -> Settings:
+        if not self.instance_name:
+            self.instance_name = f"{socket.gethostname()}:{self.port}"[:128]
+        return self
+
+    def token(self) -> str | None:
+        """The configured bearer token: ``api_token``, else the first line of ``token_file``, else None.
+
+        Raises
+        ------
+        ValueError
+            When the token file cannot be read or is empty.
+        """
+        if self.api_token:
+            return self.api_token
+        if self.token_file is None:
+            return None
+        try:
+            text = self.token_file.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise ValueError(f"cannot read token file {self.token_file}: {exc.strerror}") from None
+        lines = text.strip().splitlines()
+        if not lines or not lines[0].strip():
+            raise ValueError(f"token file {self.token_file} is empty")
+        return lines[0].strip()
+
+    @classmethod
+    def from_env_and_args(cls, argv: list[str] | None = None) -> Settings:
+        """Settings from the environment, overridden by the ``artgrid serve`` flags in ``argv``."""
+        args = build_parser().parse_args(argv or [])
+        given: dict[str, Any] = {k: v for k, v in vars(args).items() if v is not None}
+        if given.pop("no_zenoh", False):
+            given["zenoh_enabled"] = False
+        return cls(**given)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The flags of ``artgrid serve``; each has an ``ARTGRID_<NAME>`` environment variable."""
+    p = argparse.ArgumentParser(
+        prog="artgrid serve",
+        description="Run the ARTgrid service: REST API (and the Zenoh endpoint) over durable per-cell memories.",
+    )
+    p.add_argument("--host", help="address to listen on [ARTGRID_HOST, default 127.0.0.1]")
+    p.add_argument("--port", type=int, help="TCP port [ARTGRID_PORT, default 8000]")
+    p.add_argument("--data-dir", dest="data_dir", type=Path, help="data folder [ARTGRID_DATA_DIR, ./artgrid-data]")
+    p.add_argument("--token-file", dest="token_file", type=Path, help="file holding the bearer token")
+    p.add_argument(
+        "--insecure", action="store_true", default=None, help="allow a non-loopback address without a token"
+    )
+    p.add_argument(
+        "--protect-reads", dest="protect_reads", action="store_true", default=None,
+        help="require the token for reads and recognize too",
+    )
+    p.add_argument("--no-zenoh", dest="no_zenoh", action="store_true", default=None, help="disable the Zenoh endpoint")
+    p.add_argument(
+        "--zenoh-listen", dest="zenoh_listen", action="append", metavar="LOCATOR",
+        help="Zenoh listen locator, repeatable [default tcp/127.0.0.1:7447]",
+    )
+    p.add_argument(
+        "--zenoh-connect", dest="zenoh_connect", action="append", metavar="LOCATOR",
+        help="Zenoh locator to connect to, repeatable",
+    )
+    p.add_argument("--zenoh-mode", dest="zenoh_mode", choices=["peer", "client", "router"])
+    p.add_argument("--cells", action="append", metavar="PATTERN", help="cell name pattern this instance owns")
+    p.add_argument("--instance-name", dest="instance_name")
+    p.add_argument("--checkpoint-every", dest="checkpoint_every", type=int, metavar="N")
+    p.add_argument("--max-body-bytes", dest="max_body_bytes", type=int, metavar="N")
+    p.add_argument("--log-level", dest="log_level", choices=["critical", "error", "warning", "info", "debug"])
+    return p

@@ -1,0 +1,312 @@
+"""Durable memory of every cell: one SQLite file in WAL mode with ``synchronous=FULL``.
+
+Design (decided): writing every category's weights on every learning event would cost up to
+1000 categories x 200 x 200 float32 per level per event, so a cell's memory is persisted as
+**log + checkpoints**:
+
+- ``observations`` is the append-only log of learning events: the resolved objects (after detection for
+  images, so a replay needs no image), the assembly sequence, the mode, a timestamp and the source
+  (``rest``, ``zenoh``, ``import``, ...). Recognitions change nothing and are not logged.
+- ``checkpoints`` keeps, per cell, the latest whole network state (an ``.npz`` blob, see
+  :mod:`service.store.snapshot`) together with the id of the last log row it includes.
+- Each learning event is **one transaction**: its log row and, every ``checkpoint_every`` events, the new
+  checkpoint, committed together; the service replies only after the commit returns. A clean shutdown writes a
+  checkpoint of every cell.
+- On start a cell is the latest checkpoint plus the log rows after it, applied in order. The network is
+  deterministic, so the loaded memory equals a replay of the whole log by construction (and a test kills the
+  server with SIGKILL to check it).
+
+Reset and delete remove a cell's log and checkpoint in one transaction (they are explicit requests to forget).
+Import writes the imported log and state as the cell's new log and checkpoint, also in one transaction.
+
+All methods are synchronous and serialised by one lock: the hub calls them from worker threads.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import threading
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+__all__ = ["DB_NAME", "Checkpoint", "LogRow", "Store"]
+
+DB_NAME = "artgrid.sqlite3"
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS cells (
+    name    TEXT PRIMARY KEY,
+    config  TEXT NOT NULL,
+    created REAL NOT NULL
+);
+CREATE TABLE IF NOT EXISTS observations (
+    id       INTEGER PRIMARY KEY AUTOINCREMENT,
+    cell     TEXT NOT NULL,
+    ts       REAL NOT NULL,
+    source   TEXT NOT NULL,
+    mode     TEXT NOT NULL,
+    objects  TEXT NOT NULL,
+    sequence TEXT
+);
+CREATE INDEX IF NOT EXISTS observations_cell ON observations (cell, id);
+CREATE TABLE IF NOT EXISTS checkpoints (
+    cell     TEXT PRIMARY KEY,
+    event_id INTEGER NOT NULL,
+    events   INTEGER NOT NULL,
+    ts       REAL NOT NULL,
+    state    BLOB NOT NULL
+);
+"""
+
+#: A resolved object of the log: (type id, x, y, rotation, scale).
+LoggedObject = tuple[int, float, float, float, float]
+
+
+@dataclass(frozen=True)
+class LogRow:
+    """One learning event of the observation log."""
+
+    id: int
+    cell: str
+    ts: float
+    source: str
+    mode: str
+    objects: tuple[LoggedObject, ...]
+    sequence: tuple[int, ...] | None
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-able form (used in exports)."""
+        return {
+            "id": self.id,
+            "ts": self.ts,
+            "source": self.source,
+            "mode": self.mode,
+            "objects": [list(o) for o in self.objects],
+            "sequence": None if self.sequence is None else list(self.sequence),
+        }
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """The latest stored network state of a cell, including log rows up to ``event_id``."""
+
+    event_id: int
+    events: int
+    state: bytes
+
+
+def _row(r: sqlite3.Row) -> LogRow:
+    objects = tuple(
+        (int(o[0]), float(o[1]), float(o[2]), float(o[3]), float(o[4])) for o in json.loads(r["objects"])
+    )
+    seq = None if r["sequence"] is None else tuple(int(i) for i in json.loads(r["sequence"]))
+    return LogRow(r["id"], r["cell"], r["ts"], r["source"], r["mode"], objects, seq)
+
+
+class Store:
+    """The SQLite file ``<data_dir>/artgrid.sqlite3``.
+
+    Parameters
+    ----------
+    data_dir : Path
+        Created when missing.
+    """
+
+    def __init__(self, data_dir: Path) -> None:
+        data_dir.mkdir(parents=True, exist_ok=True)
+        self.path = data_dir / DB_NAME
+        self._lock = threading.Lock()
+        # isolation_level=None: transactions are explicit (BEGIN IMMEDIATE ... COMMIT) so one learning event is
+        # exactly one transaction.
+        self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None, timeout=30.0)
+        self._db.row_factory = sqlite3.Row
+        mode = self._db.execute("PRAGMA journal_mode=WAL").fetchone()[0]
+        if str(mode).lower() != "wal":
+            raise RuntimeError(f"SQLite refused WAL mode for {self.path} (got {mode})")
+        self._db.execute("PRAGMA synchronous=FULL")
+        self._db.execute("PRAGMA busy_timeout=30000")
+        self._db.executescript(_SCHEMA)
+
+    # -- plumbing -------------------------------------------------------------------------------------------------
+
+    class _Tx:
+        def __init__(self, store: Store) -> None:
+            self.store = store
+
+        def __enter__(self) -> sqlite3.Connection:
+            self.store._lock.acquire()
+            try:
+                self.store._db.execute("BEGIN IMMEDIATE")
+            except BaseException:
+                self.store._lock.release()
+                raise
+            return self.store._db
+
+        def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
+            try:
+                self.store._db.execute("COMMIT" if exc_type is None else "ROLLBACK")
+            finally:
+                self.store._lock.release()
+
+    def _tx(self) -> Store._Tx:
+        return Store._Tx(self)
+
+    def close(self) -> None:
+        """Close the file (checkpointing the WAL into the main database)."""
+        with self._lock:
+            self._db.close()
+
+    # -- cells ----------------------------------------------------------------------------------------------------
+
+    def cells(self) -> list[tuple[str, dict[str, Any]]]:
+        """Every stored cell with its network configuration (``ARTgridConfig.to_dict()``)."""
+        with self._lock:
+            rows = self._db.execute("SELECT name, config FROM cells ORDER BY name").fetchall()
+        return [(r["name"], json.loads(r["config"])) for r in rows]
+
+    def create_cell(self, name: str, config: dict[str, Any]) -> bool:
+        """Insert a cell; False if it exists already."""
+        with self._tx() as db:
+            cur = db.execute(
+                "INSERT OR IGNORE INTO cells (name, config, created) VALUES (?, ?, ?)",
+                (name, json.dumps(config, allow_nan=False), time.time()),
+            )
+            return cur.rowcount == 1
+
+    def delete_cell(self, name: str) -> None:
+        """Remove a cell, its log and its checkpoint."""
+        with self._tx() as db:
+            db.execute("DELETE FROM observations WHERE cell = ?", (name,))
+            db.execute("DELETE FROM checkpoints WHERE cell = ?", (name,))
+            db.execute("DELETE FROM cells WHERE name = ?", (name,))
+
+    def reset_cell(self, name: str) -> None:
+        """Forget a cell's memory (log and checkpoint); its configuration stays."""
+        with self._tx() as db:
+            db.execute("DELETE FROM observations WHERE cell = ?", (name,))
+            db.execute("DELETE FROM checkpoints WHERE cell = ?", (name,))
+
+    def replace_cell(
+        self,
+        name: str,
+        config: dict[str, Any],
+        log: Sequence[LogRow],
+        state: bytes,
+    ) -> int:
+        """Make ``name`` exactly (config, log, state) in one transaction; returns the number of events.
+
+        The log rows get new ids (in their order); the checkpoint covers all of them.
+        """
+        with self._tx() as db:
+            db.execute("DELETE FROM observations WHERE cell = ?", (name,))
+            db.execute("DELETE FROM checkpoints WHERE cell = ?", (name,))
+            db.execute("DELETE FROM cells WHERE name = ?", (name,))
+            db.execute(
+                "INSERT INTO cells (name, config, created) VALUES (?, ?, ?)",
+                (name, json.dumps(config, allow_nan=False), time.time()),
+            )
+            last = 0
+            for row in log:
+                last = self._insert(db, name, row.objects, row.sequence, row.source, row.ts, row.mode)
+            db.execute(
+                "INSERT INTO checkpoints (cell, event_id, events, ts, state) VALUES (?, ?, ?, ?, ?)",
+                (name, last, len(log), time.time(), state),
+            )
+            return len(log)
+
+    # -- the log --------------------------------------------------------------------------------------------------
+
+    @staticmethod
+    def _insert(
+        db: sqlite3.Connection,
+        cell: str,
+        objects: Sequence[LoggedObject],
+        sequence: Sequence[int] | None,
+        source: str,
+        ts: float,
+        mode: str,
+    ) -> int:
+        cur = db.execute(
+            "INSERT INTO observations (cell, ts, source, mode, objects, sequence) VALUES (?, ?, ?, ?, ?, ?)",
+            (
+                cell,
+                ts,
+                source,
+                mode,
+                json.dumps([list(o) for o in objects], allow_nan=False),
+                None if sequence is None else json.dumps(list(sequence)),
+            ),
+        )
+        assert cur.lastrowid is not None
+        return int(cur.lastrowid)
+
+    def append(
+        self,
+        cell: str,
+        objects: Sequence[LoggedObject],
+        sequence: Sequence[int] | None,
+        *,
+        source: str,
+        events: int,
+        checkpoint: Any = None,
+        ts: float | None = None,
+    ) -> int:
+        """Commit one learning event; returns its log id.
+
+        ``checkpoint`` is None or a callable returning the state bytes *after* this event; it runs inside the
+        transaction so the checkpoint row and the log row it covers are committed together. ``events`` is the
+        cell's number of events including this one.
+        """
+        with self._tx() as db:
+            oid = self._insert(db, cell, objects, sequence, source, time.time() if ts is None else ts, "learn")
+            if checkpoint is not None:
+                db.execute(
+                    "INSERT OR REPLACE INTO checkpoints (cell, event_id, events, ts, state) VALUES (?, ?, ?, ?, ?)",
+                    (cell, oid, events, time.time(), checkpoint()),
+                )
+            return oid
+
+    def write_checkpoint(self, cell: str, event_id: int, events: int, state: bytes) -> None:
+        """Store the state of ``cell`` covering log rows up to ``event_id``."""
+        with self._tx() as db:
+            db.execute(
+                "INSERT OR REPLACE INTO checkpoints (cell, event_id, events, ts, state) VALUES (?, ?, ?, ?, ?)",
+                (cell, event_id, events, time.time(), state),
+            )
+
+    def checkpoint(self, cell: str) -> Checkpoint | None:
+        """The latest checkpoint of ``cell``, or None."""
+        with self._lock:
+            r = self._db.execute(
+                "SELECT event_id, events, state FROM checkpoints WHERE cell = ?", (cell,)
+            ).fetchone()
+        return None if r is None else Checkpoint(int(r["event_id"]), int(r["events"]), bytes(r["state"]))
+
+    def log(self, cell: str, after: int = 0) -> Iterator[LogRow]:
+        """The learning events of ``cell`` with id > ``after``, in order (read in pages, lock held per page)."""
+        last = after
+        while True:
+            with self._lock:
+                rows = self._db.execute(
+                    "SELECT * FROM observations WHERE cell = ? AND id > ? ORDER BY id LIMIT 500", (cell, last)
+                ).fetchall()
+            if not rows:
+                return
+            for r in rows:
+                yield _row(r)
+            last = int(rows[-1]["id"])
+
+    def count(self, cell: str) -> int:
+        """Number of learning events in the log of ``cell``."""
+        with self._lock:
+            return int(self._db.execute("SELECT COUNT(*) FROM observations WHERE cell = ?", (cell,)).fetchone()[0])
+
+    def last_id(self, cell: str) -> int:
+        """Id of the latest log row of ``cell`` (0 when empty)."""
+        with self._lock:
+            r = self._db.execute("SELECT MAX(id) FROM observations WHERE cell = ?", (cell,)).fetchone()[0]
+        return 0 if r is None else int(r)
