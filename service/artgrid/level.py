@@ -1,0 +1,222 @@
+"""One level of the network (Ga1 or Ga2): its weight matrix, per-category bookkeeping and search.
+
+Weights are one contiguous float32 array of shape (capacity, m, n); rows ``[0, size)`` are the
+categories in creation order, so a row index orders like the category id. The capacity doubles
+when full, which keeps creation amortised O(1) without per-category arrays.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from .config import LevelConfig
+from .mto import MTO, Objects, learn_mto
+from .quantize import quantize
+from .ras import adapted, mtoc
+from .resonance import Box, intersections
+
+__all__ = ["Level", "Scored", "Search"]
+
+# Ranked candidates reported per level.
+N_REPORTED = 5
+# MTO entries whose activity decays below this are dropped unless a stored sequence uses them.
+PRUNE_ACTIVITY = 0.01
+
+
+@dataclass(frozen=True)
+class Scored:
+    row: int
+    resonance: float
+    gain: float
+    score: float
+    passed: bool
+
+
+@dataclass(frozen=True)
+class Search:
+    winner: Scored | None
+    ranked: tuple[Scored, ...]
+
+
+class Level:
+    """Storage and search of one level."""
+
+    def __init__(self, shape: tuple[int, int], capacity: int = 8) -> None:
+        self.shape = shape
+        self.size = 0
+        self.weights = np.zeros((capacity, *shape), np.float32)
+        self.norms = np.zeros(capacity, np.float64)
+        self.ids: list[int] = []
+        self.counts: list[int] = []
+        self.parents: list[int] = []  # row in the parent level, -1 for none
+        self.children: list[list[int]] = []  # rows in the child level
+        self.mtos: list[MTO] = []
+        self.sequences: list[tuple[int, ...] | None] = []
+        # Summed MTO activity per object type, for mtoc1 over all categories at once.
+        self.type_cols: dict[int, int] = {}
+        self.type_act = np.zeros((capacity, 0), np.float64)
+        self.act_total = np.zeros(capacity, np.float64)
+
+    # -- storage ---------------------------------------------------------------------------
+
+    def _grow(self) -> None:
+        cap = max(8, 2 * self.weights.shape[0])
+        weights = np.zeros((cap, *self.shape), np.float32)
+        weights[: self.size] = self.weights[: self.size]
+        self.weights = weights
+        for name in ("norms", "act_total"):
+            old = getattr(self, name)
+            new = np.zeros(cap, np.float64)
+            new[: self.size] = old[: self.size]
+            setattr(self, name, new)
+        type_act = np.zeros((cap, self.type_act.shape[1]), np.float64)
+        type_act[: self.size] = self.type_act[: self.size]
+        self.type_act = type_act
+
+    def _refresh_types(self, row: int) -> None:
+        per_type = self.mtos[row].type_activity()
+        new = [t for t in per_type if t not in self.type_cols]
+        if new:
+            for t in new:
+                self.type_cols[t] = len(self.type_cols)
+            wider = np.zeros((self.type_act.shape[0], len(self.type_cols)), np.float64)
+            wider[:, : self.type_act.shape[1]] = self.type_act
+            self.type_act = wider
+        self.type_act[row] = 0.0
+        for t, a in per_type.items():
+            self.type_act[row, self.type_cols[t]] = a
+        self.act_total[row] = float(self.mtos[row].activity.sum())
+
+    def add(self, cid: int, grid: npt.NDArray[np.float32], mto: MTO, parent: int,
+            sequence: tuple[int, ...] | None, count: int = 1) -> int:
+        """Append a category whose prototype copies ``grid`` (fast learning, eq. 3)."""
+        if self.size == self.weights.shape[0]:
+            self._grow()
+        row = self.size
+        self.weights[row] = grid
+        self.norms[row] = float(self.weights[row].sum(dtype=np.float64))
+        self.size += 1
+        self.ids.append(cid)
+        self.counts.append(count)
+        self.parents.append(parent)
+        self.children.append([])
+        self.mtos.append(mto)
+        self.sequences.append(sequence)
+        self._refresh_types(row)
+        return row
+
+    def set_mto(self, row: int, mto: MTO) -> None:
+        self.mtos[row] = mto
+        self._refresh_types(row)
+
+    def learn(self, row: int, grid: npt.NDArray[np.float32], objects: Objects, cfg: LevelConfig,
+              offered: tuple[int, ...] | None) -> None:
+        """Move category ``row`` toward the input by the level's law and the MTO rule."""
+        w = self.weights[row].astype(np.float64)
+        i = grid.astype(np.float64)
+        if cfg.law == "proportional":
+            new = cfg.beta * i + (1.0 - cfg.beta) * w  # eq. (2)
+        else:
+            new = cfg.beta * np.minimum(i, w) + (1.0 - cfg.beta) * w  # eq. (1)
+        self.weights[row] = np.clip(quantize(new), 0.0, 1.0)
+        self.norms[row] = float(self.weights[row].sum(dtype=np.float64))
+        self.counts[row] += 1
+        mto, where = learn_mto(self.mtos[row], objects, cfg.beta, cfg.d_max)
+        sequence = self.sequences[row]
+        if sequence is None and offered is not None:
+            sequence = tuple(int(where[k]) for k in offered if where[k] >= 0) or None
+        keep_mask = mto.activity >= PRUNE_ACTIVITY
+        if sequence is not None:
+            keep_mask[list(sequence)] = True
+        if not keep_mask.all():
+            keep = np.flatnonzero(keep_mask)
+            remap = np.full(len(mto), -1, np.intp)
+            remap[keep] = np.arange(keep.size)
+            mto = mto.select(keep)
+            if sequence is not None:
+                sequence = tuple(int(remap[k]) for k in sequence)
+        self.sequences[row] = sequence
+        self.set_mto(row, mto)
+
+    # -- search ----------------------------------------------------------------------------
+
+    def search(self, rows: npt.NDArray[np.intp] | None, grid: npt.NDArray[np.float32], box: Box,
+               norm: float, objects: Objects, cfg: LevelConfig, choice: str, choice_alpha: float
+               ) -> Search:
+        """Rank candidate ``rows`` (all categories when None) and find the resonating one.
+
+        Resonance is computed for all candidates at once. The RAS needs an assignment per
+        candidate, so it runs lazily: a bound on r from the vectorised mtoc1 (the other three
+        checks taken at their best) bounds m', and candidates whose bound cannot change the
+        outcome or the reported ranking are never assigned.
+        """
+        idx = np.arange(self.size, dtype=np.intp) if rows is None else rows
+        if idx.size == 0:
+            return Search(None, ())
+        inter = intersections(self.weights[: self.size], rows, grid, box)
+        norms = self.norms[idx]
+        m = inter / (norm + norms - inter)
+        v = cfg.ras_weights
+        limit = cfg.ras_limit
+        n_obj = len(objects)
+        if n_obj:
+            share = self._type_share(idx, objects)
+            r_bound = v[0] * (2.0 * share - 1.0)
+            for vi in v[1:]:
+                r_bound = r_bound + abs(vi)
+            bound = m + limit * r_bound * (1.0 - m)
+        else:
+            share = np.zeros(idx.size)
+            bound = m
+
+        def exact(k: int) -> Scored:
+            mk = float(m[k])
+            if n_obj:
+                checks = mtoc(objects, self.mtos[int(idx[k])], cfg.d_min, cfg.d_max, float(share[k]))
+                gain, score = adapted(mk, checks, v, limit)
+            else:
+                gain, score = 0.0, mk
+            return Scored(int(idx[k]), mk, gain, score, score >= cfg.vigilance)
+
+        if choice == "fuzzy":
+            key = inter / (choice_alpha + norms)
+            order = np.lexsort((idx, -key))
+            ranked: list[Scored] = []
+            winner: Scored | None = None
+            for pos, k in enumerate(order.tolist()):
+                report = pos < N_REPORTED
+                hunt = winner is None and bound[k] >= cfg.vigilance
+                if not (report or hunt):
+                    if winner is not None:
+                        break
+                    continue
+                s = exact(k)
+                if report:
+                    ranked.append(s)
+                if winner is None and s.passed:
+                    winner = s
+            return Search(winner, tuple(ranked))
+
+        order = np.lexsort((idx, -bound))
+        best: list[Scored] = []
+        for k in order.tolist():
+            if len(best) == N_REPORTED and bound[k] < best[-1].score:
+                break
+            s = exact(k)
+            best.append(s)
+            best.sort(key=lambda c: (-c.score, c.row))
+            del best[N_REPORTED:]
+        top = best[0]
+        return Search(top if top.passed else None, tuple(best))
+
+    def _type_share(self, idx: npt.NDArray[np.intp], objects: Objects) -> npt.NDArray[np.float64]:
+        kinds, counts = np.unique(objects.types, return_counts=True)
+        inter = np.zeros(idx.size, np.float64)
+        for t, c in zip(kinds.tolist(), counts.tolist(), strict=True):
+            col = self.type_cols.get(t)
+            if col is not None:
+                inter += np.minimum(float(c), self.type_act[idx, col])
+        return inter / np.maximum(float(len(objects)), self.act_total[idx])

@@ -1,0 +1,171 @@
+"""Object matrices (MTO): the objects of an input, and the learned objects of a category.
+
+An input's objects are ``(type, x, y, rotation)`` with activity 1. A category's MTO holds the same
+columns plus an activity in [0, 1] that rises when later inputs bring a matching object and decays
+when they do not (paper Table 1).
+
+Matching (used by the RAS and by learning): objects pair up only with objects of the same type, by
+an optimal assignment that minimises the summed centre distances (Hungarian method, per type).
+A pair counts as *matched* when its distance is below ``d_max``, the end of the elasticity ramp.
+
+Learning always follows eq. (2) (the paper: the MTO is "modified by the learning rule in (2)"),
+whatever weight law the level uses: matched entries move activity toward 1 and pose toward the
+input's (angles along the shorter arc), unmatched entries decay by ``(1 - beta)``, unmatched input
+objects join with activity ``beta``. Rotations are treated as plain angles with period 360
+degrees; the network does not know the objects' symmetries.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy.optimize import linear_sum_assignment
+
+__all__ = ["MTO", "MTOEntry", "Objects", "assign", "learn_mto"]
+
+
+@dataclass(frozen=True)
+class MTOEntry:
+    """One object of a category's object matrix (poses in the registered frame)."""
+
+    type: int
+    x: float
+    y: float
+    rotation: float
+    activity: float
+
+
+@dataclass(frozen=True)
+class Objects:
+    """The objects of one input: ``types`` (N,) int64 and ``poses`` (N, 3) float64 as x, y, rotation."""
+
+    types: npt.NDArray[np.int64]
+    poses: npt.NDArray[np.float64]
+
+    @classmethod
+    def empty(cls) -> Objects:
+        return cls(np.zeros(0, np.int64), np.zeros((0, 3), np.float64))
+
+    def __len__(self) -> int:
+        return int(self.types.shape[0])
+
+    def shifted(self, dx: float, dy: float) -> Objects:
+        poses = self.poses.copy()
+        poses[:, 0] += dx
+        poses[:, 1] += dy
+        return Objects(self.types.copy(), poses)
+
+
+@dataclass(frozen=True)
+class MTO:
+    """A category's object matrix: ``types`` (E,), ``poses`` (E, 3) and ``activity`` (E,)."""
+
+    types: npt.NDArray[np.int64]
+    poses: npt.NDArray[np.float64]
+    activity: npt.NDArray[np.float64]
+
+    @classmethod
+    def from_objects(cls, objects: Objects) -> MTO:
+        """Fast learning: a new category copies the input's objects with activity 1."""
+        return cls(objects.types.copy(), objects.poses.copy(), np.ones(len(objects), np.float64))
+
+    def __len__(self) -> int:
+        return int(self.types.shape[0])
+
+    def entries(self) -> tuple[MTOEntry, ...]:
+        return tuple(
+            MTOEntry(int(t), float(p[0]), float(p[1]), float(p[2]), float(a))
+            for t, p, a in zip(self.types, self.poses, self.activity, strict=True)
+        )
+
+    def type_activity(self) -> dict[int, float]:
+        """Summed activity per type, accumulated in entry order."""
+        out: dict[int, float] = {}
+        for t, a in zip(self.types.tolist(), self.activity.tolist(), strict=True):
+            out[t] = out.get(t, 0.0) + a
+        return out
+
+    def select(self, keep: npt.NDArray[np.intp]) -> MTO:
+        return MTO(self.types[keep], self.poses[keep], self.activity[keep])
+
+
+def assign(
+    objects: Objects, mto: MTO
+) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp], npt.NDArray[np.float64]]:
+    """Pair input objects with stored entries of the same type, minimising summed distance.
+
+    Returns ``(input_index, entry_index, distance)``, ordered by input index.
+
+    Examples
+    --------
+    >>> obj = Objects(np.array([1, 1]), np.array([[0.0, 0, 0], [10, 0, 0]]))
+    >>> mto = MTO(np.array([1]), np.array([[9.0, 0, 0]]), np.ones(1))
+    >>> [a.tolist() for a in assign(obj, mto)]
+    [[1], [0], [1.0]]
+    """
+    ins: list[npt.NDArray[np.intp]] = []
+    outs: list[npt.NDArray[np.intp]] = []
+    if len(objects) and len(mto):
+        for t in np.unique(objects.types):
+            ii = np.flatnonzero(objects.types == t)
+            ee = np.flatnonzero(mto.types == t)
+            if ee.size == 0:
+                continue
+            delta = objects.poses[ii, None, :2] - mto.poses[None, ee, :2]
+            cost = np.hypot(delta[..., 0], delta[..., 1])
+            r, c = linear_sum_assignment(cost)
+            ins.append(ii[r])
+            outs.append(ee[c])
+    if not ins:
+        empty = np.zeros(0, np.intp)
+        return empty, empty.copy(), np.zeros(0, np.float64)
+    i_idx = np.concatenate(ins)
+    e_idx = np.concatenate(outs)
+    order = np.argsort(i_idx, kind="stable")
+    i_idx, e_idx = i_idx[order], e_idx[order]
+    delta = objects.poses[i_idx, :2] - mto.poses[e_idx, :2]
+    return i_idx, e_idx, np.hypot(delta[:, 0], delta[:, 1])
+
+
+def _wrap(angle: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Angle difference folded into [-180, 180)."""
+    return np.mod(angle + 180.0, 360.0) - 180.0
+
+
+def learn_mto(
+    mto: MTO, objects: Objects, beta: float, d_max: float
+) -> tuple[MTO, npt.NDArray[np.intp]]:
+    """Move ``mto`` toward the input's ``objects`` with rate ``beta`` (eq. 2 per entry).
+
+    Returns the new MTO and, for each input object, the index of the entry that now stands for it
+    (its matched entry, or the entry appended for it; -1 when ``beta == 0`` left it out).
+
+    Examples
+    --------
+    >>> mto = MTO(np.array([100]), np.array([[10.0, 10.0, 350.0]]), np.ones(1))
+    >>> obj = Objects(np.array([100]), np.array([[12.0, 10.0, 10.0]]))
+    >>> new, where = learn_mto(mto, obj, beta=0.5, d_max=15.0)
+    >>> new.poses.tolist(), where.tolist()
+    ([[11.0, 10.0, 360.0]], [0])
+    """
+    i_idx, e_idx, dist = assign(objects, mto)
+    ok = dist < d_max
+    i_idx, e_idx = i_idx[ok], e_idx[ok]
+    poses = mto.poses.copy()
+    activity = mto.activity * (1.0 - beta)
+    activity[e_idx] = mto.activity[e_idx] + beta * (1.0 - mto.activity[e_idx])
+    target = objects.poses[i_idx]
+    poses[e_idx, :2] += beta * (target[:, :2] - poses[e_idx, :2])
+    poses[e_idx, 2] += beta * _wrap(target[:, 2] - poses[e_idx, 2])
+    where = np.full(len(objects), -1, np.intp)
+    where[i_idx] = e_idx
+    types = mto.types
+    if beta > 0.0:
+        fresh = np.flatnonzero(where < 0)
+        where[fresh] = len(mto) + np.arange(fresh.size)
+        types = np.concatenate([types, objects.types[fresh]])
+        poses = np.concatenate([poses, objects.poses[fresh]])
+        activity = np.concatenate([activity, np.full(fresh.size, beta)])
+    return MTO(types.astype(np.int64), poses, activity), where

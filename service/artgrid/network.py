@@ -1,0 +1,439 @@
+"""The ARTgrid network: a two-level (Ga1 -> Ga2) ART memory of 2-D spatial structures.
+
+One input event runs: validation and copy -> registration (optional) -> per level shadow
+transform -> resonance of all candidates -> RAS -> vigilance test in ranking order -> learning or
+creation. Ga1 searches all its categories, Ga2 only the children of the Ga1 category that
+resonated; an input that no Ga1 category accepts founds a new Ga1 category and a new Ga2 child,
+one that Ga1 accepts but no child does founds a new Ga2 child.
+
+Decisions where the paper and design are silent:
+
+- Category ids come from one counter across both levels, in creation order.
+- An all-zero grid is rejected (its resonance is 0 / 0). Registration uses whole-cell shifts.
+- After a learn event that created a category, that level's result is the new category with
+  resonance 1, gain 0, score 1 (it copies the input) and ``passed=False``; ``recognized`` is False.
+- In recognize mode Ga2 is only searched when a Ga1 category passed, mirroring learn (which would
+  found a new Ga1 category otherwise).
+- Flat mode keeps no Ga1 level; its ``ga1`` result is empty (category None, not passed) and
+  ``recognized`` means ``ga2.passed``.
+- Ga1 categories keep an MTO too (the paper gives both levels a RAS); assembly sequences are kept
+  by Ga2 categories only.
+- An empty ``sequence`` counts as none offered.
+"""
+
+from __future__ import annotations
+
+import copy as _copy
+from collections.abc import Mapping
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from .config import ARTgridConfig, LevelConfig
+from .inputs import as_grid, as_objects, as_sequence
+from .level import Level, Scored, Search
+from .mto import MTO, MTOEntry, Objects
+from .quantize import quantize
+from .registration import register
+from .resonance import support_box
+from .results import ARTgridResult, Candidate, CategoryView, LevelResult
+from .shadow import shadow_transform
+
+__all__ = ["ARTgrid"]
+
+STATE_FORMAT = "artgrid-state/1"
+
+
+class _Prepared:
+    """An input after validation and registration, with one shadowed grid per level."""
+
+    def __init__(self, net: ARTgrid, grid: Any, objects: Any) -> None:
+        cfg = net.config
+        raw = as_grid(grid, cfg.shape)
+        objs = as_objects(objects)
+        offset = (0.0, 0.0)
+        if cfg.registration:
+            raw, objs, offset = register(raw, objs)
+            if not raw.any():
+                raise ValueError(
+                    "registration moved the whole grid off the workspace: the objects' centroid is "
+                    "far from the grid's activity"
+                )
+        self.objects: Objects = objs
+        self.offset = offset
+        self.levels: dict[int, tuple[npt.NDArray[np.float32], Any, float]] = {}
+        for number, lc in ((1, cfg.ga1), (2, cfg.ga2)):
+            if number == 1 and cfg.flat:
+                continue
+            shadowed = shadow_transform(raw, lc.shadow_alpha, lc.shadow_lmax, lc.shadow_k)
+            box = support_box(shadowed)
+            self.levels[number] = (shadowed, box, float(shadowed.sum(dtype=np.float64)))
+
+
+class ARTgrid:
+    """Two-level ARTgrid memory (paper Section 4, with the design's fixes).
+
+    Parameters
+    ----------
+    config : ARTgridConfig, optional
+        Network parameters; the defaults are the paper's.
+
+    Examples
+    --------
+    >>> cfg = ARTgridConfig(shape=(20, 20))
+    >>> net = ARTgrid(cfg)
+    >>> g = np.zeros((20, 20)); g[6:14, 4:10] = 1.0
+    >>> first = net.learn(g, [(100, 7.0, 10.0, 0.0)], sequence=[0])
+    >>> first.ga1.created, first.ga2.created, net.n_ga1, net.n_ga2
+    (True, True, 1, 1)
+    >>> again = net.recognize(g, [(100, 7.0, 10.0, 0.0)])
+    >>> again.recognized, again.ga2.category, again.ga2.resonance, again.sequence
+    (True, 1, 1.0, (0,))
+    >>> other = np.zeros((20, 20)); other[9:11, 0:20] = 1.0
+    >>> net.recognize(other).recognized
+    False
+    """
+
+    def __init__(self, config: ARTgridConfig | None = None) -> None:
+        if config is None:
+            config = ARTgridConfig()
+        if not isinstance(config, ARTgridConfig):
+            raise ValueError(f"config must be an ARTgridConfig, got {type(config).__name__}")
+        self._config = config
+        self._ga1 = Level(config.shape)
+        self._ga2 = Level(config.shape)
+        self._next_id = 0
+        self._n_events = 0
+        self._where: dict[int, tuple[int, int]] = {}  # id -> (level, row)
+
+    # -- properties ------------------------------------------------------------------------
+
+    @property
+    def config(self) -> ARTgridConfig:
+        """The network's parameters (immutable)."""
+        return self._config
+
+    @property
+    def n_ga1(self) -> int:
+        """Number of Ga1 categories (0 in flat mode)."""
+        return self._ga1.size
+
+    @property
+    def n_ga2(self) -> int:
+        """Number of Ga2 categories."""
+        return self._ga2.size
+
+    @property
+    def n_events(self) -> int:
+        """Number of learn events so far."""
+        return self._n_events
+
+    # -- learning and recognition ----------------------------------------------------------
+
+    def learn(self, grid: Any, objects: Any = (), sequence: Any = None) -> ARTgridResult:
+        """Classify the input and learn from it.
+
+        Parameters
+        ----------
+        grid : array_like, shape ``config.shape``
+            Activities in [0, 1], at least one nonzero.
+        objects : sequence
+            ``(type_id, x, y, rotation)`` tuples, or objects with attributes ``type``, ``x``, ``y``,
+            ``rotation``, in workspace units (cell (i, j) covers x in [j, j+1), y in [i, i+1)).
+        sequence : sequence of int, optional
+            Assembly order as indices into ``objects``. A new Ga2 category stores it; an existing
+            one without a sequence adopts it.
+
+        Returns
+        -------
+        ARTgridResult
+        """
+        prep = _Prepared(self, grid, objects)
+        offered = as_sequence(sequence, len(prep.objects))
+        cfg = self._config
+        objs = prep.objects
+        row1: int | None = None
+        ga1_res = _empty(cfg.ga1)
+        ga1_cands: tuple[Candidate, ...] = ()
+        if not cfg.flat:
+            g1, box1, norm1 = prep.levels[1]
+            s1 = self._ga1.search(None, g1, box1, norm1, objs, cfg.ga1, cfg.choice, cfg.choice_alpha)
+            ga1_cands = self._candidates(self._ga1, s1)
+            if s1.winner is not None:
+                row1 = s1.winner.row
+                self._ga1.learn(row1, g1, objs, cfg.ga1, None)
+                ga1_res = self._level_result(self._ga1, s1.winner, cfg.ga1)
+            else:
+                row1 = self._ga1.add(self._new_id(1), g1, MTO.from_objects(objs), -1, None)
+                ga1_res = _created(self._ga1.ids[row1], cfg.ga1)
+        g2, box2, norm2 = prep.levels[2]
+        if cfg.flat:
+            s2 = self._ga2.search(None, g2, box2, norm2, objs, cfg.ga2, cfg.choice, cfg.choice_alpha)
+        elif ga1_res.created:
+            s2 = Search(None, ())
+        else:
+            assert row1 is not None
+            rows = np.asarray(self._ga1.children[row1], dtype=np.intp)
+            s2 = self._ga2.search(rows, g2, box2, norm2, objs, cfg.ga2, cfg.choice, cfg.choice_alpha)
+        ga2_cands = self._candidates(self._ga2, s2)
+        if s2.winner is not None:
+            row2 = s2.winner.row
+            self._ga2.learn(row2, g2, objs, cfg.ga2, offered)
+            ga2_res = self._level_result(self._ga2, s2.winner, cfg.ga2)
+        else:
+            parent = -1 if row1 is None else row1
+            row2 = self._ga2.add(self._new_id(2), g2, MTO.from_objects(objs), parent, offered)
+            if row1 is not None:
+                self._ga1.children[row1].append(row2)
+            ga2_res = _created(self._ga2.ids[row2], cfg.ga2)
+        self._n_events += 1
+        return self._result(ga1_res, ga2_res, ga1_cands, ga2_cands, row2, prep.offset)
+
+    def recognize(self, grid: Any, objects: Any = ()) -> ARTgridResult:
+        """Classify the input without learning (beta = 0): nothing is created or changed.
+
+        A level's ``category`` is None when no candidate passes its vigilance; ``resonance``,
+        ``gain`` and ``score`` then describe the best candidate.
+        """
+        prep = _Prepared(self, grid, objects)
+        cfg = self._config
+        objs = prep.objects
+        ga1_res = _empty(cfg.ga1)
+        ga1_cands: tuple[Candidate, ...] = ()
+        rows: npt.NDArray[np.intp] | None = None
+        searched = True
+        if not cfg.flat:
+            g1, box1, norm1 = prep.levels[1]
+            s1 = self._ga1.search(None, g1, box1, norm1, objs, cfg.ga1, cfg.choice, cfg.choice_alpha)
+            ga1_cands = self._candidates(self._ga1, s1)
+            ga1_res = self._probe_result(self._ga1, s1, cfg.ga1)
+            if s1.winner is None:
+                searched = False
+            else:
+                rows = np.asarray(self._ga1.children[s1.winner.row], dtype=np.intp)
+        s2 = Search(None, ())
+        if searched:
+            g2, box2, norm2 = prep.levels[2]
+            s2 = self._ga2.search(rows, g2, box2, norm2, objs, cfg.ga2, cfg.choice, cfg.choice_alpha)
+        ga2_res = self._probe_result(self._ga2, s2, cfg.ga2)
+        row2 = s2.winner.row if s2.winner is not None else None
+        return self._result(ga1_res, ga2_res, ga1_cands, self._candidates(self._ga2, s2), row2, prep.offset)
+
+    # -- inspection ------------------------------------------------------------------------
+
+    def categories(self, level: int | None = None) -> list[CategoryView]:
+        """Views of all categories (or of one level), in creation order."""
+        if level not in (None, 1, 2):
+            raise ValueError(f"level must be 1, 2 or None, got {level!r}")
+        ids = sorted(cid for cid, (lv, _) in self._where.items() if level is None or lv == level)
+        return [self.category(cid) for cid in ids]
+
+    def category(self, id: int) -> CategoryView:
+        """View of category ``id``; KeyError if there is none."""
+        if isinstance(id, bool) or not isinstance(id, int | np.integer) or int(id) not in self._where:
+            raise KeyError(id)
+        number, row = self._where[int(id)]
+        lv = self._ga1 if number == 1 else self._ga2
+        if number == 1:
+            parent = None
+            children = tuple(self._ga2.ids[r] for r in self._ga1.children[row])
+        else:
+            parent = None if lv.parents[row] < 0 else self._ga1.ids[lv.parents[row]]
+            children = ()
+        level: Literal[1, 2] = 1 if number == 1 else 2
+        return CategoryView(
+            id=int(id), level=level, parent=parent, children=children, count=lv.counts[row],
+            prototype=lv.weights[row].copy(), mto=lv.mtos[row].entries(), sequence=lv.sequences[row],
+        )
+
+    # -- state -----------------------------------------------------------------------------
+
+    def state_dict(self) -> dict[str, Any]:
+        """The whole memory as plain values.
+
+        Arrays (numpy, fixed dtypes) are, for ``L`` in ``ga1``, ``ga2``: ``L.weights`` float32
+        (K, m, n), ``L.ids`` int64 (K,), ``L.counts`` int64 (K,), ``L.parents`` int64 (K,) (row of
+        the parent in ga1, -1 for none), ``L.mto_types`` int64 (E,), ``L.mto_poses`` float64 (E, 3)
+        (x, y, rotation), ``L.mto_activity`` float64 (E,), ``L.mto_offsets`` int64 (K + 1,) (entries
+        of row k are ``offsets[k]:offsets[k+1]``). Everything else is JSON-able: ``format``,
+        ``config`` (nested dict), ``next_id``, ``n_events`` and ``L.sequences`` (list of lists or
+        None). Children are implied by ``ga2.parents`` in creation order.
+        """
+        out: dict[str, Any] = {
+            "format": STATE_FORMAT,
+            "config": self._config.to_dict(),
+            "next_id": self._next_id,
+            "n_events": self._n_events,
+        }
+        for name, lv in (("ga1", self._ga1), ("ga2", self._ga2)):
+            k = lv.size
+            out[f"{name}.weights"] = lv.weights[:k].copy()
+            out[f"{name}.ids"] = np.array(lv.ids, np.int64)
+            out[f"{name}.counts"] = np.array(lv.counts, np.int64)
+            out[f"{name}.parents"] = np.array(lv.parents, np.int64)
+            sizes = [len(mto) for mto in lv.mtos]
+            out[f"{name}.mto_offsets"] = np.concatenate([[0], np.cumsum(sizes, dtype=np.int64)]).astype(
+                np.int64
+            )
+            out[f"{name}.mto_types"] = np.concatenate(
+                [np.zeros(0, np.int64), *(m.types for m in lv.mtos)]).astype(np.int64)
+            out[f"{name}.mto_poses"] = np.concatenate(
+                [np.zeros((0, 3), np.float64), *(m.poses for m in lv.mtos)]).astype(np.float64)
+            out[f"{name}.mto_activity"] = np.concatenate(
+                [np.zeros(0, np.float64), *(m.activity for m in lv.mtos)]).astype(np.float64)
+            out[f"{name}.sequences"] = [None if s is None else list(s) for s in lv.sequences]
+        return out
+
+    @classmethod
+    def from_state(cls, state: Mapping[str, Any]) -> ARTgrid:
+        """Rebuild a network from :meth:`state_dict` output; ValueError if it is inconsistent."""
+        if not isinstance(state, Mapping):
+            raise ValueError(f"state must be a mapping, got {type(state).__name__}")
+        if state.get("format") != STATE_FORMAT:
+            raise ValueError(f"state format must be {STATE_FORMAT!r}, got {state.get('format')!r}")
+        try:
+            config = ARTgridConfig.from_dict(state["config"])
+            net = cls(config)
+            ids_seen: set[int] = set()
+            for number, name in ((1, "ga1"), (2, "ga2")):
+                _load_level(net, number, name, state, ids_seen)
+            next_id = _as_int(state["next_id"], "next_id")
+            n_events = _as_int(state["n_events"], "n_events")
+        except KeyError as exc:
+            raise ValueError(f"state is missing key {exc.args[0]!r}") from None
+        if ids_seen != set(range(next_id)):
+            raise ValueError("state category ids must be exactly 0 .. next_id - 1")
+        if config.flat and net._ga1.size:
+            raise ValueError("state of a flat network must not contain Ga1 categories")
+        for row, parent in enumerate(net._ga2.parents):
+            if config.flat != (parent < 0):
+                raise ValueError(f"ga2 row {row} has an invalid parent {parent}")
+            if parent >= 0:
+                if parent >= net._ga1.size:
+                    raise ValueError(f"ga2 row {row} has parent row {parent} beyond ga1")
+                net._ga1.children[parent].append(row)
+        if any(not ch for ch in net._ga1.children):
+            raise ValueError("every Ga1 category needs at least one Ga2 child")
+        net._next_id = next_id
+        net._n_events = n_events
+        return net
+
+    def copy(self) -> ARTgrid:
+        """Deep copy (independent arrays)."""
+        return _copy.deepcopy(self)
+
+    # -- internals -------------------------------------------------------------------------
+
+    def _new_id(self, level: int) -> int:
+        cid = self._next_id
+        self._next_id += 1
+        lv = self._ga1 if level == 1 else self._ga2
+        self._where[cid] = (level, lv.size)
+        return cid
+
+    @staticmethod
+    def _candidates(lv: Level, search: Search) -> tuple[Candidate, ...]:
+        return tuple(
+            Candidate(lv.ids[s.row], s.resonance, s.gain, s.score, s.passed) for s in search.ranked
+        )
+
+    @staticmethod
+    def _level_result(lv: Level, s: Scored, cfg: LevelConfig) -> LevelResult:
+        return LevelResult(lv.ids[s.row], s.resonance, s.gain, s.score, cfg.vigilance, False, True)
+
+    def _probe_result(self, lv: Level, search: Search, cfg: LevelConfig) -> LevelResult:
+        if search.winner is not None:
+            return self._level_result(lv, search.winner, cfg)
+        if search.ranked:
+            best = search.ranked[0]
+            return LevelResult(None, best.resonance, best.gain, best.score, cfg.vigilance, False, False)
+        return _empty(cfg)
+
+    def _result(self, ga1: LevelResult, ga2: LevelResult, c1: tuple[Candidate, ...],
+                c2: tuple[Candidate, ...], row2: int | None, offset: tuple[float, float]
+                ) -> ARTgridResult:
+        mto: tuple[MTOEntry, ...] = ()
+        sequence: tuple[int, ...] | None = None
+        if row2 is not None:
+            mto = self._ga2.mtos[row2].entries()
+            sequence = self._ga2.sequences[row2]
+        assembly = tuple(mto[i] for i in sequence) if sequence is not None else ()
+        recognized = ga2.passed if self._config.flat else (ga1.passed and ga2.passed)
+        return ARTgridResult(ga1, ga2, c1, c2, mto, sequence, assembly, offset, recognized)
+
+
+def _empty(cfg: LevelConfig) -> LevelResult:
+    return LevelResult(None, 0.0, 0.0, 0.0, cfg.vigilance, False, False)
+
+
+def _created(cid: int, cfg: LevelConfig) -> LevelResult:
+    return LevelResult(cid, 1.0, 0.0, 1.0, cfg.vigilance, True, False)
+
+
+def _as_int(value: Any, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or int(value) < 0:
+        raise ValueError(f"state {name} must be a non-negative integer, got {value!r}")
+    return int(value)
+
+
+def _array(state: Mapping[str, Any], key: str, dtype: Any, ndim: int) -> npt.NDArray[Any]:
+    arr = np.asarray(state[key])
+    if arr.ndim != ndim:
+        raise ValueError(f"state {key} must be {ndim}-D, got shape {arr.shape}")
+    if arr.size and not np.can_cast(arr.dtype, dtype, casting="same_kind"):
+        raise ValueError(f"state {key} must have dtype {np.dtype(dtype)}, got {arr.dtype}")
+    return arr.astype(dtype, copy=True)
+
+
+def _load_level(net: ARTgrid, number: int, name: str, state: Mapping[str, Any], ids_seen: set[int]) -> None:
+    shape = net.config.shape
+    weights = _array(state, f"{name}.weights", np.float32, 3)
+    k = weights.shape[0]
+    if weights.shape[1:] != shape:
+        raise ValueError(f"state {name}.weights must have shape (K, {shape[0]}, {shape[1]}), got {weights.shape}")
+    if not np.isfinite(weights).all() or (weights < 0).any() or (weights > 1).any():
+        raise ValueError(f"state {name}.weights must lie in [0, 1]")
+    ids = _array(state, f"{name}.ids", np.int64, 1)
+    counts = _array(state, f"{name}.counts", np.int64, 1)
+    parents = _array(state, f"{name}.parents", np.int64, 1)
+    offsets = _array(state, f"{name}.mto_offsets", np.int64, 1)
+    types = _array(state, f"{name}.mto_types", np.int64, 1)
+    poses = _array(state, f"{name}.mto_poses", np.float64, 2)
+    activity = _array(state, f"{name}.mto_activity", np.float64, 1)
+    sequences = state[f"{name}.sequences"]
+    if not isinstance(sequences, list | tuple):
+        raise ValueError(f"state {name}.sequences must be a list")
+    if not (ids.shape[0] == counts.shape[0] == parents.shape[0] == len(sequences) == k):
+        raise ValueError(f"state {name}: per-category arrays disagree in length")
+    e = types.shape[0]
+    if offsets.shape[0] != k + 1 or offsets[0] != 0 or offsets[-1] != e or (np.diff(offsets) < 0).any():
+        raise ValueError(f"state {name}.mto_offsets is inconsistent")
+    if poses.shape != (e, 3) or activity.shape != (e,):
+        raise ValueError(f"state {name}: MTO arrays disagree in shape")
+    if not np.isfinite(poses).all() or not np.isfinite(activity).all():
+        raise ValueError(f"state {name}: MTO values must be finite")
+    if ((activity < 0) | (activity > 1)).any():
+        raise ValueError(f"state {name}.mto_activity must lie in [0, 1]")
+    if (counts < 1).any():
+        raise ValueError(f"state {name}.counts must be >= 1")
+    if number == 1 and (parents != -1).any():
+        raise ValueError("state ga1.parents must all be -1")
+    lv = net._ga1 if number == 1 else net._ga2
+    for row in range(k):
+        cid = int(ids[row])
+        if cid in ids_seen or cid < 0:
+            raise ValueError(f"state {name}.ids has a duplicate or negative id {cid}")
+        ids_seen.add(cid)
+        lo, hi = int(offsets[row]), int(offsets[row + 1])
+        mto = MTO(types[lo:hi].copy(), poses[lo:hi].copy(), activity[lo:hi].copy())
+        raw_seq = sequences[row]
+        seq: tuple[int, ...] | None = None
+        if raw_seq is not None:
+            if number == 1:
+                raise ValueError("state ga1.sequences must all be None")
+            seq = as_sequence(raw_seq, hi - lo)
+            if seq is None:
+                raise ValueError(f"state {name}.sequences[{row}] must not be empty")
+        net._where[cid] = (number, lv.size)
+        lv.add(cid, quantize(weights[row]), mto, int(parents[row]), seq, count=int(counts[row]))

@@ -1,0 +1,91 @@
+"""Resonance (paper eq. 6): m = |I ^ W| / |I v W| with ^ = min, v = max and the L1 norm.
+
+Since |I v W| = |I| + |W| - |I ^ W| and |I ^ W| vanishes off the input's support, the network only
+needs |I ^ W| on the bounding box of the input's support, for all categories of a level at once,
+plus the |W| it keeps per category. With activities quantised to 2**-24 (see ``quantize``) this
+is exact, not an approximation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = ["Box", "intersections", "resonance", "support_box"]
+
+# Categories per block when summing |I ^ W|: keeps the temporary small enough to stay in cache.
+_BLOCK = 64
+
+Box = tuple[int, int, int, int]
+
+
+def support_box(grid: npt.NDArray[np.float32]) -> Box | None:
+    """Return ``(r0, r1, c0, c1)``, the bounding box of the nonzero cells, or None if there are none."""
+    rows = np.flatnonzero(grid.any(axis=1))
+    if rows.size == 0:
+        return None
+    cols = np.flatnonzero(grid.any(axis=0))
+    return int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+
+
+def intersections(
+    weights: npt.NDArray[np.float32],
+    rows: npt.NDArray[np.intp] | None,
+    grid: npt.NDArray[np.float32],
+    box: Box,
+) -> npt.NDArray[np.float64]:
+    """|I ^ W_j| for the categories ``rows`` of a (K, m, n) weight array (all K when None).
+
+    Only the box of the input's support is read; the grid must be zero outside it.
+    """
+    r0, r1, c0, c1 = box
+    patch = grid[r0:r1, c0:c1]
+    count = weights.shape[0] if rows is None else rows.shape[0]
+    out = np.empty(count, dtype=np.float64)
+    buf = np.empty((min(_BLOCK, max(count, 1)), r1 - r0, c1 - c0), dtype=np.float32)
+    for start in range(0, count, _BLOCK):
+        stop = min(start + _BLOCK, count)
+        block = weights[start:stop, r0:r1, c0:c1] if rows is None else weights[rows[start:stop], r0:r1, c0:c1]
+        tmp = buf[: stop - start]
+        np.minimum(block, patch, out=tmp)
+        out[start:stop] = tmp.sum(axis=(1, 2), dtype=np.float64)
+    return out
+
+
+def resonance(grid: npt.ArrayLike, weights: npt.ArrayLike) -> float | npt.NDArray[np.float64]:
+    """Resonance of ``grid`` with one prototype (2-D) or a stack of them (3-D, one per row).
+
+    Two empty grids are identical and resonate with 1.
+
+    Parameters
+    ----------
+    grid : array_like, shape (m, n)
+        Input activities in [0, 1].
+    weights : array_like, shape (m, n) or (K, m, n)
+        Prototype(s) in [0, 1].
+
+    Returns
+    -------
+    float or numpy.ndarray
+        m in [0, 1]; an array of K values for a stack.
+
+    Examples
+    --------
+    >>> a = np.array([[1.0, 0.5, 0.0]]); w = np.array([[0.5, 0.5, 0.5]])
+    >>> resonance(a, w)   # (0.5 + 0.5 + 0) / (1 + 0.5 + 0.5)
+    0.5
+    """
+    inp = np.asarray(grid, dtype=np.float64)
+    stack = np.asarray(weights, dtype=np.float64)
+    if inp.ndim != 2:
+        raise ValueError(f"grid must be 2-D, got shape {inp.shape}")
+    single = stack.ndim == 2
+    if single:
+        stack = stack[None]
+    if stack.ndim != 3 or stack.shape[1:] != inp.shape:
+        raise ValueError(f"weights must have shape {inp.shape} or (K, *{inp.shape}), got {stack.shape}")
+    both = np.minimum(stack, inp).sum(axis=(1, 2))
+    either = np.maximum(stack, inp).sum(axis=(1, 2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        m = np.where(either > 0, both / np.where(either > 0, either, 1.0), 1.0)
+    return float(m[0]) if single else m
