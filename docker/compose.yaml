@@ -1,0 +1,67 @@
+# The whole ARTgrid stack: a Zenoh router, the service, the robot bridge and the simulated arm.
+#   docker compose -f docker/compose.yaml up --build
+# REST is published on 127.0.0.1:8000 only. Set ARTGRID_API_TOKEN before exposing it anywhere else.
+
+x-artgrid-image: &artgrid-image
+  build:
+    context: ..
+    dockerfile: docker/Dockerfile
+  image: artgrid:latest
+  restart: unless-stopped
+
+services:
+  zenoh:
+    image: eclipse/zenoh:1.10.2
+    restart: unless-stopped
+    ports:
+      - "127.0.0.1:7447:7447"
+    environment:
+      RUST_LOG: info
+
+  artgrid:
+    <<: *artgrid-image
+    command:
+      - serve
+      - --host
+      - 0.0.0.0
+      - --port
+      - "8000"
+      - --data-dir
+      - /data
+      - --zenoh-mode
+      - client
+      - --zenoh-connect
+      - tcp/zenoh:7447
+    environment:
+      ARTGRID_API_TOKEN: ${ARTGRID_API_TOKEN:-change-me-artgrid-token}
+      ARTGRID_INSTANCE_NAME: artgrid-1
+    ports:
+      - "127.0.0.1:8000:8000"
+    volumes:
+      - artgrid-data:/data
+    depends_on:
+      - zenoh
+    healthcheck:
+      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/healthz', timeout=3)"]
+      interval: 10s
+      timeout: 5s
+      retries: 5
+      start_period: 20s
+
+  sim-arm:
+    <<: *artgrid-image
+    command: [sim-arm, --host, 0.0.0.0, --port, "30002"]
+    expose:
+      - "30002"
+
+  bridge:
+    <<: *artgrid-image
+    command: [bridge, --zenoh-connect, tcp/zenoh:7447, --arm-host, sim-arm, --arm-port, "30002", --cell, "*"]
+    depends_on:
+      artgrid:
+        condition: service_healthy
+      sim-arm:
+        condition: service_started
+
+volumes:
+  artgrid-data:
