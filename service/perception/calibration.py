@@ -44,7 +44,8 @@ def _apply(h: np.ndarray, pts: np.ndarray) -> np.ndarray:
     z = hom[:, 2:3]
     if np.any(np.abs(z) < 1e-12):
         raise CalibrationError("point maps to infinity under the calibration (on the horizon line)")
-    return hom[:, :2] / z
+    out: np.ndarray = hom[:, :2] / z
+    return out
 
 
 @dataclass(frozen=True)
@@ -136,7 +137,8 @@ class Calibration:
         """
         h = self.homography
         w = pts[:, 0] * h[2, 0] + pts[:, 1] * h[2, 1] + h[2, 2]
-        return np.abs(np.linalg.det(h) / (w**3))
+        area: np.ndarray = np.abs(np.linalg.det(h) / (w**3))
+        return area
 
     def units_per_pixel(self, width: int, height: int) -> float:
         """Typical linear size of a pixel in workspace units (square root of the mean pixel area)."""

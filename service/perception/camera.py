@@ -130,7 +130,7 @@ def render_image(
         gain = 1.0 + lighting * ramp / span
         img *= gain[:, :, None]
     if blur > 0:
-        img = cv2.GaussianBlur(img, (0, 0), blur)
+        img = np.asarray(cv2.GaussianBlur(img, (0, 0), blur), dtype=np.float32)
     if noise > 0:
         img += rng.normal(0.0, noise, img.shape).astype(np.float32)
     out = np.clip(np.rint(img), 0, 255).astype(np.uint8)

@@ -1,0 +1,317 @@
+"""Camera images to object lists.
+
+Pipeline (all OpenCV/numpy, no learned model):
+
+1. **Background model.** Low-saturation bright pixels are table; a plane fitted to their
+   brightness follows a lighting gradient.
+2. **Pixel classes.** A pixel is *dark* (outline) when its brightness is below 60 % of the
+   table's there, and *coloured* when it is saturated and its hue lies within 30 degrees of a
+   catalog colour; dark or coloured pixels are foreground.
+3. **Seeds.** Each catalog colour's mask is eroded by one pixel and split into connected
+   components. The dark outlines that every block carries separate touching blocks, also of
+   the same colour.
+4. **Regions.** Every foreground pixel joins the nearest seed (Euclidean distance, at most
+   :data:`SEED_REACH_PX`), which gives the outline back to its block and splits a shared
+   outline between two touching blocks down the middle.
+5. **Geometry**, in workspace units through the calibration: area and centroid from the
+   region's pixels weighted by their workspace area; scale from area; rotation from the second
+   moments (rectangle), the minimum-area rectangle (square) or the minimum enclosing triangle
+   (triangle). Among the catalog types of the region's colour (all types if none matches) the
+   one whose fitted footprint overlaps the region best is chosen; that overlap (IoU) is the
+   confidence.
+
+A region whose best fit overlaps poorly and whose area is close to several blocks is split
+with a distance-transform watershed (for same-colour blocks whose outlines blurred away).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from service.perception.calibration import Calibration
+from service.perception.catalog import Catalog, ObjectType
+from service.perception.imageio import DEFAULT_LIMITS, ImageLimits, load_image
+from service.perception.objects import MAX_SCALE, MIN_SCALE, DetectedObject
+from service.perception.raster import coverage_patch
+
+__all__ = ["SEED_REACH_PX", "detect"]
+
+SEED_REACH_PX = 6.0
+"""How far (pixels) outline pixels may lie from their block's coloured interior."""
+
+_DARK_RATIO = 0.6
+_HUE_TOLERANCE = 15  # OpenCV hue units (0-180), i.e. 30 degrees
+_MIN_SATURATION = 70
+_MIN_AREA_FRACTION = 0.3  # of the smallest candidate type's area at scale 1
+_SPLIT_IOU = 0.8
+_RIDGE_RATIO = 0.12  # depth of a line dip, relative to table brightness, that marks an outline
+
+
+@dataclass(frozen=True)
+class _Fit:
+    type: ObjectType
+    x: float
+    y: float
+    rotation: float
+    scale: float
+    iou: float
+
+
+def _background_brightness(v: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Per-pixel table brightness: a least-squares plane over unsaturated bright pixels."""
+    h, w = v.shape
+    step = max(1, int(math.sqrt(h * w / 20000)))
+    vs = v[::step, ::step].astype(np.float64)
+    ss = s[::step, ::step]
+    cand = (ss < 50) & (vs > 50)
+    if cand.sum() < 50:
+        level = float(np.percentile(v, 90))
+        return np.full(v.shape, max(level, 40.0), dtype=np.float32)
+    # Dark outlines are excluded by brightness; a second pass drops what the first plane misfits.
+    yy, xx = np.mgrid[0:h:step, 0:w:step]
+    a = np.stack([np.ones(cand.sum()), xx[cand], yy[cand]], axis=1)
+    coef, *_ = np.linalg.lstsq(a, vs[cand], rcond=None)
+    resid = vs[cand] - a @ coef
+    good = np.abs(resid) < max(3.0 * float(np.std(resid)), 8.0)
+    if good.sum() > 20:
+        coef, *_ = np.linalg.lstsq(a[good], vs[cand][good], rcond=None)
+    y_full, x_full = np.mgrid[0:h, 0:w]
+    plane = coef[0] + coef[1] * x_full + coef[2] * y_full
+    out: np.ndarray = np.maximum(plane, 40.0).astype(np.float32)
+    return out
+
+
+def _colour_classes(catalog: Catalog) -> list[tuple[int, list[ObjectType]]]:
+    """Group types by hue: (hue 0-180, types sharing that colour)."""
+    classes: list[tuple[int, list[ObjectType]]] = []
+    for t in catalog:
+        px = np.array([[t.colour_bgr]], dtype=np.uint8)
+        hue = int(cv2.cvtColor(px, cv2.COLOR_BGR2HSV)[0, 0, 0])
+        for h, members in classes:
+            if min(abs(h - hue), 180 - abs(h - hue)) <= 3:
+                members.append(t)
+                break
+        else:
+            classes.append((hue, [t]))
+    return classes
+
+
+def _orientation(t: ObjectType, pts: np.ndarray, cx: float, cy: float, moments: tuple[float, float, float]) -> float:
+    """Rotation estimate (degrees CCW) for type ``t`` from boundary points ``pts`` (workspace)."""
+    if t.shape == "disc" or t.symmetry_deg <= 0:
+        return 0.0
+    if t.shape == "rectangle":
+        mu20, mu02, mu11 = moments
+        phi = 0.5 * math.atan2(2.0 * mu11, mu20 - mu02)  # major axis, y-down frame
+        return t.normalise_rotation(-math.degrees(phi))
+    if t.shape == "square":
+        box = cv2.boxPoints(cv2.minAreaRect(pts.astype(np.float32)))
+        # Average the four edge directions on the 4-fold circle to damp staircase noise.
+        acc = 0j
+        for k in range(4):
+            d = box[(k + 1) % 4] - box[k]
+            ang = math.atan2(-float(d[1]), float(d[0]))
+            acc += math.hypot(float(d[0]), float(d[1])) * complex(math.cos(4 * ang), math.sin(4 * ang))
+        return t.normalise_rotation(math.degrees(math.atan2(acc.imag, acc.real)) / 4.0)
+    hull = cv2.convexHull(pts.astype(np.float32))
+    _, tri = cv2.minEnclosingTriangle(hull)
+    acc = 0j
+    for vx, vy in tri.reshape(-1, 2):
+        phi = math.atan2(-(float(vy) - cy), float(vx) - cx) - math.pi / 2.0
+        acc += complex(math.cos(3 * phi), math.sin(3 * phi))
+    return t.normalise_rotation(math.degrees(math.atan2(acc.imag, acc.real)) / 3.0)
+
+
+class _Region:
+    """One segmented region: its pixel mask in a bounding box and workspace statistics."""
+
+    def __init__(self, mask: np.ndarray, y0: int, x0: int, cal: Calibration) -> None:
+        self.mask = mask
+        self.y0, self.x0 = y0, x0
+        vv, uu = np.nonzero(mask)
+        img_pts = np.stack([uu + x0 + 0.5, vv + y0 + 0.5], axis=1).astype(np.float64)
+        ws = cal.to_workspace(img_pts)
+        wgt = cal.pixel_area(img_pts)
+        self.area = float(wgt.sum())
+        self.cx = float((ws[:, 0] * wgt).sum() / self.area)
+        self.cy = float((ws[:, 1] * wgt).sum() / self.area)
+        dx, dy = ws[:, 0] - self.cx, ws[:, 1] - self.cy
+        self.moments = (
+            float((dx * dx * wgt).sum() / self.area),
+            float((dy * dy * wgt).sum() / self.area),
+            float((dx * dy * wgt).sum() / self.area),
+        )
+        contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        c = max(contours, key=len).reshape(-1, 2).astype(np.float64)
+        self.boundary = cal.to_workspace(c + np.array([x0 + 0.5, y0 + 0.5]))
+
+    def iou(self, t: ObjectType, x: float, y: float, rot: float, scale: float, cal: Calibration) -> float:
+        """Soft overlap of a fitted footprint with the region, computed in the region's box."""
+        h, w = self.mask.shape
+        poly = cal.to_image(t.footprint(x, y, rot, scale)) - np.array([self.x0, self.y0])
+        patch, (py, px) = coverage_patch([poly], (h, w), factor=4)
+        cov = np.zeros((h, w), dtype=np.float32)
+        if patch.size:
+            cov[py : py + patch.shape[0], px : px + patch.shape[1]] = patch
+        m = self.mask.astype(np.float32)
+        inter = float(np.minimum(cov, m).sum())
+        # Footprint area that falls outside the box counts against the fit.
+        outside = max(t.area * scale * scale / max(self.area / max(m.sum(), 1.0), 1e-12) - float(cov.sum()), 0.0)
+        union = float(np.maximum(cov, m).sum()) + outside
+        return inter / union if union > 0 else 0.0
+
+
+def _fit(region: _Region, types: list[ObjectType], cal: Calibration) -> _Fit | None:
+    best: _Fit | None = None
+    for t in types:
+        scale = math.sqrt(region.area / t.area)
+        if not MIN_SCALE <= scale <= MAX_SCALE:
+            continue
+        rot = _orientation(t, region.boundary, region.cx, region.cy, region.moments)
+        iou = region.iou(t, region.cx, region.cy, rot, scale, cal)
+        if best is None or iou > best.iou:
+            best = _Fit(t, region.cx, region.cy, rot, scale, iou)
+    return best
+
+
+def _split(mask: np.ndarray) -> list[np.ndarray]:
+    """Watershed on the distance transform: one part per well-separated interior peak."""
+    m = mask.astype(np.uint8)
+    dist = cv2.distanceTransform(m, cv2.DIST_L2, 5)
+    if dist.max() <= 0:
+        return [mask]
+    peaks = (dist >= 0.6 * dist.max()).astype(np.uint8)
+    count, markers = cv2.connectedComponents(peaks)
+    if count <= 2:
+        return [mask]
+    markers = markers.astype(np.int32) + 1
+    markers[(m > 0) & (peaks == 0)] = 0
+    shaded = cv2.cvtColor(cv2.normalize(-dist, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+    cv2.watershed(shaded, markers)
+    return [(markers == k) & mask for k in range(2, count + 1) if np.any((markers == k) & mask)]
+
+
+def detect(
+    image: bytes | bytearray | memoryview | np.ndarray,
+    calibration: Calibration | None = None,
+    catalog: Catalog | None = None,
+    *,
+    limits: ImageLimits = DEFAULT_LIMITS,
+    min_confidence: float = 0.5,
+) -> list[DetectedObject]:
+    """Find catalog objects in a colour image.
+
+    Parameters
+    ----------
+    image : bytes or numpy.ndarray
+        PNG or JPEG bytes, or an HxWx3 ``uint8`` array in **BGR** order (OpenCV's); grey
+        images are rejected with :class:`ImageDecodeError`.
+    calibration : Calibration, optional
+        Image-to-workspace map; by default the whole image spans the 200 x 200 workspace.
+    catalog : Catalog, optional
+        Types to look for; defaults to :meth:`Catalog.default`.
+    limits : ImageLimits
+        Size limits checked before decoding.
+    min_confidence : float
+        Regions whose best fit overlaps less than this are dropped as clutter.
+
+    Returns
+    -------
+    list of DetectedObject
+        In workspace units, ordered by y then x. Rotations are normalised modulo the type's
+        symmetry (0 for a disc).
+    """
+    img = load_image(image, limits)
+    h, w = img.shape[:2]
+    cal = calibration or Calibration.identity(w, h)
+    cat = catalog or Catalog.default()
+
+    hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
+    hue = hsv[:, :, 0].astype(np.int16)
+    sat = hsv[:, :, 1]
+    val = hsv[:, :, 2]
+    bg = _background_brightness(val, sat)
+    dark = val < _DARK_RATIO * bg
+    saturated = (sat >= _MIN_SATURATION) & ~dark
+    foreground = dark | saturated
+    # Thin dark lines (the outlines) dip below their surroundings even where blur has lifted
+    # them above the dark threshold; keeping them out of the seeds keeps touching blocks apart.
+    ridge = cv2.morphologyEx(val, cv2.MORPH_BLACKHAT, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7)))
+    seedable = saturated & (ridge.astype(np.float32) < _RIDGE_RATIO * bg)
+
+    classes = _colour_classes(cat)
+    hue_dist = np.stack(
+        [np.minimum(np.abs(hue - hc), 180 - np.abs(hue - hc)) for hc, _ in classes], axis=0
+    )
+    nearest = np.argmin(hue_dist, axis=0)
+    close = np.min(hue_dist, axis=0) <= _HUE_TOLERANCE
+
+    px_area = float(cal.pixel_area(np.array([[w / 2.0, h / 2.0]]))[0])
+    seeds = np.zeros((h, w), dtype=np.int32)
+    seed_types: dict[int, list[ObjectType]] = {}
+    kernel = np.ones((3, 3), np.uint8)
+    next_label = 1
+    for k, (_, members) in enumerate(classes):
+        mask = (seedable & close & (nearest == k)).astype(np.uint8)
+        mask = cv2.erode(mask, kernel)
+        count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=4)
+        min_px = _MIN_AREA_FRACTION * min(t.area for t in members) * MIN_SCALE / px_area
+        for lab in range(1, count):
+            if stats[lab, cv2.CC_STAT_AREA] < min_px:
+                continue
+            seeds[labels == lab] = next_label
+            seed_types[next_label] = members
+            next_label += 1
+    if next_label == 1:
+        return []
+
+    # Nearest seed for every pixel; DIST_LABEL_PIXEL numbers the zero (seed) pixels in scan order.
+    src = (seeds == 0).astype(np.uint8)
+    dist, pix_label = cv2.distanceTransformWithLabels(src, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
+    lookup = np.concatenate([[0], seeds[seeds > 0]]).astype(np.int32)
+    region_labels = lookup[pix_label]
+    region_labels[~(foreground & (dist <= SEED_REACH_PX))] = 0
+    region_labels[seeds > 0] = seeds[seeds > 0]
+
+    all_types = list(cat)
+    smallest = min(t.area for t in all_types)
+    found: list[_Fit] = []
+    for lab, sl in enumerate(ndimage.find_objects(region_labels), start=1):
+        if sl is None:
+            continue
+        mask = region_labels[sl] == lab
+        y0, x0 = sl[0].start, sl[1].start
+        members = seed_types[lab]
+        parts = [mask]
+        region = _Region(mask, y0, x0, cal)
+        if region.area < _MIN_AREA_FRACTION * smallest:
+            continue
+        best = _fit(region, members, cal)
+        if best is not None and best.iou < _SPLIT_IOU and region.area > 1.6 * min(t.area for t in members) * 0.85**2:
+            parts = _split(mask)
+        if len(parts) > 1:
+            for part in parts:
+                sub = _Region(part, y0, x0, cal)
+                if sub.area < _MIN_AREA_FRACTION * smallest:
+                    continue
+                f = _fit(sub, members, cal)
+                if f is not None:
+                    found.append(f)
+        elif best is not None:
+            if best.iou < min_confidence:
+                alt = _fit(region, all_types, cal)
+                if alt is not None and alt.iou > best.iou:
+                    best = alt
+            found.append(best)
+    out = [
+        DetectedObject(f.type.id, f.x, f.y, f.rotation, f.scale, round(min(max(float(f.iou), 0.0), 1.0), 4))
+        for f in found
+        if f.iou >= min_confidence
+    ]
+    out.sort(key=lambda o: (round(o.y, 6), round(o.x, 6), o.type))
+    return out
