@@ -67,7 +67,10 @@ def encode(state: Mapping[str, Any], extra: Mapping[str, Any] | None = None, *, 
     blob = json.dumps(meta, allow_nan=False, separators=(",", ":")).encode("utf-8")
     arrays[_META] = np.frombuffer(blob, dtype=np.uint8)
     buf = io.BytesIO()
-    (np.savez_compressed if compress else np.savez)(buf, **arrays)  # type: ignore[operator]
+    if compress:
+        np.savez_compressed(buf, allow_pickle=False, **arrays)
+    else:
+        np.savez(buf, allow_pickle=False, **arrays)
     return buf.getvalue()
 
 

@@ -197,7 +197,7 @@ class Store:
         log: Sequence[LogRow],
         state: bytes,
     ) -> int:
-        """Make ``name`` exactly (config, log, state) in one transaction; returns the number of events.
+        """Make ``name`` exactly (config, log, state) in one transaction; returns the id of its last log row.
 
         The log rows get new ids (in their order); the checkpoint covers all of them.
         """
@@ -216,7 +216,7 @@ class Store:
                 "INSERT INTO checkpoints (cell, event_id, events, ts, state) VALUES (?, ?, ?, ?, ?)",
                 (name, last, len(log), time.time(), state),
             )
-            return len(log)
+            return last
 
     # -- the log --------------------------------------------------------------------------------------------------
 
@@ -252,21 +252,21 @@ class Store:
         *,
         source: str,
         events: int,
-        checkpoint: Any = None,
+        checkpoint: bytes | None = None,
         ts: float | None = None,
     ) -> int:
         """Commit one learning event; returns its log id.
 
-        ``checkpoint`` is None or a callable returning the state bytes *after* this event; it runs inside the
-        transaction so the checkpoint row and the log row it covers are committed together. ``events`` is the
-        cell's number of events including this one.
+        ``checkpoint`` is None or the state bytes *after* this event: the checkpoint row and the log row it
+        covers are committed in the same transaction. ``events`` is the cell's number of events including this
+        one.
         """
         with self._tx() as db:
             oid = self._insert(db, cell, objects, sequence, source, time.time() if ts is None else ts, "learn")
             if checkpoint is not None:
                 db.execute(
                     "INSERT OR REPLACE INTO checkpoints (cell, event_id, events, ts, state) VALUES (?, ?, ?, ?, ?)",
-                    (cell, oid, events, time.time(), checkpoint()),
+                    (cell, oid, events, time.time(), checkpoint),
                 )
             return oid
 

@@ -1,0 +1,183 @@
+"""One cell's live memory: a double-buffered ARTgrid network with one writer and lock-free readers.
+
+Concurrency design (decided): recognitions must never wait behind a learning event, and learning events of a
+cell must be applied one at a time in arrival order. The cell keeps **two copies** of its network:
+
+- the *front* serves readers (recognize, category views, exports);
+- the *back* takes the next learning event, under the cell's single writer lock.
+
+After the event is applied to the back and committed to the store, the two swap: new readers see the new
+memory at once, readers still running on the old front finish undisturbed. The same event is then applied to
+the old front (now the back) as soon as its last reader has left, in a background catch-up, and at the latest
+before the next event. The network is deterministic, so both copies stay bit-identical.
+
+Copy-on-write (``ARTgrid.copy()`` per event) was the alternative; a copy costs a deep copy of every weight
+matrix per event (about 16 MB at 100 categories per level) while applying the event twice costs one more learn,
+which is cheaper than copying once the memory grows. The price of double buffering is twice the memory.
+
+Readers only count themselves in and out on the event-loop thread (no locks); the network calls run in worker
+threads.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from collections import deque
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+import schemas
+from service.artgrid import ARTgrid, ARTgridResult
+
+__all__ = ["Cell", "LearnEvent"]
+
+log = logging.getLogger(__name__)
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class LearnEvent:
+    """A learning event as the network takes it."""
+
+    grid: Any
+    objects: tuple[tuple[int, float, float, float], ...]
+    sequence: tuple[int, ...] | None
+
+
+class _Buffer:
+    __slots__ = ("last_id", "net", "readers")
+
+    def __init__(self, net: ARTgrid, last_id: int) -> None:
+        self.net = net
+        self.readers = 0
+        #: id of the last log row applied to this copy
+        self.last_id = last_id
+
+
+class Cell:
+    """The live memory of one cell.
+
+    Parameters
+    ----------
+    name : str
+        Cell name.
+    net : ARTgrid
+        The memory as loaded (checkpoint + log).
+    events : int
+        Number of learning events in its log.
+    last_id : int
+        Id of the last log row included in ``net``.
+    """
+
+    def __init__(self, name: str, net: ARTgrid, events: int, last_id: int) -> None:
+        self.name = name
+        self._front = _Buffer(net, last_id)
+        self._back = _Buffer(net.copy(), last_id)
+        self.events = events
+        self.events_since_checkpoint = 0
+        self.writer = asyncio.Lock()
+        self._left = asyncio.Condition()
+        self._pending: tuple[LearnEvent, int] | None = None
+        self._catch_up_task: asyncio.Task[None] | None = None
+        self.deleted = False
+        self.recent: deque[schemas.ObserveReply] = deque(maxlen=100)
+
+    # -- readers --------------------------------------------------------------------------------------------------
+
+    @property
+    def front(self) -> ARTgrid:
+        """The network readers see (do not mutate)."""
+        return self._front.net
+
+    @property
+    def front_last_id(self) -> int:
+        """Id of the last log row included in the front copy."""
+        return self._front.last_id
+
+    async def read(self, fn: Callable[[ARTgrid], T]) -> T:
+        """Run ``fn(front network)`` in a worker thread; the copy stays unchanged until it returns."""
+        buf = self._front
+        buf.readers += 1
+        try:
+            return await asyncio.to_thread(fn, buf.net)
+        finally:
+            buf.readers -= 1
+            async with self._left:
+                self._left.notify_all()
+
+    async def read_with_id(self, fn: Callable[[ARTgrid], T]) -> tuple[T, int]:
+        """Like :meth:`read`, also giving the id of the last log row that copy includes."""
+        buf = self._front
+        last = buf.last_id
+        buf.readers += 1
+        try:
+            return await asyncio.to_thread(fn, buf.net), last
+        finally:
+            buf.readers -= 1
+            async with self._left:
+                self._left.notify_all()
+
+    # -- the writer -----------------------------------------------------------------------------------------------
+
+    async def learn(
+        self, event: LearnEvent, commit: Callable[[ARTgrid], Awaitable[int]]
+    ) -> tuple[ARTgridResult, int]:
+        """Apply ``event`` to the back copy, ``await commit(back)`` (returns the log id), then publish it.
+
+        The caller holds :attr:`writer`. If the network refuses the event or the commit fails, the back copy
+        is rebuilt from the front so that memory and store never disagree.
+        """
+        await self.catch_up()
+        back = self._back
+        try:
+            result = await asyncio.to_thread(back.net.learn, event.grid, event.objects, event.sequence)
+            oid = await commit(back.net)
+        except BaseException:
+            back.net = await asyncio.to_thread(self._front.net.copy)
+            raise
+        back.last_id = oid
+        self._front, self._back = back, self._front
+        self._pending = (event, oid)
+        self.events += 1
+        self._schedule_catch_up()
+        return result, oid
+
+    def replace(self, net: ARTgrid, events: int, last_id: int) -> None:
+        """Swap in a new memory (reset, import); the caller holds :attr:`writer`.
+
+        Readers of the old copies keep them (they are never mutated again).
+        """
+        self._pending = None
+        self._front = _Buffer(net, last_id)
+        self._back = _Buffer(net.copy(), last_id)
+        self.events = events
+        self.events_since_checkpoint = 0
+
+    def _schedule_catch_up(self) -> None:
+        async def run() -> None:
+            async with self.writer:
+                await self.catch_up()
+
+        self._catch_up_task = asyncio.get_running_loop().create_task(run())
+
+    async def catch_up(self) -> None:
+        """Bring the back copy level with the front: wait for its readers, then apply the pending event.
+
+        The caller holds :attr:`writer`.
+        """
+        if self._pending is None:
+            return
+        event, oid = self._pending
+        back = self._back
+        async with self._left:
+            await self._left.wait_for(lambda: back.readers == 0)
+        await asyncio.to_thread(back.net.learn, event.grid, event.objects, event.sequence)
+        back.last_id = oid
+        self._pending = None
+
+    async def settle(self) -> None:
+        """Finish any background catch-up (used before checkpoints and shutdown)."""
+        async with self.writer:
+            await self.catch_up()

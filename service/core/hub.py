@@ -1,0 +1,603 @@
+"""The service core: every cell of this instance, their durable memories, and the operations on them.
+
+Transport-free: the REST app, the Zenoh endpoint and the web page all call :class:`CellHub`. Every method
+raises a :class:`~service.core.errors.ServiceError` subclass for bad input or unknown things; CPU and disk work
+runs in worker threads so the event loop never blocks.
+
+Decisions where the contract is silent:
+
+- A *learn* observation for a missing cell creates it with the default configuration (``cell_created``);
+  a *recognize* observation for a missing cell answers ``cell_not_found`` (recognizing never changes memory,
+  and creating a cell is a change).
+- An observation needs at least one object (an empty scene has no structure to learn or recognize).
+- ``CellInfo.observations`` counts the learning events in the cell's log (recognitions are not stored).
+- A cell name outside this instance's ``cells`` patterns is answered as ``cell_not_found``, naming the instance.
+- In a flat network (no Ga1 level) the category tree lists each Ga2 category as a node without children.
+- Learning, commit and publication of one event run in a task shielded from cancellation: a client that hangs
+  up mid-request can never leave the memory and the store disagreeing.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import fnmatch
+import logging
+import math
+import re
+import time
+from collections import Counter
+from collections.abc import Awaitable, Callable, Sequence
+from typing import Any, TypeVar
+
+import schemas
+from schemas import CELL_PATTERN, MAX_OBJECTS
+from service.artgrid import ARTgrid, ARTgridConfig, ARTgridResult
+from service.core import convert
+from service.core.cell import Cell, LearnEvent
+from service.core.errors import (
+    BadInput,
+    CategoryNotFound,
+    CellExists,
+    CellNotFound,
+    NotReady,
+    PayloadTooLarge,
+    ServiceError,
+)
+from service.core.replay import apply_row, grid_for, net_objects
+from service.perception.catalog import Catalog
+from service.perception.errors import ImageTooLargeError, PerceptionError
+from service.perception.imageio import ImageLimits
+from service.settings import Settings
+from service.store import LogRow, Store, decode, encode
+from service.store.snapshot import SnapshotError
+
+__all__ = ["CellHub", "Listener"]
+
+log = logging.getLogger(__name__)
+T = TypeVar("T")
+Listener = Callable[[schemas.ObserveReply], None]
+_CELL_RE = re.compile(CELL_PATTERN)
+EXPORT_KIND = "artgrid-cell-export"
+
+
+def _state_bytes(net: ARTgrid, extra: dict[str, Any] | None = None, *, compress: bool = False) -> bytes:
+    return encode(net.state_dict(), extra, compress=compress)
+
+
+class CellHub:
+    """Owns all cells of this instance.
+
+    Parameters
+    ----------
+    settings : Settings
+        ``data_dir`` (the SQLite file), ``cells`` (names owned), ``checkpoint_every``, ``instance_name``,
+        ``max_image_pixels``, ``max_body_bytes``.
+    catalog : Catalog, optional
+        Object types; the default catalog when omitted.
+    """
+
+    def __init__(self, settings: Settings | None = None, catalog: Catalog | None = None) -> None:
+        self.settings = settings or Settings()
+        self.catalog = catalog or Catalog.default()
+        self.ready = False
+        self._store: Store | None = None
+        self._cells: dict[str, Cell] = {}
+        self._cells_lock = asyncio.Lock()
+        self._listeners: list[Listener] = []
+        #: observations answered, by (cell, mode), for the metrics
+        self.observed: Counter[tuple[str, str]] = Counter()
+        side = max(1, math.isqrt(self.settings.max_image_pixels))
+        self._image_limits = ImageLimits(max_width=side, max_height=side, max_bytes=self.settings.max_body_bytes)
+
+    # -- life cycle -----------------------------------------------------------------------------------------------
+
+    async def start(self) -> None:
+        """Open the store and load every cell (latest checkpoint + the log after it)."""
+        self._store = await asyncio.to_thread(Store, self.settings.data_dir)
+        for name, config in await asyncio.to_thread(self._store.cells):
+            self._cells[name] = await asyncio.to_thread(self._load, name, config)
+        self.ready = True
+        log.info("loaded %d cell(s) from %s", len(self._cells), self._store.path)
+
+    def _load(self, name: str, config: dict[str, Any]) -> Cell:
+        store = self._require_store()
+        cp = store.checkpoint(name)
+        net: ARTgrid | None = None
+        after, events = 0, 0
+        if cp is not None:
+            try:
+                net = ARTgrid.from_state(decode(cp.state).state)
+                after, events = cp.event_id, cp.events
+            except ValueError as exc:
+                log.warning("cell %s: checkpoint unusable (%s); rebuilding from the whole log", name, exc)
+        if net is None:
+            net = ARTgrid(ARTgridConfig.from_dict(config))
+        last = after
+        for row in store.log(name, after=after):
+            apply_row(net, row, self.catalog)
+            events += 1
+            last = row.id
+        return Cell(name, net, events, last)
+
+    async def close(self) -> None:
+        """Checkpoint every cell that changed since its last checkpoint, then close the store."""
+        self.ready = False
+        store = self._store
+        if store is None:
+            return
+        for cell in list(self._cells.values()):
+            await cell.settle()
+            if cell.events_since_checkpoint and not cell.deleted:
+                net, last = cell.front, cell.front_last_id
+                blob = await asyncio.to_thread(_state_bytes, net)
+                await asyncio.to_thread(store.write_checkpoint, cell.name, last, cell.events, blob)
+                cell.events_since_checkpoint = 0
+        await asyncio.to_thread(store.close)
+        self._store = None
+
+    def _require_store(self) -> Store:
+        if self._store is None:
+            raise NotReady("the service is not ready (store not open)")
+        return self._store
+
+    def _require_ready(self) -> Store:
+        if not self.ready or self._store is None:
+            raise NotReady("the service is starting or stopping")
+        return self._store
+
+    # -- listeners ------------------------------------------------------------------------------------------------
+
+    def add_listener(self, fn: Listener) -> Callable[[], None]:
+        """Call ``fn(reply)`` on the event loop after every observe/demonstrate reply; returns an unsubscribe."""
+        self._listeners.append(fn)
+
+        def remove() -> None:
+            if fn in self._listeners:
+                self._listeners.remove(fn)
+
+        return remove
+
+    def _publish(self, cell: Cell, reply: schemas.ObserveReply) -> None:
+        cell.recent.append(reply)
+        self.observed[(reply.cell, reply.mode)] += 1
+        for fn in list(self._listeners):
+            try:
+                fn(reply)
+            except Exception:
+                log.exception("observe listener %r failed", fn)
+
+    def recent(self, name: str, limit: int = 20) -> list[schemas.ObserveReply]:
+        """The latest replies of a cell kept in memory, newest first (at most 100 are kept)."""
+        cell = self._get(name)
+        items = list(cell.recent)
+        items.reverse()
+        return items[: max(0, limit)]
+
+    # -- helpers --------------------------------------------------------------------------------------------------
+
+    def _check_name(self, name: str) -> None:
+        if not isinstance(name, str) or not _CELL_RE.match(name):
+            raise BadInput(
+                f"bad cell name {name!r}: use 1-64 of A-Z a-z 0-9 _ -, starting with a letter or digit"
+            )
+        if not any(fnmatch.fnmatchcase(name, p) for p in self.settings.cells):
+            raise CellNotFound(f"cell {name!r} is not served by instance {self.settings.instance_name!r}")
+
+    def _get(self, name: str) -> Cell:
+        self._check_name(name)
+        cell = self._cells.get(name)
+        if cell is None:
+            raise CellNotFound(f"no cell named {name!r}")
+        return cell
+
+    async def _get_or_create(self, name: str) -> tuple[Cell, bool]:
+        self._check_name(name)
+        cell = self._cells.get(name)
+        if cell is not None:
+            return cell, False
+        async with self._cells_lock:
+            cell = self._cells.get(name)
+            if cell is not None:
+                return cell, False
+            cfg = ARTgridConfig()
+            await asyncio.to_thread(self._require_ready().create_cell, name, cfg.to_dict())
+            cell = Cell(name, ARTgrid(cfg), 0, 0)
+            self._cells[name] = cell
+            return cell, True
+
+    @staticmethod
+    async def _shielded(coro: Awaitable[T]) -> T:
+        # The inner task runs to completion even if the request is cancelled.
+        return await asyncio.shield(asyncio.ensure_future(coro))
+
+    def _info(self, cell: Cell) -> schemas.CellInfo:
+        net = cell.front
+        return schemas.CellInfo(
+            name=cell.name,
+            ga1_categories=net.n_ga1,
+            ga2_categories=net.n_ga2,
+            observations=cell.events,
+            config=net.config.to_dict(),
+            owner=self.settings.instance_name[:128],
+        )
+
+    async def _detect(self, data: bytes) -> list[Any]:
+        from service.perception.detection import detect
+
+        try:
+            found = await asyncio.to_thread(detect, data, None, self.catalog, limits=self._image_limits)
+        except ImageTooLargeError as exc:
+            raise PayloadTooLarge(f"image too large: {exc}") from None
+        except PerceptionError as exc:
+            raise BadInput(f"image: {exc}") from None
+        if len(found) > MAX_OBJECTS:
+            raise BadInput(f"the image shows {len(found)} objects, more than the limit of {MAX_OBJECTS}")
+        return list(found)
+
+    async def _scene(
+        self, objects: Sequence[schemas.ObjectPose] | None, image: schemas.ImageData | None
+    ) -> list[Any]:
+        if objects is not None:
+            scene: list[Any] = convert.resolve_objects(objects, self.catalog)
+            if not scene:
+                raise BadInput("the observation has no objects: a structure needs at least one")
+            return scene
+        assert image is not None
+        scene = await self._detect(bytes(image.data))
+        if not scene:
+            raise BadInput("no objects were found in the image")
+        return scene
+
+    # -- observations ---------------------------------------------------------------------------------------------
+
+    async def observe(self, obs: schemas.Observation, *, source: str = "rest") -> schemas.ObserveReply:
+        """Learn from or recognize one observation; learn replies only after the event is committed."""
+        self._require_ready()
+        self._check_name(obs.cell)
+        if obs.mode == "recognize":
+            self._get(obs.cell)
+        scene = await self._scene(obs.objects, obs.image)
+        sequence = None if obs.sequence is None else tuple(obs.sequence)
+        seen = convert.seen(scene, self.catalog)
+        return await self._run(obs.cell, obs.mode, scene, seen, sequence, source, [])
+
+    async def demonstrate(self, demo: schemas.Demonstration, *, source: str = "rest") -> schemas.ObserveReply:
+        """Turn ordered frames into (final scene, order of appearance) and learn or recognize it."""
+        self._require_ready()
+        self._check_name(demo.cell)
+        if demo.mode == "recognize":
+            self._get(demo.cell)
+        frames: list[Any] = []
+        for i, frame in enumerate(demo.frames):
+            if frame.objects is not None:
+                try:
+                    frames.append(convert.resolve_objects(frame.objects, self.catalog))
+                except BadInput as exc:
+                    raise BadInput(f"frames[{i}].{exc}") from None
+            else:
+                assert frame.image is not None
+                try:
+                    frames.append(await self._detect(bytes(frame.image.data)))
+                except ServiceError as exc:
+                    exc.message = f"frames[{i}]: {exc.message}"
+                    raise
+        from service.perception import sequence_from_frames
+
+        try:
+            shown = await asyncio.to_thread(sequence_from_frames, frames, None, self.catalog)
+        except PerceptionError as exc:
+            raise BadInput(f"demonstration: {exc}") from None
+        scene = list(shown.objects)
+        if not scene:
+            raise BadInput("the demonstration ends with no objects: nothing to learn")
+        if len(scene) > MAX_OBJECTS:
+            raise BadInput(f"the demonstration shows {len(scene)} objects, more than the limit of {MAX_OBJECTS}")
+        sequence = tuple(int(i) for i in shown.sequence) if shown.sequence is not None else None
+        seen = convert.seen(scene, self.catalog)
+        gone = convert.seen(list(getattr(shown, "disappeared", ()) or ()), self.catalog)
+        return await self._run(demo.cell, demo.mode, scene, seen, sequence, source, gone)
+
+    async def _run(
+        self,
+        name: str,
+        mode: schemas.Mode,
+        scene: list[Any],
+        seen: list[schemas.SeenObject],
+        sequence: tuple[int, ...] | None,
+        source: str,
+        disappeared: list[schemas.SeenObject],
+    ) -> schemas.ObserveReply:
+        objs = net_objects(scene)
+        if mode == "recognize":
+            cell = self._get(name)
+
+            def recognize(net: ARTgrid) -> ARTgridResult:
+                return net.recognize(grid_for(scene, net.config.shape, self.catalog), objs)
+
+            try:
+                result = await cell.read(recognize)
+            except ValueError as exc:
+                raise BadInput(f"the observation cannot be recognized: {exc}") from None
+            reply = convert.reply_from_result(
+                result, cell=name, mode=mode, observation_id=None, cell_created=False, objects=seen,
+                served_by=self.settings.instance_name, disappeared=disappeared,
+            )
+            self._publish(cell, reply)
+            return reply
+        return await self._shielded(self._learn(name, scene, objs, seen, sequence, source, disappeared))
+
+    async def _learn(
+        self,
+        name: str,
+        scene: list[Any],
+        objs: tuple[tuple[int, float, float, float], ...],
+        seen: list[schemas.SeenObject],
+        sequence: tuple[int, ...] | None,
+        source: str,
+        disappeared: list[schemas.SeenObject],
+    ) -> schemas.ObserveReply:
+        store = self._require_ready()
+        logged = convert.logged(scene)
+        while True:
+            cell, created = await self._get_or_create(name)
+            async with cell.writer:
+                if cell.deleted:
+                    continue  # deleted while we queued: a learn observation creates it afresh
+                shape = cell.front.config.shape
+                grid = await asyncio.to_thread(grid_for, scene, shape, self.catalog)
+                event = LearnEvent(grid, objs, sequence)
+
+                async def commit(net: ARTgrid, cell: Cell = cell, every: int = self.settings.checkpoint_every) -> int:
+                    due = cell.events_since_checkpoint + 1 >= every
+                    blob = await asyncio.to_thread(_state_bytes, net) if due else None
+                    oid = await asyncio.to_thread(
+                        store.append, cell.name, logged, sequence, source=source, events=cell.events + 1,
+                        checkpoint=blob,
+                    )
+                    cell.events_since_checkpoint = 0 if due else cell.events_since_checkpoint + 1
+                    return oid
+
+                try:
+                    result, oid = await cell.learn(event, commit)
+                except ValueError as exc:
+                    raise BadInput(f"the observation cannot be learned: {exc}") from None
+                reply = convert.reply_from_result(
+                    result, cell=name, mode="learn", observation_id=oid, cell_created=created, objects=seen,
+                    served_by=self.settings.instance_name, disappeared=disappeared,
+                )
+                self._publish(cell, reply)
+                return reply
+
+    # -- cells ----------------------------------------------------------------------------------------------------
+
+    async def cells(self) -> list[schemas.CellInfo]:
+        """Every cell of this instance, by name."""
+        self._require_ready()
+        return [self._info(self._cells[n]) for n in sorted(self._cells)]
+
+    async def cell(self, name: str) -> schemas.CellInfo:
+        """One cell; CellNotFound if missing."""
+        self._require_ready()
+        return self._info(self._get(name))
+
+    async def create_cell(self, name: str, config: schemas.CellConfig | None = None) -> schemas.CellInfo:
+        """Create an empty cell with ``config``; CellExists if it exists, BadInput if the config is refused."""
+        store = self._require_ready()
+        self._check_name(name)
+        cfg = convert.config_from_schema(config)
+
+        async def create() -> schemas.CellInfo:
+            async with self._cells_lock:
+                if name in self._cells or not await asyncio.to_thread(store.create_cell, name, cfg.to_dict()):
+                    raise CellExists(f"cell {name!r} exists already")
+                cell = Cell(name, ARTgrid(cfg), 0, 0)
+                self._cells[name] = cell
+                return self._info(cell)
+
+        return await self._shielded(create())
+
+    async def delete_cell(self, name: str) -> None:
+        """Delete a cell with its log; CellNotFound if missing."""
+        store = self._require_ready()
+        cell = self._get(name)
+
+        async def delete() -> None:
+            async with self._cells_lock, cell.writer:
+                await asyncio.to_thread(store.delete_cell, name)
+                cell.deleted = True
+                if self._cells.get(name) is cell:
+                    del self._cells[name]
+
+        await self._shielded(delete())
+
+    async def reset_cell(self, name: str) -> schemas.CellInfo:
+        """Forget a cell's memory and log, keeping its configuration."""
+        store = self._require_ready()
+        cell = self._get(name)
+
+        async def reset() -> schemas.CellInfo:
+            async with cell.writer:
+                await cell.catch_up()
+                await asyncio.to_thread(store.reset_cell, name)
+                cell.replace(ARTgrid(cell.front.config), 0, 0)
+                cell.recent.clear()
+                return self._info(cell)
+
+        return await self._shielded(reset())
+
+    # -- categories -----------------------------------------------------------------------------------------------
+
+    async def categories(self, name: str) -> schemas.CategoryTree:
+        """The cell's memory as a Ga1 -> Ga2 tree."""
+        self._require_ready()
+        cell = self._get(name)
+
+        def build(net: ARTgrid) -> schemas.CategoryTree:
+            views = {v.id: v for v in net.categories()}
+            tree: list[schemas.Ga1Node] = []
+            if net.config.flat:
+                for v in views.values():
+                    tree.append(schemas.Ga1Node(category=convert.category_info(name, v), children=[]))
+            else:
+                for v in views.values():
+                    if v.level == 1:
+                        kids = [convert.category_info(name, views[c]) for c in v.children if c in views]
+                        tree.append(schemas.Ga1Node(category=convert.category_info(name, v), children=kids))
+            return schemas.CategoryTree(cell=name, ga1_count=net.n_ga1, ga2_count=net.n_ga2, tree=tree)
+
+        return await cell.read(build)
+
+    async def category(self, name: str, id: int) -> schemas.CategoryInfo:
+        """One category; CategoryNotFound if the cell has none with that id."""
+        self._require_ready()
+        cell = self._get(name)
+
+        def one(net: ARTgrid) -> schemas.CategoryInfo:
+            try:
+                return convert.category_info(name, net.category(id))
+            except KeyError:
+                raise CategoryNotFound(f"cell {name!r} has no category {id}") from None
+
+        return await cell.read(one)
+
+    async def prototype_png(self, name: str, id: int) -> bytes:
+        """The category's prototype (weights) as a grey PNG."""
+        self._require_ready()
+        cell = self._get(name)
+
+        def png(net: ARTgrid) -> bytes:
+            try:
+                view = net.category(id)
+            except KeyError:
+                raise CategoryNotFound(f"cell {name!r} has no category {id}") from None
+            return convert.prototype_png(view.prototype)
+
+        return await cell.read(png)
+
+    # -- export / import ------------------------------------------------------------------------------------------
+
+    async def export_cell(self, name: str) -> bytes:
+        """A portable snapshot: ``.npz`` of the network arrays + JSON (config, categories, log, format version)."""
+        store = self._require_ready()
+        cell = self._get(name)
+        state, last = await cell.read_with_id(lambda net: (net.state_dict(), net.config.to_dict(), [
+            convert.category_info(name, v).model_dump(mode="json") for v in net.categories()
+        ]))
+        state_dict, config, categories = state
+
+        def build() -> bytes:
+            rows = [r.to_json() for r in store.log(name) if r.id <= last]
+            extra = {
+                "kind": EXPORT_KIND,
+                "cell": name,
+                "config": config,
+                "events": len(rows),
+                "exported_at": time.time(),
+                "categories": categories,
+                "log": rows,
+            }
+            return encode(state_dict, extra, compress=True)
+
+        return await asyncio.to_thread(build)
+
+    def _validate_import(self, data: bytes) -> tuple[ARTgrid, list[LogRow]]:
+        try:
+            snap = decode(data)
+        except SnapshotError as exc:
+            raise BadInput(f"not a cell snapshot: {exc}") from None
+        try:
+            net = ARTgrid.from_state(snap.state)
+        except (ValueError, TypeError) as exc:
+            raise BadInput(f"the snapshot's network state is inconsistent: {exc}") from None
+        raw_log = snap.extra.get("log", [])
+        if not isinstance(raw_log, list):
+            raise BadInput("the snapshot's 'log' member must be a list")
+        rows: list[LogRow] = []
+        for i, r in enumerate(raw_log):
+            rows.append(_log_row(i, r, self.catalog))
+        if len(rows) != net.n_events:
+            raise BadInput(
+                f"the snapshot's log has {len(rows)} events but its network learned {net.n_events}"
+            )
+        return net, rows
+
+    async def import_cell(self, name: str, data: bytes, *, replace: bool = False) -> schemas.CellInfo:
+        """Load a snapshot into ``name``; validated fully before anything changes.
+
+        CellExists if the cell exists and ``replace`` is False.
+        """
+        store = self._require_ready()
+        self._check_name(name)
+        net, rows = await asyncio.to_thread(self._validate_import, data)
+        blob = await asyncio.to_thread(_state_bytes, net)
+
+        async def install() -> schemas.CellInfo:
+            async with self._cells_lock:
+                cell = self._cells.get(name)
+                if cell is not None and not replace:
+                    raise CellExists(f"cell {name!r} exists already (import with replace=true to overwrite)")
+                if cell is None:
+                    last = await asyncio.to_thread(store.replace_cell, name, net.config.to_dict(), rows, blob)
+                    cell = Cell(name, net, len(rows), last)
+                    self._cells[name] = cell
+                    return self._info(cell)
+                async with cell.writer:
+                    await cell.catch_up()
+                    last = await asyncio.to_thread(store.replace_cell, name, net.config.to_dict(), rows, blob)
+                    cell.replace(net, len(rows), last)
+                    cell.recent.clear()
+                    return self._info(cell)
+
+        return await self._shielded(install())
+
+    # -- introspection for metrics --------------------------------------------------------------------------------
+
+    def category_counts(self) -> list[tuple[str, int, int]]:
+        """(cell, Ga1 count, Ga2 count) of every cell, from the front copies."""
+        return [(n, c.front.n_ga1, c.front.n_ga2) for n, c in sorted(self._cells.items())]
+
+
+def _finite(v: Any, where: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(float(v)):
+        raise BadInput(f"{where} must be a finite number, got {v!r}")
+    return float(v)
+
+
+def _log_row(i: int, r: Any, catalog: Catalog) -> LogRow:
+    where = f"snapshot log[{i}]"
+    if not isinstance(r, dict):
+        raise BadInput(f"{where} must be an object")
+    objects = r.get("objects")
+    if not isinstance(objects, list) or not objects or len(objects) > MAX_OBJECTS:
+        raise BadInput(f"{where}.objects must be a list of 1..{MAX_OBJECTS} objects")
+    objs = []
+    for j, o in enumerate(objects):
+        if not isinstance(o, list) or len(o) != 5:
+            raise BadInput(f"{where}.objects[{j}] must be [type, x, y, rotation, scale]")
+        t = o[0]
+        if isinstance(t, bool) or not isinstance(t, int) or t not in catalog:
+            raise BadInput(f"{where}.objects[{j}]: unknown object type {t!r}")
+        x, y, rot, scale = (_finite(v, f"{where}.objects[{j}]") for v in o[1:])
+        objs.append((int(t), x, y, rot, scale))
+    seq = r.get("sequence")
+    sequence: tuple[int, ...] | None = None
+    if seq is not None:
+        if (
+            not isinstance(seq, list)
+            or any(isinstance(k, bool) or not isinstance(k, int) or not 0 <= k < len(objs) for k in seq)
+            or len(set(seq)) != len(seq)
+        ):
+            raise BadInput(f"{where}.sequence must list distinct indices into its objects")
+        sequence = tuple(seq)
+    ts = r.get("ts", 0.0)
+    source = r.get("source", "import")
+    return LogRow(
+        id=i + 1,
+        cell="",
+        ts=_finite(ts, f"{where}.ts"),
+        source=str(source)[:64] if isinstance(source, str) else "import",
+        mode="learn",
+        objects=tuple(objs),
+        sequence=sequence,
+    )
+

@@ -1,0 +1,52 @@
+"""Rebuilding a memory from the observation log: a fresh (or checkpointed) network plus the log in order.
+
+Used when a cell is loaded at start (checkpoint + the rows after it) and by ``artgrid replay`` (a fresh network,
+possibly with other parameters, + the whole log).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+
+from service.artgrid import ARTgrid, ARTgridResult
+from service.perception.catalog import Catalog
+from service.perception.grid import render
+from service.perception.objects import SceneObject
+from service.store import LogRow
+
+__all__ = ["apply_row", "grid_for", "replay"]
+
+
+def grid_for(objects: Sequence[SceneObject], shape: tuple[int, int], catalog: Catalog) -> np.ndarray:
+    """The input grid of a scene: the objects rendered on the network's grid."""
+    return render(objects, size=shape, catalog=catalog)
+
+
+def net_objects(objects: Iterable[SceneObject]) -> tuple[tuple[int, float, float, float], ...]:
+    """Objects in the form the network takes: (type id, x, y, rotation)."""
+    return tuple((int(o.type), float(o.x), float(o.y), float(o.rotation)) for o in objects)
+
+
+def scene(row: LogRow) -> list[SceneObject]:
+    """The scene objects of a log row."""
+    return [SceneObject(t, x, y, r, s) for (t, x, y, r, s) in row.objects]
+
+
+def apply_row(net: ARTgrid, row: LogRow, catalog: Catalog) -> ARTgridResult:
+    """Apply one logged learning event to ``net``, exactly as the live service applied it."""
+    objs = scene(row)
+    grid = grid_for(objs, net.config.shape, catalog)
+    return net.learn(grid, net_objects(objs), row.sequence)
+
+
+def replay(net: ARTgrid, rows: Iterable[LogRow], catalog: Catalog) -> tuple[int, int]:
+    """Apply ``rows`` in order; returns (events applied, id of the last row, 0 if none)."""
+    n = 0
+    last = 0
+    for row in rows:
+        apply_row(net, row, catalog)
+        n += 1
+        last = row.id
+    return n, last
