@@ -102,7 +102,9 @@ def coverage_patch(
     if x1 <= x0 or y1 <= y0:
         return empty, (0, 0)
     fine = np.zeros(((y1 - y0) * factor, (x1 - x0) * factor), dtype=np.uint8)
-    pts = [_fixed(np.asarray(p, dtype=np.float64), factor, (x0, y0)) for p in polygons]
-    cv2.fillPoly(fine, pts, 255, lineType=cv2.LINE_8, shift=_SHIFT)
+    # One call per polygon: a single fillPoly call with several polygons fills by parity, so
+    # overlaps would come out empty instead of as a union.
+    for p in polygons:
+        cv2.fillPoly(fine, [_fixed(np.asarray(p, dtype=np.float64), factor, (x0, y0))], 255, shift=_SHIFT)
     small = cv2.resize(fine, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
     return small.astype(np.float32) * np.float32(1.0 / 255.0), (y0, x0)
