@@ -1,0 +1,310 @@
+"""The blocking client, :class:`ARTgridClient`."""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from types import TracebackType
+from typing import Any, TypeVar
+
+import httpx
+
+from client._base import DEFAULT_TIMEOUT, BaseClient, Call
+from client._inputs import FrameLike, ImageLike, ObjectLike
+from schemas import CategoryInfo, CategoryTree, CellConfig, CellInfo, Mode, ObserveReply
+
+__all__ = ["ARTgridClient"]
+
+T = TypeVar("T")
+
+
+class ARTgridClient(BaseClient):
+    """Blocking client of the ARTgrid REST API.
+
+    Parameters
+    ----------
+    url : str, optional
+        Base URL of the service; default ``$ARTGRID_URL``, else ``http://127.0.0.1:8000``.
+    token : str, optional
+        Bearer token; default ``$ARTGRID_API_TOKEN`` (or the first line of ``$ARTGRID_TOKEN_FILE``).
+        ``""`` sends no token.
+    timeout : float or httpx.Timeout
+        Seconds allowed for one exchange (default 30; connecting gets at most 5).
+    retries, backoff, max_backoff : int, float, float
+        Idempotent calls (recognize, reads, health) are retried up to ``retries`` times on connection errors
+        and 503, waiting ``backoff`` seconds doubling up to ``max_backoff``. Learning and every other call
+        that changes memory is sent exactly once.
+    transport : httpx.BaseTransport, optional
+        Where requests go instead of the network, e.g. ``httpx.WSGITransport`` or a mounted test transport.
+
+    Examples
+    --------
+    >>> from client import ARTgridClient
+    >>> with ARTgridClient("http://127.0.0.1:8000", token="s3cret") as art:  # doctest: +SKIP
+    ...     reply = art.learn([("beam", 100, 110), ("cube", 90, 90), ("cube", 110, 90)], cell="cell-1")
+    ...     print(reply.ga1.category, reply.ga2.category, reply.recognized)
+    0 1 False
+    """
+
+    def __init__(
+        self,
+        url: str | None = None,
+        *,
+        token: str | None = None,
+        timeout: float | httpx.Timeout = DEFAULT_TIMEOUT,
+        retries: int = 3,
+        backoff: float = 0.25,
+        max_backoff: float = 4.0,
+        transport: httpx.BaseTransport | None = None,
+    ) -> None:
+        super().__init__(url, token=token, timeout=timeout, retries=retries, backoff=backoff, max_backoff=max_backoff)
+        self._http = httpx.Client(
+            base_url=self.url, headers=self._default_headers(), timeout=self._timeout, transport=transport
+        )
+
+    def close(self) -> None:
+        """Close the connection pool (also done by ``with``)."""
+        self._http.close()
+
+    def __enter__(self) -> ARTgridClient:
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+    def _send(self, call: Call[T]) -> T:
+        retry = 0
+        while True:
+            request = self._build(self._http, call)
+            try:
+                response = self._http.send(request)
+            except httpx.RequestError as exc:
+                delay = self._retry_delay(call, retry, None) if isinstance(exc, httpx.TransportError) else None
+                if delay is None:
+                    raise self._transport_error(exc, request, retry + 1) from exc
+                time.sleep(delay)
+                retry += 1
+                continue
+            delay = self._retry_delay(call, retry, response)
+            if delay is None:
+                return self._result(call, response)
+            time.sleep(delay)
+            retry += 1
+
+    # -- observations ------------------------------------------------------------------------------------------
+
+    def observe(
+        self,
+        objects: Iterable[ObjectLike] | None = None,
+        *,
+        image: ImageLike | None = None,
+        cell: str = "default",
+        mode: Mode = "learn",
+        sequence: Sequence[int] | None = None,
+    ) -> ObserveReply:
+        """Send one scene, an object list or a camera image, to learn from or only to recognize.
+
+        Parameters
+        ----------
+        objects : iterable, optional
+            ``ObjectPose`` models, dicts of their fields, or ``(type, x, y[, rotation[, scale]])`` tuples, in
+            workspace units. Give either ``objects`` or ``image``.
+        image : bytes or path, optional
+            A PNG or JPEG image (its bytes, or the path of a file).
+        cell : str
+            The workcell; a learn creates it with default settings when it does not exist.
+        mode : {'learn', 'recognize'}
+            A learn is a learning event and is never retried; a recognize leaves memory unchanged.
+        sequence : list of int, optional
+            Assembly order as indices into ``objects`` (object lists only).
+
+        Returns
+        -------
+        schemas.ObserveReply
+
+        Raises
+        ------
+        InvalidInput
+            Bad objects or image (found before sending, or by the service).
+        NotFound, Unauthorized, ConnectionFailed, ServerError
+
+        Examples
+        --------
+        >>> scene = [("cube", 90, 90), ("cube", 110, 90)]
+        >>> reply = art.observe(scene, cell="cell-1", sequence=[1, 0])  # doctest: +SKIP
+        >>> reply = art.observe(image="table.png", cell="cell-1", mode="recognize")  # doctest: +SKIP
+        >>> reply.ga2.category, reply.ga2.score  # doctest: +SKIP
+        (1, 0.93)
+        """
+        return self._send(self._observe_call(objects, image, cell, mode, sequence))
+
+    def learn(
+        self,
+        objects: Iterable[ObjectLike] | None = None,
+        *,
+        image: ImageLike | None = None,
+        cell: str = "default",
+        sequence: Sequence[int] | None = None,
+    ) -> ObserveReply:
+        """Learn from one scene: :meth:`observe` with ``mode='learn'`` (sent once, never retried).
+
+        Examples
+        --------
+        >>> reply = art.learn([("beam", 100, 110), ("cube", 90, 90)], cell="cell-1")  # doctest: +SKIP
+        >>> reply.ga1.created, reply.observation_id  # doctest: +SKIP
+        (True, 1)
+        """
+        return self._send(self._observe_call(objects, image, cell, "learn", sequence))
+
+    def recognize(
+        self,
+        objects: Iterable[ObjectLike] | None = None,
+        *,
+        image: ImageLike | None = None,
+        cell: str = "default",
+    ) -> ObserveReply:
+        """Classify one scene without changing memory: :meth:`observe` with ``mode='recognize'`` (retried).
+
+        Examples
+        --------
+        >>> reply = art.recognize(image="table.png", cell="cell-1")  # doctest: +SKIP
+        >>> reply.recognized, [step.type for step in reply.assembly_sequence]  # doctest: +SKIP
+        (True, [101, 100, 100])
+        """
+        return self._send(self._observe_call(objects, image, cell, "recognize", None))
+
+    def demonstrate(self, frames: Iterable[FrameLike], *, cell: str = "default", mode: Mode = "learn") -> ObserveReply:
+        """Show an assembly frame by frame; the order in which objects appear becomes the stored sequence.
+
+        Parameters
+        ----------
+        frames : iterable
+            Each frame is the whole scene at that moment: an object list, image bytes or an image path (or a
+            ``schemas.Frame``). Frames of images only go as multipart, others as JSON.
+        cell : str
+        mode : {'learn', 'recognize'}
+
+        Examples
+        --------
+        >>> beam, cube = ("beam", 100, 110), ("cube", 90, 90)
+        >>> reply = art.demonstrate([[beam], [beam, cube]], cell="cell-1")  # doctest: +SKIP
+        >>> reply = art.demonstrate(["step1.png", "step2.png", "step3.png"], cell="cell-1")  # doctest: +SKIP
+        >>> [step.mto_index for step in reply.assembly_sequence]  # doctest: +SKIP
+        [0, 1, 2]
+        """
+        return self._send(self._demonstrate_call(frames, cell, mode))
+
+    # -- cells -------------------------------------------------------------------------------------------------
+
+    def cells(self) -> list[CellInfo]:
+        """List the cells of the service.
+
+        Examples
+        --------
+        >>> [(c.name, c.ga1_categories, c.ga2_categories) for c in art.cells()]  # doctest: +SKIP
+        [('cell-1', 2, 5)]
+        """
+        return self._send(self._cells_call())
+
+    def cell(self, cell: str) -> CellInfo:
+        """One cell's counts and configuration.
+
+        Examples
+        --------
+        >>> art.cell("cell-1").observations  # doctest: +SKIP
+        45
+        """
+        return self._send(self._cell_call(cell))
+
+    def create_cell(self, cell: str, config: CellConfig | Mapping[str, Any] | None = None) -> CellInfo:
+        """Create a cell, optionally with its own network parameters; :class:`Conflict` if it exists.
+
+        Examples
+        --------
+        >>> art.create_cell("strict", {"ga1": {"vigilance": 0.7}, "ga2": {"vigilance": 0.9}})  # doctest: +SKIP
+        CellInfo(name='strict', ga1_categories=0, ga2_categories=0, observations=0, ...)
+        """
+        return self._send(self._create_cell_call(cell, config))
+
+    def delete_cell(self, cell: str) -> None:
+        """Delete a cell and its memory (sent once: a retry after a lost reply would report 404).
+
+        Examples
+        --------
+        >>> art.delete_cell("scratch")  # doctest: +SKIP
+        """
+        self._send(self._delete_cell_call(cell))
+
+    def reset_cell(self, cell: str) -> CellInfo:
+        """Forget everything a cell learned, keeping its configuration.
+
+        Examples
+        --------
+        >>> art.reset_cell("cell-1").ga1_categories  # doctest: +SKIP
+        0
+        """
+        return self._send(self._reset_cell_call(cell))
+
+    # -- memory ------------------------------------------------------------------------------------------------
+
+    def categories(self, cell: str = "default") -> CategoryTree:
+        """The cell's memory as a Ga1 -> Ga2 tree.
+
+        Examples
+        --------
+        >>> tree = art.categories("cell-1")  # doctest: +SKIP
+        >>> [(node.category.id, [c.id for c in node.children]) for node in tree.tree]  # doctest: +SKIP
+        [(0, [1, 2]), (3, [4])]
+        """
+        return self._send(self._categories_call(cell))
+
+    def category(self, cell: str, id: int) -> CategoryInfo:
+        """One category: level, parent, children, count, MTO and assembly sequence.
+
+        Examples
+        --------
+        >>> art.category("cell-1", 1).count  # doctest: +SKIP
+        7
+        """
+        return self._send(self._category_call(cell, id))
+
+    def prototype_png(self, cell: str, id: int) -> bytes:
+        """A category's prototype (its weights) drawn as a PNG image.
+
+        Examples
+        --------
+        >>> Path("ga2-1.png").write_bytes(art.prototype_png("cell-1", 1))  # doctest: +SKIP
+        """
+        return self._send(self._prototype_call(cell, id))
+
+    def export_cell(self, cell: str) -> bytes:
+        """The cell's whole memory as a snapshot, for :meth:`import_cell` here or on another instance.
+
+        Examples
+        --------
+        >>> Path("cell-1.snapshot").write_bytes(art.export_cell("cell-1"))  # doctest: +SKIP
+        """
+        return self._send(self._export_call(cell))
+
+    def import_cell(self, cell: str, data: bytes | str | os.PathLike[str], *, replace: bool = False) -> CellInfo:
+        """Load a snapshot into ``cell`` (bytes or a file path); ``replace=True`` overwrites an existing cell.
+
+        Examples
+        --------
+        >>> art.import_cell("cell-2", "cell-1.snapshot").ga2_categories  # doctest: +SKIP
+        5
+        """
+        return self._send(self._import_call(cell, data, replace))
+
+    def health(self) -> dict[str, Any]:
+        """The service's liveness report (``GET /healthz``).
+
+        Examples
+        --------
+        >>> art.health()["status"]  # doctest: +SKIP
+        'ok'
+        """
+        return self._send(self._health_call())
