@@ -83,9 +83,7 @@ class Calibration:
         object.__setattr__(self, "workspace", ws)
 
     @classmethod
-    def identity(
-        cls, width: int, height: int, workspace: tuple[int, int] = DEFAULT_WORKSPACE
-    ) -> Calibration:
+    def identity(cls, width: int, height: int, workspace: tuple[int, int] = DEFAULT_WORKSPACE) -> Calibration:
         """The whole ``width x height`` image spans the workspace (axis-aligned scaling)."""
         if width <= 0 or height <= 0:
             raise CalibrationError(f"image size must be positive, got {width} x {height}")

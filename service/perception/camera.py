@@ -86,8 +86,7 @@ def render_image(
         raise InvalidObjectError(f"image size must be integers, got {width!r} x {height!r}")
     if not (0 < width <= DEFAULT_LIMITS.max_width and 0 < height <= DEFAULT_LIMITS.max_height):
         raise InvalidObjectError(
-            f"image size must be 1..{DEFAULT_LIMITS.max_width} x 1..{DEFAULT_LIMITS.max_height}, "
-            f"got {width} x {height}"
+            f"image size must be 1..{DEFAULT_LIMITS.max_width} x 1..{DEFAULT_LIMITS.max_height}, got {width} x {height}"
         )
     noise = _check_param("noise", noise, 0.0, 100.0)
     blur = _check_param("blur", blur, 0.0, 20.0)

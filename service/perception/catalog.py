@@ -96,9 +96,7 @@ class ObjectType:
         """Footprint vertices at scale 1 and rotation 0 around the centroid, shape (N, 2)."""
         w, h = self.size
         if self.shape in ("square", "rectangle"):
-            return np.array(
-                [[-w / 2, -h / 2], [w / 2, -h / 2], [w / 2, h / 2], [-w / 2, h / 2]], dtype=np.float64
-            )
+            return np.array([[-w / 2, -h / 2], [w / 2, -h / 2], [w / 2, h / 2], [-w / 2, h / 2]], dtype=np.float64)
         if self.shape == "disc":
             t = np.linspace(0.0, 2.0 * math.pi, _DISC_VERTICES, endpoint=False)
             # A polygon inscribed in the circle loses area; scaling the radius keeps the area exact.

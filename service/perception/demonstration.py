@@ -23,7 +23,7 @@ from scipy.optimize import linear_sum_assignment
 from service.perception.calibration import Calibration
 from service.perception.catalog import Catalog
 from service.perception.detection import detect
-from service.perception.errors import EmptySceneError, InvalidObjectError
+from service.perception.errors import EmptySceneError, InvalidObjectError, UnknownObjectType
 from service.perception.imageio import DEFAULT_LIMITS, ImageLimits
 from service.perception.objects import DetectedObject, SceneObject, to_scene_objects
 
@@ -92,7 +92,7 @@ def _frame_objects(
         )
     try:
         return list(to_scene_objects(frame, catalog))
-    except InvalidObjectError as exc:
+    except (InvalidObjectError, UnknownObjectType) as exc:
         raise type(exc)(f"frame {index}: {exc}") from None
 
 

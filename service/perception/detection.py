@@ -245,9 +245,7 @@ def detect(
     seedable = saturated & (ridge.astype(np.float32) < _RIDGE_RATIO * bg)
 
     classes = _colour_classes(cat)
-    hue_dist = np.stack(
-        [np.minimum(np.abs(hue - hc), 180 - np.abs(hue - hc)) for hc, _ in classes], axis=0
-    )
+    hue_dist = np.stack([np.minimum(np.abs(hue - hc), 180 - np.abs(hue - hc)) for hc, _ in classes], axis=0)
     nearest = np.argmin(hue_dist, axis=0)
     close = np.min(hue_dist, axis=0) <= _HUE_TOLERANCE
 

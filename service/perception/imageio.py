@@ -140,9 +140,7 @@ def load_image(image: bytes | bytearray | memoryview | np.ndarray, limits: Image
         _check_dims(a.shape[1], a.shape[0], limits)
         return a
     if not isinstance(image, (bytes, bytearray, memoryview)):
-        raise ImageDecodeError(
-            f"not an image: expected PNG/JPEG bytes or a uint8 array, got {type(image).__name__}"
-        )
+        raise ImageDecodeError(f"not an image: expected PNG/JPEG bytes or a uint8 array, got {type(image).__name__}")
     data = bytes(image)
     if not data:
         raise ImageDecodeError("not an image: zero bytes")

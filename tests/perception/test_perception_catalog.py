@@ -37,7 +37,9 @@ def test_colours_match_the_type_names() -> None:
     assert cat["cube"].colour_bgr == (cat["cube"].colour[2], cat["cube"].colour[1], cat["cube"].colour[0])
 
 
-@pytest.mark.parametrize(("key", "expected"), [(100, 100), ("beam", 101), ("Cylinder", 102), (" prism ", 103), ("103", 103)])
+@pytest.mark.parametrize(
+    ("key", "expected"), [(100, 100), ("beam", 101), ("Cylinder", 102), (" prism ", 103), ("103", 103)]
+)
 def test_resolve_by_id_or_name(key: int | str, expected: int) -> None:
     assert Catalog.default().resolve(key) == expected
 

@@ -125,7 +125,9 @@ def test_other_image_sizes(width: int, height: int, match: Match) -> None:
 
 
 def test_homography_calibration(match: Match) -> None:
-    cal = Calibration.from_points([[90, 40], [560, 70], [620, 450], [30, 420]], [[0, 0], [200, 0], [200, 200], [0, 200]])
+    cal = Calibration.from_points(
+        [[90, 40], [560, 70], [620, 450], [30, 420]], [[0, 0], [200, 0], [200, 200], [0, 200]]
+    )
     truth = random_scene(21, 6, touching=0.3)
     image = render_image(truth, seed=5, calibration=cal, jpeg_quality=90)
     found = detect(image, calibration=cal)
