@@ -19,6 +19,9 @@ import numpy.typing as npt
 
 __all__ = ["FuzzyART"]
 
+# Categories per block of a search, so the temporaries stay small for large inputs.
+_BLOCK = 32
+
 
 def _param(name: str, value: Any, low: float, high: float, low_open: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
@@ -67,6 +70,7 @@ class FuzzyART:
         self.beta = _param("beta", beta, 0.0, 1.0, low_open=True)
         self._dim: int | None = None
         self._w = np.zeros((0, 0), np.float64)
+        self._norms = np.zeros(0, np.float64)  # |w_j|, kept so a search reads each weight once
         self._size = 0
 
     @classmethod
@@ -84,6 +88,7 @@ class FuzzyART:
         art = cls(rho, alpha, beta)
         art._dim = w.shape[1] // 2
         art._w = w
+        art._norms = _l1(w) if w.shape[0] else np.zeros(0, np.float64)
         art._size = w.shape[0]
         return art
 
@@ -109,25 +114,24 @@ class FuzzyART:
             raise ValueError(f"input must have {self._dim} values, got {arr.size}")
         return np.concatenate([arr, 1.0 - arr])
 
-    def _search(self, i: npt.NDArray[np.float64]) -> tuple[int | None, npt.NDArray[np.float64] | None]:
+    def _search(self, i: npt.NDArray[np.float64]) -> int | None:
         if self._size == 0:
-            return None, None
-        w = self._w[: self._size]
-        both = np.minimum(i, w)
-        inter = _l1(both)
-        choice = inter / (self.alpha + _l1(w))
+            return None
+        inter = np.empty(self._size, np.float64)
+        for start in range(0, self._size, _BLOCK):
+            stop = min(start + _BLOCK, self._size)
+            inter[start:stop] = _l1(np.minimum(i, self._w[start:stop]))
+        choice = inter / (self.alpha + self._norms[: self._size])
         order = np.lexsort((np.arange(self._size), -choice))
-        dim = float(i.size // 2)
-        passing = inter[order] / dim >= self.rho
+        passing = inter[order] / float(i.size // 2) >= self.rho
         if not passing.any():
-            return None, None
-        j = int(order[int(np.argmax(passing))])
-        return j, both[j]
+            return None
+        return int(order[int(np.argmax(passing))])
 
     def learn(self, x: npt.ArrayLike) -> int:
         """Present ``x`` (M values in [0, 1]) and learn; return its category index."""
         i = self._code(x)
-        j, both = self._search(i)
+        j = self._search(i)
         if j is None:
             if self._dim is None:
                 self._dim = i.size // 2
@@ -136,14 +140,17 @@ class FuzzyART:
                 grown = np.zeros((max(8, 2 * self._size), i.size), np.float64)
                 grown[: self._size] = self._w[: self._size]
                 self._w = grown
+            if self._size == self._norms.shape[0]:
+                self._norms = np.concatenate([self._norms, np.zeros(max(8, self._size))])
             self._w[self._size] = i
+            self._norms[self._size] = _l1(i)
             self._size += 1
             return self._size - 1
-        assert both is not None
-        self._w[j] = self.beta * both + (1.0 - self.beta) * self._w[j]
+        self._w[j] = self.beta * np.minimum(i, self._w[j]) + (1.0 - self.beta) * self._w[j]
+        self._norms[j] = _l1(self._w[j])
         return j
 
     def recognize(self, x: npt.ArrayLike) -> int | None:
         """Category ``learn`` would choose for ``x`` without changing anything; None if it would
         create one."""
-        return self._search(self._code(x))[0]
+        return self._search(self._code(x))

@@ -58,6 +58,7 @@ class Level:
         # Summed MTO activity per object type, for mtoc1 over all categories at once.
         self.type_cols: dict[int, int] = {}
         self.type_act = np.zeros((capacity, 0), np.float64)
+        self.type_cnt = np.zeros((capacity, 0), np.float64)  # entries per type
         self.act_total = np.zeros(capacity, np.float64)
 
     # -- storage ---------------------------------------------------------------------------
@@ -72,9 +73,11 @@ class Level:
             new = np.zeros(cap, np.float64)
             new[: self.size] = old[: self.size]
             setattr(self, name, new)
-        type_act = np.zeros((cap, self.type_act.shape[1]), np.float64)
-        type_act[: self.size] = self.type_act[: self.size]
-        self.type_act = type_act
+        for name in ("type_act", "type_cnt"):
+            old2 = getattr(self, name)
+            new2 = np.zeros((cap, old2.shape[1]), np.float64)
+            new2[: self.size] = old2[: self.size]
+            setattr(self, name, new2)
 
     def _refresh_types(self, row: int) -> None:
         per_type = self.mtos[row].type_activity()
@@ -82,12 +85,17 @@ class Level:
         if new:
             for t in new:
                 self.type_cols[t] = len(self.type_cols)
-            wider = np.zeros((self.type_act.shape[0], len(self.type_cols)), np.float64)
-            wider[:, : self.type_act.shape[1]] = self.type_act
-            self.type_act = wider
+            for name in ("type_act", "type_cnt"):
+                old = getattr(self, name)
+                wider = np.zeros((old.shape[0], len(self.type_cols)), np.float64)
+                wider[:, : old.shape[1]] = old
+                setattr(self, name, wider)
         self.type_act[row] = 0.0
+        self.type_cnt[row] = 0.0
         for t, a in per_type.items():
             self.type_act[row, self.type_cols[t]] = a
+        for t in self.mtos[row].types.tolist():
+            self.type_cnt[row, self.type_cols[t]] += 1.0
         self.act_total[row] = float(self.mtos[row].activity.sum())
 
     def add(self, cid: int, grid: npt.NDArray[np.float32], mto: MTO, parent: int,
@@ -163,11 +171,13 @@ class Level:
         limit = cfg.ras_limit
         n_obj = len(objects)
         if n_obj:
-            share = self._type_share(idx, objects)
+            share, best = self._type_bounds(idx, objects)
             r_bound = v[0] * (2.0 * share - 1.0)
-            for vi in v[1:]:
-                r_bound = r_bound + abs(vi)
-            bound = m + limit * r_bound * (1.0 - m)
+            for vi, ub in zip(v[1:], best, strict=True):
+                # mtoc_i lies in [0, ub]: its term is at most v_i (2 ub - 1), or |v_i| if v_i < 0.
+                r_bound = r_bound + (vi * (2.0 * ub - 1.0) if vi >= 0 else abs(vi))
+            # Slack against last-bit differences between the bound's sums and the exact ones.
+            bound = m + limit * r_bound * (1.0 - m) + 1e-9
         else:
             share = np.zeros(idx.size)
             bound = m
@@ -212,11 +222,26 @@ class Level:
         top = best[0]
         return Search(top if top.passed else None, tuple(best))
 
-    def _type_share(self, idx: npt.NDArray[np.intp], objects: Objects) -> npt.NDArray[np.float64]:
+    def _type_bounds(self, idx: npt.NDArray[np.intp], objects: Objects
+                     ) -> tuple[npt.NDArray[np.float64], tuple[npt.NDArray[np.float64], ...]]:
+        """mtoc1 of all candidates, and upper bounds of mtoc2..mtoc4 from the type counts alone.
+
+        Pairs need a common type, so at most sum_t min(n_t, entries_t) input objects can match
+        (mtoc3) and at most sum_t min(n_t, activity_t) stored activity (mtoc4); without any
+        possible pair mtoc2 is 0.
+        """
         kinds, counts = np.unique(objects.types, return_counts=True)
         inter = np.zeros(idx.size, np.float64)
+        pairs = np.zeros(idx.size, np.float64)
         for t, c in zip(kinds.tolist(), counts.tolist(), strict=True):
             col = self.type_cols.get(t)
             if col is not None:
                 inter += np.minimum(float(c), self.type_act[idx, col])
-        return inter / np.maximum(float(len(objects)), self.act_total[idx])
+                pairs += np.minimum(float(c), self.type_cnt[idx, col])
+        n = float(len(objects))
+        total = self.act_total[idx]
+        share = inter / np.maximum(n, total)
+        m2 = (pairs > 0).astype(np.float64)
+        m3 = pairs / n
+        m4 = np.where(total > 0, inter / np.where(total > 0, total, 1.0), 0.0)
+        return share, (m2, m3, np.minimum(m4, 1.0))

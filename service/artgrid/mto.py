@@ -43,7 +43,6 @@ class Objects:
 
     types: npt.NDArray[np.int64]
     poses: npt.NDArray[np.float64]
-
     @classmethod
     def empty(cls) -> Objects:
         return cls(np.zeros(0, np.int64), np.zeros((0, 3), np.float64))
@@ -65,7 +64,6 @@ class MTO:
     types: npt.NDArray[np.int64]
     poses: npt.NDArray[np.float64]
     activity: npt.NDArray[np.float64]
-
     @classmethod
     def from_objects(cls, objects: Objects) -> MTO:
         """Fast learning: a new category copies the input's objects with activity 1."""
@@ -105,28 +103,22 @@ def assign(
     >>> [a.tolist() for a in assign(obj, mto)]
     [[1], [0], [1.0]]
     """
-    ins: list[npt.NDArray[np.intp]] = []
-    outs: list[npt.NDArray[np.intp]] = []
-    if len(objects) and len(mto):
-        for t in np.unique(objects.types):
-            ii = np.flatnonzero(objects.types == t)
-            ee = np.flatnonzero(mto.types == t)
-            if ee.size == 0:
-                continue
-            delta = objects.poses[ii, None, :2] - mto.poses[None, ee, :2]
-            cost = np.hypot(delta[..., 0], delta[..., 1])
-            r, c = linear_sum_assignment(cost)
-            ins.append(ii[r])
-            outs.append(ee[c])
-    if not ins:
+    n, e = len(objects), len(mto)
+    if n == 0 or e == 0:
         empty = np.zeros(0, np.intp)
         return empty, empty.copy(), np.zeros(0, np.float64)
-    i_idx = np.concatenate(ins)
-    e_idx = np.concatenate(outs)
-    order = np.argsort(i_idx, kind="stable")
-    i_idx, e_idx = i_idx[order], e_idx[order]
-    delta = objects.poses[i_idx, :2] - mto.poses[e_idx, :2]
-    return i_idx, e_idx, np.hypot(delta[:, 0], delta[:, 1])
+    delta_x = objects.poses[:, 0, None] - mto.poses[None, :, 0]
+    delta_y = objects.poses[:, 1, None] - mto.poses[None, :, 1]
+    dist = np.sqrt(delta_x * delta_x + delta_y * delta_y)
+    same = objects.types[:, None] == mto.types[None, :]
+    # One assignment over all objects, cross-type pairs priced above any same-type total: the
+    # optimum then pairs as many same-type objects as possible and, among those pairings, the
+    # per-type optima; the cross-type pairs it is forced into are dropped afterwards.
+    big = (float(dist.max()) + 1.0) * (min(n, e) + 1)
+    r_idx, c_idx = linear_sum_assignment(np.where(same, dist, big))
+    keep = same[r_idx, c_idx]
+    r_idx, c_idx = r_idx[keep], c_idx[keep]
+    return r_idx.astype(np.intp), c_idx.astype(np.intp), dist[r_idx, c_idx]
 
 
 def _wrap(angle: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:

@@ -67,14 +67,21 @@ def mtoc(
     """
     m1 = type_share(objects, mto) if share is None else share
     _, e_idx, dist = assign(objects, mto)
-    act = mto.activity[e_idx]
-    weight = float(act.sum())
-    m2 = float((act * elasticity(dist, d_min, d_max)).sum()) / weight if weight > 0 else 0.0
-    ok = dist < d_max
+    # A handful of pairs: plain floats beat numpy's per-call overhead here.
+    span = d_max - d_min
+    weight = elastic = matched_act = 0.0
+    matched = 0
+    for a, d in zip(mto.activity[e_idx].tolist(), dist.tolist(), strict=True):
+        weight += a
+        elastic += a * min(1.0, max(0.0, (d_max - d) / span))
+        if d < d_max:
+            matched += 1
+            matched_act += a
+    m2 = elastic / weight if weight > 0 else 0.0
     n = len(objects)
-    m3 = float(np.count_nonzero(ok)) / n if n else 0.0
+    m3 = matched / n if n else 0.0
     total = float(mto.activity.sum())
-    m4 = float(act[ok].sum()) / total if total > 0 else 0.0
+    m4 = matched_act / total if total > 0 else 0.0
     return m1, m2, m3, m4
 
 

@@ -57,7 +57,20 @@ def shadow_transform(
         raise ValueError(f"k must be 1 or 2, got {k!r}")
     if not 0.0 <= alpha <= 1.0:
         raise ValueError(f"alpha must lie in [0, 1], got {alpha!r}")
-    src = np.ascontiguousarray(src)
+    rows = np.flatnonzero(src.any(axis=1))
+    if rows.size == 0 or lmax <= 1:
+        return quantize(src)
+    cols = np.flatnonzero(src.any(axis=0))
+    # The halo reaches at most lmax - 1 cells beyond the support, so work on that window only.
+    reach = int(lmax) - 1
+    r0, r1 = max(0, int(rows[0]) - reach), min(src.shape[0], int(rows[-1]) + 1 + reach)
+    c0, c1 = max(0, int(cols[0]) - reach), min(src.shape[1], int(cols[-1]) + 1 + reach)
+    full = np.zeros_like(src)
+    full[r0:r1, c0:c1] = _window(np.ascontiguousarray(src[r0:r1, c0:c1]), alpha, int(lmax), k)
+    return quantize(full)
+
+
+def _window(src: npt.NDArray[np.float32], alpha: float, lmax: int, k: int) -> npt.NDArray[np.float32]:
     halo = np.zeros_like(src)
     dilated: npt.NDArray[np.float32] = src
     for d in range(1, int(lmax)):
@@ -66,5 +79,4 @@ def shadow_transform(
             cv2.dilate(dilated, _CROSS, borderType=cv2.BORDER_CONSTANT, borderValue=0), np.float32
         )
         np.maximum(halo, np.float32(alpha / d**k) * dilated, out=halo)
-    out = np.where(src != 0, src, halo).astype(np.float32, copy=False)
-    return quantize(out)
+    return np.where(src != 0, src, halo).astype(np.float32, copy=False)

@@ -1,0 +1,234 @@
+"""Core benchmark: time per learn and per recognize of the ARTgrid network against its flat mode
+and a classic Fuzzy ART, for memories of about 10, 100 and 1000 Ga2 categories.
+
+Run as ``python -m service.bench.core [--sizes 10,100,1000] [--repeats 30] [--json PATH]``.
+
+What it measures, honestly:
+
+- Inputs are synthetic 200 x 200 structures: ``sqrt(N)`` random families of 4-7 axis-aligned
+  blocks (the catalog's footprints), each presented as jittered variants (object centres moved
+  by a few units, Gaussian sigma 4). The two-level and the flat memories are *learned* through
+  ``learn()`` with ``ga2.vigilance = 0.97`` (so most variants found their own Ga2 category) until
+  they hold N Ga2 categories; everything else is the default configuration, RAS included.
+- Fuzzy ART gets N categories through ``FuzzyART.from_weights``: row j is the complement-coded
+  flattened grid of variant j, exactly what learning N distinct inputs stores (learning them one
+  by one would take O(N^2) full-size comparisons and minutes of set-up for nothing measured).
+- Then each model sees ``repeats`` fresh variants: first ``recognize`` on each (nothing changes),
+  then ``learn`` on each, applied to a copy of the memory. Times are per call, wall clock
+  (``time.perf_counter``), and include validation, registration and the shadow transform.
+  Rendering the inputs is not timed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from service.artgrid import ARTgrid, ARTgridConfig, FuzzyART
+
+__all__ = ["main"]
+
+SHAPE = (200, 200)
+# Footprints (width, height) of the catalog's blocks at rotation 0, in workspace units.
+_FOOTPRINTS = {100: (20, 20), 101: (40, 20), 102: (20, 20), 103: (24, 21)}
+Obj = tuple[int, float, float, float]
+
+
+@dataclass(frozen=True)
+class Row:
+    mode: str
+    categories: int
+    learn_median_ms: float
+    learn_p95_ms: float
+    recognize_median_ms: float
+    recognize_p95_ms: float
+
+
+def render(objects: Sequence[Obj], shape: tuple[int, int] = SHAPE) -> npt.NDArray[np.float32]:
+    """Fill each block's axis-aligned footprint with activity 1 (rotations of 90 swap sides)."""
+    grid = np.zeros(shape, np.float32)
+    for t, x, y, rot in objects:
+        w, h = _FOOTPRINTS[t]
+        if round(rot) % 180 == 90:
+            w, h = h, w
+        r0, r1 = max(0, round(y - h / 2)), min(shape[0], round(y + h / 2))
+        c0, c1 = max(0, round(x - w / 2)), min(shape[1], round(x + w / 2))
+        grid[r0:r1, c0:c1] = 1.0
+    return grid
+
+
+def _family(rng: np.random.Generator) -> list[Obj]:
+    count = int(rng.integers(4, 8))
+    types = list(_FOOTPRINTS)
+    return [
+        (int(types[int(rng.integers(len(types)))]), float(rng.uniform(45, 155)), float(rng.uniform(45, 155)),
+         float(rng.choice([0.0, 90.0])))
+        for _ in range(count)
+    ]
+
+
+def _variant(family: Sequence[Obj], rng: np.random.Generator) -> list[Obj]:
+    return [(t, x + float(rng.normal(0, 4)), y + float(rng.normal(0, 4)), r) for t, x, y, r in family]
+
+
+class _Stream:
+    """Endless jittered variants cycling over ``families`` families."""
+
+    def __init__(self, families: int, seed: int) -> None:
+        self.rng = np.random.default_rng(seed)
+        self.families = [_family(self.rng) for _ in range(families)]
+        self.k = 0
+
+    def next(self) -> tuple[npt.NDArray[np.float32], list[Obj]]:
+        objs = _variant(self.families[self.k % len(self.families)], self.rng)
+        self.k += 1
+        return render(objs), objs
+
+
+def _build(n: int, flat: bool, seed: int) -> ARTgrid:
+    cfg = ARTgridConfig().with_overrides({"ga2.vigilance": 0.97, "flat": flat})
+    net = ARTgrid(cfg)
+    stream = _Stream(max(1, round(math.sqrt(n))), seed)
+    for _ in range(50 * n):
+        if net.n_ga2 >= n:
+            break
+        grid, objs = stream.next()
+        net.learn(grid, objs)
+    return net
+
+
+def _times(fn: Callable[[Any], object], items: Sequence[Any]) -> list[float]:
+    out = []
+    for item in items:
+        t0 = time.perf_counter()
+        fn(item)
+        out.append((time.perf_counter() - t0) * 1e3)
+    return out
+
+
+def _p95(values: Sequence[float]) -> float:
+    return float(np.percentile(np.asarray(values), 95))
+
+
+def _row(mode: str, categories: int, learn: Sequence[float], recog: Sequence[float]) -> Row:
+    return Row(mode, categories, statistics.median(learn), _p95(learn), statistics.median(recog), _p95(recog))
+
+
+def run(sizes: Sequence[int], repeats: int, seed: int = 0, out: Callable[[str], None] = print) -> list[Row]:
+    """Build the memories, time them and return one row per (mode, size)."""
+    rows: list[Row] = []
+    for n in sizes:
+        for flat in (False, True):
+            mode = "flat" if flat else "two-level"
+            t0 = time.perf_counter()
+            net = _build(n, flat, seed)
+            out(f"built {mode:9s} memory: {net.n_ga1} Ga1, {net.n_ga2} Ga2 categories from "
+                f"{net.n_events} learn events in {time.perf_counter() - t0:.1f} s")
+            probe = _Stream(max(1, round(math.sqrt(n))), seed)  # same families as the memory
+            probe.rng = np.random.default_rng(seed + 1)  # fresh jitter
+            tests = [probe.next() for _ in range(repeats)]
+            recog = _times(lambda t, net=net: net.recognize(t[0], t[1]), tests)
+            learner = net.copy()
+            learn = _times(lambda t, learner=learner: learner.learn(t[0], t[1]), tests)
+            rows.append(_row(mode, net.n_ga2, learn, recog))
+        stream = _Stream(max(1, round(math.sqrt(n))), seed)
+        weights = np.empty((n, 2 * SHAPE[0] * SHAPE[1]), np.float64)
+        for j in range(n):
+            flat_grid = stream.next()[0].ravel().astype(np.float64)
+            weights[j] = np.concatenate([flat_grid, 1.0 - flat_grid])
+        art = FuzzyART.from_weights(weights, rho=0.97, alpha=0.001, beta=0.08)
+        del weights
+        probe = _Stream(max(1, round(math.sqrt(n))), seed)
+        probe.rng = np.random.default_rng(seed + 1)
+        tests_f = [probe.next()[0] for _ in range(repeats)]
+        recog = _times(art.recognize, tests_f)
+        learn = _times(art.learn, tests_f)
+        rows.append(_row("fuzzy-art", n, learn, recog))
+        del art
+    return rows
+
+
+def _report(rows: Sequence[Row], out: Callable[[str], None]) -> None:
+    out("")
+    out(f"{'mode':10s} {'categories':>10s} {'learn med':>10s} {'learn p95':>10s} {'recog med':>10s} "
+        f"{'recog p95':>10s}   (ms)")
+    for r in rows:
+        out(f"{r.mode:10s} {r.categories:10d} {r.learn_median_ms:10.3f} {r.learn_p95_ms:10.3f} "
+            f"{r.recognize_median_ms:10.3f} {r.recognize_p95_ms:10.3f}")
+    out("")
+    by_size: dict[int, dict[str, Row]] = {}
+    size_of: dict[int, int] = {}
+    for k, r in enumerate(rows):
+        group = k // 3
+        by_size.setdefault(group, {})[r.mode] = r
+        if r.mode == "fuzzy-art":
+            size_of[group] = r.categories
+    for group, modes in by_size.items():
+        two = modes.get("two-level")
+        if two is None:
+            continue
+        parts = [f"~{size_of.get(group, two.categories)} categories:"]
+        for other in ("flat", "fuzzy-art"):
+            o = modes.get(other)
+            if o is not None:
+                parts.append(
+                    f"{other} / two-level recognize {o.recognize_median_ms / two.recognize_median_ms:.1f}x, "
+                    f"learn {o.learn_median_ms / two.learn_median_ms:.1f}x;"
+                )
+        out(" ".join(parts))
+
+
+def _sizes(text: str) -> list[int]:
+    try:
+        sizes = [int(s) for s in text.split(",") if s.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--sizes must be comma-separated integers, got {text!r}") from None
+    if not sizes or any(s < 1 for s in sizes):
+        raise argparse.ArgumentTypeError(f"--sizes must be positive integers, got {text!r}")
+    return sizes
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark; returns the process exit code."""
+    parser = argparse.ArgumentParser(
+        prog="artgrid bench core",
+        description="Time ARTgrid learn/recognize (two-level, flat) against Fuzzy ART on 200 x 200 inputs.",
+    )
+    parser.add_argument("--sizes", type=_sizes, default=[10, 100, 1000],
+                        help="memory sizes in Ga2 categories, comma-separated (default 10,100,1000)")
+    parser.add_argument("--repeats", type=_positive, default=30,
+                        help="timed calls per model and operation (default 30)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the synthetic structures (default 0)")
+    parser.add_argument("--json", metavar="PATH", help="also write the rows as a JSON list to PATH")
+    args = parser.parse_args(argv)
+    rows = run(args.sizes, args.repeats, args.seed)
+    _report(rows, print)
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump([r.__dict__ for r in rows], fh, indent=2)
+            fh.write("\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
