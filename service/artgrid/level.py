@@ -171,9 +171,9 @@ class Level:
         limit = cfg.ras_limit
         n_obj = len(objects)
         if n_obj:
-            share, best = self._type_bounds(idx, objects)
+            share, upper = self._type_bounds(idx, objects)
             r_bound = v[0] * (2.0 * share - 1.0)
-            for vi, ub in zip(v[1:], best, strict=True):
+            for vi, ub in zip(v[1:], upper, strict=True):
                 # mtoc_i lies in [0, ub]: its term is at most v_i (2 ub - 1), or |v_i| if v_i < 0.
                 r_bound = r_bound + (vi * (2.0 * ub - 1.0) if vi >= 0 else abs(vi))
             # Slack against last-bit differences between the bound's sums and the exact ones.

@@ -107,7 +107,7 @@ def _build(n: int, flat: bool, seed: int) -> ARTgrid:
     return net
 
 
-def _times(fn: Callable[[Any], object], items: Sequence[Any]) -> list[float]:
+def _times(fn: Callable[[Any], Any], items: Sequence[Any]) -> list[float]:
     out = []
     for item in items:
         t0 = time.perf_counter()
@@ -137,9 +137,9 @@ def run(sizes: Sequence[int], repeats: int, seed: int = 0, out: Callable[[str], 
             probe = _Stream(max(1, round(math.sqrt(n))), seed)  # same families as the memory
             probe.rng = np.random.default_rng(seed + 1)  # fresh jitter
             tests = [probe.next() for _ in range(repeats)]
-            recog = _times(lambda t, net=net: net.recognize(t[0], t[1]), tests)
             learner = net.copy()
-            learn = _times(lambda t, learner=learner: learner.learn(t[0], t[1]), tests)
+            recog = _times(lambda t: net.recognize(t[0], t[1]), tests)  # noqa: B023 (called at once)
+            learn = _times(lambda t: learner.learn(t[0], t[1]), tests)  # noqa: B023
             rows.append(_row(mode, net.n_ga2, learn, recog))
         stream = _Stream(max(1, round(math.sqrt(n))), seed)
         weights = np.empty((n, 2 * SHAPE[0] * SHAPE[1]), np.float64)
