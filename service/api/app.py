@@ -1,0 +1,163 @@
+"""The FastAPI application: ``create_app(settings, hub)``.
+
+The lifespan opens the hub (the SQLite store, every cell loaded) and, when ``settings.zenoh_enabled`` and the
+module ``service.bus.zenoh_bus`` is present, the Zenoh endpoint on the same hub. ``app.state.hub`` holds the hub.
+
+Errors are always ``schemas.ErrorReply`` JSON: service errors with their own status and code, request
+validation as 422 ``bad_input`` naming the field, unknown routes 404 / 405, and anything unexpected a logged
+500 with a generic message (no stack trace ever reaches a client).
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
+from fastapi.openapi.utils import get_openapi
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+import schemas
+from service.api import cells, observe, ops
+from service.api.limits import BodyLimitMiddleware
+from service.api.metrics import Metrics
+from service.core import CellHub, ServiceError
+from service.settings import Settings
+
+__all__ = ["create_app"]
+
+log = logging.getLogger(__name__)
+_BUS_MODULE = "service.bus.zenoh_bus"
+
+
+def _error(status: int, code: str, message: str, detail: list[dict[str, str]] | None = None,
+           headers: dict[str, str] | None = None) -> JSONResponse:
+    body = schemas.ErrorReply(error=code[:64], message=message[:4000], detail=detail)
+    return JSONResponse(body.model_dump(exclude_none=True), status_code=status, headers=headers)
+
+
+def _load_bus(hub: CellHub, settings: Settings) -> Any | None:
+    try:
+        module = importlib.import_module(_BUS_MODULE)
+    except ModuleNotFoundError as exc:
+        if exc.name == _BUS_MODULE:
+            log.info("Zenoh endpoint not installed; REST only")
+            return None
+        raise
+    return module.ZenohBus(hub, settings)
+
+
+def _openapi(app: FastAPI) -> dict[str, Any]:
+    if app.openapi_schema:
+        return app.openapi_schema
+    doc = get_openapi(title=app.title, version=app.version, description=app.description, routes=app.routes)
+    components = doc.setdefault("components", {}).setdefault("schemas", {})
+    # The observe/demonstration bodies are read by hand (JSON or multipart); put their models in the document.
+    for model in (schemas.Observation, schemas.Demonstration):
+        js = model.model_json_schema(ref_template="#/components/schemas/{model}")
+        for name, sub in js.pop("$defs", {}).items():
+            components.setdefault(name, sub)
+        components.setdefault(model.__name__, js)
+    app.openapi_schema = doc
+    return doc
+
+
+def create_app(settings: Settings | None = None, hub: CellHub | None = None) -> FastAPI:
+    """Build the REST application.
+
+    Parameters
+    ----------
+    settings : Settings, optional
+        Read from the environment when omitted.
+    hub : CellHub, optional
+        A hub to serve; one is built from ``settings`` when omitted. The lifespan starts it unless it is
+        ready already (then its owner closes it too).
+    """
+    settings = settings or Settings()
+    hub = hub or CellHub(settings)
+    token = settings.token()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        owned = not hub.ready
+        if owned:
+            await hub.start()
+        bus = _load_bus(hub, settings) if settings.zenoh_enabled else None
+        if bus is not None:
+            await bus.start()
+        app.state.bus = bus
+        try:
+            yield
+        finally:
+            if bus is not None:
+                try:
+                    await bus.close()
+                except Exception:
+                    log.exception("closing the Zenoh endpoint failed")
+            if owned:
+                await hub.close()
+
+    app = FastAPI(
+        title="ARTgrid service",
+        version="0.1.0",
+        description="Two-level ARTgrid memories of robot workcells: observe, learn, recognize, inspect.",
+        lifespan=lifespan,
+    )
+    app.state.hub = hub
+    app.state.settings = settings
+    app.state.token = token
+    app.state.protect_reads = settings.protect_reads
+    app.state.bus = None
+    metrics = Metrics(hub)
+    app.state.metrics = metrics
+
+    app.include_router(observe.router)
+    app.include_router(cells.router)
+    app.include_router(ops.router)
+
+    @app.exception_handler(ServiceError)
+    async def service_error(request: Request, exc: ServiceError) -> JSONResponse:
+        headers = {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None
+        if exc.status >= 500 and exc.status != 503:
+            log.error("service error on %s %s: %s", request.method, request.url.path, exc)
+        return _error(exc.status, exc.code, str(exc), headers=headers)
+
+    @app.exception_handler(RequestValidationError)
+    async def validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
+        detail = []
+        parts = []
+        for err in jsonable_encoder(exc.errors())[:20]:
+            loc = ".".join(str(p) for p in err.get("loc", ()))
+            msg = str(err.get("msg", "invalid"))
+            detail.append({"loc": loc[:200], "msg": msg[:500]})
+            parts.append(f"{loc}: {msg}")
+        return _error(422, "bad_input", "; ".join(parts) or "invalid request", detail)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        code = {404: "not_found", 405: "method_not_allowed"}.get(exc.status_code, "http_error")
+        return _error(exc.status_code, code, str(exc.detail), headers=getattr(exc, "headers", None))
+
+    @app.exception_handler(Exception)
+    async def unexpected(request: Request, exc: Exception) -> JSONResponse:
+        log.exception("unexpected error on %s %s", request.method, request.url.path)
+        return _error(500, "internal", "internal server error (logged on the server)")
+
+    app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
+    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    app.add_middleware(_MetricsMiddleware, metrics=metrics)
+    return app
+
+
+class _MetricsMiddleware:
+    def __init__(self, app: Any, metrics: Metrics) -> None:
+        self._app = metrics.middleware(app)
+
+    async def __call__(self, scope: Any, receive: Any, send: Any) -> None:
+        await self._app(scope, receive, send)

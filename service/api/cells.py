@@ -1,0 +1,134 @@
+"""Cells and their memories: list, create, read, delete, reset, categories, prototypes, export and import."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Body, Path, Query, Request, Response
+
+import schemas
+from schemas import CELL_PATTERN
+from service.api.deps import Hub, ReadAccess, WriteAccess, errors
+
+__all__ = ["router"]
+
+router = APIRouter(prefix="/cells", tags=["cells"])
+
+CellPath = Annotated[str, Path(pattern=CELL_PATTERN, description="Cell name", max_length=64)]
+CategoryPath = Annotated[int, Path(ge=0, le=2**31 - 1, description="Category id")]
+SNAPSHOT_MEDIA = "application/vnd.artgrid.cell+npz"
+
+
+@router.get("", response_model=list[schemas.CellInfo], responses=errors(401), summary="List the cells")
+async def list_cells(hub: Hub, _: ReadAccess) -> list[schemas.CellInfo]:
+    """Every cell of this instance with its category counts, log size and configuration."""
+    return await hub.cells()
+
+
+@router.post(
+    "/{cell}",
+    status_code=201,
+    response_model=schemas.CellInfo,
+    responses=errors(401, 404, 409),
+    summary="Create a cell with a configuration",
+)
+async def create_cell(
+    cell: CellPath, hub: Hub, _: WriteAccess, config: Annotated[schemas.CellConfig | None, Body()] = None
+) -> schemas.CellInfo:
+    """Create an empty cell; omitted configuration fields take the network's defaults. 409 if it exists."""
+    return await hub.create_cell(cell, config or schemas.CellConfig())
+
+
+@router.get("/{cell}", response_model=schemas.CellInfo, responses=errors(401, 404), summary="One cell")
+async def get_cell(cell: CellPath, hub: Hub, _: ReadAccess) -> schemas.CellInfo:
+    """The cell's category counts, number of learning events and configuration."""
+    return await hub.cell(cell)
+
+
+@router.delete(
+    "/{cell}", status_code=204, response_class=Response, responses=errors(401, 404), summary="Delete a cell"
+)
+async def delete_cell(cell: CellPath, hub: Hub, _: WriteAccess) -> Response:
+    """Delete the cell, its memory and its observation log."""
+    await hub.delete_cell(cell)
+    return Response(status_code=204)
+
+
+@router.post(
+    "/{cell}/reset", response_model=schemas.CellInfo, responses=errors(401, 404), summary="Forget a cell's memory"
+)
+async def reset_cell(cell: CellPath, hub: Hub, _: WriteAccess) -> schemas.CellInfo:
+    """Empty the memory and the log; the configuration stays."""
+    return await hub.reset_cell(cell)
+
+
+@router.get(
+    "/{cell}/categories",
+    response_model=schemas.CategoryTree,
+    responses=errors(401, 404),
+    summary="The Ga1 -> Ga2 category tree",
+)
+async def categories(cell: CellPath, hub: Hub, _: ReadAccess) -> schemas.CategoryTree:
+    """Every category with its count, MTO and (Ga2) stored assembly sequence, as a Ga1 -> Ga2 tree."""
+    return await hub.categories(cell)
+
+
+@router.get(
+    "/{cell}/categories/{id}",
+    response_model=schemas.CategoryInfo,
+    responses=errors(401, 404),
+    summary="One category",
+)
+async def category(cell: CellPath, id: CategoryPath, hub: Hub, _: ReadAccess) -> schemas.CategoryInfo:
+    """One category of the cell."""
+    return await hub.category(cell, id)
+
+
+@router.get(
+    "/{cell}/categories/{id}/prototype.png",
+    response_class=Response,
+    responses={200: {"content": {"image/png": {}}, "description": "Grey PNG, white = activity 1"}, **errors(401, 404)},
+    summary="A category's prototype as a picture",
+)
+async def prototype(cell: CellPath, id: CategoryPath, hub: Hub, _: ReadAccess) -> Response:
+    """The category's weights as an 8-bit grey PNG of the grid's size."""
+    return Response(await hub.prototype_png(cell, id), media_type="image/png")
+
+
+@router.get(
+    "/{cell}/export",
+    response_class=Response,
+    responses={200: {"content": {SNAPSHOT_MEDIA: {}}, "description": "The snapshot"}, **errors(401, 404)},
+    summary="Export a cell as a portable snapshot",
+)
+async def export(cell: CellPath, hub: Hub, _: ReadAccess) -> Response:
+    """A numpy ``.npz`` (no pickle) with the network arrays and a JSON member: format version, configuration,
+    category metadata and the observation log."""
+    data = await hub.export_cell(cell)
+    return Response(
+        data, media_type=SNAPSHOT_MEDIA, headers={"content-disposition": f'attachment; filename="{cell}.artgrid.npz"'}
+    )
+
+
+@router.post(
+    "/{cell}/import",
+    response_model=schemas.CellInfo,
+    responses=errors(401, 404, 409, 413),
+    summary="Import a snapshot into a cell",
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "content": {"application/octet-stream": {"schema": {"type": "string", "format": "binary"}}},
+        }
+    },
+)
+async def import_(
+    cell: CellPath,
+    request: Request,
+    hub: Hub,
+    _: WriteAccess,
+    replace: Annotated[bool, Query(description="Overwrite an existing cell")] = False,
+) -> schemas.CellInfo:
+    """Load a snapshot made by export (raw bytes as the body). It is validated fully before anything changes;
+    409 if the cell exists and ``replace`` is false."""
+    return await hub.import_cell(cell, await request.body(), replace=replace)

@@ -1,0 +1,164 @@
+"""``POST /observe`` and ``POST /demonstrations``: JSON bodies or multipart uploads of images.
+
+Both routes read the body themselves (one handler, two content types) and document both in the OpenAPI
+schema. Learn mode needs the token when one is configured; recognize only with ``--protect-reads``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, Request
+from pydantic import ValidationError
+from starlette.datastructures import UploadFile
+
+import schemas
+from schemas import CELL_PATTERN, MAX_FRAMES
+from service.api.deps import Credentials, Hub, check_token, errors
+from service.core import BadInput
+
+__all__ = ["router"]
+
+router = APIRouter(tags=["observe"])
+
+_FORM_COMMON: dict[str, Any] = {
+    "cell": {"type": "string", "pattern": CELL_PATTERN, "default": "default"},
+    "mode": {"type": "string", "enum": ["learn", "recognize"], "default": "learn"},
+}
+
+
+def _body_doc(model: str, files: dict[str, Any], required: list[str]) -> dict[str, Any]:
+    return {
+        "requestBody": {
+            "required": True,
+            "content": {
+                "application/json": {"schema": {"$ref": f"#/components/schemas/{model}"}},
+                "multipart/form-data": {
+                    "schema": {
+                        "type": "object",
+                        "properties": {**_FORM_COMMON, **files},
+                        "required": required,
+                    }
+                },
+            },
+        }
+    }
+
+
+def _validation_message(exc: ValidationError) -> str:
+    parts = []
+    for err in exc.errors()[:20]:
+        loc = ".".join(str(p) for p in err.get("loc", ()))
+        parts.append(f"{loc}: {err.get('msg')}" if loc else str(err.get("msg")))
+    return "; ".join(parts)
+
+
+def _bad(exc: ValidationError) -> BadInput:
+    return BadInput(_validation_message(exc)[:3900])
+
+
+async def _upload_bytes(value: Any, field: str) -> tuple[bytes, str]:
+    if not isinstance(value, UploadFile):
+        raise BadInput(f"'{field}' must be a file upload")
+    data = await value.read()
+    kind = "image/jpeg" if (value.content_type or "").lower() in ("image/jpeg", "image/jpg") else "image/png"
+    return data, kind
+
+
+def _image(data: bytes, kind: str) -> schemas.ImageData:
+    # model_construct: the bytes are raw, not base64; ImageData's own validation is for JSON bodies.
+    return schemas.ImageData.model_construct(encoding=kind, data=data)
+
+
+async def _form(request: Request) -> Any:
+    try:
+        return await request.form(max_files=MAX_FRAMES, max_fields=16)
+    except Exception as exc:  # multipart parse errors come in several classes
+        raise BadInput(f"malformed multipart body: {exc}") from None
+
+
+def _is_multipart(request: Request) -> bool:
+    return request.headers.get("content-type", "").lower().startswith("multipart/form-data")
+
+
+def _check_json(request: Request) -> None:
+    ctype = request.headers.get("content-type", "application/json").split(";")[0].strip().lower()
+    if ctype not in ("application/json", ""):
+        raise BadInput(f"unsupported content type {ctype!r}: send application/json or multipart/form-data")
+
+
+@router.post(
+    "/observe",
+    response_model=schemas.ObserveReply,
+    responses=errors(401, 404, 413),
+    summary="Learn from or recognize one scene (object list or image)",
+    openapi_extra=_body_doc("Observation", {"image": {"type": "string", "format": "binary"}}, ["image"]),
+)
+async def observe(request: Request, hub: Hub, credentials: Credentials) -> schemas.ObserveReply:
+    """One observation of a cell.
+
+    JSON: a ``schemas.Observation``. Multipart: fields ``cell`` and ``mode`` and a file ``image`` (PNG or JPEG).
+    The reply carries both levels' outcome, the objects seen, the offset to the registered frame and the
+    assembly sequence stored with the Ga2 category. Learn mode replies only after the event is committed.
+    """
+    if _is_multipart(request):
+        form = await _form(request)
+        if "image" not in form:
+            raise BadInput("multipart observation needs a file field 'image'")
+        data, kind = await _upload_bytes(form["image"], "image")
+        try:
+            obs = schemas.Observation(
+                cell=str(form.get("cell", "default")), mode=str(form.get("mode", "learn")),  # type: ignore[arg-type]
+                image=_image(data, kind),
+            )
+        except ValidationError as exc:
+            raise _bad(exc) from None
+    else:
+        _check_json(request)
+        try:
+            obs = schemas.Observation.model_validate_json(await request.body())
+        except ValidationError as exc:
+            raise _bad(exc) from None
+    if obs.mode == "learn" or request.app.state.protect_reads:
+        check_token(request, credentials)
+    return await hub.observe(obs, source="rest")
+
+
+@router.post(
+    "/demonstrations",
+    response_model=schemas.ObserveReply,
+    responses=errors(401, 404, 413),
+    summary="Learn an assembly shown frame by frame (the order of appearance becomes the sequence)",
+    openapi_extra=_body_doc(
+        "Demonstration",
+        {"frames": {"type": "array", "items": {"type": "string", "format": "binary"}, "minItems": 1}},
+        ["frames"],
+    ),
+)
+async def demonstrate(request: Request, hub: Hub, credentials: Credentials) -> schemas.ObserveReply:
+    """A demonstration: JSON ``schemas.Demonstration``, or multipart ``cell``, ``mode`` and files ``frames``."""
+    if _is_multipart(request):
+        form = await _form(request)
+        uploads = form.getlist("frames")
+        if not uploads:
+            raise BadInput("multipart demonstration needs one or more file fields 'frames', in order")
+        frames = []
+        for i, item in enumerate(uploads):
+            data, kind = await _upload_bytes(item, f"frames[{i}]")
+            frames.append(schemas.Frame.model_construct(objects=None, image=_image(data, kind)))
+        try:
+            demo = schemas.Demonstration(
+                cell=str(form.get("cell", "default")), mode=str(form.get("mode", "learn")),  # type: ignore[arg-type]
+                frames=frames,
+            )
+        except ValidationError as exc:
+            raise _bad(exc) from None
+    else:
+        _check_json(request)
+        try:
+            demo = schemas.Demonstration.model_validate_json(await request.body())
+        except ValidationError as exc:
+            raise _bad(exc) from None
+    if demo.mode == "learn" or request.app.state.protect_reads:
+        check_token(request, credentials)
+    return await hub.demonstrate(demo, source="rest")

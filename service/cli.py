@@ -1,0 +1,124 @@
+"""``artgrid serve`` and ``artgrid replay``.
+
+``serve`` refuses a non-loopback address without a token unless ``--insecure`` is given. ``replay`` works on the
+data folder directly (stop the server first, or replay ``--into`` a new cell and restart it to serve that cell).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ipaddress
+import json
+import logging
+import sys
+from pathlib import Path
+from typing import Any
+
+__all__ = ["replay", "serve"]
+
+
+def _is_loopback(host: str) -> bool:
+    if host in ("localhost", "localhost.localdomain"):
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+def serve(argv: list[str]) -> int:
+    """Run the service until SIGINT/SIGTERM (a clean stop checkpoints every cell)."""
+    import uvicorn
+    from pydantic import ValidationError
+
+    from service.api.app import create_app
+    from service.settings import Settings
+
+    try:
+        settings = Settings.from_env_and_args(argv)
+        token = settings.token()
+    except (ValidationError, ValueError) as exc:
+        print(f"artgrid serve: {exc}", file=sys.stderr)
+        return 2
+    if not _is_loopback(settings.host) and token is None and not settings.insecure:
+        print(
+            f"artgrid serve: refusing to listen on non-loopback address {settings.host} without a token; "
+            "set ARTGRID_API_TOKEN or --token-file, or pass --insecure",
+            file=sys.stderr,
+        )
+        return 2
+    logging.basicConfig(level=settings.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    app = create_app(settings)
+    uvicorn.run(app, host=settings.host, port=settings.port, log_level=settings.log_level, access_log=False)
+    return 0
+
+
+def _value(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def replay(argv: list[str]) -> int:
+    """Rebuild a cell's memory from its observation log, optionally with other parameters or into a new cell."""
+    from service.artgrid import ARTgrid, ARTgridConfig
+    from service.core.replay import replay as replay_rows
+    from service.perception.catalog import Catalog
+    from service.settings import Settings
+    from service.store import Store, encode
+
+    p = argparse.ArgumentParser(
+        prog="artgrid replay",
+        description="Rebuild a cell's memory from its observation log: a fresh network + the log in order. "
+        "With --set the network takes other parameters; with --into the result becomes a new cell (its log a "
+        "copy of the source's), otherwise it replaces the cell's memory and configuration.",
+    )
+    p.add_argument("cell", help="cell whose log is replayed")
+    p.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        help="parameter override, repeatable: rho1, rho2, beta1, beta2, ga2.vigilance, registration, ...",
+    )
+    p.add_argument("--into", metavar="NEWCELL", help="write the result as a new cell")
+    p.add_argument("--data-dir", type=Path, help="data folder [ARTGRID_DATA_DIR, ./artgrid-data]")
+    args = p.parse_args(argv)
+
+    data_dir = args.data_dir if args.data_dir is not None else Settings().data_dir
+    if not (data_dir / "artgrid.sqlite3").exists():
+        print(f"artgrid replay: no memory file in {data_dir}", file=sys.stderr)
+        return 2
+    overrides: dict[str, Any] = {}
+    for item in args.overrides:
+        key, sep, val = item.partition("=")
+        if not sep or not key:
+            print(f"artgrid replay: --set expects KEY=VALUE, got {item!r}", file=sys.stderr)
+            return 2
+        overrides[key.strip()] = _value(val.strip())
+    store = Store(data_dir)
+    try:
+        configs = dict(store.cells())
+        if args.cell not in configs:
+            print(f"artgrid replay: no cell named {args.cell!r} in {data_dir}", file=sys.stderr)
+            return 2
+        target = args.into or args.cell
+        if args.into and args.into in configs:
+            print(f"artgrid replay: cell {args.into!r} exists already", file=sys.stderr)
+            return 2
+        try:
+            config = ARTgridConfig.from_dict(configs[args.cell]).with_overrides(overrides)
+        except ValueError as exc:
+            print(f"artgrid replay: {exc}", file=sys.stderr)
+            return 2
+        rows = list(store.log(args.cell))
+        net = ARTgrid(config)
+        events, _ = replay_rows(net, rows, Catalog.default())
+        store.replace_cell(target, config.to_dict(), rows, encode(net.state_dict()))
+        print(
+            f"replayed {events} learning events of {args.cell!r} into {target!r}: "
+            f"{net.n_ga1} Ga1 and {net.n_ga2} Ga2 categories"
+        )
+        if overrides:
+            print("with " + ", ".join(f"{k}={v!r}" for k, v in overrides.items()))
+    finally:
+        store.close()
+    return 0
