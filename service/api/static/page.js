@@ -1,0 +1,572 @@
+// The ARTgrid memory page: cells, their Ga1 -> Ga2 categories as pictures, the latest observations, an observe
+// form, and live updates over server-sent events. Every value that comes from the service is put into the page
+// as a text node or an attribute value, never parsed as HTML.
+"use strict";
+
+(() => {
+  const SVG_NS = "http://www.w3.org/2000/svg";
+  const WORKSPACE = 200;
+  const RECENT_LIMIT = 20;
+  // Several replies often arrive together (a batch of observations); one reload serves them all.
+  const RELOAD_DELAY_MS = 250;
+
+  const EXAMPLE = [
+    { type: "beam", x: 100, y: 110, rotation: 0 },
+    { type: "cube", x: 90, y: 90, rotation: 0 },
+    { type: "cube", x: 110, y: 90, rotation: 0 },
+  ];
+
+  const state = {
+    catalog: new Map(),
+    cells: [],
+    selected: null,
+    recent: [],
+    flash: null,
+    // Part of every prototype URL, so a reset cell whose ids come back with the same counts is not served from cache.
+    epoch: Date.now(),
+    loads: { cells: 0, tree: 0, recent: 0 },
+    timers: new Map(),
+    opened: false,
+  };
+
+  const $ = (id) => document.getElementById(id);
+
+  // ---- DOM helpers --------------------------------------------------------------------------------------------
+
+  function el(tag, attrs, ...children) {
+    const node = document.createElement(tag);
+    setAttrs(node, attrs);
+    append(node, children);
+    return node;
+  }
+
+  function svg(tag, attrs, ...children) {
+    const node = document.createElementNS(SVG_NS, tag);
+    setAttrs(node, attrs);
+    append(node, children);
+    return node;
+  }
+
+  function setAttrs(node, attrs) {
+    for (const [key, value] of Object.entries(attrs || {})) {
+      if (value === null || value === undefined || value === false) continue;
+      if (key === "class") node.setAttribute("class", String(value));
+      else if (key === "dataset") Object.assign(node.dataset, value);
+      else node.setAttribute(key, value === true ? "" : String(value));
+    }
+  }
+
+  function append(node, children) {
+    for (const child of children.flat()) {
+      if (child === null || child === undefined || child === false) continue;
+      node.append(child instanceof Node ? child : document.createTextNode(String(child)));
+    }
+  }
+
+  function num(value, digits = 1) {
+    const n = Number(value);
+    return Number.isFinite(n) ? n.toFixed(digits) : "?";
+  }
+
+  function finite(value, fallback = 0) {
+    const n = Number(value);
+    return Number.isFinite(n) ? n : fallback;
+  }
+
+  // Only same-origin absolute paths are used as image sources.
+  function localUrl(url) {
+    return typeof url === "string" && url.startsWith("/") && !url.startsWith("//") ? url : null;
+  }
+
+  function cellUrl(cell, rest = "") {
+    return `/cells/${encodeURIComponent(cell)}${rest}`;
+  }
+
+  // ---- HTTP ---------------------------------------------------------------------------------------------------
+
+  function headers(extra = {}) {
+    const token = $("f-token").value.trim();
+    return token ? { ...extra, Authorization: `Bearer ${token}` } : extra;
+  }
+
+  async function errorText(response) {
+    try {
+      const body = await response.json();
+      if (body && typeof body.message === "string") return `${response.status} ${body.error || ""}: ${body.message}`;
+      if (body && body.detail) return `${response.status}: ${JSON.stringify(body.detail)}`;
+    } catch (_) {
+      // not JSON; the status line says enough
+    }
+    return `${response.status} ${response.statusText}`;
+  }
+
+  async function getJSON(url) {
+    const response = await fetch(url, { headers: headers(), cache: "no-store" });
+    if (!response.ok) throw new Error(await errorText(response));
+    return response.json();
+  }
+
+  function later(key, fn) {
+    if (state.timers.has(key)) return;
+    state.timers.set(
+      key,
+      setTimeout(() => {
+        state.timers.delete(key);
+        fn();
+      }, RELOAD_DELAY_MS),
+    );
+  }
+
+  // ---- object drawing -----------------------------------------------------------------------------------------
+
+  function typeOf(id) {
+    return state.catalog.get(Number(id)) || null;
+  }
+
+  function typeName(id) {
+    const t = typeOf(id);
+    return t ? t.name : `type ${id}`;
+  }
+
+  // One object at its pose: x right, y down, rotation counter-clockwise as seen, hence rotate(-angle) in SVG.
+  function drawObject(obj, opacity, label) {
+    const t = typeOf(obj.type);
+    const x = finite(obj.x);
+    const y = finite(obj.y);
+    const rotation = finite(obj.rotation);
+    const group = svg("g", {
+      class: "obj",
+      transform: `translate(${x} ${y}) rotate(${-rotation})`,
+      opacity: Math.max(0, Math.min(1, finite(opacity, 1))).toFixed(3),
+    });
+    const style = { fill: t ? t.colour : "#9a9a9a", stroke: "#1d1d1f", "stroke-width": 1, "fill-opacity": 0.85 };
+    if (!t) group.append(svg("circle", { r: 6, ...style }));
+    else if (t.shape === "disc") group.append(svg("circle", { r: finite(t.size[0], 20) / 2, ...style }));
+    else group.append(svg("polygon", { points: t.polygon.map((p) => `${p[0]},${p[1]}`).join(" "), ...style }));
+    group.append(svg("title", {}, label));
+    return group;
+  }
+
+  function mtoLabel(o) {
+    return `${typeName(o.type)} #${o.index}: x ${num(o.x)}, y ${num(o.y)}, ${num(o.rotation)}°, activity ${num(o.activity, 2)}`;
+  }
+
+  function overlay(category) {
+    const root = svg("svg", { class: "overlay", viewBox: `0 0 ${WORKSPACE} ${WORKSPACE}`, "aria-hidden": "true" });
+    for (const o of category.mto || []) root.append(drawObject(o, o.activity, mtoLabel(o)));
+    for (const s of category.assembly_sequence || []) {
+      const badge = svg("g", { class: "step", transform: `translate(${finite(s.x)} ${finite(s.y)})` });
+      badge.append(svg("circle", { r: 8 }), svg("text", { "text-anchor": "middle", dy: "0.36em" }, String(s.step)));
+      badge.append(svg("title", {}, `step ${s.step}: ${typeName(s.type)} at ${num(s.x)}, ${num(s.y)}, ${num(s.rotation)}°`));
+      root.append(badge);
+    }
+    return root;
+  }
+
+  function thumbnail(objects) {
+    const root = svg("svg", { class: "thumb", viewBox: `0 0 ${WORKSPACE} ${WORKSPACE}`, "aria-hidden": "true" });
+    root.append(svg("rect", { x: 0, y: 0, width: WORKSPACE, height: WORKSPACE, class: "thumb-bg" }));
+    for (const o of objects || []) root.append(drawObject(o, 1, `${o.name || typeName(o.type)} at ${num(o.x)}, ${num(o.y)}`));
+    return root;
+  }
+
+  // ---- cells --------------------------------------------------------------------------------------------------
+
+  function selectedFromHash() {
+    const value = new URLSearchParams(location.hash.slice(1)).get("cell");
+    return value || null;
+  }
+
+  function select(cell, { push = true } = {}) {
+    if (cell === state.selected) return;
+    state.selected = cell;
+    state.recent = [];
+    if (push) history.replaceState(null, "", `#cell=${encodeURIComponent(cell)}`);
+    if (!$("f-cell").dataset.touched) $("f-cell").value = cell;
+    renderCells();
+    renderRecent();
+    loadTree();
+    loadRecent();
+  }
+
+  async function loadCells() {
+    const ticket = ++state.loads.cells;
+    let cells;
+    try {
+      cells = await getJSON("/cells");
+    } catch (err) {
+      if (ticket === state.loads.cells) showTreeMessage(`Could not list the cells: ${err.message}`);
+      return;
+    }
+    if (ticket !== state.loads.cells) return;
+    state.cells = Array.isArray(cells) ? cells : [];
+    const names = state.cells.map((c) => c.name);
+    if (!state.selected || (!names.includes(state.selected) && names.length)) {
+      const wanted = selectedFromHash();
+      if (wanted && names.includes(wanted)) select(wanted, { push: false });
+      else if (names.length) select(names[0]);
+    }
+    renderCells();
+  }
+
+  function renderCells() {
+    const nav = $("cells");
+    nav.replaceChildren();
+    for (const c of state.cells) {
+      const button = el(
+        "button",
+        { type: "button", class: "cell", "aria-pressed": c.name === state.selected ? "true" : "false", dataset: { cell: c.name } },
+        el("span", { class: "cell-name" }, c.name),
+        el("span", { class: "cell-counts" }, `${c.ga1_categories} Ga1 · ${c.ga2_categories} Ga2 · ${c.observations} obs`),
+      );
+      button.addEventListener("click", () => select(c.name));
+      nav.append(button);
+    }
+    const current = state.cells.find((c) => c.name === state.selected);
+    $("memory-cell").textContent = state.selected || "";
+    $("memory-counts").textContent = current
+      ? `${current.ga1_categories} Ga1 and ${current.ga2_categories} Ga2 categories from ${current.observations} observations`
+      : "";
+  }
+
+  // ---- categories ---------------------------------------------------------------------------------------------
+
+  function showTreeMessage(text) {
+    $("tree").replaceChildren(el("p", { class: "empty" }, text));
+  }
+
+  async function loadTree() {
+    const cell = state.selected;
+    if (!cell) return;
+    const ticket = ++state.loads.tree;
+    let tree;
+    try {
+      tree = await getJSON(cellUrl(cell, "/categories"));
+    } catch (err) {
+      if (ticket === state.loads.tree) showTreeMessage(`Could not load the categories of ${cell}: ${err.message}`);
+      return;
+    }
+    if (ticket !== state.loads.tree || cell !== state.selected) return;
+    renderTree(tree);
+  }
+
+  function card(category, level) {
+    const id = category.id;
+    const url = localUrl(category.prototype_url);
+    const picture = el("div", { class: "pic" });
+    if (url) {
+      const img = el("img", {
+        src: `${url}${url.includes("?") ? "&" : "?"}v=${encodeURIComponent(`${category.count}-${state.epoch}`)}`,
+        alt: `Prototype of Ga${level} category ${id}`,
+        width: 140,
+        height: 140,
+        decoding: "async",
+      });
+      img.addEventListener("error", () => picture.classList.add("broken"), { once: true });
+      picture.append(img);
+    }
+    picture.append(overlay(category));
+    const steps = category.assembly_sequence || [];
+    const caption = el(
+      "figcaption",
+      {},
+      el("span", { class: "cat-id" }, `Ga${level} #${id}`),
+      el("span", { class: "count", title: "Learning events that resonated with it" }, `n = ${category.count}`),
+    );
+    const figure = el(
+      "figure",
+      { class: `card level-${level}`, dataset: { level: String(level), id: String(id) } },
+      picture,
+      caption,
+    );
+    if (level === 2 && steps.length) {
+      figure.append(
+        el(
+          "ol",
+          { class: "steps", "aria-label": `Assembly sequence of Ga2 category ${id}` },
+          steps.map((s) => el("li", { title: `${num(s.x)}, ${num(s.y)}, ${num(s.rotation)}°` }, typeName(s.type))),
+        ),
+      );
+    }
+    const flash = state.flash;
+    if (flash && flash.cell === state.selected && flash.level === level && flash.id === id) figure.classList.add("hit");
+    return figure;
+  }
+
+  function renderTree(tree) {
+    const root = $("tree");
+    const nodes = Array.isArray(tree.tree) ? tree.tree : [];
+    if (!nodes.length) {
+      showTreeMessage(`${tree.cell} has no categories yet.`);
+      return;
+    }
+    const rows = nodes.map((node) => {
+      const children = Array.isArray(node.children) ? node.children : [];
+      return el(
+        "div",
+        { class: "ga1-row", dataset: { ga1: String(node.category.id) } },
+        card(node.category, 1),
+        el("div", { class: "ga2-list" }, children.map((c) => card(c, 2))),
+      );
+    });
+    root.replaceChildren(...rows);
+    state.flash = null;
+  }
+
+  // ---- latest observations ------------------------------------------------------------------------------------
+
+  async function loadRecent() {
+    const cell = state.selected;
+    if (!cell) return;
+    const ticket = ++state.loads.recent;
+    let replies;
+    try {
+      replies = await getJSON(`/page${cellUrl(cell, `/recent?limit=${RECENT_LIMIT}`)}`);
+    } catch (_) {
+      return; // the tree shows the error of this cell already
+    }
+    if (ticket !== state.loads.recent || cell !== state.selected) return;
+    // Replies that arrived live while this request was out are newer than the snapshot; keep them on top.
+    const live = state.recent.filter((r) => r._seen);
+    const known = new Set(live.map(replyKey));
+    state.recent = live.concat(replies.filter((r) => !known.has(replyKey(r)))).slice(0, RECENT_LIMIT);
+    renderRecent();
+  }
+
+  function replyKey(r) {
+    // Recognitions have no log row; their content stands in for an id.
+    return r.observation_id === null || r.observation_id === undefined
+      ? `r:${JSON.stringify([r.objects, r.ga1, r.ga2])}`
+      : `o:${r.observation_id}`;
+  }
+
+  function levelText(name, outcome) {
+    if (!outcome || outcome.category === null || outcome.category === undefined) return `${name} none`;
+    const verdict = outcome.created ? "new" : outcome.passed ? "✓" : "✗";
+    return `${name} #${outcome.category} ${verdict} ${num(outcome.score, 2)}`;
+  }
+
+  function renderRecent() {
+    const list = $("recent");
+    list.replaceChildren();
+    if (!state.recent.length) {
+      list.append(el("li", { class: "empty" }, state.selected ? "No observations yet." : "—"));
+      return;
+    }
+    for (const r of state.recent) {
+      const when = r._seen ? new Date(r._seen).toLocaleTimeString() : "";
+      const label = r.mode === "learn" && r.observation_id !== null ? `#${r.observation_id}` : r.mode;
+      list.append(
+        el(
+          "li",
+          { class: `obs mode-${r.mode === "learn" ? "learn" : "recognize"}`, dataset: { ga1: String(r.ga1?.category ?? ""), ga2: String(r.ga2?.category ?? "") } },
+          thumbnail(r.objects),
+          el(
+            "div",
+            { class: "obs-text" },
+            el("div", { class: "obs-head" }, el("strong", {}, label), " ", el("span", { class: "muted" }, `${(r.objects || []).length} objects ${when}`)),
+            el("div", { class: "obs-cats" }, levelText("Ga1", r.ga1), " → ", levelText("Ga2", r.ga2)),
+          ),
+        ),
+      );
+    }
+  }
+
+  // ---- live updates -------------------------------------------------------------------------------------------
+
+  function setLive(mode) {
+    const badge = $("live");
+    badge.dataset.state = mode;
+    badge.textContent = mode;
+  }
+
+  function onReply(reply) {
+    later("cells", loadCells);
+    if (!state.selected) {
+      select(reply.cell);
+      return;
+    }
+    if (reply.cell !== state.selected) return;
+    reply._seen = Date.now();
+    state.recent = [reply, ...state.recent].slice(0, RECENT_LIMIT);
+    renderRecent();
+    if (reply.mode === "learn" && reply.ga2 && reply.ga2.category !== null) {
+      state.flash = { cell: reply.cell, level: 2, id: reply.ga2.category };
+      later("tree", loadTree);
+    }
+  }
+
+  function refreshAll() {
+    state.epoch = Date.now();
+    loadCells();
+    loadTree();
+    loadRecent();
+  }
+
+  function connect() {
+    const source = new EventSource("/events");
+    source.addEventListener("open", () => {
+      setLive("live");
+      // Replies sent while the stream was down are not replayed; reloading catches up on them.
+      if (state.opened) refreshAll();
+      state.opened = true;
+    });
+    source.addEventListener("error", () => {
+      if (source.readyState === EventSource.CLOSED) {
+        setLive("offline");
+        setTimeout(connect, 5000);
+      } else {
+        setLive("reconnecting");
+      }
+    });
+    source.addEventListener("observe", (event) => {
+      let reply;
+      try {
+        reply = JSON.parse(event.data);
+      } catch (_) {
+        return;
+      }
+      onReply(reply);
+    });
+    source.addEventListener("resync", refreshAll);
+  }
+
+  // ---- the observe form ---------------------------------------------------------------------------------------
+
+  function sourceKind() {
+    return document.querySelector('input[name="source"]:checked').value;
+  }
+
+  function showReply(nodes, isError) {
+    const box = $("reply");
+    box.hidden = false;
+    box.classList.toggle("error", Boolean(isError));
+    box.replaceChildren(...nodes);
+  }
+
+  function outcomeLine(name, o) {
+    if (!o) return el("li", {}, `${name}: none`);
+    const what = o.category === null ? "no category" : `category ${o.category}${o.created ? " (new)" : ""}`;
+    return el(
+      "li",
+      {},
+      el("strong", {}, `${name} → ${what}`),
+      ` m ${num(o.resonance, 3)}, m' ${num(o.score, 3)} ${o.passed ? "≥" : "<"} ρ ${num(o.vigilance, 2)}`,
+    );
+  }
+
+  function replySummary(r) {
+    return [
+      el(
+        "p",
+        { class: "reply-head" },
+        el("span", { class: `badge ${r.recognized ? "ok" : "new"}` }, r.recognized ? "recognized" : "not recognized"),
+        ` ${r.cell} · ${r.mode}${r.observation_id !== null ? ` · observation #${r.observation_id}` : ""}${r.cell_created ? " · cell created" : ""}`,
+      ),
+      el("ul", { class: "outcomes" }, outcomeLine("Ga1", r.ga1), outcomeLine("Ga2", r.ga2)),
+      el("p", { class: "muted" }, `${(r.objects || []).length} objects seen; ${(r.assembly_sequence || []).length} assembly steps`),
+      el("details", {}, el("summary", {}, "Reply JSON"), el("pre", {}, JSON.stringify(r, null, 2))),
+    ];
+  }
+
+  async function submit(event) {
+    event.preventDefault();
+    const cell = $("f-cell").value.trim();
+    const mode = $("f-mode").value;
+    let request;
+    if (sourceKind() === "objects") {
+      let parsed;
+      try {
+        parsed = JSON.parse($("f-objects").value);
+      } catch (err) {
+        showReply([el("p", {}, `The object list is not valid JSON: ${err.message}`)], true);
+        return;
+      }
+      const body = Array.isArray(parsed) ? { objects: parsed } : parsed && typeof parsed === "object" ? { ...parsed } : null;
+      if (!body) {
+        showReply([el("p", {}, "Give a JSON list of objects or an object with an 'objects' list.")], true);
+        return;
+      }
+      body.cell = cell;
+      body.mode = mode;
+      request = { method: "POST", headers: headers({ "Content-Type": "application/json" }), body: JSON.stringify(body) };
+    } else {
+      const file = $("f-image").files[0];
+      if (!file) {
+        showReply([el("p", {}, "Choose a PNG or JPEG image first.")], true);
+        return;
+      }
+      const form = new FormData();
+      form.append("cell", cell);
+      form.append("mode", mode);
+      form.append("image", file, file.name);
+      request = { method: "POST", headers: headers(), body: form };
+    }
+    const button = $("f-send");
+    button.disabled = true;
+    try {
+      const response = await fetch("/observe", request);
+      if (!response.ok) {
+        showReply([el("p", {}, `The service refused the observation: ${await errorText(response)}`)], true);
+        return;
+      }
+      const reply = await response.json();
+      showReply(replySummary(reply), false);
+      if (!state.selected) select(reply.cell);
+      later("cells", loadCells);
+    } catch (err) {
+      showReply([el("p", {}, `Could not reach the service: ${err.message}`)], true);
+    } finally {
+      button.disabled = false;
+    }
+  }
+
+  function setupForm() {
+    $("f-objects").value = JSON.stringify(EXAMPLE, null, 2);
+    $("f-cell").addEventListener("input", () => {
+      $("f-cell").dataset.touched = "1";
+    });
+    for (const radio of document.querySelectorAll('input[name="source"]')) {
+      radio.addEventListener("change", () => {
+        const objects = sourceKind() === "objects";
+        $("src-objects").hidden = !objects;
+        $("src-image").hidden = objects;
+      });
+    }
+    $("observe-form").addEventListener("submit", submit);
+    $("show-mto").addEventListener("change", (e) => document.body.classList.toggle("hide-mto", !e.target.checked));
+  }
+
+  // ---- start --------------------------------------------------------------------------------------------------
+
+  async function loadCatalog() {
+    try {
+      const payload = await getJSON("/page/catalog.json");
+      for (const t of payload.types || []) state.catalog.set(Number(t.id), t);
+    } catch (_) {
+      // objects are then drawn as grey discs; the rest of the page works
+    }
+    const legend = $("legend");
+    legend.replaceChildren(
+      ...[...state.catalog.values()].map((t) => {
+        const sample = svg("svg", { viewBox: "-22 -14 44 28", class: "swatch", "aria-hidden": "true" }, drawObject({ type: t.id, x: 0, y: 0, rotation: 0 }, 1, t.name));
+        return el("span", { class: "legend-item" }, sample, `${t.name} ${t.id}`);
+      }),
+      el("span", { class: "legend-item muted" }, "opacity = activity · numbers = assembly steps"),
+    );
+  }
+
+  async function start() {
+    setupForm();
+    window.addEventListener("hashchange", () => {
+      const wanted = selectedFromHash();
+      if (wanted) select(wanted, { push: false });
+    });
+    await loadCatalog();
+    await loadCells();
+    renderRecent();
+    connect();
+  }
+
+  document.addEventListener("DOMContentLoaded", start);
+})();
