@@ -1,0 +1,86 @@
+"""Perception benchmark: time to detect a 640 x 480 image of 6 blocks and to render the grid.
+
+Run as ``python -m service.bench.perception [--repeats N] [--json PATH]``. Scenes are seeded
+random layouts drawn by the synthetic camera (noise, blur, lighting, JPEG quality 85) and handed
+to :func:`detect` as JPEG bytes, as a client would send them; decoding is part of the timing.
+Prints the median and 95th percentile in milliseconds, and the detection accuracy on the same
+scenes so that a fast but wrong detector is visible.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from service.perception import detect, encode_image, random_scene, render, render_image
+
+__all__ = ["main", "run"]
+
+
+def _summary(samples: list[float]) -> dict[str, float]:
+    ms = sorted(s * 1000.0 for s in samples)
+    p95 = ms[min(len(ms) - 1, max(0, math.ceil(0.95 * len(ms)) - 1))]
+    return {"median_ms": statistics.median(ms), "p95_ms": p95, "min_ms": ms[0], "n": float(len(ms))}
+
+
+def run(repeats: int, objects: int = 6, scenes: int = 10) -> dict[str, Any]:
+    """Time detection and rendering over ``scenes`` layouts, ``repeats`` times each."""
+    layouts = [random_scene(s, objects, touching=0.4) for s in range(scenes)]
+    images = [encode_image(render_image(sc, seed=i, jpeg_quality=85), "jpeg", 90) for i, sc in enumerate(layouts)]
+    detect(images[0])  # warm-up: first OpenCV calls allocate internal buffers
+    render(layouts[0])
+    det_t: list[float] = []
+    ren_t: list[float] = []
+    found_ok = 0
+    for _ in range(repeats):
+        for sc, img in zip(layouts, images, strict=True):
+            t0 = time.perf_counter()
+            found = detect(img)
+            det_t.append(time.perf_counter() - t0)
+            found_ok += int(sorted(f.type for f in found) == sorted(o.type for o in sc))
+            t0 = time.perf_counter()
+            render(sc)
+            ren_t.append(time.perf_counter() - t0)
+    return {
+        "benchmark": "perception",
+        "image": "640x480 JPEG",
+        "objects_per_scene": objects,
+        "scenes": scenes,
+        "repeats": repeats,
+        "detect": _summary(det_t),
+        "render_grid": _summary(ren_t),
+        "scenes_with_all_types_right": found_ok / len(det_t),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Command-line entry point; returns the process exit code."""
+    parser = argparse.ArgumentParser(prog="artgrid bench perception", description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5, help="passes over the 10 scenes (default 5)")
+    parser.add_argument("--json", type=Path, default=None, metavar="PATH", help="also write the figures as JSON")
+    args = parser.parse_args(argv)
+    if args.repeats < 1:
+        parser.error("--repeats must be at least 1")
+    result = run(args.repeats)
+    d, r = result["detect"], result["render_grid"]
+    print(f"detect 640x480, 6 objects: median {d['median_ms']:.2f} ms  p95 {d['p95_ms']:.2f} ms  (n={int(d['n'])})")
+    print(f"render grid 200x200:      median {r['median_ms']:.3f} ms  p95 {r['p95_ms']:.3f} ms  (n={int(r['n'])})")
+    print(f"scenes with every type right: {result['scenes_with_all_types_right']:.0%}")
+    if args.json is not None:
+        args.json.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
