@@ -24,7 +24,7 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 import schemas
-from service.api import cells, observe, ops
+from service.api import cells, observe, ops, page
 from service.api.limits import BodyLimitMiddleware
 from service.api.metrics import Metrics
 from service.core import CellHub, ServiceError
@@ -120,6 +120,7 @@ def create_app(settings: Settings | None = None, hub: CellHub | None = None) -> 
     app.include_router(observe.router)
     app.include_router(cells.router)
     app.include_router(ops.router)
+    app.include_router(page.page_router())
 
     @app.exception_handler(ServiceError)
     async def service_error(request: Request, exc: ServiceError) -> JSONResponse:

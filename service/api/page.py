@@ -32,23 +32,23 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import logging
 from collections import deque
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from importlib import resources
-from typing import Annotated, Any, Protocol, cast
+from typing import Annotated, Any
 
-from fastapi import APIRouter, Path, Query, Request
+from fastapi import APIRouter, Path, Query
 from fastapi.responses import JSONResponse, Response
 from starlette.types import Message, Receive, Scope, Send
 
 import schemas
 from schemas import CELL_PATTERN
+from service.api.deps import Hub, ReadAccess
+from service.core import CellHub
 from service.perception.catalog import Catalog
 
-__all__ = ["EventStream", "PageHub", "catalog_payload", "page_router"]
+__all__ = ["EventStream", "catalog_payload", "page_router"]
 
-log = logging.getLogger(__name__)
 
 #: Seconds between two heartbeat comments on an idle event stream.
 HEARTBEAT_SECONDS = 15.0
@@ -64,22 +64,6 @@ _CSP = (
 _ASSETS = {"page.js": "text/javascript; charset=utf-8", "page.css": "text/css; charset=utf-8"}
 
 CellPath = Annotated[str, Path(pattern=CELL_PATTERN, description="Cell name.")]
-
-
-class PageHub(Protocol):
-    """What the page needs of the service's ``CellHub``."""
-
-    def recent(self, name: str, limit: int = 20) -> list[schemas.ObserveReply]:
-        """The latest observe replies of a cell, newest first."""
-        ...
-
-    def add_listener(self, fn: Callable[[schemas.ObserveReply], None]) -> Callable[[], None]:
-        """Call ``fn`` after every observe reply; returns the unsubscribe function."""
-        ...
-
-
-def _hub(request: Request) -> PageHub:
-    return cast(PageHub, request.app.state.hub)
 
 
 def _static_text(name: str) -> str:
@@ -122,15 +106,6 @@ def catalog_payload(catalog: Catalog) -> dict[str, Any]:
     return {"workspace": [200, 200], "types": types}
 
 
-def _hub_catalog(hub: object) -> Catalog:
-    # The hub may carry a catalog loaded from a file; the default four blocks otherwise.
-    for holder in (hub, getattr(hub, "settings", None)):
-        found = getattr(holder, "catalog", None)
-        if isinstance(found, Catalog):
-            return found
-    return Catalog.default()
-
-
 def _sse(event: str, data: str) -> bytes:
     # JSON from model_dump_json has no raw newlines, but a data field must never carry one.
     lines = "".join(f"data: {line}\n" for line in data.splitlines() or [""])
@@ -148,7 +123,7 @@ class EventStream(Response):
 
     Parameters
     ----------
-    hub : PageHub
+    hub : CellHub
         Source of the replies.
     heartbeat : float
         Seconds of silence before a comment line is sent.
@@ -158,7 +133,7 @@ class EventStream(Response):
 
     media_type = "text/event-stream"
 
-    def __init__(self, hub: PageHub, heartbeat: float = HEARTBEAT_SECONDS, buffer: int = STREAM_BUFFER) -> None:
+    def __init__(self, hub: CellHub, heartbeat: float = HEARTBEAT_SECONDS, buffer: int = STREAM_BUFFER) -> None:
         super().__init__(
             content=None,
             headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
@@ -226,7 +201,11 @@ class EventStream(Response):
 
 
 def page_router() -> APIRouter:
-    """The routes of the memory page (see the module docstring); the hub is ``request.app.state.hub``."""
+    """The routes of the memory page (see the module docstring); the hub is ``app.state.hub``.
+
+    Reads follow the service's ``protect_reads`` setting like every other read route. A browser's
+    ``EventSource`` cannot send a bearer token, so with ``protect_reads`` the page works but has no live updates.
+    """
     router = APIRouter(tags=["page"])
     index = _static_text("index.html")
     assets = {name: _static_text(name) for name in _ASSETS}
@@ -240,8 +219,8 @@ def page_router() -> APIRouter:
         )
 
     @router.get("/page/catalog.json", summary="Object types as the page draws them")
-    async def catalog(request: Request) -> dict[str, Any]:
-        return catalog_payload(_hub_catalog(request.app.state.hub))
+    async def catalog(hub: Hub, _: ReadAccess) -> dict[str, Any]:
+        return catalog_payload(hub.catalog)
 
     @router.get(
         "/page/cells/{cell}/recent",
@@ -249,24 +228,26 @@ def page_router() -> APIRouter:
         summary="Latest observe replies of a cell, newest first",
     )
     async def recent(
-        request: Request, cell: CellPath, limit: Annotated[int, Query(ge=1, le=100)] = 20
+        cell: CellPath, hub: Hub, _: ReadAccess, limit: Annotated[int, Query(ge=1, le=100)] = 20
     ) -> Sequence[schemas.ObserveReply]:
-        return _hub(request).recent(cell, limit=limit)
+        return hub.recent(cell, limit=limit)
 
     @router.get(
         "/events",
         summary="Live observe replies as server-sent events",
+        status_code=200,
         response_class=EventStream,
         responses={200: {"content": {"text/event-stream": {}}, "description": "event: observe, data: ObserveReply"}},
     )
-    async def events(request: Request) -> EventStream:
-        return EventStream(_hub(request))
+    async def events(hub: Hub, _: ReadAccess) -> EventStream:
+        return EventStream(hub)
 
     # After /page/catalog.json so that path is not taken for an asset name.
     @router.get("/page/{name}", include_in_schema=False)
     async def asset(name: str) -> Response:
         if name not in assets:
-            return JSONResponse({"error": "not_found", "message": f"no page asset {name!r}"}, status_code=404)
+            body = schemas.ErrorReply(error="not_found", message=f"no page asset {name!r}")
+            return JSONResponse(body.model_dump(exclude_none=True), status_code=404)
         return Response(
             assets[name],
             media_type=_ASSETS[name],
