@@ -295,6 +295,8 @@ def _level(outcome: Any) -> str:
 
 
 def _score(outcome: Any) -> str:
+    if outcome.created:
+        return "-"  # a new category copies the input; its score says nothing
     mark = "pass" if outcome.passed else "fail"
     return f"{outcome.score:.3f} {mark} / {outcome.vigilance:.2f}"
 

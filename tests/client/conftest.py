@@ -5,6 +5,7 @@ One token-protected server serves the whole session; tests keep apart by using t
 
 from __future__ import annotations
 
+import asyncio
 import itertools
 import os
 import signal
@@ -15,11 +16,12 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import httpx
 import pytest
 
-from client import ARTgridClient
+from client import ARTgridClient, AsyncARTgridClient
 
 ARTGRID = str(Path(sys.executable).with_name("artgrid"))
 TOKEN = "client-test-token"
@@ -142,3 +144,38 @@ def render_png() -> Callable[..., bytes]:
         return encode_image(render_image(objects, 400, 400, seed=seed), "png")
 
     return render
+
+
+class _Blocking:
+    """Runs an :class:`AsyncARTgridClient` on its own event loop behind blocking calls, so one scenario
+    exercises both clients (every coroutine really goes through the async client's own ``_send``)."""
+
+    def __init__(self, client: AsyncARTgridClient) -> None:
+        self._client = client
+        self._loop = asyncio.new_event_loop()
+
+    def __getattr__(self, name: str) -> Any:
+        method = getattr(self._client, name)
+
+        def call(*args: Any, **kwargs: Any) -> Any:
+            return self._loop.run_until_complete(method(*args, **kwargs))
+
+        return call
+
+    def close(self) -> None:
+        self._loop.run_until_complete(self._client.aclose())
+        self._loop.close()
+
+
+@pytest.fixture(params=["sync", "async"])
+def any_client(request: pytest.FixtureRequest, server: Server) -> Iterator[Any]:
+    """The sync client, then the async one, with the same blocking call style."""
+    if request.param == "sync":
+        with ARTgridClient(server.url, token=TOKEN, retries=0) as art:
+            yield art
+    else:
+        blocking = _Blocking(AsyncARTgridClient(server.url, token=TOKEN, retries=0))
+        try:
+            yield blocking
+        finally:
+            blocking.close()

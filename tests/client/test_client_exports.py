@@ -91,7 +91,7 @@ def test_both_clients_have_the_same_methods_with_examples() -> None:
         for method in (sync, asyn):
             assert method.__doc__ and "Examples" in method.__doc__, name
     public = {n for n in dir(ARTgridClient) if not n.startswith("_")}
-    assert API <= public
+    assert public >= API
 
 
 # Nothing listens on this port: an InvalidInput (not ConnectionFailed) proves the check happened before sending.
