@@ -294,7 +294,7 @@ class CellHub:
             raise BadInput(f"the demonstration shows {len(scene)} objects, more than the limit of {MAX_OBJECTS}")
         sequence = tuple(int(i) for i in shown.sequence) if shown.sequence is not None else None
         seen = convert.seen(scene, self.catalog)
-        gone = convert.seen(list(getattr(shown, "disappeared", ()) or ()), self.catalog)
+        gone = convert.seen([getattr(d, "object", d) for d in shown.disappeared], self.catalog)
         return await self._run(demo.cell, demo.mode, scene, seen, sequence, source, gone)
 
     async def _run(
