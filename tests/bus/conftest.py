@@ -131,6 +131,23 @@ def raw(service: Service) -> Iterator[zenoh.Session]:
         session.close()
 
 
+class Kit:
+    """The helpers above, handed to tests as the ``kit`` fixture (test modules cannot import conftest)."""
+
+    SCENE = SCENE
+    OTHER_SCENE = OTHER_SCENE
+    Service = Service
+    free_port = staticmethod(free_port)
+    peer_session = staticmethod(peer_session)
+    wait_for = staticmethod(wait_for)
+    start_service = staticmethod(start_service)
+
+
+@pytest.fixture(scope="session")
+def kit() -> Kit:
+    return Kit()
+
+
 class LoopThread:
     """An asyncio loop on its own thread, as uvicorn runs the service's loop."""
 
