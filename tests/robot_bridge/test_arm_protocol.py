@@ -160,7 +160,7 @@ def test_server_refuses_a_sequence_id_still_in_use() -> None:
 
 
 def test_done_before_ack_is_the_arms_fault() -> None:
-    client, server = _pair()
+    client, _server = _pair()
     seq, _ = client.send_request(Verb.PING)
     with pytest.raises(RemoteProtocolError, match="phase sent"):
         client.receive_data(f"{seq} DONE\n".encode())
