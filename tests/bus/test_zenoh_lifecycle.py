@@ -1,0 +1,126 @@
+"""Starting and stopping the Zenoh endpoint, tokens and cell ownership (in-process hub + bus, and a subprocess)."""
+
+from __future__ import annotations
+
+import json
+import signal
+import threading
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from client import ConnectionFailed, NotFound, Unauthorized
+from client._zenoh_client import ZenohClient
+from service.bus.zenoh_bus import ZenohBus
+from service.core.hub import CellHub
+from service.settings import Settings
+
+SCENE = [{"type": "cube", "x": 90.0, "y": 90.0}, {"type": "beam", "x": 100.0, "y": 110.0}]
+
+
+def in_process(loop_thread: Any, kit: Any, tmp_path: Path, **settings: Any) -> tuple[CellHub, ZenohBus, str]:
+    settings.setdefault("zenoh_listen", [f"tcp/127.0.0.1:{kit.free_port()}"])
+    endpoint = settings["zenoh_listen"][0]
+    s = Settings(data_dir=tmp_path / "data", port=0, **settings)
+    hub = CellHub(s)
+    bus = ZenohBus(hub, s)
+    loop_thread.run(hub.start())
+    loop_thread.run(bus.start())
+    return hub, bus, endpoint
+
+
+def stop(loop_thread: Any, hub: CellHub, bus: ZenohBus) -> None:
+    loop_thread.run(bus.close())
+    loop_thread.run(hub.close())
+
+
+def test_close_leaves_no_thread_behind_even_with_work_queued(loop_thread: Any, kit: Any, tmp_path: Path) -> None:
+    hub, bus, endpoint = in_process(loop_thread, kit, tmp_path)
+    before = {t.name for t in threading.enumerate()}
+    assert "artgrid-zenoh-publish" in before
+    with ZenohClient(endpoint, timeout=20) as zc:
+        zc.learn(SCENE, cell="busy")
+        for _ in range(300):
+            zc.publish(SCENE, cell="busy", mode="recognize")
+    stop(loop_thread, hub, bus)
+    assert not bus.running
+    assert "artgrid-zenoh-publish" not in {t.name for t in threading.enumerate()}
+    loop_thread.run(bus.close())  # closing twice is harmless
+
+
+def test_the_listen_port_is_free_again_after_close(loop_thread: Any, kit: Any, tmp_path: Path) -> None:
+    hub, bus, endpoint = in_process(loop_thread, kit, tmp_path / "a")
+    stop(loop_thread, hub, bus)
+    port = int(endpoint.rsplit(":", 1)[1])
+    hub2, bus2, _ = in_process(loop_thread, kit, tmp_path / "b", zenoh_listen=[f"tcp/127.0.0.1:{port}"])
+    try:
+        assert bus2.running
+    finally:
+        stop(loop_thread, hub2, bus2)
+
+
+def test_a_taken_port_is_a_clear_start_error(loop_thread: Any, kit: Any, tmp_path: Path) -> None:
+    hub, bus, endpoint = in_process(loop_thread, kit, tmp_path / "a")
+    try:
+        s = Settings(data_dir=tmp_path / "b", port=0, zenoh_listen=[endpoint])
+        other = ZenohBus(hub, s)
+        with pytest.raises(RuntimeError, match="cannot open the Zenoh session"):
+            loop_thread.run(other.start())
+    finally:
+        stop(loop_thread, hub, bus)
+
+
+def test_learning_needs_the_token_when_the_service_has_one(loop_thread: Any, kit: Any, tmp_path: Path) -> None:
+    hub, bus, endpoint = in_process(loop_thread, kit, tmp_path, api_token="s3cret")
+    try:
+        with ZenohClient(endpoint, timeout=20) as anonymous:
+            with pytest.raises(Unauthorized) as info:
+                anonymous.learn(SCENE, cell="guarded")
+            assert "token" in info.value.message
+        with ZenohClient(endpoint, timeout=20, token="s3cret") as zc:
+            assert zc.learn(SCENE, cell="guarded").observation_id is not None
+        with ZenohClient(endpoint, timeout=20, token="wrong") as zc, pytest.raises(Unauthorized):
+            zc.learn(SCENE, cell="guarded")
+        with ZenohClient(endpoint, timeout=20) as anonymous:  # reads stay open unless protect_reads
+            assert anonymous.recognize(SCENE, cell="guarded").recognized
+    finally:
+        stop(loop_thread, hub, bus)
+
+
+def test_only_owned_cells_are_answered(loop_thread: Any, kit: Any, tmp_path: Path) -> None:
+    hub, bus, endpoint = in_process(loop_thread, kit, tmp_path, cells=["line-*"])
+    try:
+        with ZenohClient(endpoint, timeout=3) as zc:
+            assert zc.learn(SCENE, cell="line-1").cell == "line-1"
+            with pytest.raises(ConnectionFailed, match="no ARTgrid service answered"):
+                zc.learn(SCENE, cell="other")  # not this instance's: it stays silent, another may answer
+            with pytest.raises(NotFound):
+                zc.categories("line-2")
+        assert [c.name for c in loop_thread.run(hub.cells())] == ["line-1"]
+    finally:
+        stop(loop_thread, hub, bus)
+
+
+def test_client_without_a_service_fails_clearly(kit: Any) -> None:
+    with pytest.raises(ConnectionFailed, match="cannot open a Zenoh session"):
+        ZenohClient(f"tcp/127.0.0.1:{kit.free_port()}", timeout=2)
+
+
+def test_sigterm_stops_a_busy_service_promptly(kit: Any, tmp_path: Path) -> None:
+    svc = kit.start_service(tmp_path)
+    session = kit.peer_session(svc.endpoint)
+    try:
+        replies = list(session.get("artgrid/term/learn", payload=json.dumps({"objects": SCENE}), timeout=20))
+        assert replies and replies[0].ok is not None
+        for i in range(200):
+            session.put("artgrid/term/observe", json.dumps({"objects": SCENE}), attachment=f"mode=recognize;id={i}")
+    finally:
+        session.close()
+    # A hang detector, not a benchmark: zenoh sessions left open keep a process alive forever.
+    elapsed = svc.stop(timeout=2.0)
+    log = svc.log.read_text(errors="replace")
+    # uvicorn runs the lifespan shutdown, then re-raises the signal it caught: -SIGTERM is a clean stop here.
+    assert svc.proc.returncode in (0, -signal.SIGTERM), log
+    assert "Traceback" not in log, log
+    print(f"exit {elapsed:.2f} s after SIGTERM")
