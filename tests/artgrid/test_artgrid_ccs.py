@@ -1,0 +1,45 @@
+"""Cluster centre seeking."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from service.artgrid import ARTgridConfig, cluster_centres, dissimilarity
+
+CFG = ARTgridConfig(shape=(8, 8)).with_overrides({"ga1.shadow_lmax": 1, "registration": False})
+
+
+def _grid(cells: list[tuple[int, int]]) -> np.ndarray:
+    g = np.zeros((8, 8))
+    for r, c in cells:
+        g[r, c] = 1.0
+    return g
+
+
+A = _grid([(0, 0), (0, 1)])
+B = _grid([(0, 0)])
+C = _grid([(7, 7)])
+
+
+def test_dissimilarity_hand_computed() -> None:
+    d = dissimilarity([A, B, C], CFG)
+    # m(A, B) = 1 / 2; m(A, C) = m(B, C) = 0
+    np.testing.assert_allclose(d, [[0.0, 0.5, 1.0], [0.5, 0.0, 1.0], [1.0, 1.0, 0.0]])
+
+
+def test_greedy_farthest_point_order() -> None:
+    # Sums of dissimilarity: A 1.5, B 1.5, C 2.0 -> C first; then A and B are both at 1 from C,
+    # tie to the lower index -> A.
+    assert cluster_centres([A, B, C], fraction=1.0, config=CFG) == [2, 0, 1]
+    # 12.5 % of 8 inputs is one centre
+    assert cluster_centres([A, B, C, A, B, A, B, A], config=CFG) == [2]
+
+
+def test_validation() -> None:
+    with pytest.raises(ValueError, match="fraction"):
+        cluster_centres([A], fraction=0.0, config=CFG)
+    with pytest.raises(ValueError, match="non-empty"):
+        cluster_centres([], config=CFG)
+    with pytest.raises(ValueError, match=r"grids\[1\]"):
+        cluster_centres([A, np.zeros((3, 3))], config=CFG)

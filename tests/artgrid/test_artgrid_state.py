@@ -1,0 +1,63 @@
+"""state_dict layout and from_state validation."""
+
+from __future__ import annotations
+
+import io
+import json
+
+import numpy as np
+import pytest
+
+from service.artgrid import ARTgrid, ARTgridConfig
+
+SHAPE = (16, 16)
+
+
+def _net() -> ARTgrid:
+    net = ARTgrid(ARTgridConfig(shape=SHAPE))
+    g = np.zeros(SHAPE)
+    g[4:8, 4:12] = 1.0
+    net.learn(g, [(100, 6.0, 6.0, 0.0), (101, 10.0, 6.0, 0.0)], sequence=[1, 0])
+    h = np.zeros(SHAPE)
+    h[2:14, 7:9] = 1.0
+    net.learn(h, [(102, 8.0, 8.0, 0.0)])
+    return net
+
+
+def test_state_splits_into_npz_arrays_and_json() -> None:
+    state = _net().state_dict()
+    arrays = {k: v for k, v in state.items() if isinstance(v, np.ndarray)}
+    rest = {k: v for k, v in state.items() if not isinstance(v, np.ndarray)}
+    assert arrays["ga1.weights"].dtype == np.float32 and arrays["ga1.weights"].shape == (2, *SHAPE)
+    assert arrays["ga2.mto_poses"].shape == (3, 3)
+    assert arrays["ga2.ids"].tolist() == [1, 3]
+    buf = io.BytesIO()
+    np.savez(buf, **arrays)  # type: ignore[arg-type]
+    buf.seek(0)
+    loaded = dict(np.load(buf))
+    back = {**json.loads(json.dumps(rest)), **loaded}
+    net = ARTgrid.from_state(back)
+    assert net.category(1).sequence == (1, 0) and net.category(2).children == (3,)
+    assert net.n_events == 2 and net.n_ga1 == 2
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda s: s.pop("ga2.weights"), "missing key 'ga2.weights'"),
+        (lambda s: s.update({"format": "other"}), "format"),
+        (lambda s: s.update({"ga2.weights": s["ga2.weights"][:1]}), "disagree in length"),
+        (lambda s: s.update({"ga2.weights": s["ga2.weights"] * 2}), r"\[0, 1\]"),
+        (lambda s: s.update({"ga2.parents": np.array([0, 0])}), "at least one Ga2 child"),
+        (lambda s: s.update({"ga2.ids": np.array([1, 1])}), "duplicate"),
+        (lambda s: s.update({"next_id": 7}), "next_id"),
+        (lambda s: s.update({"ga2.sequences": [[0, 5], None]}), "out of range"),
+        (lambda s: s.update({"ga2.mto_offsets": np.array([0, 1, 2])}), "mto_offsets"),
+        (lambda s: s.update({"config": {"bogus": 1}}), "unknown config key"),
+    ],
+)
+def test_from_state_rejects_inconsistent_state(change: object, message: str) -> None:
+    state = _net().state_dict()
+    change(state)  # type: ignore[operator]
+    with pytest.raises(ValueError, match=message):
+        ARTgrid.from_state(state)
