@@ -134,11 +134,10 @@ class EventStream(Response):
     media_type = "text/event-stream"
 
     def __init__(self, hub: CellHub, heartbeat: float = HEARTBEAT_SECONDS, buffer: int = STREAM_BUFFER) -> None:
-        super().__init__(
-            content=None,
-            headers={"Cache-Control": "no-cache", "X-Accel-Buffering": "no"},
-            media_type=self.media_type,
-        )
+        # Not Response.__init__: it would give the stream a Content-Length of its empty body.
+        self.status_code = 200
+        self.background = None
+        self.init_headers({"Cache-Control": "no-cache", "X-Accel-Buffering": "no"})
         self._hub = hub
         self._heartbeat = heartbeat
         self._buffer = buffer

@@ -7,6 +7,9 @@
   const SVG_NS = "http://www.w3.org/2000/svg";
   const WORKSPACE = 200;
   const RECENT_LIMIT = 20;
+  // Drawn sizes of a category picture and of an observation thumbnail, in CSS pixels (as in page.css).
+  const CARD_PX = 150;
+  const THUMB_PX = 44;
   // Several replies often arrive together (a batch of observations); one reload serves them all.
   const RELOAD_DELAY_MS = 250;
 
@@ -128,8 +131,51 @@
     return t ? t.name : `type ${id}`;
   }
 
+  // Distance from an object's centroid to the farthest point of its footprint.
+  function reach(obj) {
+    const t = typeOf(obj.type);
+    if (!t) return 10;
+    if (t.shape === "disc") return finite(t.size[0], 20) / 2;
+    return Math.max(...t.polygon.map((p) => Math.hypot(p[0], p[1])));
+  }
+
+  // The square part of the workspace a cell's pictures show: every category is centred on the workspace centre
+  // (registration), so most of the 200 x 200 is empty; one zoom for the whole cell keeps the pictures comparable.
+  function cellView(nodes) {
+    const c = WORKSPACE / 2;
+    let extent = 0;
+    for (const node of nodes) {
+      for (const cat of [node.category, ...(node.children || [])]) {
+        for (const o of cat.mto || []) {
+          extent = Math.max(extent, Math.abs(finite(o.x, c) - c) + reach(o), Math.abs(finite(o.y, c) - c) + reach(o));
+        }
+      }
+    }
+    const span = Math.min(WORKSPACE, Math.max(80, Math.ceil(2 * (extent + 10))));
+    return { x: c - span / 2, y: c - span / 2, span };
+  }
+
+  // A square view around a set of objects (the thumbnails of observations, which are not centred).
+  function objectsView(objects) {
+    if (!objects || !objects.length) return { x: 0, y: 0, span: WORKSPACE };
+    let [x0, y0, x1, y1] = [Infinity, Infinity, -Infinity, -Infinity];
+    for (const o of objects) {
+      const r = reach(o);
+      x0 = Math.min(x0, finite(o.x) - r);
+      y0 = Math.min(y0, finite(o.y) - r);
+      x1 = Math.max(x1, finite(o.x) + r);
+      y1 = Math.max(y1, finite(o.y) + r);
+    }
+    const span = Math.max(60, x1 - x0, y1 - y0) + 12;
+    return { x: (x0 + x1 - span) / 2, y: (y0 + y1 - span) / 2, span };
+  }
+
+  function viewBox(view) {
+    return `${view.x} ${view.y} ${view.span} ${view.span}`;
+  }
+
   // One object at its pose: x right, y down, rotation counter-clockwise as seen, hence rotate(-angle) in SVG.
-  function drawObject(obj, opacity, label) {
+  function drawObject(obj, opacity, label, strokeWidth = 1) {
     const t = typeOf(obj.type);
     const x = finite(obj.x);
     const y = finite(obj.y);
@@ -139,7 +185,7 @@
       transform: `translate(${x} ${y}) rotate(${-rotation})`,
       opacity: Math.max(0, Math.min(1, finite(opacity, 1))).toFixed(3),
     });
-    const style = { fill: t ? t.colour : "#9a9a9a", stroke: "#1d1d1f", "stroke-width": 1, "fill-opacity": 0.85 };
+    const style = { fill: t ? t.colour : "#9a9a9a", stroke: "#1d1d1f", "stroke-width": strokeWidth, "fill-opacity": 0.85 };
     if (!t) group.append(svg("circle", { r: 6, ...style }));
     else if (t.shape === "disc") group.append(svg("circle", { r: finite(t.size[0], 20) / 2, ...style }));
     else group.append(svg("polygon", { points: t.polygon.map((p) => `${p[0]},${p[1]}`).join(" "), ...style }));
@@ -151,12 +197,17 @@
     return `${typeName(o.type)} #${o.index}: x ${num(o.x)}, y ${num(o.y)}, ${num(o.rotation)}°, activity ${num(o.activity, 2)}`;
   }
 
-  function overlay(category) {
-    const root = svg("svg", { class: "overlay", viewBox: `0 0 ${WORKSPACE} ${WORKSPACE}`, "aria-hidden": "true" });
-    for (const o of category.mto || []) root.append(drawObject(o, o.activity, mtoLabel(o)));
+  function overlay(category, view) {
+    // Workspace units per screen pixel, so outlines and step badges keep their on-screen size at any zoom.
+    const px = view.span / CARD_PX;
+    const root = svg("svg", { class: "overlay", viewBox: viewBox(view), "aria-hidden": "true" });
+    for (const o of category.mto || []) root.append(drawObject(o, o.activity, mtoLabel(o), px));
     for (const s of category.assembly_sequence || []) {
       const badge = svg("g", { class: "step", transform: `translate(${finite(s.x)} ${finite(s.y)})` });
-      badge.append(svg("circle", { r: 8 }), svg("text", { "text-anchor": "middle", dy: "0.36em" }, String(s.step)));
+      badge.append(
+        svg("circle", { r: 6 * px, "stroke-width": px }),
+        svg("text", { "text-anchor": "middle", dy: "0.36em", "font-size": 9 * px }, String(s.step)),
+      );
       badge.append(svg("title", {}, `step ${s.step}: ${typeName(s.type)} at ${num(s.x)}, ${num(s.y)}, ${num(s.rotation)}°`));
       root.append(badge);
     }
@@ -164,9 +215,12 @@
   }
 
   function thumbnail(objects) {
-    const root = svg("svg", { class: "thumb", viewBox: `0 0 ${WORKSPACE} ${WORKSPACE}`, "aria-hidden": "true" });
-    root.append(svg("rect", { x: 0, y: 0, width: WORKSPACE, height: WORKSPACE, class: "thumb-bg" }));
-    for (const o of objects || []) root.append(drawObject(o, 1, `${o.name || typeName(o.type)} at ${num(o.x)}, ${num(o.y)}`));
+    const view = objectsView(objects);
+    const px = view.span / THUMB_PX;
+    const root = svg("svg", { class: "thumb", viewBox: viewBox(view), "aria-hidden": "true" });
+    for (const o of objects || []) {
+      root.append(drawObject(o, 1, `${o.name || typeName(o.type)} at ${num(o.x)}, ${num(o.y)}`, px));
+    }
     return root;
   }
 
@@ -250,7 +304,7 @@
     renderTree(tree);
   }
 
-  function card(category, level) {
+  function card(category, level, view) {
     const id = category.id;
     const url = localUrl(category.prototype_url);
     const picture = el("div", { class: "pic" });
@@ -258,14 +312,18 @@
       const img = el("img", {
         src: `${url}${url.includes("?") ? "&" : "?"}v=${encodeURIComponent(`${category.count}-${state.epoch}`)}`,
         alt: `Prototype of Ga${level} category ${id}`,
-        width: 140,
-        height: 140,
         decoding: "async",
       });
+      // The whole 200 x 200 prototype, scaled and shifted so the card shows the same square as the overlay.
+      const scale = (100 * WORKSPACE) / view.span;
+      img.style.width = `${scale}%`;
+      img.style.height = `${scale}%`;
+      img.style.left = `${(-100 * view.x) / view.span}%`;
+      img.style.top = `${(-100 * view.y) / view.span}%`;
       img.addEventListener("error", () => picture.classList.add("broken"), { once: true });
       picture.append(img);
     }
-    picture.append(overlay(category));
+    picture.append(overlay(category, view));
     const steps = category.assembly_sequence || [];
     const caption = el(
       "figcaption",
@@ -300,16 +358,19 @@
       showTreeMessage(`${tree.cell} has no categories yet.`);
       return;
     }
+    const view = cellView(nodes);
     const rows = nodes.map((node) => {
       const children = Array.isArray(node.children) ? node.children : [];
       return el(
         "div",
         { class: "ga1-row", dataset: { ga1: String(node.category.id) } },
-        card(node.category, 1),
-        el("div", { class: "ga2-list" }, children.map((c) => card(c, 2))),
+        card(node.category, 1, view),
+        el("div", { class: "ga2-list" }, children.map((c) => card(c, 2, view))),
       );
     });
     root.replaceChildren(...rows);
+    $("view-note").textContent =
+      view.span < WORKSPACE ? `pictures show the central ${view.span} × ${view.span} of the 200 × 200 workspace` : "";
     state.flash = null;
   }
 
@@ -441,6 +502,7 @@
     const box = $("reply");
     box.hidden = false;
     box.classList.toggle("error", Boolean(isError));
+    box.dataset.state = isError ? "error" : "done";
     box.replaceChildren(...nodes);
   }
 
@@ -504,6 +566,7 @@
     }
     const button = $("f-send");
     button.disabled = true;
+    $("reply").dataset.state = "sending";
     try {
       const response = await fetch("/observe", request);
       if (!response.ok) {
@@ -512,8 +575,9 @@
       }
       const reply = await response.json();
       showReply(replySummary(reply), false);
-      if (!state.selected) select(reply.cell);
+      // Show the cell the observation went to; a new cell is listed once the cell list reloads.
       later("cells", loadCells);
+      select(reply.cell);
     } catch (err) {
       showReply([el("p", {}, `Could not reach the service: ${err.message}`)], true);
     } finally {
@@ -553,6 +617,7 @@
         return el("span", { class: "legend-item" }, sample, `${t.name} ${t.id}`);
       }),
       el("span", { class: "legend-item muted" }, "opacity = activity · numbers = assembly steps"),
+      el("span", { class: "legend-item muted", id: "view-note" }),
     );
   }
 
