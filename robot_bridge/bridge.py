@@ -148,7 +148,7 @@ class Bridge:
             order_id=self._order.order_id, cell=self._order.cell, kind=kind, step=step, of=of, message=message[:1000]
         )
         self._write({"kind": "event", **ev.model_dump()})
-        if self.out and kind not in ("step_started",):
+        if self.out:
             where = f" step {step}/{of}" if step is not None else ""
             self.out(f"[{ev.order_id}] {kind}{where}{': ' + message if message else ''}")
         if self.on_event is not None:
@@ -265,7 +265,14 @@ class Bridge:
                 await client.abort()
                 raise _Stop("aborted", f"aborted on request before step {cmd.step} {cmd.phase}")
             if cmd.step and i == plan.first_command_of(cmd.step):
-                self._emit("step_started", step=cmd.step, of=of, message=cmd.phase)
+                sp = next(s for s in plan.steps if s.step == cmd.step)
+                self._emit(
+                    "step_started",
+                    step=cmd.step,
+                    of=of,
+                    message=f"type {sp.type} part {sp.part_index} at ({sp.part[0]:.1f}, {sp.part[1]:.1f}) -> "
+                    f"({sp.target[0]:.1f}, {sp.target[1]:.1f}) rot {sp.target[2]:.1f}",
+                )
             try:
                 reply = await client.request(cmd.verb, cmd.params)
             except ArmDisconnected as exc:

@@ -33,6 +33,7 @@ import contextlib
 import json
 import math
 import os
+import random
 import tempfile
 from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field, replace
@@ -170,6 +171,8 @@ class SimArm:
         If given, a JSON file rewritten atomically with :meth:`world` on every change.
     faults
         Faults to inject.
+    place_noise
+        Largest slip (mm, degrees) of a released part, drawn uniformly per axis; ``seed`` seeds it.
     """
 
     def __init__(
@@ -188,6 +191,8 @@ class SimArm:
         tol_rz: float = 5.0,
         world_path: str | Path | None = None,
         faults: Faults | None = None,
+        place_noise: tuple[float, float] = (0.0, 0.0),
+        seed: int | None = None,
     ) -> None:
         if not (time_scale > 0 and speed > 0 and wrist_speed > 0 and grip_time >= 0):
             raise ValueError("time_scale, speed and wrist_speed must be positive, grip_time not negative")
@@ -206,6 +211,8 @@ class SimArm:
         self.tol_xy, self.tol_z, self.tol_rz = tol_xy, tol_z, tol_rz
         self.world_path = Path(world_path) if world_path else None
         self.faults = faults or Faults()
+        self.place_noise = place_noise
+        self._rng = random.Random(seed)
         self.gripper = "open"
         self.held: int | None = None
         self._held_turn = 0.0  # part rz minus TCP rz when taken
@@ -353,7 +360,12 @@ class SimArm:
         released = self.held
         if released is not None:
             p = self.parts[released]
-            self.parts[released] = replace(p, x=tcp.x, y=tcp.y, z=self.table_z, rz=tcp.rz + self._held_turn)
+            # a released part settles with a little slip, uniformly within place_noise (mm, degrees)
+            ex, ey = (self._rng.uniform(-1, 1) * self.place_noise[0] for _ in range(2))
+            er = self._rng.uniform(-1, 1) * self.place_noise[1]
+            self.parts[released] = replace(
+                p, x=tcp.x + ex, y=tcp.y + ey, z=self.table_z, rz=tcp.rz + self._held_turn + er
+            )
         self.gripper, self.held, self._held_turn = "open", None, 0.0
         self._save_world()
         return {"released": str(released) if released is not None else "none"}
