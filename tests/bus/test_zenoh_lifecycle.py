@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import zenoh
 
 from client import ConnectionFailed, NotFound, Unauthorized
 from client._zenoh_client import ZenohClient
@@ -114,7 +115,12 @@ def test_sigterm_stops_a_busy_service_promptly(kit: Any, tmp_path: Path) -> None
         replies = list(session.get("artgrid/term/learn", payload=json.dumps({"objects": SCENE}), timeout=20))
         assert replies and replies[0].ok is not None
         for i in range(200):
-            session.put("artgrid/term/observe", json.dumps({"objects": SCENE}), attachment=f"mode=recognize;id={i}")
+            session.put(
+                "artgrid/term/observe",
+                json.dumps({"objects": SCENE}),
+                attachment=f"mode=recognize;id={i}",
+                congestion_control=zenoh.CongestionControl.BLOCK,
+            )
     finally:
         session.close()
     # A hang detector, not a benchmark: zenoh sessions left open keep a process alive forever.

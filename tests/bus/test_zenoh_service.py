@@ -70,10 +70,15 @@ def wait_subscribed(session: zenoh.Session, rec: Recorder, cell: str) -> None:
     def probe() -> bool:
         for reply in session.get(f"artgrid/{cell}/categories", timeout=5):
             assert reply.ok is not None or reply.err is not None
-        session.put(f"artgrid/{cell}/observe", b"probe", attachment="id=probe")
+        put(session, f"artgrid/{cell}/observe", b"probe", attachment="id=probe")
         return any(a == "id=probe" for k, _, a in rec.samples if k == f"artgrid/{cell}/error")
 
     wait_for(probe, 20.0, "the subscription to be in place")
+
+
+def put(session: zenoh.Session, key: str, payload: bytes | str, **kw: Any) -> None:
+    """A put that waits rather than drops when queues are full (the default for puts is to drop)."""
+    session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK, **kw)
 
 
 def get_one(session: zenoh.Session, selector: str, payload: bytes | None = None, **kw: object) -> zenoh.Reply:
@@ -85,7 +90,8 @@ def get_one(session: zenoh.Session, selector: str, payload: bytes | None = None,
 def test_put_on_observe_publishes_the_result(service: Service, raw: zenoh.Session) -> None:
     rec, sub = subscribe(raw, "artgrid/put-cell/*")
     wait_subscribed(raw, rec, "put-cell")
-    raw.put(
+    put(
+        raw,
         "artgrid/put-cell/observe",
         json.dumps({"objects": SCENE}),
         encoding="application/json",
@@ -204,10 +210,10 @@ def test_bad_payloads_on_queryables_get_error_replies(service: Service, raw: zen
 def test_bad_puts_publish_errors_and_the_service_keeps_going(service: Service, raw: zenoh.Session) -> None:
     rec, sub = subscribe(raw, "artgrid/bad-put/*")
     wait_subscribed(raw, rec, "bad-put")
-    raw.put("artgrid/bad-put/observe", b"\x00\x01 garbage", attachment="id=g1")
-    raw.put("artgrid/bad-put/observe", json.dumps({"objects": SCENE}), attachment="mode=sideways")
-    raw.put("artgrid/bad-put/observe", b"x" * 100_000)
-    raw.put("artgrid/bad-put/observe", json.dumps({"objects": SCENE}), attachment="id=good")
+    put(raw, "artgrid/bad-put/observe", b"\x00\x01 garbage", attachment="id=g1")
+    put(raw, "artgrid/bad-put/observe", json.dumps({"objects": SCENE}), attachment="mode=sideways")
+    put(raw, "artgrid/bad-put/observe", b"x" * 100_000)
+    put(raw, "artgrid/bad-put/observe", json.dumps({"objects": SCENE}), attachment="id=good")
     wait_for(lambda: len(rec.on("artgrid/bad-put/error")) >= 3, 20.0, "three errors")
     wait_for(rec.count("artgrid/bad-put/result"), 20.0, "the good observation's result")
     errors = [(ErrorReply.model_validate_json(p), a) for p, a in rec.on("artgrid/bad-put/error")]
@@ -225,7 +231,7 @@ def test_a_burst_of_1000_recognitions_is_answered_in_order(service: Service, raw
     rec, sub = subscribe(raw, "artgrid/burst/result")
     wait_for(
         lambda: (
-            (raw.put("artgrid/burst/observe", json.dumps({"objects": SCENE}), attachment="mode=recognize;id=w"))
+            (put(raw, "artgrid/burst/observe", json.dumps({"objects": SCENE}), attachment="mode=recognize;id=w"))
             or bool(rec.on("artgrid/burst/result"))
         ),
         20.0,
@@ -234,7 +240,7 @@ def test_a_burst_of_1000_recognitions_is_answered_in_order(service: Service, raw
     body = json.dumps({"objects": SCENE, "mode": "recognize"})
     n = 1000
     for i in range(n):
-        raw.put("artgrid/burst/observe", body, attachment=f"id={i}", congestion_control=zenoh.CongestionControl.BLOCK)
+        put(raw, "artgrid/burst/observe", body, attachment=f"id={i}")
 
     def ids() -> list[int]:
         out = []
@@ -257,7 +263,7 @@ def test_a_burst_of_learn_puts_is_all_committed(service: Service, raw: zenoh.Ses
     n = 150
     scenes = [SCENE, OTHER_SCENE]
     for i in range(n):
-        raw.put("artgrid/burst-learn/observe", json.dumps({"objects": scenes[i % 2]}), attachment=f"id={i}")
+        put(raw, "artgrid/burst-learn/observe", json.dumps({"objects": scenes[i % 2]}), attachment=f"id={i}")
     wait_for(lambda: len(rec.on("artgrid/burst-learn/result")) >= n, 120.0, f"{n} learn results")
     oids = [ObserveReply.model_validate_json(p).observation_id for p, _ in rec.on("artgrid/burst-learn/result")]
     assert all(o is not None for o in oids)

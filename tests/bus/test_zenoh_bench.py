@@ -1,0 +1,22 @@
+"""``artgrid bench zenoh`` runs end to end and writes its figures (values are printed, never asserted on)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+
+def test_bench_writes_every_figure(tmp_path: Path) -> None:
+    out = tmp_path / "zenoh.json"
+    cmd = [sys.executable, "-m", "client.cli", "bench", "zenoh", "-n", "5", "--burst", "20", "--learn", "3"]
+    done = subprocess.run([*cmd, "--json", str(out)], capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stdout + done.stderr
+    figures = json.loads(out.read_text())
+    for name in ("core", "bare_zenoh", "zenoh", "rest"):
+        assert figures[name]["n"] == 5
+        assert 0 < figures[name]["median_ms"] <= figures[name]["p99_ms"]
+    assert figures["zenoh_obs_per_s"] > 0 and figures["rest_obs_per_s"] > 0
+    assert isinstance(figures["aim_met"], bool)
+    assert "zenoh get->reply" in done.stdout
