@@ -312,8 +312,7 @@ def _result(reply: ObserveReply) -> str:
 
 
 def _replies_table(replies: Sequence[tuple[str, ObserveReply]]) -> Table:
-    cells = sorted({r.cell for _, r in replies})
-    table = Table(title=f"cell {', '.join(cells)}" if cells else None)
+    table = Table()
     for column in ("input", "mode", "Ga1", "Ga1 score", "Ga2", "Ga2 score", "result", "objects", "steps"):
         table.add_column(column, justify="right" if column in ("objects", "steps") else "left")
     for label, r in replies:
@@ -332,7 +331,7 @@ def _replies_table(replies: Sequence[tuple[str, ObserveReply]]) -> Table:
 
 
 def _sequence_table(reply: ObserveReply) -> Table:
-    table = Table(title=f"assembly sequence of Ga2 {reply.ga2.category}")
+    table = Table(title=f"assembly sequence of Ga2 {reply.ga2.category}", title_justify="left")
     for column in ("step", "type", "x", "y", "rotation", "x obs", "y obs"):
         table.add_column(column, justify="right")
     for s in reply.assembly_sequence:
@@ -370,7 +369,7 @@ def _category_row(c: CategoryInfo) -> list[str]:
 
 
 def _categories_table(tree: CategoryTree) -> Table:
-    table = Table(title=f"cell {tree.cell}: {tree.ga1_count} Ga1, {tree.ga2_count} Ga2 categories")
+    table = Table()
     for column in ("id", "level", "parent", "count", "objects", "steps", "children"):
         table.add_column(column, justify="left" if column in ("level", "children") else "right")
     for node in tree.tree:
@@ -378,6 +377,15 @@ def _categories_table(tree: CategoryTree) -> Table:
         for child in node.children:
             table.add_row(*_category_row(child))
     return table
+
+
+def _heading(replies: Sequence[tuple[str, ObserveReply]]) -> str:
+    # A line of its own rather than a table title, which rich would fold to the table's width.
+    return "cell " + ", ".join(sorted({r.cell for _, r in replies}))
+
+
+def _tree_heading(tree: CategoryTree) -> str:
+    return f"cell {tree.cell}: {tree.ga1_count} Ga1, {tree.ga2_count} Ga2 categories"
 
 
 def _describe(c: CategoryInfo) -> str:
@@ -388,7 +396,7 @@ def _describe(c: CategoryInfo) -> str:
 
 
 def _categories_tree(tree: CategoryTree) -> Tree:
-    root = Tree(f"cell [bold]{tree.cell}[/bold]: {tree.ga1_count} Ga1, {tree.ga2_count} Ga2 categories")
+    root = Tree(_tree_heading(tree))
     for node in tree.tree:
         branch = root.add(_describe(node.category))
         for child in node.children:
@@ -434,6 +442,7 @@ def _send_observations(args: argparse.Namespace, fixed_mode: str | None) -> int:
         _print_json([_dump(r) for _, r in done])
     elif done:
         console = _stdout()
+        console.print(_heading(done))
         console.print(_replies_table(done))
         if len(done) == 1 and done[0][1].assembly_sequence:
             console.print(_sequence_table(done[0][1]))
@@ -477,6 +486,7 @@ def demonstrate(argv: list[str]) -> int:
             _print_json(_dump(reply))
             return EXIT_OK
         console = _stdout()
+        console.print(_heading([("", reply)]))
         console.print(_replies_table([(f"{len(frames)} frames", reply)]))
         if reply.assembly_sequence:
             console.print(_sequence_table(reply))
@@ -500,7 +510,12 @@ def categories(argv: list[str]) -> int:
         if args.json:
             _print_json(_dump(tree))
         else:
-            _stdout().print(_categories_tree(tree) if args.tree else _categories_table(tree))
+            console = _stdout()
+            if args.tree:
+                console.print(_categories_tree(tree))
+            else:
+                console.print(_tree_heading(tree))
+                console.print(_categories_table(tree))
         return EXIT_OK
 
     return _run("categories", p, argv, body)
