@@ -10,6 +10,7 @@ import argparse
 import asyncio
 import contextlib
 import json
+import os
 import signal
 import sys
 from pathlib import Path
@@ -98,6 +99,11 @@ def bridge(argv: list[str]) -> int:
             print(json.dumps(report.to_dict()), flush=True)
             return 0 if report.status in ("done", "dry_run") else 1
         return asyncio.run(_serve_zenoh(b, args.cell, args.connect, args.dry_run))
+    except BrokenPipeError:
+        # stdout closed early (e.g. piped into head): stop quietly, as other command-line tools do
+        with contextlib.suppress(OSError):
+            sys.stdout = open(os.devnull, "w")  # noqa: SIM115
+        return 1
     finally:
         b.close()
 
