@@ -75,7 +75,7 @@ def test_page_shows_the_categories_of_a_cell(
     for node in tree["tree"]:
         ga1 = node["category"]
         card = p.locator(f'.card[data-level="1"][data-id="{ga1["id"]}"]')
-        assert card.locator("figcaption").inner_text().split() == [f"Ga1", f"#{ga1['id']}", "n", "=", str(ga1["count"])]
+        assert card.locator("figcaption").inner_text().split() == ["Ga1", f"#{ga1['id']}", "n", "=", str(ga1["count"])]
         for child in node["children"]:
             c = p.locator(f'.ga1-row[data-ga1="{ga1["id"]}"] .card[data-level="2"][data-id="{child["id"]}"]')
             assert f"n = {child['count']}" in c.inner_text()
@@ -127,15 +127,11 @@ def test_page_updates_without_reload(api: httpx.Client, server: Server, page: Pa
     p.wait_for_function("document.querySelectorAll('#recent li.obs').length === 2")
     assert p.evaluate("window.__sameDocument") is True
     counts = p.locator(f'.cell[data-cell="{cell}"] .cell-counts')
-    p.wait_for_function(
-        "(el) => el.textContent.includes('2 obs')", arg=counts.element_handle()
-    )
+    p.wait_for_function("(el) => el.textContent.includes('2 obs')", arg=counts.element_handle())
     assert page.errors == []
 
 
-def test_page_form_sends_objects_and_images(
-    server: Server, page: PageUnderTest, tmp_path: Path
-) -> None:
+def test_page_form_sends_objects_and_images(server: Server, page: PageUnderTest, tmp_path: Path) -> None:
     cell = "page-form"
     p = page.page
     p.goto(server.url + "/")
