@@ -50,13 +50,18 @@ services:
 
   sim-arm:
     <<: *artgrid-image
-    command: [sim-arm, --host, 0.0.0.0, --port, "30002"]
+    command: [sim-arm, --host, 0.0.0.0, --port, "7460", --time-scale, "1", --world, /data/world.json]
     expose:
-      - "30002"
+      - "7460"
+    volumes:
+      - arm-data:/data
 
   bridge:
     <<: *artgrid-image
-    command: [bridge, --zenoh-connect, tcp/zenoh:7447, --arm-host, sim-arm, --arm-port, "30002", --cell, "*"]
+    command: [bridge, --connect, tcp/zenoh:7447, --arm-host, sim-arm, --arm-port, "7460", --cell, "*",
+              --log, /data/bridge.jsonl]
+    volumes:
+      - bridge-data:/data
     depends_on:
       artgrid:
         condition: service_healthy
@@ -65,3 +70,5 @@ services:
 
 volumes:
   artgrid-data:
+  arm-data:
+  bridge-data:
