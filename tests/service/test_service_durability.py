@@ -88,6 +88,7 @@ def test_sigkill_loses_nothing_acknowledged(spawn, tmp_path: Path) -> None:  # t
     acked: dict[int, list[dict[str, Any]]] = {}
     lock = threading.Lock()
     next_seed = [0]
+    errors: list[str] = []
 
     def sender(url: str, stop: threading.Event) -> None:
         with httpx.Client(base_url=url, timeout=30) as c:
@@ -100,8 +101,10 @@ def test_sigkill_loses_nothing_acknowledged(spawn, tmp_path: Path) -> None:  # t
                     r = c.post("/observe", json={"cell": "k", "objects": objects})
                 except httpx.HTTPError:
                     return  # the server died under us: this one was never acknowledged
-                assert r.status_code == 200, r.text
                 with lock:
+                    if r.status_code != 200:
+                        errors.append(r.text)
+                        return
                     acked[r.json()["observation_id"]] = objects
 
     for _ in range(4):
@@ -110,13 +113,19 @@ def test_sigkill_loses_nothing_acknowledged(spawn, tmp_path: Path) -> None:  # t
         threads = [threading.Thread(target=sender, args=(s.url, stop)) for _ in range(3)]
         for t in threads:
             t.start()
-        time.sleep(rng.uniform(0.4, 1.6))
+        # Let a few events through whatever the machine's load, then kill at a random moment.
+        start = len(acked)
+        deadline = time.monotonic() + 60
+        while len(acked) < start + 3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(rng.uniform(0.0, 0.6))
         s.kill()
         stop.set()
         for t in threads:
             t.join(timeout=60)
 
-    assert len(acked) >= 8, "too few observations were acknowledged to test anything"
+    assert not errors, errors
+    assert len(acked) >= 12, "too few observations were acknowledged to test anything"
     store = Store(data)
     try:
         logged = {row.id: row for row in store.log("k")}
