@@ -70,7 +70,7 @@ def test_zenoh_client_is_resolved_on_first_use() -> None:
 
 def test_unknown_attribute_is_an_attribute_error() -> None:
     with pytest.raises(AttributeError):
-        _ = client.NoSuchThing  # type: ignore[attr-defined]
+        _ = client.NoSuchThing
 
 
 def test_exception_tree() -> None:

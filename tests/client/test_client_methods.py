@@ -81,7 +81,7 @@ def test_demonstrate_images_and_mixed_frames(any_client: Any, cell: str, render_
 def test_cells_create_reset_delete(any_client: Any, cell: str) -> None:
     info = any_client.create_cell(cell, {"ga1": {"vigilance": 0.7}})
     assert (info.name, info.ga1_categories, info.observations) == (cell, 0, 0)
-    assert info.config["ga1"]["vigilance"] == pytest.approx(0.7)  # type: ignore[index]
+    assert info.config["ga1"]["vigilance"] == pytest.approx(0.7)
     with pytest.raises(Conflict) as conflict:
         any_client.create_cell(cell)
     assert conflict.value.status == 409 and conflict.value.error == "cell_exists"
@@ -90,7 +90,7 @@ def test_cells_create_reset_delete(any_client: Any, cell: str) -> None:
     assert cell in {c.name for c in any_client.cells()}
     reset = any_client.reset_cell(cell)
     assert (reset.ga1_categories, reset.ga2_categories, reset.observations) == (0, 0, 0)
-    assert reset.config["ga1"]["vigilance"] == pytest.approx(0.7)  # type: ignore[index]
+    assert reset.config["ga1"]["vigilance"] == pytest.approx(0.7)
 
     assert any_client.delete_cell(cell) is None
     assert cell not in {c.name for c in any_client.cells()}
