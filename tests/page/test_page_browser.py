@@ -32,6 +32,7 @@ TOWER_SHIFTED = [
     {"type": "cube", "x": 92, "y": 91, "rotation": 10},
     {"type": "cube", "x": 113, "y": 92, "rotation": 0},
 ]
+TOWER_TALL = [*TOWER, {"type": "cube", "x": 100, "y": 70, "rotation": 45}]
 GATE = [
     {"type": "cylinder", "x": 70, "y": 100, "rotation": 0},
     {"type": "cylinder", "x": 130, "y": 100, "rotation": 0},
@@ -63,6 +64,7 @@ def test_page_shows_the_categories_of_a_cell(
     observe(api, cell, TOWER, sequence=[0, 1, 2])
     observe(api, cell, TOWER_SHIFTED)
     observe(api, cell, GATE, sequence=[0, 1, 2, 3, 4])
+    observe(api, cell, TOWER_TALL, sequence=[0, 1, 2, 3])
     tree = api.get(f"/cells/{cell}/categories").json()
     assert tree["ga1_count"] >= 1 and tree["ga2_count"] >= 2
 
@@ -104,7 +106,7 @@ def test_page_shows_the_categories_of_a_cell(
     assert {"#dc2828", "#2850dc", "#28aa3c", "#ebc828"} <= fills
 
     recent = p.locator("#recent li.obs")
-    assert recent.count() == 3
+    assert recent.count() == 4
     newest = api.get(f"/page/cells/{cell}/recent").json()[0]
     assert f"Ga2 #{newest['ga2']['category']}" in recent.first.inner_text()
 
@@ -131,7 +133,9 @@ def test_page_updates_without_reload(api: httpx.Client, server: Server, page: Pa
     assert page.errors == []
 
 
-def test_page_form_sends_objects_and_images(server: Server, page: PageUnderTest, tmp_path: Path) -> None:
+def test_page_form_sends_objects_and_images(
+    server: Server, page: PageUnderTest, tmp_path: Path, artifacts: Path
+) -> None:
     cell = "page-form"
     p = page.page
     p.goto(server.url + "/")
@@ -165,3 +169,4 @@ def test_page_form_sends_objects_and_images(server: Server, page: PageUnderTest,
     assert sorted(o["name"] for o in reply["objects"]) == ["beam", "cube", "cube"]
     assert reply["ga1"]["category"] == 0
     assert page.errors == []
+    p.screenshot(path=str(artifacts / "page-form.png"), full_page=True)

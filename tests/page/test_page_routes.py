@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 import json
 import re
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -147,7 +148,9 @@ def _with_hub(tmp_path: Path, body: Any) -> None:
         finally:
             await hub.close()
 
-    asyncio.run(main())
+    # Playwright's sync API keeps an event loop running in this thread once a browser test has run.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        pool.submit(asyncio.run, main()).result()
 
 
 def _observation(cell: str) -> schemas.Observation:

@@ -287,6 +287,8 @@
 
   function showTreeMessage(text) {
     $("tree").replaceChildren(el("p", { class: "empty" }, text));
+    const note = $("view-note");
+    if (note) note.textContent = "";
   }
 
   async function loadTree() {
