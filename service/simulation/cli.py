@@ -93,6 +93,19 @@ def _overrides(pairs: Sequence[str]) -> tuple[tuple[str, Any], ...]:
     return items
 
 
+def _generator(pairs: Sequence[str]) -> tuple[tuple[str, Any], ...]:
+    names = {f.name for f in dataclasses.fields(GeneratorConfig)}
+    out = []
+    for p in pairs:
+        key, sep, value = p.partition("=")
+        if not sep or key.strip() not in names:
+            raise SystemExit(f"artgrid experiment: --gen needs KEY=VALUE with KEY one of {sorted(names)}, got {p!r}")
+        out.append((key.strip(), parse_value(value.strip())))
+    items = tuple(out)
+    GeneratorConfig(**dict(items))
+    return items
+
+
 def _sizes(text: str | None, quick: bool) -> tuple[int, ...]:
     if text is None:
         return QUICK_SIZES if quick else PAPER_SIZES
@@ -127,6 +140,8 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=2, help="worker processes (1 = in this process)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="network parameter override, e.g. rho2=0.85, ga1.shadow_alpha=0.7 (repeatable)")
+    p.add_argument("--gen", dest="generator", action="append", default=[], metavar="KEY=VALUE",
+                   help="structure generator parameter, e.g. angle_jitter=6 or p_add=0.05 (repeatable)")
     p.add_argument("--quick", action="store_true", help=f"sizes {QUICK_SIZES}, {QUICK_RUNS} runs")
 
 
@@ -134,6 +149,7 @@ def _paper(args: argparse.Namespace, argv: Sequence[str]) -> int:
     sizes = _sizes(args.sizes, args.quick)
     runs = args.runs or (QUICK_RUNS if args.quick else 10)
     overrides = _overrides(args.overrides)
+    gen = _generator(args.generator)
     gallery_size = 45 if 45 in sizes else sizes[0]
     tasks: list[Task] = []
     for size in sizes:
@@ -142,12 +158,13 @@ def _paper(args: argparse.Namespace, argv: Sequence[str]) -> int:
             for run in range(runs):
                 tasks.append(Task("artgrid", size, fam, args.seed, ccs, run, args.seed,
                                   1 if ccs else args.iterations, overrides,
-                                  gallery=size == gallery_size and not ccs and run < 2))
+                                  gallery=size == gallery_size and not ccs and run < 2, generator=gen))
         if not args.no_baselines:
             for run in range(runs):
-                tasks.append(Task("flat", size, fam, args.seed, False, run, args.seed, 1, overrides))
+                tasks.append(Task("flat", size, fam, args.seed, False, run, args.seed, 1, overrides,
+                                  generator=gen))
                 tasks.append(Task("fuzzy", size, fam, args.seed, False, run, args.seed, 1, overrides,
-                                  fuzzy_rho=args.fuzzy_rho))
+                                  fuzzy_rho=args.fuzzy_rho, generator=gen))
     start = time.perf_counter()
     outcomes = _run(tasks, args.workers, "runs")
     elapsed = time.perf_counter() - start
@@ -166,7 +183,7 @@ def _paper(args: argparse.Namespace, argv: Sequence[str]) -> int:
         "command": ["artgrid", "experiment", "paper", *argv],
         "config": config.to_dict(),
         "overrides": {k: v for k, v in overrides},
-        "generator": dataclasses.asdict(GeneratorConfig()),
+        "generator": dataclasses.asdict(GeneratorConfig(**dict(gen))),
         "families": {str(s): _families(s, args.families) for s in sizes},
         "seed": args.seed,
         "runs": runs,
@@ -218,10 +235,11 @@ def _grid(specs: Sequence[str]) -> list[tuple[str, list[Any]]]:
     return out
 
 
+#: The default sweep: the Ga2 shadow and RAS weights, which set how finely Ga2 splits a family.
+#: A Ga1 grid is ``--grid ga1.shadow_alpha=0.6/0.8/1.0 --grid ga1.shadow_lmax=6/10/14 ...``.
 DEFAULT_GRID = (
-    "ga1.shadow_alpha=0.6/0.8/1.0",
-    "ga1.shadow_lmax=6/10/14",
-    "ga1.ras_weights=0.4,0.2,0.2,0.2/0.25,0.25,0.25,0.25",
+    "ga2.shadow_alpha=0.3/0.5/0.7",
+    "ga2.shadow_lmax=3/6/10",
     "ga2.ras_weights=0.3,0.4,0.15,0.15/0.25,0.25,0.25,0.25",
 )
 
@@ -243,17 +261,18 @@ def _sweep(args: argparse.Namespace) -> int:
     sizes = _sizes(args.sizes, args.quick)
     runs = args.runs or (2 if args.quick else 3)
     base = _overrides(args.overrides)
+    gen = _generator(args.generator)
     grid = _grid(args.grid or DEFAULT_GRID)
     combos = [tuple(zip([k for k, _ in grid], values, strict=True)) for values in
               itertools.product(*[v for _, v in grid])]
     tasks = []
-    for c, combo in enumerate(combos):
+    for combo in combos:
         over = base + combo
         _overrides([f"{k}={json.dumps(v)}" for k, v in over])  # fail before running anything
         for size in sizes:
             for run in range(runs):
                 tasks.append(Task("artgrid", size, _families(size, args.families), args.seed, False, run,
-                                  args.seed + 1000 * c, 2, over))
+                                  args.seed, 2, over, generator=gen))
     outcomes = _run(tasks, args.workers, f"{len(combos)} combinations")
     rows: list[dict[str, Any]] = []
     for combo in combos:

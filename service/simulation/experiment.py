@@ -34,7 +34,7 @@ import numpy.typing as npt
 
 from service.artgrid import ARTgrid, ARTgridConfig, FuzzyART, cluster_centres
 from service.artgrid.registration import shift_grid
-from service.simulation.generator import StructureSet, generate_set
+from service.simulation.generator import GeneratorConfig, StructureSet, generate_set
 from service.simulation.scores import adjusted_rand_index, choice_scores, purity, summary
 
 __all__ = [
@@ -68,6 +68,7 @@ class Task:
     overrides: tuple[tuple[str, Any], ...] = ()
     fuzzy_rho: float = 0.97
     gallery: bool = False
+    generator: tuple[tuple[str, Any], ...] = ()  # GeneratorConfig overrides
 
 
 @dataclass(frozen=True)
@@ -98,15 +99,18 @@ def make_config(overrides: Iterable[tuple[str, Any]] | Mapping[str, Any] = ()) -
     return ARTgridConfig().with_overrides(items)
 
 
+Overrides = tuple[tuple[str, Any], ...]
+
+
 @lru_cache(maxsize=16)
-def _structure_set(inputs: int, families: int, seed: int) -> StructureSet:
+def _structure_set(inputs: int, families: int, seed: int, generator: Overrides = ()) -> StructureSet:
     # Cached per process: each worker draws a set once, whatever number of its runs it serves.
-    return generate_set(inputs, families, seed)
+    return generate_set(inputs, families, seed, config=GeneratorConfig(**dict(generator)))
 
 
 @lru_cache(maxsize=16)
-def _centres(inputs: int, families: int, seed: int, overrides: tuple[tuple[str, Any], ...]) -> tuple[int, ...]:
-    s = _structure_set(inputs, families, seed)
+def _centres(inputs: int, families: int, seed: int, overrides: Overrides, generator: Overrides) -> tuple[int, ...]:
+    s = _structure_set(inputs, families, seed, generator)
     return tuple(cluster_centres(s.grids, fraction=0.125, config=make_config(overrides)))
 
 
@@ -114,7 +118,7 @@ def _orders(task: Task, n: int) -> list[list[int]]:
     rng = np.random.default_rng((task.order_seed, task.inputs, task.run, int(task.ccs)))
     first = rng.permutation(n).tolist()
     if task.ccs:
-        centres = list(_centres(task.inputs, task.families, task.set_seed, task.overrides))
+        centres = list(_centres(task.inputs, task.families, task.set_seed, task.overrides, task.generator))
         chosen = set(centres)
         first = centres + [i for i in first if i not in chosen]
     return [first] + [rng.permutation(n).tolist() for _ in range(task.iterations - 1)]
@@ -155,7 +159,7 @@ def _clustering(truth: npt.NDArray[np.int64], tested: Sequence[Pair], levels: Se
 
 def run_task(task: Task) -> RunOutcome:
     """Carry out one run (module level so that a process pool can call it)."""
-    s = _structure_set(task.inputs, task.families, task.set_seed)
+    s = _structure_set(task.inputs, task.families, task.set_seed, task.generator)
     orders = _orders(task, len(s))
     scores: list[dict[str, float]] = []
     counts: list[tuple[int, int]] = []

@@ -12,7 +12,11 @@ be scored against it, beyond the paper), every structure here is a member of a *
   ``angle_jitter`` degrees and every scale by up to ``scale_jitter`` (relative), kept within
   +-15 % of the catalog size. Contact therefore holds exactly, and block positions move by a few
   units as a consequence. With probability ``p_drop`` one leaf block is left out, with ``p_add``
-  one random block is attached to a random block.
+  one random block is attached to a random block. Both default to 0: with the network's
+  centroid registration, adding or dropping a block moves the whole structure by several units,
+  and such a member forms a Ga1 category of its own (with 0.04 each, 13 instead of 7-8 Ga1
+  categories for 111 inputs), far beyond the paper's counts. Block numbers and types still vary
+  across families (3-7 blocks of random types).
 - The finished structure is moved so that the mean of its block centroids lies within
   ``+-offset`` units of the workspace centre, and kept inside the grid.
 
@@ -47,8 +51,9 @@ __all__ = [
 
 #: The set sizes of the paper's four simulation series.
 PAPER_SIZES: tuple[int, ...] = (22, 45, 73, 111)
-#: Families per set size: the paper's Ga1 counts (4-7, growing with the set) suggest 5-8.
-PAPER_FAMILIES: dict[int, int] = {22: 5, 45: 6, 73: 7, 111: 8}
+#: Families per set size: the paper's Ga1 counts with CCS (Table 2: 5, 5, 6, 7), where the
+#: counts are stable from run to run and so best reflect the number of distinct shapes.
+PAPER_FAMILIES: dict[int, int] = {22: 5, 45: 5, 73: 6, 111: 7}
 
 _TYPES: tuple[int, ...] = (100, 101, 102, 103)
 _SYMMETRY: dict[int, float] = {100: 90.0, 101: 180.0, 102: 360.0, 103: 120.0}
@@ -85,10 +90,10 @@ class GeneratorConfig:
     min_objects: int = 3
     max_objects: int = 7
     scale_range: float = 0.15
-    scale_jitter: float = 0.05
-    angle_jitter: float = 4.0
-    p_drop: float = 0.15
-    p_add: float = 0.15
+    scale_jitter: float = 0.08
+    angle_jitter: float = 8.0
+    p_drop: float = 0.0
+    p_add: float = 0.0
     offset: float = 15.0
     size: int = 200
     margin: float = 2.0
