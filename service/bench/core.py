@@ -14,9 +14,10 @@ What it measures, honestly:
   flattened grid of variant j, exactly what learning N distinct inputs stores (learning them one
   by one would take O(N^2) full-size comparisons and minutes of set-up for nothing measured).
 - Then each model sees ``repeats`` fresh variants: first ``recognize`` on each (nothing changes),
-  then ``learn`` on each, applied to a copy of the memory. Times are per call, wall clock
-  (``time.perf_counter``), and include validation, registration and the shadow transform.
-  Rendering the inputs is not timed.
+  then ``learn`` on each, applied to a copy of the memory. The models take turns per
+  observation, so load from other processes falls on all of them alike. Times are per call,
+  wall clock (``time.perf_counter``), and include validation, registration and the shadow
+  transform. Rendering the inputs is not timed.
 """
 
 from __future__ import annotations
@@ -124,37 +125,50 @@ def _row(mode: str, categories: int, learn: Sequence[float], recog: Sequence[flo
     return Row(mode, categories, statistics.median(learn), _p95(learn), statistics.median(recog), _p95(recog))
 
 
+def _fuzzy(n: int, seed: int) -> FuzzyART:
+    stream = _Stream(max(1, round(math.sqrt(n))), seed)
+    weights = np.empty((n, 2 * SHAPE[0] * SHAPE[1]), np.float64)
+    for j in range(n):
+        flat_grid = stream.next()[0].ravel().astype(np.float64)
+        weights[j] = np.concatenate([flat_grid, 1.0 - flat_grid])
+    return FuzzyART.from_weights(weights, rho=0.97, alpha=0.001, beta=0.08)
+
+
 def run(sizes: Sequence[int], repeats: int, seed: int = 0, out: Callable[[str], None] = print) -> list[Row]:
-    """Build the memories, time them and return one row per (mode, size)."""
+    """Build the memories, time them and return one row per (mode, size).
+
+    The three models are timed in turn on each observation (two-level, flat, Fuzzy ART, then
+    the next observation), so that a change of load on a shared machine affects them alike.
+    """
     rows: list[Row] = []
     for n in sizes:
+        nets: dict[str, ARTgrid] = {}
         for flat in (False, True):
             mode = "flat" if flat else "two-level"
             t0 = time.perf_counter()
-            net = _build(n, flat, seed)
+            nets[mode] = _build(n, flat, seed)
+            net = nets[mode]
             out(f"built {mode:9s} memory: {net.n_ga1} Ga1, {net.n_ga2} Ga2 categories from "
                 f"{net.n_events} learn events in {time.perf_counter() - t0:.1f} s")
-            probe = _Stream(max(1, round(math.sqrt(n))), seed)  # same families as the memory
-            probe.rng = np.random.default_rng(seed + 1)  # fresh jitter
-            tests = [probe.next() for _ in range(repeats)]
-            learner = net.copy()
-            recog = _times(lambda t: net.recognize(t[0], t[1]), tests)  # noqa: B023 (called at once)
-            learn = _times(lambda t: learner.learn(t[0], t[1]), tests)  # noqa: B023
-            rows.append(_row(mode, net.n_ga2, learn, recog))
-        stream = _Stream(max(1, round(math.sqrt(n))), seed)
-        weights = np.empty((n, 2 * SHAPE[0] * SHAPE[1]), np.float64)
-        for j in range(n):
-            flat_grid = stream.next()[0].ravel().astype(np.float64)
-            weights[j] = np.concatenate([flat_grid, 1.0 - flat_grid])
-        art = FuzzyART.from_weights(weights, rho=0.97, alpha=0.001, beta=0.08)
-        del weights
-        probe = _Stream(max(1, round(math.sqrt(n))), seed)
-        probe.rng = np.random.default_rng(seed + 1)
-        tests_f = [probe.next()[0] for _ in range(repeats)]
-        recog = _times(art.recognize, tests_f)
-        learn = _times(art.learn, tests_f)
-        rows.append(_row("fuzzy-art", n, learn, recog))
-        del art
+        art = _fuzzy(n, seed)
+        probe = _Stream(max(1, round(math.sqrt(n))), seed)  # same families as the memories
+        probe.rng = np.random.default_rng(seed + 1)  # fresh jitter
+        tests = [probe.next() for _ in range(repeats)]
+        learners = {mode: net.copy() for mode, net in nets.items()}
+        recog: dict[str, list[float]] = {m: [] for m in ("two-level", "flat", "fuzzy-art")}
+        learn: dict[str, list[float]] = {m: [] for m in ("two-level", "flat", "fuzzy-art")}
+        for grid, objs in tests:
+            for mode, net in nets.items():
+                recog[mode] += _times(lambda t: net.recognize(t[0], t[1]), [(grid, objs)])  # noqa: B023
+            recog["fuzzy-art"] += _times(art.recognize, [grid])
+        for grid, objs in tests:
+            for mode, net in learners.items():
+                learn[mode] += _times(lambda t: net.learn(t[0], t[1]), [(grid, objs)])  # noqa: B023
+            learn["fuzzy-art"] += _times(art.learn, [grid])
+        for mode in ("two-level", "flat"):
+            rows.append(_row(mode, nets[mode].n_ga2, learn[mode], recog[mode]))
+        rows.append(_row("fuzzy-art", n, learn["fuzzy-art"], recog["fuzzy-art"]))
+        del art, nets, learners
     return rows
 
 
