@@ -25,6 +25,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 import schemas
 from service.api import cells, observe, ops, page
+from service.api.forward import Forwarder, ForwardMiddleware, local_handler
 from service.api.limits import BodyLimitMiddleware
 from service.api.metrics import Metrics
 from service.core import CellHub, ServiceError
@@ -90,11 +91,26 @@ def create_app(settings: Settings | None = None, hub: CellHub | None = None) -> 
             await hub.start()
         bus = _load_bus(hub, settings) if settings.zenoh_enabled else None
         if bus is not None:
-            await bus.start()
+            try:
+                await bus.start()
+            except RuntimeError as exc:  # the session cannot open, or another instance owns our cells
+                log.error("cannot start the Zenoh endpoint: %s", exc)
+                if owned:
+                    await hub.close()
+                raise
         app.state.bus = bus
+        # Requests about cells of other instances go to them; theirs about ours come in through the bus.
+        app.state.forwarder = Forwarder(settings, bus)
+        handler, forwarded_client = local_handler(app, settings.instance_name)
+        if bus is not None:
+            bus.serve_rest(handler)
         try:
             yield
         finally:
+            app.state.forwarder = None
+            if bus is not None:
+                bus.serve_rest(None)
+            await forwarded_client.aclose()
             if bus is not None:
                 try:
                     await bus.close()
@@ -151,6 +167,8 @@ def create_app(settings: Settings | None = None, hub: CellHub | None = None) -> 
         return _error(500, "internal", "internal server error (logged on the server)")
 
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
+    app.state.forwarder = None
+    app.add_middleware(ForwardMiddleware, state=app.state, instance=settings.instance_name)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     app.add_middleware(_MetricsMiddleware, metrics=metrics)
     return app

@@ -20,9 +20,13 @@ SNAPSHOT_MEDIA = "application/vnd.artgrid.cell+npz"
 
 
 @router.get("", response_model=list[schemas.CellInfo], responses=errors(401), summary="List the cells")
-async def list_cells(hub: Hub, _: ReadAccess) -> list[schemas.CellInfo]:
-    """Every cell of this instance with its category counts, log size and configuration."""
-    return await hub.cells()
+async def list_cells(request: Request, hub: Hub, credentials: ReadAccess) -> list[schemas.CellInfo]:
+    """Every cell with its category counts, log size, configuration and owner: this instance's, and with the Zenoh
+    endpoint those of every other live instance too."""
+    forwarder = request.app.state.forwarder
+    if forwarder is None:
+        return await hub.cells()
+    return await forwarder.cells(await hub.cells(), credentials.credentials if credentials else None)  # type: ignore[no-any-return]
 
 
 @router.post(

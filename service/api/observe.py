@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, Request
+from fastapi import APIRouter, Request, Response
 from pydantic import ValidationError
 from starlette.datastructures import UploadFile
 
@@ -119,6 +119,11 @@ async def observe(request: Request, hub: Hub, credentials: Credentials) -> schem
             obs = schemas.Observation.model_validate_json(await request.body())
         except ValidationError as exc:
             raise _bad(exc) from None
+    forwarder = request.app.state.forwarder
+    if forwarder is not None and forwarder.forwards(obs.cell) and "x-artgrid-forwarded" not in request.headers:
+        # The owner checks the token, as its own REST API would.
+        status, headers, body = await forwarder.observe(obs, credentials.credentials if credentials else None)
+        return Response(body, status_code=status, headers=headers)  # type: ignore[return-value]
     if obs.mode == "learn" or request.app.state.protect_reads:
         check_token(request, credentials)
     return await hub.observe(obs, source="rest")
@@ -159,6 +164,10 @@ async def demonstrate(request: Request, hub: Hub, credentials: Credentials) -> s
             demo = schemas.Demonstration.model_validate_json(await request.body())
         except ValidationError as exc:
             raise _bad(exc) from None
+    forwarder = request.app.state.forwarder
+    if forwarder is not None and forwarder.forwards(demo.cell) and "x-artgrid-forwarded" not in request.headers:
+        status, headers, body = await forwarder.demonstrate(demo, dict(request.headers))
+        return Response(body, status_code=status, headers=headers)  # type: ignore[return-value]
     if demo.mode == "learn" or request.app.state.protect_reads:
         check_token(request, credentials)
     return await hub.demonstrate(demo, source="rest")

@@ -9,6 +9,10 @@ Key expressions (``<cell>`` is one key chunk, a valid cell name)::
     artgrid/<cell>/recognize   get    recognize the query's payload (memory unchanged), reply ObserveReply JSON
     artgrid/<cell>/categories  get    reply CategoryTree JSON; with ``?id=N`` the CategoryInfo of category N.
                                       A wildcard key (``artgrid/*/categories``) gets one reply per matching cell.
+    artgrid/<cell>/info        get    reply CellInfo JSON (``owner`` names the instance); a wildcard key gets one
+                                      reply per matching cell of every instance: the deployment's cells.
+    artgrid/<cell>/rest        get    one REST request about the cell, run by its owner's REST app
+                                      (envelope in :mod:`service.bus.remote`); how instances forward requests.
 
 Payloads (decided):
 
@@ -41,6 +45,8 @@ the event loop, and no result is dropped.
 
 Cell ownership: ``Settings.cells`` patterns become the key expressions that are declared (``line-*`` becomes
 ``artgrid/line-$*/observe``), so with several instances a router sends each cell's traffic to its owner only.
+Before declaring anything the bus claims its patterns with liveliness tokens and refuses to start when another
+live instance owns an overlapping pattern (:mod:`service.bus.ownership`).
 """
 
 from __future__ import annotations
@@ -49,11 +55,12 @@ import asyncio
 import contextvars
 import fnmatch
 import hmac
+import json
 import logging
 import queue
 import re
 import threading
-from collections.abc import Callable, Coroutine, Iterable
+from collections.abc import Awaitable, Callable, Coroutine, Iterable
 from dataclasses import dataclass, field
 from typing import Any, Final, Literal, cast
 
@@ -61,6 +68,8 @@ import pydantic
 import zenoh
 
 from schemas import CELL_PATTERN, MAX_IMAGE_BYTES, ErrorReply, ImageData, Mode, Observation, ObserveReply
+from service.bus.ownership import Ownership
+from service.bus.remote import Remote, RestRequest, RestResponse
 from service.core.errors import BadInput, NotReady, PayloadTooLarge, ServiceError, Unauthorized
 from service.core.hub import CellHub
 from service.settings import Settings
@@ -88,6 +97,8 @@ _MAX_MESSAGE: Final = 4000
 _CELL_RE: Final = re.compile(CELL_PATTERN)
 
 QueryKind = Literal["learn", "recognize", "categories"]
+#: Runs a forwarded REST request through this instance's REST app (set by the app, see :meth:`ZenohBus.serve_rest`).
+RestHandler = Callable[[RestRequest], Awaitable[RestResponse]]
 
 
 @dataclass(frozen=True)
@@ -163,6 +174,18 @@ def cell_of_key(key: str) -> str:
             "A-Z a-z 0-9 _ - starting with a letter or digit"
         )
     return chunk
+
+
+def _json_cell(body: bytes) -> str | None:
+    """The ``cell`` of a JSON request body (its default is ``default``), or None if the body is not a JSON object."""
+    try:
+        data = json.loads(body)
+    except (ValueError, UnicodeDecodeError):
+        return None
+    if not isinstance(data, dict):
+        return None
+    cell = data.get("cell", "default")
+    return cell if isinstance(cell, str) else None
 
 
 def _base_encoding(encoding: str | None) -> str:
@@ -265,8 +288,6 @@ def key_chunks_for(patterns: list[str]) -> list[str]:
 
 def zenoh_config(settings: Settings) -> zenoh.Config:
     """The Zenoh configuration of the service's session from its settings."""
-    import json
-
     config = zenoh.Config()
     config.insert_json5("mode", json.dumps(settings.zenoh_mode))
     if settings.zenoh_mode != "client":
@@ -354,6 +375,11 @@ class ZenohBus:
         self._unlisten: Callable[[], None] | None = None
         self._token: str | None = None
         self._closing = False
+        self._rest_handler: RestHandler | None = None
+        #: The live owners of the network and this instance's tokens (set by :meth:`start`).
+        self.ownership: Ownership | None = None
+        #: Gets to other instances' queryables (set by :meth:`start`).
+        self.remote: Remote | None = None
 
     @property
     def running(self) -> bool:
@@ -387,6 +413,14 @@ class ZenohBus:
                 f"cannot open the Zenoh session (mode {self.settings.zenoh_mode}, listen {self.settings.zenoh_listen},"
                 f" connect {self.settings.zenoh_connect}): {exc}"
             ) from exc
+        ownership = Ownership(session, self.settings.instance_name, list(self.settings.cells))
+        try:
+            await asyncio.to_thread(ownership.claim)
+        except BaseException:
+            session.close()  # type: ignore[no-untyped-call]
+            raise
+        self.ownership = ownership
+        self.remote = Remote(session)
         self._session = session
         self._closing = False
         self._outbox = _Outbox(session)
@@ -400,6 +434,8 @@ class ZenohBus:
                     self._entities.append(
                         session.declare_queryable(f"{KEY_ROOT}/{chunk}/{kind}", self._query_callback(chunk, kind))
                     )
+                self._entities.append(session.declare_queryable(f"{KEY_ROOT}/{chunk}/info", self._info_callback(chunk)))
+                self._entities.append(session.declare_queryable(f"{KEY_ROOT}/{chunk}/rest", self._rest_callback(chunk)))
         except BaseException:
             await self.close()
             raise
@@ -433,6 +469,10 @@ class ZenohBus:
         if self._outbox is not None:
             self._outbox.close(timeout=1.0)
             self._outbox = None
+        if self.ownership is not None:
+            self.ownership.release()
+            self.ownership = None
+        self.remote = None
         session, self._session = self._session, None
         session.close()  # type: ignore[no-untyped-call]
         log.info("zenoh endpoint closed")
@@ -634,6 +674,96 @@ class ZenohBus:
             key = f"{KEY_ROOT}/{info.name}/categories"
             if wanted.intersects(key) and self._owns(chunk, key, "categories"):
                 query.reply(key, (await self.hub.categories(info.name)).model_dump_json(), encoding=JSON)
+
+    # --- cell info and forwarded REST requests ----------------------------------------------------------------
+
+    def serve_rest(self, handler: RestHandler | None) -> None:
+        """Answer ``artgrid/<cell>/rest`` queries with ``handler`` (None: refuse them as not ready)."""
+        self._rest_handler = handler
+
+    def _submit(self, query: zenoh.Query, coro: Coroutine[Any, Any, None]) -> None:
+        loop = self._loop
+        if self._closing or loop is None:
+            coro.close()
+            self._reply_error(query, NotReady("the service is stopping"))
+            return
+        try:
+            asyncio.run_coroutine_threadsafe(self._tracked(coro), loop)
+        except RuntimeError:
+            coro.close()
+            self._reply_error(query, NotReady("the service is stopping"))
+
+    def _info_callback(self, chunk: str) -> Callable[[zenoh.Query], None]:
+        def on_query(query: zenoh.Query) -> None:
+            self._submit(query, self._answer_info(chunk, query))
+
+        return on_query
+
+    async def _answer_info(self, chunk: str, query: zenoh.Query) -> None:
+        try:
+            attachment = query.attachment
+            self._check_token(parse_attachment(attachment.to_bytes() if attachment is not None else None), write=False)
+            wanted = zenoh.KeyExpr(str(query.key_expr))
+            for info in await self.hub.cells():
+                key = f"{KEY_ROOT}/{info.name}/info"
+                if wanted.intersects(key) and self._owns(chunk, key, "info"):
+                    query.reply(key, info.model_dump_json(), encoding=JSON)
+        except asyncio.CancelledError:
+            self._reply_error(query, NotReady("the service is stopping"))
+            raise
+        except Exception as exc:
+            if not isinstance(exc, ServiceError):
+                log.exception("zenoh info query on %s failed", query.key_expr)
+            self._reply_error(query, exc)
+        else:
+            _drop(query)
+
+    def _rest_callback(self, chunk: str) -> Callable[[zenoh.Query], None]:
+        def on_query(query: zenoh.Query) -> None:
+            key = str(query.key_expr)
+            if not self._owns(chunk, key, "rest"):
+                _drop(query)
+                return
+            payload, attachment = query.payload, query.attachment
+            body = payload.to_bytes() if payload is not None else b""
+            raw = attachment.to_bytes() if attachment is not None else None
+            if len(body) > self.settings.max_body_bytes:
+                self._reply_error(query, PayloadTooLarge(f"request body of {len(body)} bytes is over the limit"))
+                return
+            self._submit(query, self._answer_rest(key, query, raw, body))
+
+        return on_query
+
+    async def _answer_rest(self, key: str, query: zenoh.Query, attachment: bytes | None, body: bytes) -> None:
+        try:
+            cell = cell_of_key(key)
+            try:
+                request = RestRequest.parse(attachment, body)
+            except ValueError as exc:
+                raise BadInput(str(exc)) from None
+            path = request.path
+            # The key decides which cell's owner answers, so the path may only be about that cell.
+            if not (path == f"/cells/{cell}" or path.startswith(f"/cells/{cell}/") or path == "/demonstrations"):
+                raise BadInput(f"path {path!r} is not about cell {cell!r}")
+            if path == "/demonstrations" and _json_cell(body) != cell:
+                raise BadInput(f"the demonstration must be JSON naming cell {cell!r}, the key's cell")
+            handler = self._rest_handler
+            if handler is None:
+                raise NotReady("this instance does not serve forwarded requests yet")
+            response = await handler(request)
+            query.reply(
+                key, response.body, encoding=response.headers.get("content-type") or "application/octet-stream",
+                attachment=response.attachment(),
+            )
+        except asyncio.CancelledError:
+            self._reply_error(query, NotReady("the service is stopping"))
+            raise
+        except Exception as exc:
+            if not isinstance(exc, ServiceError):
+                log.exception("zenoh rest query on %s failed", key)
+            self._reply_error(query, exc)
+        else:
+            _drop(query)
 
     @staticmethod
     def _reply_error(query: zenoh.Query, exc: BaseException) -> None:

@@ -1,0 +1,312 @@
+"""Cell ownership across instances on one Zenoh network: one writer per cell, announced with liveliness tokens.
+
+Every instance declares, for each of its ``cells`` patterns, a liveliness token::
+
+    artgrid/@owners/<pattern>/<instance>/<zid>
+
+``<pattern>`` and ``<instance>`` are escaped with :func:`escape_chunk` (``line1-*`` becomes ``line1-%2A``): a
+pattern's ``*``, ``?`` and ``[`` are Zenoh wildcards or forbidden characters, so a token is never declared on a
+wildcard key; ``<zid>`` is the Zenoh session id, which tells an instance its own tokens apart from those of another
+instance that happens to carry the same name.
+
+Decided: the ``@owners`` chunk is *verbatim* (it starts with ``@``). Wildcards never match a verbatim chunk, so
+``artgrid/**`` (subscribers, ``artgrid/*/categories`` gets, the bridge) never sees ownership keys, and no cell name
+can collide with it (cell names start with a letter or a digit). Ownership is read with the literal prefix:
+liveliness gets and subscribers on ``artgrid/@owners/**``.
+
+Claiming (:meth:`Ownership.claim`): declare the tokens first, then ask for every live token and refuse when one of
+another session has a pattern that overlaps one of ours (:func:`patterns_overlap`). Two instances starting at the
+same moment with overlapping patterns may therefore *both* refuse; never both run. A token disappears when its
+session closes, or when the router loses the session (a killed process's TCP connection closes at once; a host that
+vanishes is noticed after the Zenoh lease, 10 s by default): then another instance may claim the cells.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import logging
+import threading
+from dataclasses import dataclass
+from typing import Any, Final
+
+import zenoh
+
+__all__ = [
+    "OWNERS_ROOT",
+    "Owner",
+    "Ownership",
+    "OwnershipConflict",
+    "escape_chunk",
+    "owner_key",
+    "parse_owner_key",
+    "patterns_overlap",
+    "unescape_chunk",
+]
+
+log = logging.getLogger(__name__)
+
+OWNERS_ROOT: Final = "artgrid/@owners"
+_PLAIN: Final = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_-.")
+#: The characters a cell name can hold (schemas.CELL_PATTERN); patterns are compared over this alphabet.
+_CELL_CHARS: Final = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_-")
+
+
+class OwnershipConflict(RuntimeError):
+    """Another live instance owns cells that this instance was asked to own."""
+
+
+@dataclass(frozen=True)
+class Owner:
+    """One live ownership token: an instance's cell pattern."""
+
+    pattern: str
+    instance: str
+    zid: str
+
+    def owns(self, cell: str) -> bool:
+        return fnmatch.fnmatchcase(cell, self.pattern)
+
+
+def escape_chunk(text: str) -> str:
+    """``text`` as one plain Zenoh key chunk: every character outside ``A-Z a-z 0-9 _ - .`` becomes ``%XX``.
+
+    Examples
+    --------
+    >>> escape_chunk("line1-*")
+    'line1-%2A'
+    >>> escape_chunk("host:8000")
+    'host%3A8000'
+    """
+    return "".join(c if c in _PLAIN else "".join(f"%{b:02X}" for b in c.encode()) for c in text) or "%"
+
+
+def unescape_chunk(chunk: str) -> str:
+    """The inverse of :func:`escape_chunk`."""
+    if chunk == "%":
+        return ""
+    out = bytearray()
+    i = 0
+    while i < len(chunk):
+        if chunk[i] == "%" and i + 3 <= len(chunk):
+            try:
+                out.append(int(chunk[i + 1 : i + 3], 16))
+                i += 3
+                continue
+            except ValueError:
+                pass
+        out.extend(chunk[i].encode())
+        i += 1
+    return out.decode(errors="replace")
+
+
+def owner_key(pattern: str, instance: str, zid: str) -> str:
+    """The liveliness key of one pattern of one instance."""
+    return f"{OWNERS_ROOT}/{escape_chunk(pattern)}/{escape_chunk(instance)}/{escape_chunk(zid)}"
+
+
+def parse_owner_key(key: str) -> Owner | None:
+    """The :class:`Owner` a liveliness key announces, or None if it is not one of ours."""
+    prefix = OWNERS_ROOT + "/"
+    if not key.startswith(prefix):
+        return None
+    parts = key[len(prefix) :].split("/")
+    if len(parts) != 3:
+        return None
+    pattern, instance, zid = (unescape_chunk(p) for p in parts)
+    return Owner(pattern, instance, zid)
+
+
+# --- pattern overlap ------------------------------------------------------------------------------------------
+
+_STAR: Final = None
+
+
+def _tokens(pattern: str) -> list[frozenset[str] | None]:
+    """An fnmatch pattern as a list of steps: None for ``*``, else the set of cell characters one step matches."""
+    out: list[frozenset[str] | None] = []
+    i, n = 0, len(pattern)
+    while i < n:
+        c = pattern[i]
+        i += 1
+        if c == "*":
+            if not out or out[-1] is not _STAR:
+                out.append(_STAR)
+        elif c == "?":
+            out.append(_CELL_CHARS)
+        elif c == "[":
+            j = i
+            if j < n and pattern[j] == "!":
+                j += 1
+            if j < n and pattern[j] == "]":
+                j += 1
+            while j < n and pattern[j] != "]":
+                j += 1
+            if j >= n:  # no closing bracket: fnmatch reads '[' literally
+                out.append(frozenset("[") & _CELL_CHARS)
+                continue
+            body = pattern[i:j]
+            i = j + 1
+            negate = body.startswith("!")
+            if negate:
+                body = body[1:]
+            chars: set[str] = set()
+            k = 0
+            while k < len(body):
+                if k + 2 < len(body) and body[k + 1] == "-":
+                    lo, hi = body[k], body[k + 2]
+                    chars.update(ch for ch in _CELL_CHARS if lo <= ch <= hi)
+                    k += 3
+                else:
+                    chars.add(body[k])
+                    k += 1
+            out.append(frozenset(_CELL_CHARS - chars) if negate else frozenset(chars) & _CELL_CHARS)
+        else:
+            out.append(frozenset(c) & _CELL_CHARS)
+    return out
+
+
+def patterns_overlap(a: str, b: str) -> bool:
+    """Whether some cell name matches both fnmatch patterns (``line1-*`` and ``line1-a`` do; ``a-*`` and ``b-*``
+    do not).
+
+    The two patterns are walked side by side as automata over the characters of cell names; the length limit and
+    the first-character rule of cell names are ignored, so a rare overlap only in names that cannot exist is still
+    called an overlap (the safe side for one writer per cell).
+
+    Examples
+    --------
+    >>> patterns_overlap("line1-*", "line1-a"), patterns_overlap("line1-*", "line2-*"), patterns_overlap("*", "x")
+    (True, False, True)
+    >>> patterns_overlap("cell-?", "cell-10"), patterns_overlap("cell-[0-4]*", "cell-7*")
+    (False, False)
+    """
+    ta, tb = _tokens(a), _tokens(b)
+    seen: set[tuple[int, int]] = set()
+    todo = [(0, 0)]
+    while todo:
+        state = todo.pop()
+        if state in seen:
+            continue
+        seen.add(state)
+        i, j = state
+        if i == len(ta) and j == len(tb):
+            return True
+        sa = ta[i] if i < len(ta) else False
+        sb = tb[j] if j < len(tb) else False
+        if sa is _STAR:
+            todo.append((i + 1, j))  # the star matches nothing more
+        if sb is _STAR:
+            todo.append((i, j + 1))
+        if sa is False or sb is False:
+            continue
+        # Both consume one character: a star stays where it is, a set moves on.
+        if sa is _STAR and sb is _STAR:
+            continue  # consuming under two stars changes nothing
+        if sa is _STAR:
+            assert isinstance(sb, frozenset)
+            if sb:
+                todo.append((i, j + 1))
+        elif sb is _STAR:
+            if sa:
+                todo.append((i + 1, j))
+        elif isinstance(sa, frozenset) and isinstance(sb, frozenset) and sa & sb:
+            todo.append((i + 1, j + 1))
+    return False
+
+
+# --- the live table ---------------------------------------------------------------------------------------------
+
+
+class Ownership:
+    """This instance's tokens and the table of every live owner on the network, kept by a liveliness subscriber.
+
+    Parameters
+    ----------
+    session
+        The service's open Zenoh session.
+    instance
+        This instance's name (``Settings.instance_name``).
+    patterns
+        Its ``cells`` patterns.
+    """
+
+    def __init__(self, session: zenoh.Session, instance: str, patterns: list[str]) -> None:
+        self._session = session
+        self.instance = instance
+        self.patterns = list(patterns)
+        self.zid = str(session.info.zid())
+        self._lock = threading.Lock()
+        self._live: dict[str, Owner] = {}
+        self._tokens: list[Any] = []
+        self._subscriber: Any = None
+
+    def claim(self, timeout: float = 10.0) -> None:
+        """Declare this instance's tokens, then refuse if another session owns an overlapping pattern.
+
+        Raises
+        ------
+        OwnershipConflict
+            Naming the other instance, its pattern and ours; no token of ours is left behind.
+        """
+        liveliness = self._session.liveliness()
+        for pattern in self.patterns:
+            self._tokens.append(liveliness.declare_token(owner_key(pattern, self.instance, self.zid)))
+        others = []
+        for reply in liveliness.get(f"{OWNERS_ROOT}/**", timeout=timeout):
+            if reply.ok is not None:
+                owner = parse_owner_key(str(reply.ok.key_expr))
+                if owner is not None and owner.zid != self.zid:
+                    others.append(owner)
+        for owner in others:
+            for mine in self.patterns:
+                if patterns_overlap(mine, owner.pattern):
+                    self.release()
+                    raise OwnershipConflict(
+                        f"cells {mine!r} overlap cells {owner.pattern!r} owned by the live instance "
+                        f"{owner.instance!r} (Zenoh session {owner.zid}); one writer per cell: stop that instance "
+                        "or choose other --cells"
+                    )
+        with self._lock:
+            for owner in others:
+                self._live[owner_key(owner.pattern, owner.instance, owner.zid)] = owner
+        self._subscriber = liveliness.declare_subscriber(f"{OWNERS_ROOT}/**", self._on_token, history=True)
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        owner = parse_owner_key(key)
+        if owner is None or owner.zid == self.zid:
+            return
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.DELETE:
+                self._live.pop(key, None)
+                return
+            self._live[key] = owner
+        if any(patterns_overlap(mine, owner.pattern) for mine in self.patterns):
+            log.error(
+                "instance %r (session %s) announces cells %r, which overlap cells this instance owns %r",
+                owner.instance, owner.zid, owner.pattern, self.patterns,
+            )
+
+    def owners(self) -> list[Owner]:
+        """Every live owner of another session, by instance name."""
+        with self._lock:
+            return sorted(self._live.values(), key=lambda o: (o.instance, o.pattern))
+
+    def owner_of(self, cell: str) -> Owner | None:
+        """The live instance of another session whose patterns match ``cell``, or None."""
+        for owner in self.owners():
+            if owner.owns(cell):
+                return owner
+        return None
+
+    def release(self) -> None:
+        """Undeclare the subscriber and every token (the cells become free for another instance)."""
+        for entity in [self._subscriber, *self._tokens]:
+            if entity is None:
+                continue
+            try:
+                entity.undeclare()
+            except Exception:
+                log.debug("undeclare failed", exc_info=True)
+        self._subscriber = None
+        self._tokens.clear()
