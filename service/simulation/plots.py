@@ -12,6 +12,7 @@ matplotlib.use("Agg")  # files only; must precede pyplot so a headless machine n
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.ticker import MaxNLocator
 
 from service.simulation.experiment import GalleryRow
 from service.simulation.paper import PAPER_SCORES
@@ -36,6 +37,7 @@ def plot_choice_scores(entries: Sequence[Mapping[str, Any]], ccs: bool, path: Pa
             ax.plot(runs, vals, marker="o", label=f"{e['inputs']} inputs")
         ax.set_title(title)
         ax.set_xlabel("simulation run")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_ylim(50, 101)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("category choice score [%]")
@@ -57,6 +59,7 @@ def plot_iterations(iterations: Mapping[int, Mapping[str, Sequence[float]]], pat
     its = sorted(PAPER_SCORES)
     ax.plot(its, [100.0 * PAPER_SCORES[k] for k in its], "k--", marker="x", label="paper (quoted)")
     ax.set_xlabel("learning iteration")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylabel("category choice score, both levels [%]")
     ax.set_ylim(80, 101)
     ax.grid(alpha=0.3)

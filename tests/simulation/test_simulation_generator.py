@@ -108,11 +108,11 @@ def test_bad_arguments() -> None:
 def test_geometry_on_hand_made_squares() -> None:
     sq = np.array([[0, 0], [2, 0], [2, 2], [0, 2]], dtype=float)
     assert area(sq) == 4.0
-    assert math.isclose(overlap_area(sq, sq + [1, 1]), 1.0)
-    assert overlap_area(sq, sq + [3, 0]) == 0.0
-    assert math.isclose(distance(sq, sq + [3, 0]), 1.0)
-    assert distance(sq, sq + [1, 0]) == 0.0
+    assert math.isclose(overlap_area(sq, sq + np.array([1.0, 1.0])), 1.0)
+    assert overlap_area(sq, sq + np.array([3.0, 0.0])) == 0.0
+    assert math.isclose(distance(sq, sq + np.array([3.0, 0.0])), 1.0)
+    assert distance(sq, sq + np.array([1.0, 0.0])) == 0.0
     # Sliding a unit-offset copy to the right: it must travel 1 more unit to only touch.
-    assert math.isclose(contact_distance(sq + [1, 0], sq, (1.0, 0.0)), 1.0)
+    assert math.isclose(contact_distance(sq + np.array([1.0, 0.0]), sq, (1.0, 0.0)), 1.0)
     # Diagonally from the same start, separation along x happens first.
     assert math.isclose(contact_distance(sq, sq, (math.sqrt(0.5), math.sqrt(0.5))), 2.0 / math.sqrt(0.5))
