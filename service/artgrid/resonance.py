@@ -48,7 +48,8 @@ def intersections(
         block = weights[start:stop, r0:r1, c0:c1] if rows is None else weights[rows[start:stop], r0:r1, c0:c1]
         tmp = buf[: stop - start]
         np.minimum(block, patch, out=tmp)
-        out[start:stop] = tmp.sum(axis=(1, 2), dtype=np.float64)
+        # One contiguous axis reduces faster than two; the sum is exact either way.
+        out[start:stop] = tmp.reshape(stop - start, -1).sum(axis=1, dtype=np.float64)
     return out
 
 
