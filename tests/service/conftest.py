@@ -156,3 +156,13 @@ def spawn(tmp_path: Path) -> Iterator[Spawner]:
 @pytest.fixture
 def scenes() -> dict[str, list[dict[str, object]]]:
     return SCENES
+
+
+@pytest.fixture(scope="module")
+def module_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    """One throwaway server for a whole test module."""
+    s = start_server(tmp_path_factory.mktemp("module") / "data", "--max-body-bytes", "2000000")
+    try:
+        yield s
+    finally:
+        s.stop(signal.SIGKILL)
