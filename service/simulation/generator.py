@@ -81,6 +81,10 @@ class GeneratorConfig:
         Probability that a member leaves out one leaf block / gains one random block.
     offset : float
         Largest distance (units, per axis) of a structure's centre from the workspace centre.
+    related : float
+        Probability that a family (after the first) is derived from an earlier one, namely that
+        family's template plus one random block, instead of being drawn afresh; related families
+        are what makes categories compete.
     size : int
         Grid side in workspace units.
     margin : float
@@ -95,6 +99,7 @@ class GeneratorConfig:
     p_drop: float = 0.0
     p_add: float = 0.0
     offset: float = 15.0
+    related: float = 0.0
     size: int = 200
     margin: float = 2.0
 
@@ -225,6 +230,16 @@ def _family(rng: np.random.Generator, cfg: GeneratorConfig, cat: Catalog, fid: i
             return Family(fid, tuple(parts))
 
 
+def _derived(rng: np.random.Generator, cfg: GeneratorConfig, cat: Catalog, fid: int, base: Family) -> Family | None:
+    limit = cfg.size - 2.0 * (cfg.margin + cfg.offset) - 20.0
+    for _ in range(50):
+        parts = [*base.parts, _random_part(rng, cfg, int(rng.integers(0, len(base.parts))))]
+        placed = _place(cat, parts)
+        if placed is not None and max(_extent(cat, placed)) <= limit:
+            return Family(fid, tuple(parts))
+    return None
+
+
 def _jitter(rng: np.random.Generator, cfg: GeneratorConfig, parts: list[Part]) -> list[Part]:
     out = []
     lo, hi = 1.0 - cfg.scale_range, 1.0 + cfg.scale_range
@@ -340,7 +355,13 @@ def generate_set(
     if not 1 <= n_families <= n_structures:
         raise ValueError(f"n_families must be in [1, n_structures], got {n_families}")
     rng = np.random.default_rng((seed, n_structures))
-    families = tuple(_family(rng, cfg, cat, f) for f in range(n_families))
+    drawn: list[Family] = []
+    for f in range(n_families):
+        fam = None
+        if cfg.related > 0 and drawn and rng.random() < cfg.related:
+            fam = _derived(rng, cfg, cat, f, drawn[int(rng.integers(0, len(drawn)))])
+        drawn.append(fam or _family(rng, cfg, cat, f))
+    families = tuple(drawn)
     labels = np.arange(n_structures) % n_families
     rng.shuffle(labels)
     structures = []
