@@ -68,7 +68,41 @@ services:
       sim-arm:
         condition: service_started
 
+  # Sharded: two instances own different cells behind the one router. Start them by name, without the default
+  # "artgrid" service (it owns every cell, so the shards would refuse to start beside it):
+  #   docker compose -f docker/compose.yaml --profile sharded up --build zenoh artgrid-line1 artgrid-line2
+  # Each REST API serves every cell; requests for the other instance's cells are forwarded to it over Zenoh.
+  # One volume for both: a replacement started with the same --cells takes over the same memory.
+  artgrid-line1:
+    <<: *artgrid-image
+    profiles: [sharded]
+    command: [serve, --host, 0.0.0.0, --port, "8000", --data-dir, /data, --zenoh-mode, client,
+              --zenoh-connect, tcp/zenoh:7447, --cells, "line1-*", --instance-name, artgrid-line1]
+    environment:
+      ARTGRID_API_TOKEN: ${ARTGRID_API_TOKEN:-change-me-artgrid-token}
+    ports:
+      - "127.0.0.1:8001:8000"
+    volumes:
+      - artgrid-shards:/data
+    depends_on:
+      - zenoh
+
+  artgrid-line2:
+    <<: *artgrid-image
+    profiles: [sharded]
+    command: [serve, --host, 0.0.0.0, --port, "8000", --data-dir, /data, --zenoh-mode, client,
+              --zenoh-connect, tcp/zenoh:7447, --cells, "line2-*", --instance-name, artgrid-line2]
+    environment:
+      ARTGRID_API_TOKEN: ${ARTGRID_API_TOKEN:-change-me-artgrid-token}
+    ports:
+      - "127.0.0.1:8002:8000"
+    volumes:
+      - artgrid-shards:/data
+    depends_on:
+      - zenoh
+
 volumes:
   artgrid-data:
   arm-data:
   bridge-data:
+  artgrid-shards:
