@@ -356,11 +356,11 @@ def generate_set(
         raise ValueError(f"n_families must be in [1, n_structures], got {n_families}")
     rng = np.random.default_rng((seed, n_structures))
     drawn: list[Family] = []
-    for f in range(n_families):
+    for fid in range(n_families):
         fam = None
         if cfg.related > 0 and drawn and rng.random() < cfg.related:
-            fam = _derived(rng, cfg, cat, f, drawn[int(rng.integers(0, len(drawn)))])
-        drawn.append(fam or _family(rng, cfg, cat, f))
+            fam = _derived(rng, cfg, cat, fid, drawn[int(rng.integers(0, len(drawn)))])
+        drawn.append(fam or _family(rng, cfg, cat, fid))
     families = tuple(drawn)
     labels = np.arange(n_structures) % n_families
     rng.shuffle(labels)
