@@ -57,7 +57,8 @@ def test_memory_survives_a_clean_restart(spawn, tmp_path: Path) -> None:  # type
     s = spawn("--checkpoint-every", "3", data_dir=data)
     with s.client() as c:
         for seed in range(7):
-            assert c.post("/observe", json={"cell": "p", "objects": _scene(seed), "sequence": [1, 0]}).status_code == 200
+            body = {"cell": "p", "objects": _scene(seed), "sequence": [1, 0]}
+            assert c.post("/observe", json=body).status_code == 200
         tree = c.get("/cells/p/categories").json()
         info = c.get("/cells/p").json()
         rec = c.post("/observe", json={"cell": "p", "mode": "recognize", "objects": _scene(3)}).json()
