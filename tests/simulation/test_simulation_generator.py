@@ -116,3 +116,13 @@ def test_geometry_on_hand_made_squares() -> None:
     assert math.isclose(contact_distance(sq + np.array([1.0, 0.0]), sq, (1.0, 0.0)), 1.0)
     # Diagonally from the same start, separation along x happens first.
     assert math.isclose(contact_distance(sq, sq, (math.sqrt(0.5), math.sqrt(0.5))), 2.0 / math.sqrt(0.5))
+
+
+def test_related_families_extend_an_earlier_template() -> None:
+    s = generate_set(24, n_families=6, seed=4, config=GeneratorConfig(related=1.0))
+    for fam in s.families[1:]:
+        # With related = 1 every later family is some earlier template plus exactly one block.
+        assert any(fam.parts[:-1] == earlier.parts for earlier in s.families[: fam.id])
+    for st in s.structures:
+        assert contact_report(st)[2]
+
