@@ -77,6 +77,11 @@ async def _form(request: Request) -> Any:
         raise BadInput(f"malformed multipart body: {exc}") from None
 
 
+def _json(reply: schemas.ObserveReply) -> Response:
+    # The hub built and validated the reply already; serialising it here skips a second validation pass.
+    return Response(reply.model_dump_json(), media_type="application/json")
+
+
 def _is_multipart(request: Request) -> bool:
     return request.headers.get("content-type", "").lower().startswith("multipart/form-data")
 
@@ -94,7 +99,7 @@ def _check_json(request: Request) -> None:
     summary="Learn from or recognize one scene (object list or image)",
     openapi_extra=_body_doc("Observation", {"image": {"type": "string", "format": "binary"}}, ["image"]),
 )
-async def observe(request: Request, hub: Hub, credentials: Credentials) -> schemas.ObserveReply:
+async def observe(request: Request, hub: Hub, credentials: Credentials) -> Response:
     """One observation of a cell.
 
     JSON: a ``schemas.Observation``. Multipart: fields ``cell`` and ``mode`` and a file ``image`` (PNG or JPEG).
@@ -108,7 +113,7 @@ async def observe(request: Request, hub: Hub, credentials: Credentials) -> schem
         data, kind = await _upload_bytes(form["image"], "image")
         try:
             obs = schemas.Observation(
-                cell=str(form.get("cell", "default")), mode=str(form.get("mode", "learn")),  # type: ignore[arg-type]
+                cell=str(form.get("cell", "default")), mode=str(form.get("mode", "learn")),
                 image=_image(data, kind),
             )
         except ValidationError as exc:
@@ -126,7 +131,7 @@ async def observe(request: Request, hub: Hub, credentials: Credentials) -> schem
         return Response(body, status_code=status, headers=headers)  # type: ignore[return-value]
     if obs.mode == "learn" or request.app.state.protect_reads:
         check_token(request, credentials)
-    return await hub.observe(obs, source="rest")
+    return _json(await hub.observe(obs, source="rest"))
 
 
 @router.post(
@@ -140,7 +145,7 @@ async def observe(request: Request, hub: Hub, credentials: Credentials) -> schem
         ["frames"],
     ),
 )
-async def demonstrate(request: Request, hub: Hub, credentials: Credentials) -> schemas.ObserveReply:
+async def demonstrate(request: Request, hub: Hub, credentials: Credentials) -> Response:
     """A demonstration: JSON ``schemas.Demonstration``, or multipart ``cell``, ``mode`` and files ``frames``."""
     if _is_multipart(request):
         form = await _form(request)
@@ -153,7 +158,7 @@ async def demonstrate(request: Request, hub: Hub, credentials: Credentials) -> s
             frames.append(schemas.Frame.model_construct(objects=None, image=_image(data, kind)))
         try:
             demo = schemas.Demonstration(
-                cell=str(form.get("cell", "default")), mode=str(form.get("mode", "learn")),  # type: ignore[arg-type]
+                cell=str(form.get("cell", "default")), mode=str(form.get("mode", "learn")),
                 frames=frames,
             )
         except ValidationError as exc:
@@ -170,4 +175,4 @@ async def demonstrate(request: Request, hub: Hub, credentials: Credentials) -> s
         return Response(body, status_code=status, headers=headers)  # type: ignore[return-value]
     if demo.mode == "learn" or request.app.state.protect_reads:
         check_token(request, credentials)
-    return await hub.demonstrate(demo, source="rest")
+    return _json(await hub.demonstrate(demo, source="rest"))

@@ -1,0 +1,258 @@
+"""``artgrid bench service``: POST /observe over real HTTP next to the in-process core, in the same run.
+
+1. A memory of ``--categories`` Ga2 categories is learned in process (random scenes), then copied, so that the
+   server and the in-process hub start from the same memory.
+2. A real ``artgrid serve`` subprocess (Zenoh off, loopback, throwaway data folder) answers recognize and then
+   learn observations from 1, 4 and 16 concurrent clients (httpx, keep-alive): requests per second, median and
+   p99 latency.
+3. The same observations go through ``CellHub.observe`` in process (one caller), and through the bare network
+   (``render`` + ``ARTgrid.recognize`` / ``learn``), so the HTTP cost shows as a ratio.
+
+Learn figures include the fsync of each commit (SQLite ``synchronous=FULL``), over HTTP and in process alike.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import os
+import shutil
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+__all__ = ["main"]
+
+
+def _scene(seed: int) -> list[dict[str, Any]]:
+    from service.perception import random_scene
+
+    return [
+        {"type": o.type, "x": round(o.x, 3), "y": round(o.y, 3), "rotation": round(o.rotation, 3)}
+        for o in random_scene(seed, 3 + seed % 4)
+    ]
+
+
+def _jitter(scene: list[dict[str, Any]], k: int) -> list[dict[str, Any]]:
+    return [{**o, "x": o["x"] + (k % 3 - 1) * 1.5, "y": o["y"] + (k % 2) * 1.5} for o in scene]
+
+
+def _stats(latencies: list[float], elapsed: float) -> dict[str, float]:
+    lat = sorted(latencies)
+    p99 = lat[min(len(lat) - 1, max(0, round(0.99 * len(lat)) - 1))]
+    return {
+        "requests": len(lat),
+        "rps": len(lat) / elapsed if elapsed > 0 else 0.0,
+        "median_ms": statistics.median(lat) * 1e3,
+        "p99_ms": p99 * 1e3,
+    }
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+async def _build_memory(data_dir: Path, cell: str, target: int) -> tuple[int, int, int]:
+    from schemas import Observation
+    from service.core import CellHub
+    from service.settings import Settings
+
+    hub = CellHub(Settings(data_dir=data_dir, zenoh_enabled=False))
+    await hub.start()
+    seed = 0
+    try:
+        while True:
+            await hub.observe(Observation(cell=cell, mode="learn", objects=_scene(seed)))  # type: ignore[arg-type]
+            seed += 1
+            info = await hub.cell(cell)
+            if info.ga2_categories >= target or seed > 20 * target:
+                return info.ga1_categories, info.ga2_categories, seed
+    finally:
+        await hub.close()
+
+
+async def _http_run(url: str, bodies: list[dict[str, Any]], clients: int) -> dict[str, float]:
+    import httpx
+
+    queue: asyncio.Queue[dict[str, Any]] = asyncio.Queue()
+    for b in bodies:
+        queue.put_nowait(b)
+    latencies: list[float] = []
+    errors: list[str] = []
+
+    async def worker(client: httpx.AsyncClient) -> None:
+        while True:
+            try:
+                body = queue.get_nowait()
+            except asyncio.QueueEmpty:
+                return
+            t0 = time.perf_counter()
+            r = await client.post("/observe", json=body)
+            latencies.append(time.perf_counter() - t0)
+            if r.status_code != 200:
+                errors.append(f"{r.status_code} {r.text[:200]}")
+
+    limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
+    async with httpx.AsyncClient(base_url=url, timeout=120, limits=limits) as client:
+        await client.get("/healthz")  # open a connection before the clock starts
+        t0 = time.perf_counter()
+        await asyncio.gather(*(worker(client) for _ in range(clients)))
+        elapsed = time.perf_counter() - t0
+    if errors:
+        raise RuntimeError(f"{len(errors)} requests failed, first: {errors[0]}")
+    return _stats(latencies, elapsed)
+
+
+async def _in_process(data_dir: Path, recognize: list[dict[str, Any]], learn: list[dict[str, Any]]) -> dict[str, Any]:
+    from schemas import Observation
+    from service.core import CellHub
+    from service.core.replay import grid_for, net_objects
+    from service.perception import Catalog, SceneObject
+    from service.settings import Settings
+
+    hub = CellHub(Settings(data_dir=data_dir, zenoh_enabled=False))
+    await hub.start()
+    out: dict[str, Any] = {}
+    try:
+        for mode, bodies in (("recognize", recognize), ("learn", learn)):
+            lat = []
+            t_all = time.perf_counter()
+            for b in bodies:
+                obs = Observation.model_validate(b)
+                t0 = time.perf_counter()
+                await hub.observe(obs)
+                lat.append(time.perf_counter() - t0)
+            out[f"hub_{mode}"] = _stats(lat, time.perf_counter() - t_all)
+        cell = hub._cells[recognize[0]["cell"]]
+        net = cell.front.copy()
+        catalog = Catalog.default()
+        for mode, bodies in (("recognize", recognize), ("learn", learn)):
+            lat = []
+            t_all = time.perf_counter()
+            for b in bodies:
+                scene = [SceneObject(catalog.resolve(o["type"]), o["x"], o["y"], o["rotation"]) for o in b["objects"]]
+                t0 = time.perf_counter()
+                grid = grid_for(scene, net.config.shape, catalog)
+                if mode == "recognize":
+                    net.recognize(grid, net_objects(scene))
+                else:
+                    net.learn(grid, net_objects(scene))
+                lat.append(time.perf_counter() - t0)
+            out[f"core_{mode}"] = _stats(lat, time.perf_counter() - t_all)
+    finally:
+        await hub.close()
+    return out
+
+
+def _start_server(data_dir: Path, port: int, log: Path) -> subprocess.Popen[bytes]:
+    import httpx
+
+    env = {k: v for k, v in os.environ.items() if not k.startswith("ARTGRID_")}
+    env["ARTGRID_ZENOH_ENABLED"] = "false"
+    cmd = [sys.executable, "-m", "client.cli", "serve", "--port", str(port), "--data-dir", str(data_dir),
+           "--log-level", "warning"]
+    with open(log, "ab") as fh:
+        proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=fh)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"server exited: {log.read_text(errors='replace')[-2000:]}")
+        try:
+            if httpx.get(f"http://127.0.0.1:{port}/readyz", timeout=1).status_code == 200:
+                return proc
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.1)
+    proc.kill()
+    raise RuntimeError("server did not become ready")
+
+
+def main(argv: list[str]) -> int:
+    p = argparse.ArgumentParser(prog="artgrid bench service", description=__doc__.split("\n\n")[0])
+    p.add_argument("--categories", type=int, default=100, help="Ga2 categories in the memory (default 100)")
+    p.add_argument("--requests", type=int, default=200, help="recognize requests per concurrency level")
+    p.add_argument("--learn-requests", type=int, default=60, help="learn requests per concurrency level")
+    p.add_argument("--concurrency", default="1,4,16", help="comma-separated client counts (default 1,4,16)")
+    p.add_argument("--json", dest="json_path", type=Path, help="also write the figures to this JSON file")
+    args = p.parse_args(argv)
+    levels = [int(x) for x in args.concurrency.split(",") if x.strip()]
+    if not levels or min(levels) < 1 or args.requests < 1 or args.learn_requests < 1 or args.categories < 1:
+        print("artgrid bench service: counts must be positive", file=sys.stderr)
+        return 2
+
+    cell = "bench"
+    work = Path(tempfile.mkdtemp(prefix="artgrid-bench-"))
+    proc: subprocess.Popen[bytes] | None = None
+    try:
+        served, local = work / "served", work / "local"
+        print(f"building a memory of {args.categories} Ga2 categories ...", flush=True)
+        n1, n2, seeds = asyncio.run(_build_memory(served, cell, args.categories))
+        shutil.copytree(served, local)
+        print(f"memory: {n1} Ga1 / {n2} Ga2 categories from {seeds} scenes")
+
+        recognize = [
+            {"cell": cell, "mode": "recognize", "objects": _jitter(_scene(k % seeds), k)} for k in range(args.requests)
+        ]
+        learn_all = [
+            {"cell": cell, "mode": "learn", "objects": _scene(10_000 + k)}
+            for k in range(args.learn_requests * len(levels))
+        ]
+
+        port = _free_port()
+        proc = _start_server(served, port, work / "server.log")
+        url = f"http://127.0.0.1:{port}"
+        http: dict[str, Any] = {}
+        for c in levels:
+            http[f"recognize_c{c}"] = asyncio.run(_http_run(url, recognize, c))
+        for i, c in enumerate(levels):
+            chunk = learn_all[i * args.learn_requests : (i + 1) * args.learn_requests]
+            http[f"learn_c{c}"] = asyncio.run(_http_run(url, chunk, c))
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=60)
+        proc = None
+
+        # In process: the same recognitions, and the learn observations in the same order as the server saw.
+        local_fig = asyncio.run(_in_process(local, recognize, learn_all))
+    finally:
+        if proc is not None and proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=30)
+        shutil.rmtree(work, ignore_errors=True)
+
+    figures: dict[str, Any] = {
+        "memory": {"ga1": n1, "ga2": n2},
+        "http": http,
+        "in_process": local_fig,
+        "ratio_recognize_c1_http_vs_hub": http[f"recognize_c{levels[0]}"]["median_ms"]
+        / local_fig["hub_recognize"]["median_ms"],
+        "ratio_recognize_c1_http_vs_core": http[f"recognize_c{levels[0]}"]["median_ms"]
+        / local_fig["core_recognize"]["median_ms"],
+        "cpu_count": os.cpu_count(),
+    }
+    print()
+    print(f"{'what':<34}{'req/s':>9}{'median ms':>12}{'p99 ms':>10}")
+    rows = [(f"HTTP {k.replace('_c', ', clients ')}", v) for k, v in http.items()]
+    rows += [
+        ("in-process hub recognize", local_fig["hub_recognize"]),
+        ("in-process hub learn", local_fig["hub_learn"]),
+        ("bare network recognize", local_fig["core_recognize"]),
+        ("bare network learn", local_fig["core_learn"]),
+    ]
+    for name, v in rows:
+        print(f"{name:<34}{v['rps']:>9.1f}{v['median_ms']:>12.2f}{v['p99_ms']:>10.2f}")
+    print()
+    print(f"single-client recognize, HTTP / in-process hub median: {figures['ratio_recognize_c1_http_vs_hub']:.2f}x")
+    print(f"single-client recognize, HTTP / bare network median:   {figures['ratio_recognize_c1_http_vs_core']:.2f}x")
+    if args.json_path is not None:
+        args.json_path.write_text(json.dumps(figures, indent=2))
+        print(f"figures written to {args.json_path}")
+    return 0
