@@ -113,7 +113,7 @@ async def observe(request: Request, hub: Hub, credentials: Credentials) -> Respo
         data, kind = await _upload_bytes(form["image"], "image")
         try:
             obs = schemas.Observation(
-                cell=str(form.get("cell", "default")), mode=str(form.get("mode", "learn")),
+                cell=str(form.get("cell", "default")), mode=str(form.get("mode", "learn")),  # type: ignore[arg-type]
                 image=_image(data, kind),
             )
         except ValidationError as exc:
@@ -128,7 +128,7 @@ async def observe(request: Request, hub: Hub, credentials: Credentials) -> Respo
     if forwarder is not None and forwarder.forwards(obs.cell) and "x-artgrid-forwarded" not in request.headers:
         # The owner checks the token, as its own REST API would.
         status, headers, body = await forwarder.observe(obs, credentials.credentials if credentials else None)
-        return Response(body, status_code=status, headers=headers)  # type: ignore[return-value]
+        return Response(body, status_code=status, headers=headers)
     if obs.mode == "learn" or request.app.state.protect_reads:
         check_token(request, credentials)
     return _json(await hub.observe(obs, source="rest"))
@@ -158,7 +158,7 @@ async def demonstrate(request: Request, hub: Hub, credentials: Credentials) -> R
             frames.append(schemas.Frame.model_construct(objects=None, image=_image(data, kind)))
         try:
             demo = schemas.Demonstration(
-                cell=str(form.get("cell", "default")), mode=str(form.get("mode", "learn")),
+                cell=str(form.get("cell", "default")), mode=str(form.get("mode", "learn")),  # type: ignore[arg-type]
                 frames=frames,
             )
         except ValidationError as exc:
@@ -172,7 +172,7 @@ async def demonstrate(request: Request, hub: Hub, credentials: Credentials) -> R
     forwarder = request.app.state.forwarder
     if forwarder is not None and forwarder.forwards(demo.cell) and "x-artgrid-forwarded" not in request.headers:
         status, headers, body = await forwarder.demonstrate(demo, dict(request.headers))
-        return Response(body, status_code=status, headers=headers)  # type: ignore[return-value]
+        return Response(body, status_code=status, headers=headers)
     if demo.mode == "learn" or request.app.state.protect_reads:
         check_token(request, credentials)
     return _json(await hub.demonstrate(demo, source="rest"))
