@@ -360,6 +360,8 @@ class CellHub:
                 try:
                     result, oid = await cell.learn(event, commit)
                 except ValueError as exc:
+                    if created:
+                        await self._drop_unused(cell)
                     raise BadInput(f"the observation cannot be learned: {exc}") from None
                 reply = convert.reply_from_result(
                     result, cell=name, mode="learn", observation_id=oid, cell_created=created, objects=seen,
@@ -367,6 +369,18 @@ class CellHub:
                 )
                 self._publish(cell, reply)
                 return reply
+
+    async def _drop_unused(self, cell: Cell) -> None:
+        """Remove a cell this request created when its first observation was refused (bad input changes nothing).
+
+        The caller holds the cell's writer lock.
+        """
+        if cell.events:
+            return
+        await asyncio.to_thread(self._require_ready().delete_cell, cell.name)
+        cell.deleted = True
+        if self._cells.get(cell.name) is cell:
+            del self._cells[cell.name]
 
     # -- cells ----------------------------------------------------------------------------------------------------
 

@@ -198,5 +198,9 @@ def test_bad_input_is_refused_cleanly_and_changes_nothing(small_server) -> None:
                 failures.append(f"import {name}: {r.status_code} {r.text[:300]}")
         assert not failures, "\n".join(failures)
         assert _snapshot(c) == before
+        # A refused first observation does not leave a new empty cell behind.
+        r = c.post("/observe", json=_obs(cell="fresh", objects=[{"type": "cube", "x": 9000, "y": 9000}]))
+        assert r.status_code == 422
+        assert c.get("/cells/fresh").status_code == 404 and _snapshot(c) == before
         metrics = c.get("/metrics").text
         assert not re.search(r'artgrid_http_requests_total\{[^}]*status="5\d\d"', metrics)
