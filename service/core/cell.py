@@ -11,9 +11,10 @@ memory at once, readers still running on the old front finish undisturbed. The s
 the old front (now the back) as soon as its last reader has left, in a background catch-up, and at the latest
 before the next event. The network is deterministic, so both copies stay bit-identical.
 
-Copy-on-write (``ARTgrid.copy()`` per event) was the alternative; a copy costs a deep copy of every weight
-matrix per event (about 16 MB at 100 categories per level) while applying the event twice costs one more learn,
-which is cheaper than copying once the memory grows. The price of double buffering is twice the memory.
+Copy-on-write (``ARTgrid.copy()`` per event) was the alternative. Measured at 100 categories per level on the
+development machine: a copy takes about 21 ms, one more learn about 14 ms, and the second learn runs after the
+reply instead of before it; copies also grow with the memory while a learn's cost is dominated by the search.
+The price of double buffering is twice the memory.
 
 Readers only count themselves in and out on the event-loop thread (no locks); the network calls run in worker
 threads.
@@ -80,7 +81,7 @@ class Cell:
         self.writer = asyncio.Lock()
         self._left = asyncio.Condition()
         self._pending: tuple[LearnEvent, int] | None = None
-        self._catch_up_task: asyncio.Task[None] | None = None
+        self._tasks: set[asyncio.Task[None]] = set()
         self.deleted = False
         self.recent: deque[schemas.ObserveReply] = deque(maxlen=100)
 
@@ -160,7 +161,9 @@ class Cell:
             async with self.writer:
                 await self.catch_up()
 
-        self._catch_up_task = asyncio.get_running_loop().create_task(run())
+        task = asyncio.get_running_loop().create_task(run())
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
 
     async def catch_up(self) -> None:
         """Bring the back copy level with the front: wait for its readers, then apply the pending event.
