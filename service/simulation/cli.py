@@ -134,8 +134,10 @@ def _run(tasks: list[Task], workers: int, label: str) -> list[RunOutcome]:
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sizes", help="comma-separated set sizes (default 22,45,73,111)")
-    p.add_argument("--runs", type=int, help="runs per set size and CCS setting (default 10, --quick 3)")
-    p.add_argument("--families", type=int, help="families per set (default 5/6/7/8 for 22/45/73/111)")
+    p.add_argument("--runs", type=int,
+                   help="runs per set size and CCS setting (paper: 10, --quick: 2; sweep: 3, --quick: 2)")
+    p.add_argument("--families", type=int,
+                   help="families per set (default 5/5/6/7 for 22/45/73/111, else about size/14)")
     p.add_argument("--seed", type=int, default=0, help="seed of the structure sets and input orders")
     p.add_argument("--workers", type=int, default=2, help="worker processes (1 = in this process)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
