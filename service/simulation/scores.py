@@ -110,7 +110,7 @@ def adjusted_rand_index(truth: Sequence[Hashable], pred: Sequence[Hashable]) -> 
     --------
     >>> adjusted_rand_index([0, 0, 1, 1], [5, 5, 7, 7])
     1.0
-    >>> adjusted_rand_index([0, 0, 1, 1], [0, 1, 0, 1])
+    >>> round(adjusted_rand_index([0, 0, 1, 1], [0, 1, 0, 1]), 12)
     -0.5
     """
     table = _contingency(truth, pred)
