@@ -122,6 +122,8 @@ async def _in_process(data_dir: Path, recognize: list[dict[str, Any]], learn: li
     hub = CellHub(Settings(data_dir=data_dir, zenoh_enabled=False))
     await hub.start()
     out: dict[str, Any] = {}
+    # The bare network starts from the same memory as the hub (taken before the hub learns anything).
+    net = hub._cells[recognize[0]["cell"]].front.copy()
     try:
         for mode, bodies in (("recognize", recognize), ("learn", learn)):
             lat = []
@@ -132,8 +134,6 @@ async def _in_process(data_dir: Path, recognize: list[dict[str, Any]], learn: li
                 await hub.observe(obs)
                 lat.append(time.perf_counter() - t0)
             out[f"hub_{mode}"] = _stats(lat, time.perf_counter() - t_all)
-        cell = hub._cells[recognize[0]["cell"]]
-        net = cell.front.copy()
         catalog = Catalog.default()
         for mode, bodies in (("recognize", recognize), ("learn", learn)):
             lat = []
