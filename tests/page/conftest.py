@@ -87,7 +87,7 @@ class Server:
             self.process.wait()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     """A running service with an empty memory."""
     root = tmp_path_factory.mktemp("page-server")
@@ -100,14 +100,14 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
         srv.stop()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def api(server: Server) -> Iterator[httpx.Client]:
     """An HTTP client on the server."""
     with httpx.Client(base_url=server.url, timeout=60.0) as client:
         yield client
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def browser() -> Iterator[Any]:
     """Debian's chromium, headless, driven by Playwright."""
     if not Path(CHROMIUM).exists():
