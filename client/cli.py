@@ -13,7 +13,7 @@ from collections.abc import Callable, Sequence
 #: subcommand -> ("module:function", one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("service.cli:serve", "run the ARTgrid service (REST + Zenoh)"),
-    "replay": ("service.cli:replay", "rebuild a cell's memory from its observation log, optionally with new parameters"),
+    "replay": ("service.cli:replay", "rebuild a cell's memory from its log, optionally with other parameters"),
     "observe": ("client.commands:observe", "send images or JSON object lists to the service"),
     "learn": ("client.commands:learn", "send observations in learn mode"),
     "recognize": ("client.commands:recognize", "send observations in recognize mode (memory unchanged)"),
