@@ -1,0 +1,78 @@
+"""Real ``artgrid serve`` processes for tests: a free loopback port, a data folder, a log, and a clean stop."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import httpx
+
+ARTGRID = str(Path(sys.executable).with_name("artgrid"))
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+@dataclass
+class ServiceProcess:
+    """One ``artgrid serve`` subprocess (Zenoh off unless ``zenoh_port`` is given)."""
+
+    data_dir: Path
+    log: Path
+    port: int = field(default_factory=free_port)
+    zenoh_port: int | None = None
+    extra_args: tuple[str, ...] = ()
+    process: subprocess.Popen[bytes] | None = None
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    @property
+    def zenoh_endpoint(self) -> str:
+        assert self.zenoh_port is not None
+        return f"tcp/127.0.0.1:{self.zenoh_port}"
+
+    def start(self) -> ServiceProcess:
+        cmd = [ARTGRID, "serve", "--host", "127.0.0.1", "--port", str(self.port), "--data-dir", str(self.data_dir)]
+        cmd += ["--zenoh-listen", self.zenoh_endpoint] if self.zenoh_port is not None else ["--no-zenoh"]
+        cmd += list(self.extra_args)
+        env = {k: v for k, v in os.environ.items() if not k.startswith("ARTGRID_")}
+        with self.log.open("ab") as log:
+            self.process = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
+        return self
+
+    def wait_ready(self, limit: float = 90.0) -> ServiceProcess:
+        assert self.process is not None
+        deadline = time.monotonic() + limit
+        while time.monotonic() < deadline:
+            if self.process.poll() is not None:
+                raise RuntimeError(f"artgrid serve exited with {self.process.returncode}:\n{self.log.read_text()}")
+            try:
+                if httpx.get(f"{self.url}/healthz", timeout=1.0).status_code == 200:
+                    return self
+            except httpx.TransportError:
+                pass
+            time.sleep(0.1)
+        raise RuntimeError(f"artgrid serve did not answer /healthz within {limit} s:\n{self.log.read_text()}")
+
+    def stop(self) -> None:
+        if self.process is None or self.process.poll() is not None:
+            return
+        self.process.send_signal(signal.SIGINT)
+        try:
+            self.process.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
