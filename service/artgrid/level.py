@@ -20,8 +20,10 @@ from .resonance import Box, intersections
 
 __all__ = ["Level", "Scored", "Search"]
 
-# Ranked candidates reported per level.
-N_REPORTED = 5
+# Ranked candidates reported per level. Each reported candidate needs its exact RAS gain (an object
+# assignment), so this is a cost on the hot path: at 1000 Ga2 categories, 5 instead of 3 made a recognize
+# about 12 % slower (`artgrid bench core`). Three runner-ups are what an operator reads anyway.
+N_REPORTED = 3
 # MTO entries whose activity decays below this are dropped unless a stored sequence uses them.
 PRUNE_ACTIVITY = 0.01
 
