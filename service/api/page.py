@@ -43,7 +43,7 @@ from starlette.types import Message, Receive, Scope, Send
 
 import schemas
 from schemas import CELL_PATTERN
-from service.api.deps import Hub, ReadAccess
+from service.api.deps import Hub, ReadAccess, errors
 from service.core import CellHub
 from service.perception.catalog import Catalog
 
@@ -225,6 +225,7 @@ def page_router() -> APIRouter:
         "/page/cells/{cell}/recent",
         response_model=list[schemas.ObserveReply],
         summary="Latest observe replies of a cell, newest first",
+        responses=errors(401, 404),
     )
     async def recent(
         cell: CellPath, hub: Hub, _: ReadAccess, limit: Annotated[int, Query(ge=1, le=100)] = 20

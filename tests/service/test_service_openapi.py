@@ -19,8 +19,6 @@ from schemathesis.specs.openapi.checks import (
 )
 
 CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_schema_conformance]
-#: The memory page's routes belong to the page module; here they are only held to "never a server error".
-PAGE_CHECKS = [not_a_server_error]
 #: Server-sent event streams never end by themselves; they have their own tests.
 STREAMS = {"/events"}
 
@@ -41,8 +39,7 @@ def test_every_operation(module_server) -> None:  # type: ignore[no-untyped-def]
     for result in schema.get_all_operations():
         operation = result.ok()
         labels.append(operation.label)
-        page = operation.path == "/" or operation.path.startswith("/page")
         if operation.path in STREAMS:
             continue
-        _fuzz(operation, PAGE_CHECKS if page else CHECKS)()
+        _fuzz(operation, CHECKS)()
     assert "POST /observe" in labels and "POST /cells/{cell}/import" in labels and len(labels) >= 14
