@@ -7,88 +7,26 @@ from __future__ import annotations
 
 import asyncio
 import itertools
-import os
-import signal
-import socket
-import subprocess
-import sys
-import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import httpx
 import pytest
+from servers import ServiceProcess as Server
+from servers import free_port
 
 from client import ARTgridClient, AsyncARTgridClient
 
-ARTGRID = str(Path(sys.executable).with_name("artgrid"))
 TOKEN = "client-test-token"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
-
-
-@dataclass
-class Server:
-    """One ``artgrid serve`` subprocess."""
-
-    port: int
-    data_dir: Path
-    token_file: Path | None
-    log: Path
-    process: subprocess.Popen[bytes] | None = None
-
-    @property
-    def url(self) -> str:
-        return f"http://127.0.0.1:{self.port}"
-
-    def start(self) -> None:
-        cmd = [ARTGRID, "serve", "--host", "127.0.0.1", "--port", str(self.port)]
-        cmd += ["--data-dir", str(self.data_dir), "--no-zenoh"]
-        if self.token_file is not None:
-            cmd += ["--token-file", str(self.token_file)]
-        env = {k: v for k, v in os.environ.items() if not k.startswith("ARTGRID_")}
-        with self.log.open("ab") as log:
-            self.process = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
-
-    def wait_ready(self, limit: float = 90.0) -> None:
-        assert self.process is not None
-        deadline = time.monotonic() + limit
-        while time.monotonic() < deadline:
-            if self.process.poll() is not None:
-                raise RuntimeError(f"artgrid serve exited with {self.process.returncode}:\n{self.log.read_text()}")
-            try:
-                if httpx.get(f"{self.url}/healthz", timeout=1.0).status_code == 200:
-                    return
-            except httpx.TransportError:
-                pass
-            time.sleep(0.1)
-        raise RuntimeError(f"artgrid serve did not answer /healthz within {limit} s:\n{self.log.read_text()}")
-
-    def stop(self) -> None:
-        if self.process is None or self.process.poll() is not None:
-            return
-        self.process.send_signal(signal.SIGINT)
-        try:
-            self.process.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            self.process.kill()
-            self.process.wait()
 
 
 def make_server(tmp: Path, token: str | None = TOKEN, port: int | None = None) -> Server:
     tmp.mkdir(parents=True, exist_ok=True)
-    token_file = None
+    args: tuple[str, ...] = ()
     if token is not None:
-        token_file = tmp / "token"
-        token_file.write_text(token + "\n")
-    return Server(port or free_port(), tmp / "data", token_file, tmp / "server.log")
+        (tmp / "token").write_text(token + "\n")
+        args = ("--token-file", str(tmp / "token"))
+    return Server(data_dir=tmp / "data", log=tmp / "server.log", port=port or free_port(), extra_args=args)
 
 
 @pytest.fixture(scope="session")
