@@ -6,16 +6,18 @@ schema. Learn mode needs the token when one is configured; recognize only with `
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, TypeVar
 
 from fastapi import APIRouter, Request, Response
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 from starlette.datastructures import UploadFile
 
 import schemas
 from schemas import CELL_PATTERN, MAX_FRAMES
 from service.api.deps import Credentials, Hub, check_token, errors
 from service.core import BadInput
+
+_Body = TypeVar("_Body", bound=BaseModel)
 
 __all__ = ["router"]
 
@@ -92,6 +94,15 @@ def _check_json(request: Request) -> None:
         raise BadInput(f"unsupported content type {ctype!r}: send application/json or multipart/form-data")
 
 
+async def _json_body(request: Request, model: type[_Body]) -> _Body:
+    """The request's JSON body validated as ``model`` (a 422 naming the problem otherwise)."""
+    _check_json(request)
+    try:
+        return model.model_validate_json(await request.body())
+    except ValidationError as exc:
+        raise _bad(exc) from None
+
+
 @router.post(
     "/observe",
     response_model=schemas.ObserveReply,
@@ -119,11 +130,7 @@ async def observe(request: Request, hub: Hub, credentials: Credentials) -> Respo
         except ValidationError as exc:
             raise _bad(exc) from None
     else:
-        _check_json(request)
-        try:
-            obs = schemas.Observation.model_validate_json(await request.body())
-        except ValidationError as exc:
-            raise _bad(exc) from None
+        obs = await _json_body(request, schemas.Observation)
     forwarder = request.app.state.forwarder
     if forwarder is not None and forwarder.forwards(obs.cell) and "x-artgrid-forwarded" not in request.headers:
         # The owner checks the token, as its own REST API would.
@@ -164,11 +171,7 @@ async def demonstrate(request: Request, hub: Hub, credentials: Credentials) -> R
         except ValidationError as exc:
             raise _bad(exc) from None
     else:
-        _check_json(request)
-        try:
-            demo = schemas.Demonstration.model_validate_json(await request.body())
-        except ValidationError as exc:
-            raise _bad(exc) from None
+        demo = await _json_body(request, schemas.Demonstration)
     forwarder = request.app.state.forwarder
     if forwarder is not None and forwarder.forwards(demo.cell) and "x-artgrid-forwarded" not in request.headers:
         status, headers, body = await forwarder.demonstrate(demo, dict(request.headers))
