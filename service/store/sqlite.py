@@ -147,10 +147,27 @@ class Store:
             return self.store._db
 
         def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
+            db = self.store._db
             try:
-                self.store._db.execute("COMMIT" if exc_type is None else "ROLLBACK")
+                if exc_type is None:
+                    try:
+                        db.execute("COMMIT")
+                    except BaseException:
+                        # A COMMIT that fails (a deferred constraint, a full disk, I/O) may leave the transaction
+                        # open: every later BEGIN would then fail and reads would see the refused rows.
+                        self._rollback()
+                        raise
+                else:
+                    self._rollback()
             finally:
                 self.store._lock.release()
+
+        def _rollback(self) -> None:
+            # SQLite may have rolled back already (SQLITE_FULL, SQLITE_IOERR); a second ROLLBACK would then raise
+            # "no transaction is active" and hide the error that matters.
+            db = self.store._db
+            if db.in_transaction:
+                db.execute("ROLLBACK")
 
     def _tx(self) -> Store._Tx:
         return Store._Tx(self)

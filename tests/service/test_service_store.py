@@ -109,3 +109,38 @@ def test_replay_command_rebuilds_with_other_parameters(tmp_path: Path) -> None:
         bad = run(*args)
         assert bad.returncode == 2 and text in bad.stderr
     assert run("--help").returncode == 0
+
+
+def test_disk_full_reports_the_real_error_and_changes_nothing(tmp_path: Path) -> None:
+    store = Store(tmp_path)
+    try:
+        store.create_cell("a", {})
+        pages = store._db.execute("PRAGMA page_count").fetchone()[0]
+        store._db.execute(f"PRAGMA max_page_count={pages}")  # the file cannot grow: a full disk
+        with pytest.raises(sqlite3.OperationalError, match="full"):
+            store.append("a", [(1, 1.0, 2.0, 0.0, 1.0)], None, source="test", events=1, checkpoint=b"x" * 100_000)
+        store._db.execute("PRAGMA max_page_count=1073741823")
+        assert store.count("a") == 0 and store.checkpoint("a") is None
+        assert store.append("a", [(1, 1.0, 2.0, 0.0, 1.0)], None, source="test", events=1) > 0
+    finally:
+        store.close()
+
+
+def test_a_failed_commit_is_rolled_back_and_the_store_stays_usable(tmp_path: Path) -> None:
+    store = Store(tmp_path)
+    try:
+        store.create_cell("a", {})
+        # A deferred constraint is checked at COMMIT: this makes the COMMIT of a row of cell 'ghost' fail.
+        store._db.execute("PRAGMA foreign_keys=ON")
+        store._db.execute("CREATE TABLE guard (cell TEXT REFERENCES cells(name) DEFERRABLE INITIALLY DEFERRED)")
+        store._db.execute(
+            "CREATE TRIGGER guard_ghost AFTER INSERT ON observations WHEN NEW.cell = 'ghost' "
+            "BEGIN INSERT INTO guard VALUES ('ghost'); END"
+        )
+        with pytest.raises(sqlite3.IntegrityError):
+            store.append("ghost", [(1, 1.0, 2.0, 0.0, 1.0)], None, source="test", events=1)
+        assert store.count("ghost") == 0  # the refused row is not visible
+        assert store.append("a", [(1, 1.0, 2.0, 0.0, 1.0)], None, source="test", events=1) > 0
+        assert store.count("a") == 1
+    finally:
+        store.close()
