@@ -85,7 +85,12 @@ class RemoteProtocolError(ProtocolError):
 
 Params = Mapping[str, str]
 
-_NUM = re.compile(r"^[+-]?(\d+(\.\d*)?|\.\d+)([eE][+-]?\d+)?$")
+_NUM = re.compile(r"^[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?$")
+
+
+def _digits(value: str) -> bool:
+    # str.isdigit() also accepts superscripts and other scripts' digits, which int() then refuses
+    return value.isascii() and value.isdigit()
 
 
 def _number(value: str) -> bool:
@@ -104,7 +109,7 @@ _SPEED: dict[str, Check] = {"v": _number, "a": _number}
 
 #: Per verb: (required parameters, optional parameters), each a name -> value check.
 VERB_PARAMS: dict[Verb, tuple[dict[str, Check], dict[str, Check]]] = {
-    Verb.HELLO: ({"proto": lambda v: v.isdigit()}, {}),
+    Verb.HELLO: ({"proto": _digits}, {}),
     Verb.PING: ({}, {}),
     Verb.STATUS: ({}, {}),
     Verb.HOME: ({}, dict(_SPEED)),
@@ -269,7 +274,7 @@ def parse_line(line: bytes) -> Request | Reply | Notice:
     head = tokens[0]
     if head == "*":
         return _parse_notice(tokens[1:])
-    if not head.isdigit() or len(head) > 9:
+    if not _digits(head) or len(head) > 9:
         raise _bad(None, f"line does not start with a sequence id: {text[:32]!r}")
     seq = int(head)
     if len(tokens) < 2:
@@ -320,7 +325,7 @@ class LineTooLong:
 
 
 class LineReader:
-    """Split a byte stream into lines of at most ``max_bytes``, holding at most ``max_bytes`` in memory.
+    """Split a byte stream into lines of at most ``max_bytes``, holding at most ``max_bytes`` (and a CR) in memory.
 
     An over-long line is reported once as :class:`LineTooLong` and skipped up to its newline, so one bad line
     does not desynchronise the stream. :meth:`feed_eof` fails on a partial last line.
@@ -344,7 +349,8 @@ class LineReader:
                     self._discarding = 0
             else:
                 self._buf += chunk
-                if len(self._buf.rstrip(b"\r") if nl >= 0 else self._buf) > self.max_bytes:
+                # a CR just before the newline is not content, even when the newline has not arrived yet
+                if len(self._buf) - self._buf.endswith(b"\r") > self.max_bytes:
                     if nl >= 0:
                         out.append(LineTooLong(len(self._buf)))
                     else:

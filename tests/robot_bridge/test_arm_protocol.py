@@ -50,6 +50,25 @@ def test_line_of_exactly_the_limit_is_accepted() -> None:
     assert r.feed(line + b"b\n") == [LineTooLong(MAX_LINE_BYTES + 1)]
 
 
+def test_line_of_the_limit_with_crlf_split_before_the_newline_is_accepted() -> None:
+    r = LineReader()
+    line = b"a" * MAX_LINE_BYTES
+    assert r.feed(line + b"\r") == []
+    assert r.feed(b"\n") == [line]
+    assert r.feed(line + b"b\r") == []
+    assert r.feed(b"\n") == [LineTooLong(MAX_LINE_BYTES + 2)]
+
+
+def test_non_ascii_digits_are_refused_not_crashed_on() -> None:
+    server = Connection(Role.SERVER)
+    [bad, hello] = server.receive_data("\u00b2 PING\n1 HELLO proto=\u00b9\n".encode())
+    assert isinstance(bad, BadRequest) and bad.reply.seq == 0 and bad.reply.code is ErrorCode.E_PARSE
+    assert isinstance(hello, BadRequest) and hello.reply.seq == 1 and hello.reply.code is ErrorCode.E_PARSE
+    client, _ = _pair()
+    with pytest.raises(RemoteProtocolError):
+        client.receive_data("\u00b2 ACK\n".encode())
+
+
 def test_eof_mid_line_fails_cleanly() -> None:
     r = LineReader()
     r.feed(b"1 MOVEL x=1")

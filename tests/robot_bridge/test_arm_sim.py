@@ -59,6 +59,18 @@ def test_raw_socket_garbage_partial_and_overlong_lines() -> None:
     asyncio.run(main())
 
 
+def test_non_ascii_digits_get_an_err_and_the_connection_lives_on() -> None:
+    async def main() -> None:
+        async with SimArmServer(SimArm(time_scale=50), port=0) as srv:
+            reader, writer = await asyncio.open_connection("127.0.0.1", srv.port)
+            writer.write("\u00b2 PING\n1 PING\n".encode())
+            got = await _lines(reader, 2)
+            assert got[0].startswith(b"0 ERR E_PARSE") and got[1] == b"1 ACK\n"
+            writer.close()
+
+    asyncio.run(main())
+
+
 def test_unreachable_target_is_refused_before_anything_moves() -> None:
     async def main() -> None:
         arm = SimArm(time_scale=50)
