@@ -22,7 +22,7 @@ ERRORS: dict[int | str, dict[str, object]] = {
     409: {"model": ErrorReply, "description": "The cell exists already"},
     413: {"model": ErrorReply, "description": "Body or image over the limit"},
     422: {"model": ErrorReply, "description": "Bad input (the message names the problem)"},
-    503: {"model": ErrorReply, "description": "Starting or stopping"},
+    503: {"model": ErrorReply, "description": "Starting or stopping, or the store refused a write (disk full)"},
 }
 
 

@@ -61,6 +61,7 @@ _STATUS: Final = {
     "payload_too_large": 413,
     "not_ready": 503,
     "queue_full": 503,
+    "store_unavailable": 503,
 }
 
 

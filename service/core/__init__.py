@@ -8,6 +8,7 @@ from service.core.errors import (
     NotReady,
     PayloadTooLarge,
     ServiceError,
+    StoreUnavailable,
     Unauthorized,
 )
 from service.core.hub import CellHub, Listener
@@ -22,5 +23,6 @@ __all__ = [
     "NotReady",
     "PayloadTooLarge",
     "ServiceError",
+    "StoreUnavailable",
     "Unauthorized",
 ]

@@ -9,7 +9,8 @@ Tree::
     ├── CellExists        409 cell_exists
     ├── PayloadTooLarge   413 payload_too_large
     ├── Unauthorized      401 unauthorized
-    └── NotReady          503 not_ready
+    ├── NotReady          503 not_ready
+    └── StoreUnavailable  503 store_unavailable
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ __all__ = [
     "NotReady",
     "PayloadTooLarge",
     "ServiceError",
+    "StoreUnavailable",
     "Unauthorized",
 ]
 
@@ -87,3 +89,10 @@ class NotReady(ServiceError):
 
     status = 503
     code = "not_ready"
+
+
+class StoreUnavailable(ServiceError):
+    """The memory store refused a write (disk full, I/O error, file locked); nothing was changed."""
+
+    status = 503
+    code = "store_unavailable"

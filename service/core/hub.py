@@ -24,6 +24,7 @@ import fnmatch
 import logging
 import math
 import re
+import sqlite3
 import time
 from collections import Counter
 from collections.abc import Awaitable, Callable, Sequence
@@ -42,6 +43,7 @@ from service.core.errors import (
     NotReady,
     PayloadTooLarge,
     ServiceError,
+    StoreUnavailable,
 )
 from service.core.replay import apply_row, grid_for, net_objects
 from service.perception.catalog import Catalog
@@ -58,6 +60,15 @@ T = TypeVar("T")
 Listener = Callable[[schemas.ObserveReply], None]
 _CELL_RE = re.compile(CELL_PATTERN)
 EXPORT_KIND = "artgrid-cell-export"
+
+
+async def _write(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
+    """Run a store write in a worker thread; a refusal of the database (full disk, I/O, lock) is a clear 503."""
+    try:
+        return await asyncio.to_thread(fn, *args, **kwargs)
+    except sqlite3.Error as exc:
+        log.error("the memory store refused a write: %s", exc)
+        raise StoreUnavailable(f"the memory store could not commit the change ({exc}); nothing was changed") from None
 
 
 def _state_bytes(net: ARTgrid, extra: dict[str, Any] | None = None, *, compress: bool = False) -> bytes:
@@ -200,7 +211,7 @@ class CellHub:
             if cell is not None:
                 return cell, False
             cfg = ARTgridConfig()
-            await asyncio.to_thread(self._require_ready().create_cell, name, cfg.to_dict())
+            await _write(self._require_ready().create_cell, name, cfg.to_dict())
             cell = Cell(name, ARTgrid(cfg), 0, 0)
             self._cells[name] = cell
             return cell, True
@@ -350,7 +361,7 @@ class CellHub:
                 async def commit(net: ARTgrid, cell: Cell = cell, every: int = self.settings.checkpoint_every) -> int:
                     due = cell.events_since_checkpoint + 1 >= every
                     blob = await asyncio.to_thread(_state_bytes, net) if due else None
-                    oid = await asyncio.to_thread(
+                    oid = await _write(
                         store.append, cell.name, logged, sequence, source=source, events=cell.events + 1,
                         checkpoint=blob,
                     )
@@ -377,7 +388,7 @@ class CellHub:
         """
         if cell.events:
             return
-        await asyncio.to_thread(self._require_ready().delete_cell, cell.name)
+        await _write(self._require_ready().delete_cell, cell.name)
         cell.deleted = True
         if self._cells.get(cell.name) is cell:
             del self._cells[cell.name]
@@ -402,7 +413,7 @@ class CellHub:
 
         async def create() -> schemas.CellInfo:
             async with self._cells_lock:
-                if name in self._cells or not await asyncio.to_thread(store.create_cell, name, cfg.to_dict()):
+                if name in self._cells or not await _write(store.create_cell, name, cfg.to_dict()):
                     raise CellExists(f"cell {name!r} exists already")
                 cell = Cell(name, ARTgrid(cfg), 0, 0)
                 self._cells[name] = cell
@@ -417,7 +428,7 @@ class CellHub:
 
         async def delete() -> None:
             async with self._cells_lock, cell.writer:
-                await asyncio.to_thread(store.delete_cell, name)
+                await _write(store.delete_cell, name)
                 cell.deleted = True
                 if self._cells.get(name) is cell:
                     del self._cells[name]
@@ -432,7 +443,7 @@ class CellHub:
         async def reset() -> schemas.CellInfo:
             async with cell.writer:
                 await cell.catch_up()
-                await asyncio.to_thread(store.reset_cell, name)
+                await _write(store.reset_cell, name)
                 cell.replace(ARTgrid(cell.front.config), 0, 0)
                 cell.recent.clear()
                 return self._info(cell)
@@ -551,13 +562,13 @@ class CellHub:
                 if cell is not None and not replace:
                     raise CellExists(f"cell {name!r} exists already (import with replace=true to overwrite)")
                 if cell is None:
-                    last = await asyncio.to_thread(store.replace_cell, name, net.config.to_dict(), rows, blob)
+                    last = await _write(store.replace_cell, name, net.config.to_dict(), rows, blob)
                     cell = Cell(name, net, len(rows), last)
                     self._cells[name] = cell
                     return self._info(cell)
                 async with cell.writer:
                     await cell.catch_up()
-                    last = await asyncio.to_thread(store.replace_cell, name, net.config.to_dict(), rows, blob)
+                    last = await _write(store.replace_cell, name, net.config.to_dict(), rows, blob)
                     cell.replace(net, len(rows), last)
                     cell.recent.clear()
                     return self._info(cell)

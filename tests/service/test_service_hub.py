@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 import schemas
-from service.core import BadInput, CategoryNotFound, CellExists, CellHub, CellNotFound, NotReady
+from service.core import BadInput, CategoryNotFound, CellExists, CellHub, CellNotFound, NotReady, ServiceError
 from service.settings import Settings
 
 ARCH = [
@@ -93,3 +93,34 @@ def test_cancelled_learn_still_commits_consistently(tmp_path: Path) -> None:
             await hub.close()
 
     assert asyncio.run(reload()) == 1
+
+
+def test_full_disk_is_a_clear_error_and_memory_stays_with_the_store(tmp_path: Path) -> None:
+    async def scenario() -> None:
+        hub = CellHub(Settings(data_dir=tmp_path, zenoh_enabled=False, checkpoint_every=2))
+        await hub.start()
+        try:
+            await hub.observe(schemas.Observation(cell="c", objects=ARCH))
+            store = hub._store
+            assert store is not None
+            pages = store._db.execute("PRAGMA page_count").fetchone()[0]
+            store._db.execute(f"PRAGMA max_page_count={pages}")  # the file cannot grow: a full disk
+            moved = [o.model_copy(update={"x": o.x + 40.0}) for o in ARCH]
+            with pytest.raises(ServiceError, match="disk is full") as caught:
+                await hub.observe(schemas.Observation(cell="c", objects=moved))
+            assert (caught.value.status, caught.value.code) == (503, "store_unavailable")
+            assert (await hub.cell("c")).observations == 1
+            store._db.execute("PRAGMA max_page_count=1073741823")
+            await hub.observe(schemas.Observation(cell="c", objects=moved))
+            live = await hub.categories("c")
+        finally:
+            await hub.close()
+        again = CellHub(Settings(data_dir=tmp_path, zenoh_enabled=False))
+        await again.start()
+        try:
+            assert (await again.cell("c")).observations == 2
+            assert await again.categories("c") == live
+        finally:
+            await again.close()
+
+    asyncio.run(scenario())
