@@ -112,13 +112,20 @@ class ArmClient:
 
     async def connect(self) -> dict[str, str]:
         """Open the connection and shake hands; returns HELLO's DONE parameters (proto, limits)."""
+        if self._writer is not None or self._reader_task is not None:
+            # a reader left running would tear down the new connection when its old socket ends
+            await self._teardown(ArmDisconnected("replaced by a new connection"))
         try:
             reader, writer = await asyncio.wait_for(asyncio.open_connection(self.host, self.port), self.connect_timeout)
         except (OSError, TimeoutError) as exc:
             raise ArmDisconnected(f"cannot connect to arm at {self.host}:{self.port}: {exc}") from None
         self._conn, self._writer, self._lost, self._waiters = Connection(Role.CLIENT), writer, None, {}
         self._reader_task = asyncio.create_task(self._read(reader))
-        reply = await self.request(Verb.HELLO, {"proto": "1"})
+        try:
+            reply = await self.request(Verb.HELLO, {"proto": "1"})
+        except BaseException:
+            await self._teardown(ArmDisconnected("handshake with the arm failed"))
+            raise
         self.hello = dict(reply.params)
         return self.hello
 

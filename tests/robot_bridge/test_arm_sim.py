@@ -200,3 +200,34 @@ def test_move_duration_follows_speed_and_time_scale() -> None:
         return arm._sim_time
 
     assert asyncio.run(main()) == pytest.approx(0.1, rel=0.2)
+
+
+def test_a_refused_handshake_closes_its_socket_and_cannot_cut_the_next_link() -> None:
+    async def main() -> None:
+        closed_by_client = asyncio.Event()
+
+        async def refuse(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+            line = await reader.readline()
+            writer.write(line.split()[0] + b" ERR E_BUSY warming up\n")
+            await writer.drain()
+            if await reader.read() == b"":
+                closed_by_client.set()
+            writer.close()
+
+        refuser = await asyncio.start_server(refuse, "127.0.0.1", 0)
+        try:
+            async with SimArmServer(SimArm(time_scale=50), port=0, hb_interval=0.05) as srv:
+                c = ArmClient("127.0.0.1", refuser.sockets[0].getsockname()[1])
+                with pytest.raises(ArmCommandError, match="E_BUSY"):
+                    await c.connect()
+                await asyncio.wait_for(closed_by_client.wait(), 5)
+                c.port = srv.port
+                await c.connect()
+                for _ in range(3):
+                    assert (await c.request(Verb.PING)).kind == "DONE"
+                await c.close()
+        finally:
+            refuser.close()
+            await refuser.wait_closed()
+
+    asyncio.run(main())
