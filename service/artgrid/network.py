@@ -156,10 +156,20 @@ class ARTgrid:
         row1: int | None = None
         ga1_res = _empty(cfg.ga1)
         ga1_cands: tuple[Candidate, ...] = ()
-        if not cfg.flat:
+        g2, box2, norm2 = prep.levels[2]
+        # Both searches run before anything changes, so a failing event leaves the memory as it
+        # was (the Ga2 search depends only on the Ga1 winner's children, which learning keeps).
+        if cfg.flat:
+            s2 = self._ga2.search(None, g2, box2, norm2, objs, cfg.ga2, cfg.choice, cfg.choice_alpha)
+        else:
             g1, box1, norm1 = prep.levels[1]
             s1 = self._ga1.search(None, g1, box1, norm1, objs, cfg.ga1, cfg.choice, cfg.choice_alpha)
             ga1_cands = self._candidates(self._ga1, s1)
+            if s1.winner is None:
+                s2 = Search(None, ())
+            else:
+                rows = np.asarray(self._ga1.children[s1.winner.row], dtype=np.intp)
+                s2 = self._ga2.search(rows, g2, box2, norm2, objs, cfg.ga2, cfg.choice, cfg.choice_alpha)
             if s1.winner is not None:
                 row1 = s1.winner.row
                 self._ga1.learn(row1, g1, objs, cfg.ga1, None)
@@ -167,15 +177,6 @@ class ARTgrid:
             else:
                 row1 = self._ga1.add(self._new_id(1), g1, MTO.from_objects(objs), -1, None)
                 ga1_res = _created(self._ga1.ids[row1], cfg.ga1)
-        g2, box2, norm2 = prep.levels[2]
-        if cfg.flat:
-            s2 = self._ga2.search(None, g2, box2, norm2, objs, cfg.ga2, cfg.choice, cfg.choice_alpha)
-        elif ga1_res.created:
-            s2 = Search(None, ())
-        else:
-            assert row1 is not None
-            rows = np.asarray(self._ga1.children[row1], dtype=np.intp)
-            s2 = self._ga2.search(rows, g2, box2, norm2, objs, cfg.ga2, cfg.choice, cfg.choice_alpha)
         ga2_cands = self._candidates(self._ga2, s2)
         if s2.winner is not None:
             row2 = s2.winner.row

@@ -267,3 +267,27 @@ def test_fuzzy_choice_ranks_by_choice_function() -> None:
     res = net.recognize(render(ROW), ROW)
     assert res.recognized and res.ga1.category == 0
     assert res.ga1_candidates[0].category == 0
+
+
+def test_failure_in_ga2_search_leaves_memory_unchanged(monkeypatch: pytest.MonkeyPatch) -> None:
+    # A learn event is all or nothing: when the Ga2 search fails, the Ga1 category that
+    # resonated must not have learned (count, weights, MTO) either.
+    net = ARTgrid(CFG)
+    net.learn(render(ROW), ROW)
+    before = net.state_dict()
+
+    def broken(*args: object, **kwargs: object) -> object:
+        raise RuntimeError("search failed")
+
+    monkeypatch.setattr(net._ga2, "search", broken)
+    moved = [(t, x, y + 1.0, r) for t, x, y, r in ROW]
+    with pytest.raises(RuntimeError, match="search failed"):
+        net.learn(render(moved), moved)
+    after = net.state_dict()
+    assert after.keys() == before.keys()
+    for key, value in before.items():
+        if isinstance(value, np.ndarray):
+            assert np.array_equal(after[key], value), key
+        else:
+            assert after[key] == value, key
+    assert net.category(0).count == 1
