@@ -201,6 +201,12 @@ class CellHub:
             raise CellNotFound(f"no cell named {name!r}")
         return cell
 
+    @staticmethod
+    def _check_alive(cell: Cell) -> None:
+        # A request that looked the cell up and then queued behind its deletion must not act on the dead copy.
+        if cell.deleted:
+            raise CellNotFound(f"no cell named {cell.name!r}")
+
     async def _get_or_create(self, name: str) -> tuple[Cell, bool]:
         self._check_name(name)
         cell = self._cells.get(name)
@@ -428,6 +434,7 @@ class CellHub:
 
         async def delete() -> None:
             async with self._cells_lock, cell.writer:
+                self._check_alive(cell)
                 await _write(store.delete_cell, name)
                 cell.deleted = True
                 if self._cells.get(name) is cell:
@@ -442,6 +449,7 @@ class CellHub:
 
         async def reset() -> schemas.CellInfo:
             async with cell.writer:
+                self._check_alive(cell)
                 await cell.catch_up()
                 await _write(store.reset_cell, name)
                 cell.replace(ARTgrid(cell.front.config), 0, 0)

@@ -124,3 +124,18 @@ def test_full_disk_is_a_clear_error_and_memory_stays_with_the_store(tmp_path: Pa
             await again.close()
 
     asyncio.run(scenario())
+
+
+def test_reset_queued_behind_a_delete_answers_cell_not_found(tmp_path: Path) -> None:
+    async def scenario() -> None:
+        hub = CellHub(Settings(data_dir=tmp_path, zenoh_enabled=False))
+        await hub.start()
+        try:
+            await hub.observe(schemas.Observation(cell="c", objects=ARCH))
+            deleted, reset = await asyncio.gather(hub.delete_cell("c"), hub.reset_cell("c"), return_exceptions=True)
+            assert deleted is None and isinstance(reset, CellNotFound)
+            assert await hub.cells() == []
+        finally:
+            await hub.close()
+
+    asyncio.run(scenario())
