@@ -123,6 +123,7 @@ class Bridge:
         self.out = out
         self._log: IO[str] | None = open(log_path, "a", encoding="utf-8") if log_path else None  # noqa: SIM115
         self._abort = asyncio.Event()
+        self._estop_seen = False
         self._client: ArmClient | None = None
         self._order: BuildOrder | None = None
         self._step = 0
@@ -154,6 +155,11 @@ class Bridge:
         if self.on_event is not None:
             self.on_event(ev)
 
+    def _on_notice(self, event: str) -> None:
+        # latched: an e-stop that was reset before the next command still ends the build
+        if event == "ESTOP":
+            self._estop_seen = True
+
     # -- control
     def abort(self) -> None:
         """Stop the build under way: ABORT goes to the arm, the build ends as ``aborted``."""
@@ -168,7 +174,7 @@ class Bridge:
 
     async def execute(self, order: BuildOrder) -> BuildReport:
         """Plan and carry out ``order``; never raises for arm or order problems, it reports them."""
-        self._order, self._abort = order, asyncio.Event()
+        self._order, self._abort, self._estop_seen = order, asyncio.Event(), False
         n_steps = len(order.assembly_sequence)
         self._emit("accepted", of=n_steps, message=f"{n_steps} steps, {len(order.parts)} loose parts")
         report = BuildReport(order.order_id, order.cell, "failed", 0, n_steps, 0, 0, "")
@@ -200,6 +206,7 @@ class Bridge:
             done_timeout=self.config.done_timeout,
             idle_timeout=self.config.idle_timeout,
             on_line=self._on_line,
+            on_notice=self._on_notice,
         )
         self._client = client
         try:
@@ -264,6 +271,8 @@ class Bridge:
             if self._abort.is_set():
                 await client.abort()
                 raise _Stop("aborted", f"aborted on request before step {cmd.step} {cmd.phase}")
+            if self._estop_seen:
+                raise _Stop("aborted", f"e-stop before step {cmd.step} {cmd.phase}", ErrorCode.E_ESTOP.value)
             if cmd.step and i == plan.first_command_of(cmd.step):
                 sp = next(s for s in plan.steps if s.step == cmd.step)
                 self._emit(

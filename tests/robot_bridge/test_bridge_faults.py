@@ -142,3 +142,31 @@ def test_abort_on_request_stops_the_move_under_way() -> None:
     assert report.status == "aborted" and report.steps_done < 3
     assert events[-1].kind == "aborted"
     assert not arm.moving
+
+
+def test_estop_reset_between_commands_still_stops_the_build() -> None:
+    # an arm that reports an e-stop, and its reset, in the same write as a DONE: no request is waiting then
+    received: list[bytes] = []
+
+    async def arm(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        while line := await reader.readline():
+            received.append(line)
+            seq, verb = line.split()[:2]
+            extra = b" held=1" if b"state=close" in line else b""
+            estop = b"* EVT ESTOP\n* EVT READY\n" if verb == b"GRIP" and len(received) == 2 else b""
+            writer.write(seq + b" ACK\n" + seq + b" DONE" + extra + b"\n" + estop)
+            await writer.drain()
+        writer.close()
+
+    async def main() -> BuildReport:
+        server = await asyncio.start_server(arm, "127.0.0.1", 0)
+        async with server:
+            bridge = Bridge(BridgeConfig(arm_port=server.sockets[0].getsockname()[1]))
+            report = await bridge.execute(ORDER)
+            bridge.close()
+        return report
+
+    report = asyncio.run(main())
+    assert report.status == "aborted" and report.error_code == "E_ESTOP"
+    assert report.commands_confirmed <= 1
+    assert not any(b" MOVEJ " in line or b" MOVEL " in line for line in received)
