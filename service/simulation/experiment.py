@@ -33,7 +33,8 @@ import numpy as np
 import numpy.typing as npt
 
 from service.artgrid import ARTgrid, ARTgridConfig, FuzzyART, cluster_centres
-from service.artgrid.registration import shift_grid
+from service.artgrid.inputs import as_objects
+from service.artgrid.registration import register
 from service.simulation.generator import GeneratorConfig, StructureSet, generate_set
 from service.simulation.scores import adjusted_rand_index, choice_scores, purity, summary
 
@@ -127,14 +128,7 @@ def _orders(task: Task, n: int) -> list[list[int]]:
 def _centred(s: StructureSet) -> list[npt.NDArray[np.float64]]:
     # The Fuzzy ART baseline gets the same centring as the network's registration, so that the
     # comparison is about the architecture, not about translation.
-    out = []
-    for st in s.structures:
-        h, w = st.grid.shape
-        cx = float(np.mean([o.x for o in st.objects]))
-        cy = float(np.mean([o.y for o in st.objects]))
-        g = shift_grid(st.grid, round(w / 2 - cx), round(h / 2 - cy))
-        out.append(g.reshape(-1).astype(np.float64))
-    return out
+    return [register(st.grid, as_objects(st.mto))[0].reshape(-1).astype(np.float64) for st in s.structures]
 
 
 def _gallery(net: ARTgrid) -> tuple[GalleryRow, ...]:
