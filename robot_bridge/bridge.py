@@ -260,10 +260,7 @@ class Bridge:
 
     async def _run(self, plan: BuildPlan, client: ArmClient, report: BuildReport) -> None:
         await self._connect(client, first=True)
-        announced = ArmLimits.from_params(client.hello, self.config.limits)
-        problems = check_commands(plan.commands, announced.intersect(self.config.limits))
-        if problems:
-            raise _Stop("failed", "refused before moving (arm's announced limits): " + "; ".join(problems), "E_REACH")
+        self._check_announced(client, plan.commands, "refused before moving")
         i, n = 0, len(plan.commands)
         of = report.of
         while i < n:
@@ -294,6 +291,8 @@ class Bridge:
                     await self._settle(client)
                 except ArmError as again:
                     raise _Stop("failed", f"lost the arm again while resuming: {again}", "E_TIMEOUT") from None
+                # the controller may have come back with other limits; the command before i gives the path start
+                self._check_announced(client, plan.commands[max(i - 1, 0) :], "refused to resume")
                 self._emit("resumed", step=cmd.step, of=of, message=f"resending {cmd.text}")
                 continue
             except ArmCommandError as exc:
@@ -322,6 +321,12 @@ class Bridge:
             if cmd.step and i - 1 == plan.last_command_of(cmd.step):
                 report.steps_done = cmd.step
                 self._emit("step_done", step=cmd.step, of=of)
+
+    def _check_announced(self, client: ArmClient, commands: list[ArmCommand], what: str) -> None:
+        announced = ArmLimits.from_params(client.hello, self.config.limits)
+        problems = check_commands(commands, announced.intersect(self.config.limits))
+        if problems:
+            raise _Stop("failed", f"{what} (arm's announced limits): " + "; ".join(problems), "E_REACH")
 
     @staticmethod
     def _fail_at(report: BuildReport, cmd: ArmCommand) -> None:

@@ -11,6 +11,7 @@ import pytest
 
 from robot_bridge.bridge import Bridge, BridgeConfig, BuildReport
 from robot_bridge.calibration import Calibration
+from robot_bridge.limits import ArmLimits
 from robot_bridge.parts import symmetric_rotation_error
 from robot_bridge.sim_arm import Faults, SimArm, SimArmServer, SimPart
 from schemas.arm import ErrorCode
@@ -170,3 +171,30 @@ def test_estop_reset_between_commands_still_stops_the_build() -> None:
     assert report.status == "aborted" and report.error_code == "E_ESTOP"
     assert report.commands_confirmed <= 1
     assert not any(b" MOVEJ " in line or b" MOVEL " in line for line in received)
+
+
+class _ShrinkingArm(SimArm):
+    """A controller that comes back from a dropped connection with a shorter reach."""
+
+    @property
+    def limits(self) -> ArmLimits:
+        return ArmLimits(r_max=300.0) if self.action_count >= 4 else self._limits
+
+    @limits.setter
+    def limits(self, value: ArmLimits) -> None:
+        self._limits = value
+
+
+def test_resume_is_checked_against_the_limits_announced_on_reconnect() -> None:
+    async def main() -> tuple[BuildReport, SimArm]:
+        arm = _ShrinkingArm(_sim_parts(), time_scale=40, faults=Faults(drop_at=4))
+        async with SimArmServer(arm, port=0, hb_interval=0.2) as srv:
+            bridge = Bridge(BridgeConfig(arm_port=srv.port))
+            report = await bridge.execute(ORDER)
+            bridge.close()
+        return report, arm
+
+    report, arm = asyncio.run(main())
+    assert report.status == "failed" and report.error_code == "E_REACH" and report.reconnects == 1
+    assert "announced limits" in report.message
+    assert arm.action_count == 4  # nothing sent on the new connection
