@@ -94,6 +94,8 @@ JSON: Final = "application/json"
 #: Observations waiting in one cell's queue before further puts are refused with ``queue_full``.
 MAX_PENDING: Final = 10_000
 _MAX_MESSAGE: Final = 4000
+#: Seconds :meth:`ZenohBus.close` lets observations the hub is already serving finish before cancelling them.
+_CLOSE_GRACE: Final = 1.0
 _CELL_RE: Final = re.compile(CELL_PATTERN)
 
 QueryKind = Literal["learn", "recognize", "categories"]
@@ -444,7 +446,8 @@ class ZenohBus:
         )
 
     async def close(self) -> None:
-        """Stop taking work, drop what is still queued, flush publications and close the session (quick)."""
+        """Stop taking work, finish what the hub is serving, drop what is still queued, flush publications and
+        close the session (quick)."""
         if self._session is None:
             return
         self._closing = True
@@ -454,18 +457,15 @@ class ZenohBus:
             except Exception:
                 log.debug("undeclare failed", exc_info=True)
         self._entities.clear()
-        if self._unlisten is not None:
-            self._unlisten()
-            self._unlisten = None
         dropped = sum(q.items.qsize() for q in self._queues.values())
         if dropped:
             log.warning("zenoh endpoint closing: %d queued observations not processed", dropped)
-        tasks = [q.task for q in self._queues.values() if q.task is not None] + list(self._tasks)
-        for task in tasks:
-            task.cancel()
-        await asyncio.gather(*tasks, return_exceptions=True)
+        await self._finish_in_flight()  # still listening, so what they learn is published on result too
         self._queues.clear()
         self._tasks.clear()
+        if self._unlisten is not None:
+            self._unlisten()
+            self._unlisten = None
         if self._outbox is not None:
             self._outbox.close(timeout=1.0)
             self._outbox = None
@@ -476,6 +476,27 @@ class ZenohBus:
         session, self._session = self._session, None
         session.close()  # type: ignore[no-untyped-call]
         log.info("zenoh endpoint closed")
+
+    async def _finish_in_flight(self) -> None:
+        """Let what the hub is already serving finish (briefly), then cancel the rest.
+
+        A learn is shielded in the hub and commits even when its caller is cancelled, so cancelling it here
+        would answer "stopping" for an observation that was in fact learned, and its sender would send it again.
+        Queries handed to the loop just before the undeclare start later, so the set is read again until empty.
+        """
+        deadline = asyncio.get_running_loop().time() + _CLOSE_GRACE
+        while True:
+            tasks = {q.task for q in self._queues.values() if q.task is not None and not q.task.done()}
+            tasks |= {t for t in self._tasks if not t.done()}
+            if not tasks:
+                return
+            remaining = deadline - asyncio.get_running_loop().time()
+            if remaining > 0:
+                await asyncio.wait(tasks, timeout=remaining)
+                continue
+            for task in tasks:
+                task.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
 
     # --- ownership and access -------------------------------------------------------------------------------
 
@@ -552,7 +573,7 @@ class ZenohBus:
             cq.task = asyncio.get_running_loop().create_task(self._drain(cell_key, cq))
 
     async def _drain(self, cell_key: str, cq: _CellQueue) -> None:
-        while True:
+        while not self._closing:
             try:
                 item = cq.items.get_nowait()
             except asyncio.QueueEmpty:
@@ -612,6 +633,9 @@ class ZenohBus:
         return on_query
 
     async def _tracked(self, coro: Coroutine[Any, Any, None]) -> None:
+        if self._session is None:  # handed over before close but started after it: the session is gone
+            coro.close()
+            return
         task = asyncio.current_task()
         if task is not None:
             self._tasks.add(task)

@@ -11,7 +11,7 @@ from typing import Any
 import pytest
 import zenoh
 
-from client import ConnectionFailed, NotFound, Unauthorized
+from client import ARTgridError, ConnectionFailed, NotFound, ServerError, Unauthorized
 from client._zenoh_client import ZenohClient
 from service.bus.zenoh_bus import ZenohBus
 from service.core.hub import CellHub
@@ -130,3 +130,49 @@ def test_sigterm_stops_a_busy_service_promptly(kit: Any, tmp_path: Path) -> None
     assert svc.proc.returncode in (0, -signal.SIGTERM), log
     assert "Traceback" not in log, log
     print(f"exit {elapsed:.2f} s after SIGTERM")
+
+
+def test_a_learn_in_flight_at_close_is_not_reported_as_refused(loop_thread: Any, kit: Any, tmp_path: Path) -> None:
+    """Closing while learns are being served: a learn the hub commits is acknowledged, not refused as "stopping".
+
+    A refusal tells the sender the observation was not learned, so it would send it again and it would be
+    learned twice; only a reply that never came (TimedOut) leaves the outcome open.
+    """
+    hub, bus, endpoint = in_process(loop_thread, kit, tmp_path)
+    cells = [f"closing-{i}" for i in range(4)]
+    acknowledged = dict.fromkeys(cells, 0)
+    failures: dict[str, BaseException] = {}
+    started = threading.Barrier(len(cells) + 1)
+
+    def learn_until_it_fails(zc: ZenohClient, cell: str) -> None:
+        for _ in range(3):
+            zc.learn(SCENE, cell=cell)
+            acknowledged[cell] += 1
+        started.wait()
+        while True:
+            try:
+                zc.learn(SCENE, cell=cell)
+            except ARTgridError as exc:
+                failures[cell] = exc
+                return
+            acknowledged[cell] += 1
+
+    try:
+        with ZenohClient(endpoint, timeout=10) as zc:
+            threads = [threading.Thread(target=learn_until_it_fails, args=(zc, c)) for c in cells]
+            for t in threads:
+                t.start()
+            started.wait()
+            loop_thread.run(bus.close())
+            for t in threads:
+                t.join(30)
+        committed = {c.name: c.observations for c in loop_thread.run(hub.cells())}
+        for cell in cells:
+            exc = failures[cell]
+            if isinstance(exc, ServerError):
+                assert committed[cell] == acknowledged[cell], (cell, exc)
+            else:
+                assert isinstance(exc, ConnectionFailed), (cell, exc)
+                assert committed[cell] in (acknowledged[cell], acknowledged[cell] + 1), cell
+    finally:
+        stop(loop_thread, hub, bus)
