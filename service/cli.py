@@ -33,6 +33,7 @@ def serve(argv: list[str]) -> int:
 
     from service.api.app import create_app
     from service.settings import Settings
+    from service.store import Store, StoreError
 
     try:
         settings = Settings.from_env_and_args(argv)
@@ -46,6 +47,11 @@ def serve(argv: list[str]) -> int:
             "set ARTGRID_API_TOKEN or --token-file, or pass --insecure",
             file=sys.stderr,
         )
+        return 2
+    try:
+        Store(settings.data_dir).close()  # a memory file that cannot be used is a one-line error, not a traceback
+    except (StoreError, OSError) as exc:
+        print(f"artgrid serve: {exc}", file=sys.stderr)
         return 2
     logging.basicConfig(level=settings.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     app = create_app(settings)
@@ -74,7 +80,7 @@ def replay(argv: list[str]) -> int:
     from service.core.replay import replay as replay_rows
     from service.perception.catalog import Catalog
     from service.settings import Settings
-    from service.store import Store, encode
+    from service.store import Store, StoreError, encode
 
     p = argparse.ArgumentParser(
         prog="artgrid replay",
@@ -102,7 +108,11 @@ def replay(argv: list[str]) -> int:
             print(f"artgrid replay: --set expects KEY=VALUE, got {item!r}", file=sys.stderr)
             return 2
         overrides[key.strip()] = _value(val.strip())
-    store = Store(data_dir)
+    try:
+        store = Store(data_dir)
+    except StoreError as exc:
+        print(f"artgrid replay: {exc}", file=sys.stderr)
+        return 2
     try:
         configs = dict(store.cells())
         if args.cell not in configs:

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["DB_NAME", "Checkpoint", "LogRow", "Store"]
+__all__ = ["DB_NAME", "Checkpoint", "LogRow", "Store", "StoreError"]
 
 DB_NAME = "artgrid.sqlite3"
 
@@ -61,6 +61,18 @@ CREATE TABLE IF NOT EXISTS checkpoints (
     state    BLOB NOT NULL
 );
 """
+
+#: The columns each table must have; a file whose tables lack them belongs to something else.
+_COLUMNS = {
+    "cells": {"name", "config", "created"},
+    "observations": {"id", "cell", "ts", "source", "mode", "objects", "sequence"},
+    "checkpoints": {"cell", "event_id", "events", "ts", "state"},
+}
+
+
+class StoreError(RuntimeError):
+    """The memory file cannot be used (not SQLite, another program's database, WAL refused)."""
+
 
 #: A resolved object of the log: (type id, x, y, rotation, scale).
 LoggedObject = tuple[int, float, float, float, float]
@@ -123,13 +135,33 @@ class Store:
         # isolation_level=None: transactions are explicit (BEGIN IMMEDIATE ... COMMIT) so one learning event is
         # exactly one transaction.
         self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None, timeout=30.0)
-        self._db.row_factory = sqlite3.Row
-        mode = self._db.execute("PRAGMA journal_mode=WAL").fetchone()[0]
-        if str(mode).lower() != "wal":
-            raise RuntimeError(f"SQLite refused WAL mode for {self.path} (got {mode})")
-        self._db.execute("PRAGMA synchronous=FULL")
-        self._db.execute("PRAGMA busy_timeout=30000")
-        self._db.executescript(_SCHEMA)
+        try:
+            self._open()
+        except BaseException:
+            self._db.close()
+            raise
+
+    def _open(self) -> None:
+        db = self._db
+        db.row_factory = sqlite3.Row
+        try:
+            mode = db.execute("PRAGMA journal_mode=WAL").fetchone()[0]
+            if str(mode).lower() != "wal":
+                raise StoreError(f"SQLite refused WAL mode for {self.path} (got {mode})")
+            db.execute("PRAGMA synchronous=FULL")
+            db.execute("PRAGMA busy_timeout=30000")
+            db.executescript(_SCHEMA)
+            for table, wanted in _COLUMNS.items():
+                have = {r["name"] for r in db.execute(f"PRAGMA table_info({table})")}
+                if not wanted <= have:
+                    raise StoreError(
+                        f"{self.path} is not an ARTgrid memory file: its table {table!r} lacks the columns "
+                        f"{sorted(wanted - have)} (move it away or choose another data folder)"
+                    )
+        except sqlite3.DatabaseError as exc:
+            raise StoreError(
+                f"{self.path} is not an ARTgrid memory file ({exc}); move it away or choose another data folder"
+            ) from None
 
     # -- plumbing -------------------------------------------------------------------------------------------------
 

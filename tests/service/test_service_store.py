@@ -14,7 +14,7 @@ import pytest
 from service.artgrid import ARTgrid, ARTgridConfig
 from service.core.replay import replay
 from service.perception import Catalog, random_scene
-from service.store import LogRow, SnapshotError, Store, decode, encode
+from service.store import LogRow, SnapshotError, Store, StoreError, decode, encode
 
 
 def _fill(store: Store, cell: str, n: int, checkpoint_every: int = 0) -> ARTgrid:
@@ -144,3 +144,34 @@ def test_a_failed_commit_is_rolled_back_and_the_store_stays_usable(tmp_path: Pat
         assert store.count("a") == 1
     finally:
         store.close()
+
+
+def _garbage(folder: Path) -> Path:
+    folder.mkdir()
+    (folder / "artgrid.sqlite3").write_bytes(b"not a database " * 400)
+    return folder
+
+
+def _foreign(folder: Path) -> Path:
+    folder.mkdir()
+    db = sqlite3.connect(folder / "artgrid.sqlite3")
+    try:
+        db.execute("CREATE TABLE cells (id INTEGER PRIMARY KEY, label TEXT)")
+        db.commit()
+    finally:
+        db.close()
+    return folder
+
+
+def test_a_corrupt_or_foreign_file_is_refused_with_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(StoreError, match=r"not an ARTgrid memory file.*file is not a database"):
+        Store(_garbage(tmp_path / "garbage"))
+    with pytest.raises(StoreError, match=r"not an ARTgrid memory file.*table 'cells' lacks"):
+        Store(_foreign(tmp_path / "foreign"))
+    for folder in ("garbage", "foreign"):
+        for command in ("serve", "replay"):
+            args = ["--no-zenoh", "--port", "1"] if command == "serve" else ["c"]
+            r = subprocess.run([sys.executable, "-m", "client.cli", command, *args, "--data-dir",
+                                str(tmp_path / folder)], capture_output=True, text=True, timeout=60)
+            assert r.returncode == 2, (command, r.stderr)
+            assert "not an ARTgrid memory file" in r.stderr and "Traceback" not in r.stderr, (command, r.stderr)
