@@ -216,6 +216,11 @@ class Bridge:
         except _Stop as stop:
             report.message, report.error_code = stop.message, stop.code
             return self._finish(report, stop.status)
+        except asyncio.CancelledError:
+            # the build's task was cancelled (Ctrl-C): the move under way must not run on unattended
+            if client.connected:
+                await client.abort()
+            raise
         finally:
             self._client = None
             with contextlib.suppress(ArmError):

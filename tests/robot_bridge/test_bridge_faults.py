@@ -198,3 +198,25 @@ def test_resume_is_checked_against_the_limits_announced_on_reconnect() -> None:
     assert report.status == "failed" and report.error_code == "E_REACH" and report.reconnects == 1
     assert "announced limits" in report.message
     assert arm.action_count == 4  # nothing sent on the new connection
+
+
+def test_cancelling_the_build_aborts_the_move_under_way(tmp_path: Path) -> None:
+    log = tmp_path / "log.jsonl"
+
+    async def main() -> None:
+        arm = SimArm(_sim_parts(), time_scale=2)
+        async with SimArmServer(arm, port=0, hb_interval=0.2) as srv:
+            bridge = Bridge(BridgeConfig(arm_port=srv.port), log_path=log)
+            job = asyncio.create_task(bridge.execute(ORDER))
+            while not arm.moving or arm.action_count < 2:
+                await asyncio.sleep(0.005)
+            job.cancel()
+            with pytest.raises(asyncio.CancelledError):
+                await job
+            bridge.close()
+
+    asyncio.run(main())
+    lines = [json.loads(line)["line"] for line in log.read_text().splitlines() if '"line"' in line]
+    [abort] = [line for line in lines if line.endswith(" ABORT")]
+    seq = abort.split()[0]
+    assert f"{seq} DONE stopped=1" in lines
