@@ -136,15 +136,22 @@ class CellHub:
         store = self._store
         if store is None:
             return
-        for cell in list(self._cells.values()):
-            await cell.settle()
-            if cell.events_since_checkpoint and not cell.deleted:
-                net, last = cell.front, cell.front_last_id
-                blob = await asyncio.to_thread(_state_bytes, net)
-                await asyncio.to_thread(store.write_checkpoint, cell.name, last, cell.events, blob)
-                cell.events_since_checkpoint = 0
-        await asyncio.to_thread(store.close)
-        self._store = None
+        try:
+            for cell in list(self._cells.values()):
+                await cell.settle()
+                if cell.events_since_checkpoint and not cell.deleted:
+                    net, last = cell.front, cell.front_last_id
+                    blob = await asyncio.to_thread(_state_bytes, net)
+                    try:
+                        await asyncio.to_thread(store.write_checkpoint, cell.name, last, cell.events, blob)
+                    except sqlite3.Error as exc:
+                        # Nothing is lost: the log has every event, the next start replays them.
+                        log.error("cell %s: checkpoint at shutdown refused (%s); its log is replayed", cell.name, exc)
+                        continue
+                    cell.events_since_checkpoint = 0
+        finally:
+            await asyncio.to_thread(store.close)
+            self._store = None
 
     def _require_store(self) -> Store:
         if self._store is None:

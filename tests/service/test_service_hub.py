@@ -139,3 +139,24 @@ def test_reset_queued_behind_a_delete_answers_cell_not_found(tmp_path: Path) -> 
             await hub.close()
 
     asyncio.run(scenario())
+
+
+def test_a_checkpoint_refused_at_shutdown_still_closes_the_store_and_loses_nothing(tmp_path: Path) -> None:
+    async def scenario() -> None:
+        hub = CellHub(Settings(data_dir=tmp_path, zenoh_enabled=False))
+        await hub.start()
+        await hub.observe(schemas.Observation(cell="c", objects=ARCH))
+        store = hub._store
+        assert store is not None
+        pages = store._db.execute("PRAGMA page_count").fetchone()[0]
+        store._db.execute(f"PRAGMA max_page_count={pages}")  # the file cannot grow: a full disk
+        await hub.close()
+        assert hub._store is None
+        again = CellHub(Settings(data_dir=tmp_path, zenoh_enabled=False))
+        await again.start()
+        try:
+            assert (await again.cell("c")).observations == 1  # the log has it all
+        finally:
+            await again.close()
+
+    asyncio.run(scenario())
