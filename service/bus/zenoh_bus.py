@@ -562,10 +562,14 @@ class ZenohBus:
         if cq is None:
             cq = self._queues[cell_key] = _CellQueue()
         if cq.items.qsize() >= MAX_PENDING:
+            try:
+                params: dict[str, str] | None = parse_attachment(item.attachment)
+            except BadInput:
+                params = None
             self._publish_error(
                 item.key,
                 QueueFull(f"{MAX_PENDING} observations of this cell are waiting; slow down or use the learn queryable"),
-                item.attachment,
+                params,
             )
             return
         cq.items.put_nowait(item)
@@ -812,7 +816,7 @@ class ZenohBus:
             attachment = "source=zenoh" + (f";id={request.id}" if request.id is not None else "")
         outbox.send(f"{KEY_ROOT}/{reply.cell}/result", reply.model_dump_json().encode(), attachment)
 
-    def _publish_error(self, key: str, exc: BaseException, params: dict[str, str] | bytes | None) -> None:
+    def _publish_error(self, key: str, exc: BaseException, params: dict[str, str] | None) -> None:
         outbox = self._outbox
         if outbox is None:
             return
@@ -821,6 +825,6 @@ class ZenohBus:
         if chunk is None:
             log.info("zenoh: refused a put on %s: %s", key, exc)
             return
-        request_id = params.get("id") if isinstance(params, dict) else None
+        request_id = params.get("id") if params is not None else None
         attachment = f"id={request_id}" if request_id is not None else None
         outbox.send(f"{KEY_ROOT}/{chunk}/error", error_reply(exc).model_dump_json().encode(), attachment)

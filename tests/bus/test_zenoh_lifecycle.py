@@ -13,7 +13,7 @@ import zenoh
 
 from client import ARTgridError, ConnectionFailed, NotFound, ServerError, Unauthorized
 from client._zenoh_client import ZenohClient
-from service.bus.zenoh_bus import ZenohBus
+from service.bus.zenoh_bus import MAX_PENDING, ZenohBus
 from service.core.hub import CellHub
 from service.settings import Settings
 
@@ -175,4 +175,37 @@ def test_a_learn_in_flight_at_close_is_not_reported_as_refused(loop_thread: Any,
                 assert isinstance(exc, ConnectionFailed), (cell, exc)
                 assert committed[cell] in (acknowledged[cell], acknowledged[cell] + 1), cell
     finally:
+        stop(loop_thread, hub, bus)
+
+
+def test_a_put_refused_as_queue_full_keeps_its_id(loop_thread: Any, kit: Any, tmp_path: Path) -> None:
+    hub, bus, endpoint = in_process(loop_thread, kit, tmp_path)
+    release = threading.Event()
+    errors: list[tuple[str, str | None]] = []
+    delivered: list[int] = []
+    # A second subscriber in the bus's session: Zenoh hands it each put on the thread that hands it to the bus,
+    # so once it has seen the put after the last one, every earlier put is in the loop's hands.
+    counter = bus.session.declare_subscriber("artgrid/full/observe", lambda _sample: delivered.append(1))
+    session = kit.peer_session(endpoint)
+    try:
+
+        def on_error(sample: zenoh.Sample) -> None:
+            att = sample.attachment
+            errors.append((json.loads(sample.payload.to_bytes())["error"], att.to_string() if att else None))
+
+        sub = session.declare_subscriber("artgrid/full/error", on_error)
+        loop_thread.loop.call_soon_threadsafe(release.wait)  # the loop is busy, so the cell's queue fills up
+        try:
+            for i in [*range(MAX_PENDING + 1), "fence"]:
+                block = zenoh.CongestionControl.BLOCK
+                session.put("artgrid/full/observe", b"{}", attachment=f"id={i}", congestion_control=block)
+            kit.wait_for(lambda: len(delivered) == MAX_PENDING + 2, what="every put delivered")
+        finally:
+            release.set()
+        kit.wait_for(lambda: len(errors) == MAX_PENDING + 2, what="an error for every put")
+        sub.undeclare()
+        assert ("queue_full", f"id={MAX_PENDING}") in errors
+    finally:
+        session.close()
+        counter.undeclare()  # type: ignore[no-untyped-call]
         stop(loop_thread, hub, bus)
