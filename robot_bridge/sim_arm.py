@@ -122,9 +122,8 @@ class _Motion:
     def at(self, now: float) -> Pose:
         f = 1.0 if self.duration <= 0 else max(0.0, min(1.0, (now - self.t0) / self.duration))
         s, t = self.start, self.target
-        return Pose(
-            s.x + f * (t.x - s.x), s.y + f * (t.y - s.y), s.z + f * (t.z - s.z), s.rz + f * angle_diff(t.rz, s.rz)
-        )
+        # The wrist is a limited joint (±180°), not a free rotation: it turns through 0, never across ±180.
+        return Pose(s.x + f * (t.x - s.x), s.y + f * (t.y - s.y), s.z + f * (t.z - s.z), s.rz + f * (t.rz - s.rz))
 
 
 def load_parts(path: str | Path) -> list[SimPart]:
@@ -319,7 +318,7 @@ class SimArm:
         self.validate_move(target, v, a, linear)
         start = self.pose()
         dist = math.dist((start.x, start.y, start.z), (target.x, target.y, target.z))
-        turn = abs(angle_diff(target.rz, start.rz))
+        turn = abs(target.rz - start.rz)
         sim_seconds = max(dist / (v or self.speed), turn / self.wrist_speed)
         loop = asyncio.get_running_loop()
         motion = _Motion(start, target, loop.time(), sim_seconds / self.time_scale)

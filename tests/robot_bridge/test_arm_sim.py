@@ -231,3 +231,23 @@ def test_a_refused_handshake_closes_its_socket_and_cannot_cut_the_next_link() ->
             await refuser.wait_closed()
 
     asyncio.run(main())
+
+
+def test_wrist_turns_through_zero_within_its_limits() -> None:
+    """The wrist is a limited joint: 170° -> -170° is a 340° turn through 0, never a 20° turn across ±180°."""
+
+    async def main() -> tuple[float, list[float]]:
+        arm = SimArm(time_scale=1.0, home=Pose(400.0, 0.0, 300.0, 170.0))
+        seen: list[float] = []
+        move = asyncio.create_task(arm.move(Pose(400.0, 0.0, 300.0, -170.0)))
+        while not move.done():
+            seen.append(arm.pose().rz)
+            await asyncio.sleep(0.01)
+        await move
+        return arm._sim_time, seen
+
+    sim_seconds, seen = asyncio.run(main())
+    arm = SimArm()
+    assert sim_seconds == pytest.approx(340.0 / arm.wrist_speed, rel=0.05)
+    assert all(-180.0 <= rz <= 180.0 for rz in seen)
+    assert any(abs(rz) < 90.0 for rz in seen)  # it went through 0
