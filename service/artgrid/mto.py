@@ -89,12 +89,17 @@ class MTO:
         return MTO(self.types[keep], self.poses[keep], self.activity[keep])
 
 
+# Distances are capped here (far beyond any sensible d_max), so that costs stay finite.
+_FAR = 1e150
+
+
 def assign(
     objects: Objects, mto: MTO
 ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp], npt.NDArray[np.float64]]:
     """Pair input objects with stored entries of the same type, minimising summed distance.
 
-    Returns ``(input_index, entry_index, distance)``, ordered by input index.
+    Returns ``(input_index, entry_index, distance)``, ordered by input index; distances are
+    capped at 1e150.
 
     Examples
     --------
@@ -107,9 +112,13 @@ def assign(
     if n == 0 or e == 0:
         empty = np.zeros(0, np.intp)
         return empty, empty.copy(), np.zeros(0, np.float64)
-    delta_x = objects.poses[:, 0, None] - mto.poses[None, :, 0]
-    delta_y = objects.poses[:, 1, None] - mto.poses[None, :, 1]
-    dist = np.sqrt(delta_x * delta_x + delta_y * delta_y)
+    with np.errstate(over="ignore"):
+        delta_x = objects.poses[:, 0, None] - mto.poses[None, :, 0]
+        delta_y = objects.poses[:, 1, None] - mto.poses[None, :, 1]
+        dist = np.sqrt(delta_x * delta_x + delta_y * delta_y)
+    # Poses are finite but may be huge; a distance beyond float64 would make the cost matrix
+    # infinite and the assignment infeasible. Capped, such a pair still counts as far apart.
+    np.minimum(dist, _FAR, out=dist)
     same = objects.types[:, None] == mto.types[None, :]
     # One assignment over all objects, cross-type pairs priced above any same-type total: the
     # optimum then pairs as many same-type objects as possible and, among those pairings, the

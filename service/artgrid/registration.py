@@ -49,8 +49,11 @@ def register(
     """Centre the structure; returns the moved grid, moved objects and the offset (dx, dy)."""
     rows, cols = grid.shape
     if len(objects):
-        cx = float(objects.poses[:, 0].mean())
-        cy = float(objects.poses[:, 1].mean())
+        with np.errstate(over="ignore", invalid="ignore"):
+            cx = float(objects.poses[:, 0].mean())
+            cy = float(objects.poses[:, 1].mean())
+        if not (math.isfinite(cx) and math.isfinite(cy)):
+            raise ValueError("registration cannot centre objects whose centroid is beyond float64 range")
     else:
         total = float(grid.sum(dtype=np.float64))
         cx = float(grid.sum(axis=0, dtype=np.float64) @ (np.arange(cols) + 0.5)) / total

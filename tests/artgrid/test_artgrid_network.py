@@ -7,7 +7,9 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from service.artgrid import ARTgrid, ARTgridConfig, LevelConfig
+from service.artgrid import ARTgrid, ARTgridConfig, LevelConfig, mtoc
+from service.artgrid.inputs import as_objects
+from service.artgrid.mto import MTO
 
 SHAPE = (60, 60)
 CFG = ARTgridConfig(shape=SHAPE)
@@ -227,6 +229,37 @@ def test_objects_far_from_grid_activity_are_rejected() -> None:
     net = ARTgrid(CFG)
     with pytest.raises(ValueError, match="registration"):
         net.learn(render(ROW), [(100, 500.0, 500.0, 0.0)])
+
+
+def test_objects_whose_centroid_overflows_are_rejected() -> None:
+    # Finite poses whose mean is beyond float64: a ValueError like any other far-off structure.
+    net = ARTgrid(CFG)
+    with pytest.raises(ValueError, match="registration"):
+        net.learn(render(ROW), [(100, 1e308, 30.0, 0.0), (100, 1e308, 30.0, 0.0)])
+    assert net.n_events == 0
+
+
+def test_object_at_an_enormous_distance_is_simply_unmatched() -> None:
+    # Squared distances beyond float64 must not break the assignment: the far cube pairs with the
+    # stored one (same type) but is too far to match, so mtoc = (1, 0, 0, 0).
+    net = ARTgrid(ARTgridConfig(shape=SHAPE, registration=False))
+    grid = render([(100, 30.0, 30.0, 0.0)])
+    net.learn(grid, [(100, 30.0, 30.0, 0.0)])
+    seen = net.recognize(grid, [(100, 1e200, 30.0, 0.0)])
+    # m = 1 (same grid); Ga1 r = 0.4 - 0.2 - 0.2 - 0.2 = -0.2, Ga2 r = 0.3 - 0.4 - 0.15 - 0.15 = -0.4,
+    # both scaled by (1 - m) = 0.
+    assert (seen.ga1.resonance, seen.ga1.score, seen.ga2.score) == (1.0, 1.0, 1.0)
+    assert mtoc(as_objects([(100, 1e200, 30.0, 0.0)]), net_mto(net, 1), 8.0, 15.0) == (1.0, 0.0, 0.0, 0.0)
+    learned = net.learn(grid, [(100, 1e200, 30.0, 0.0)])
+    assert learned.ga2.category == 1
+    # The stored cube decays (1 - 0.08), the far one joins with activity beta = 0.08.
+    assert [round(e.activity, 6) for e in learned.mto] == [0.92, 0.08]
+
+
+def net_mto(net: ARTgrid, category: int) -> MTO:
+    entries = net.category(category).mto
+    return MTO(np.array([e.type for e in entries]), np.array([[e.x, e.y, e.rotation] for e in entries]),
+               np.array([e.activity for e in entries]))
 
 
 def test_caller_arrays_are_not_kept() -> None:
