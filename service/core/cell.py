@@ -176,9 +176,17 @@ class Cell:
         back = self._back
         async with self._left:
             await self._left.wait_for(lambda: back.readers == 0)
-        await asyncio.to_thread(back.net.learn, event.grid, event.objects, event.sequence)
-        back.last_id = oid
-        self._pending = None
+        try:
+            await asyncio.to_thread(back.net.learn, event.grid, event.objects, event.sequence)
+        except BaseException:
+            # The same event already succeeded on the front copy, so only a resource failure (memory, a
+            # cancelled task) gets here, and it may leave the back copy half-changed. The front copy holds the
+            # event: copy it instead of re-applying. Synchronously, since this may run under cancellation.
+            back.net = self._front.net.copy()
+            raise
+        finally:
+            back.last_id = oid
+            self._pending = None
 
     async def settle(self) -> None:
         """Finish any background catch-up (used before checkpoints and shutdown)."""
