@@ -520,13 +520,17 @@ class CellHub:
         """A portable snapshot: ``.npz`` of the network arrays + JSON (config, categories, log, format version)."""
         store = self._require_ready()
         cell = self._get(name)
-        state, last = await cell.read_with_id(lambda net: (net.state_dict(), net.config.to_dict(), [
-            convert.category_info(name, v).model_dump(mode="json") for v in net.categories()
-        ]))
+        # The state and the log are read under the writer lock, so that a reset or import cannot slip in
+        # between them and leave a snapshot whose log does not match its memory.
+        async with cell.writer:
+            state, last = await cell.read_with_id(lambda net: (net.state_dict(), net.config.to_dict(), [
+                convert.category_info(name, v).model_dump(mode="json") for v in net.categories()
+            ]))
+            log = await asyncio.to_thread(lambda: list(store.log(name)))
         state_dict, config, categories = state
 
         def build() -> bytes:
-            rows = [r.to_json() for r in store.log(name) if r.id <= last]
+            rows = [r.to_json() for r in log if r.id <= last]
             extra = {
                 "kind": EXPORT_KIND,
                 "cell": name,

@@ -160,3 +160,23 @@ def test_a_checkpoint_refused_at_shutdown_still_closes_the_store_and_loses_nothi
             await again.close()
 
     asyncio.run(scenario())
+
+
+def test_exports_racing_resets_are_always_importable(tmp_path: Path) -> None:
+    """An export taken while the cell is reset holds a log that matches its memory (before or after the reset)."""
+
+    async def scenario() -> None:
+        hub = CellHub(Settings(data_dir=tmp_path, zenoh_enabled=False))
+        await hub.start()
+        try:
+            for round_ in range(6):
+                for k in range(3):
+                    moved = [o.model_copy(update={"x": o.x + k}) for o in ARCH]
+                    await hub.observe(schemas.Observation(cell="race", objects=moved))
+                snapshot, _ = await asyncio.gather(hub.export_cell("race"), hub.reset_cell("race"))
+                info = await hub.import_cell(f"copy-{round_}", snapshot)
+                assert info.observations in (0, 3)
+        finally:
+            await hub.close()
+
+    asyncio.run(scenario())
