@@ -52,6 +52,9 @@ CODE_STATUS: Final = {
     "payload_too_large": 413,
     "not_ready": 503,
     "queue_full": 503,
+    "store_unavailable": 503,
+    "no_owner": 503,
+    "owner_unavailable": 503,
 }
 _JSON: Final = "application/json"
 M = TypeVar("M", bound=pydantic.BaseModel)
@@ -242,13 +245,16 @@ class ZenohClient:
             raise InvalidInput(0, "validation_error", f"mode must be one of learn, recognize, got {mode!r}")
         payload, encoding = self._payload(objects, image, cell, mode, sequence)
         attachment = _attachment(mode=mode, id=request_id, token=self.token)
-        self.session.put(
-            f"artgrid/{cell}/observe",
-            payload,
-            encoding=encoding,
-            attachment=attachment,
-            congestion_control=zenoh.CongestionControl.BLOCK,
-        )
+        try:
+            self.session.put(
+                f"artgrid/{cell}/observe",
+                payload,
+                encoding=encoding,
+                attachment=attachment,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+            )
+        except zenoh.ZError as exc:
+            raise ConnectionFailed(f"Zenoh put on artgrid/{cell}/observe failed: {exc}") from exc
 
     # --- memory -----------------------------------------------------------------------------------------------
 
@@ -260,7 +266,7 @@ class ZenohClient:
     def category(self, cell: str, category_id: int) -> CategoryInfo:
         """One category of the cell."""
         check_cell(cell)
-        if not isinstance(category_id, int) or category_id < 0:
+        if isinstance(category_id, bool) or not isinstance(category_id, int) or category_id < 0:
             raise InvalidInput(0, "validation_error", f"category id {category_id!r}: expected a non-negative integer")
         return self._request(f"artgrid/{cell}/categories?id={category_id}", CategoryInfo)
 

@@ -64,7 +64,8 @@ class Settings(BaseSettings):
     zenoh_scouting: bool = False
     max_body_bytes: int = Field(default=25 * MiB, ge=1024)
     max_image_pixels: int = Field(default=4096 * 4096, ge=1)
-    instance_name: str = ""
+    # ASCII only: the name travels in HTTP headers (X-ARTgrid-Served-By) and Zenoh key expressions.
+    instance_name: str = Field(default="", pattern=r"^$|^[A-Za-z0-9][A-Za-z0-9_.:@-]{0,127}$")
     cells: list[str] = Field(default_factory=lambda: ["*"])
     checkpoint_every: int = Field(default=100, ge=1)
     log_level: Literal["critical", "error", "warning", "info", "debug"] = "info"

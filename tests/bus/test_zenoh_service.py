@@ -181,6 +181,8 @@ def test_client_raises_the_servers_errors(service: Service) -> None:
             zc.categories("never-made")
         with pytest.raises(InvalidInput):
             zc.learn(SCENE, cell="bad name")  # refused before sending
+        with pytest.raises(InvalidInput, match="non-negative integer"):
+            zc.category("never-made", True)  # type: ignore[arg-type]  # a bool is not a category id
 
 
 def test_bad_payloads_on_queryables_get_error_replies(service: Service, raw: zenoh.Session) -> None:

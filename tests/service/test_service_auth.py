@@ -101,3 +101,20 @@ def test_token_file_errors_are_clear(tmp_path: Path) -> None:
             assert text in str(exc)
         else:
             raise AssertionError("no error for a bad token file")
+
+
+def test_instance_names_must_be_ascii_tokens() -> None:
+    """The name travels in HTTP headers and Zenoh keys: a non-ASCII one is refused at start, not mid-request."""
+    from pydantic import ValidationError
+
+    for bad in ("ω-1", "two words", "-lead", "a/b"):
+        try:
+            Settings(instance_name=bad)
+        except ValidationError as exc:
+            assert "instance_name" in str(exc)
+        else:
+            raise AssertionError(f"instance name {bad!r} was accepted")
+    assert Settings(instance_name="line1-a.plant:8001").instance_name == "line1-a.plant:8001"
+    r = subprocess.run([sys.executable, "-m", "client.cli", "serve", "--instance-name", "ω-1", "--no-zenoh"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "instance_name" in r.stderr
