@@ -93,6 +93,9 @@ IMAGE_ENCODINGS: Final = ("image/png", "image/jpeg")
 JSON: Final = "application/json"
 #: Observations waiting in one cell's queue before further puts are refused with ``queue_full``.
 MAX_PENDING: Final = 10_000
+#: Payload bytes waiting in all queues together before further puts are refused with ``queue_full`` (a count
+#: alone would let 10 000 images of 25 MiB each pile up).
+MAX_PENDING_BYTES: Final = 256 * 1024 * 1024
 _MAX_MESSAGE: Final = 4000
 #: Seconds :meth:`ZenohBus.close` lets observations the hub is already serving finish before cancelling them.
 _CLOSE_GRACE: Final = 1.0
@@ -373,6 +376,7 @@ class ZenohBus:
         self._outbox: _Outbox | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._queues: dict[str, _CellQueue] = {}
+        self._pending_bytes = 0
         self._tasks: set[asyncio.Task[Any]] = set()
         self._unlisten: Callable[[], None] | None = None
         self._token: str | None = None
@@ -561,17 +565,20 @@ class ZenohBus:
         cq = self._queues.get(cell_key)
         if cq is None:
             cq = self._queues[cell_key] = _CellQueue()
+        size = len(item.payload or b"")
+        full = None
         if cq.items.qsize() >= MAX_PENDING:
+            full = f"{MAX_PENDING} observations of this cell are waiting"
+        elif self._pending_bytes + size > MAX_PENDING_BYTES:
+            full = f"{self._pending_bytes} bytes of observations are waiting (limit {MAX_PENDING_BYTES})"
+        if full is not None:
             try:
                 params: dict[str, str] | None = parse_attachment(item.attachment)
             except BadInput:
                 params = None
-            self._publish_error(
-                item.key,
-                QueueFull(f"{MAX_PENDING} observations of this cell are waiting; slow down or use the learn queryable"),
-                params,
-            )
+            self._publish_error(item.key, QueueFull(f"{full}; slow down or use the learn queryable"), params)
             return
+        self._pending_bytes += size
         cq.items.put_nowait(item)
         if cq.task is None:
             cq.task = asyncio.get_running_loop().create_task(self._drain(cell_key, cq))
@@ -580,6 +587,7 @@ class ZenohBus:
         while not self._closing:
             try:
                 item = cq.items.get_nowait()
+                self._pending_bytes -= len(item.payload or b"")
             except asyncio.QueueEmpty:
                 # Everything runs on the loop thread, so no put can slip in between this check and the removal.
                 if self._queues.get(cell_key) is cq:

@@ -13,6 +13,7 @@ import zenoh
 
 from client import ARTgridError, ConnectionFailed, NotFound, ServerError, Unauthorized
 from client._zenoh_client import ZenohClient
+from service.bus import zenoh_bus
 from service.bus.zenoh_bus import MAX_PENDING, ZenohBus
 from service.core.hub import CellHub
 from service.settings import Settings
@@ -183,9 +184,16 @@ def test_a_put_refused_as_queue_full_keeps_its_id(loop_thread: Any, kit: Any, tm
     release = threading.Event()
     errors: list[tuple[str, str | None]] = []
     delivered: list[int] = []
-    # A second subscriber in the bus's session: Zenoh hands it each put on the thread that hands it to the bus,
-    # so once it has seen the put after the last one, every earlier put is in the loop's hands.
-    counter = bus.session.declare_subscriber("artgrid/full/observe", lambda _sample: delivered.append(1))
+    # Count what the bus hands to its (blocked) loop: once every put is there, releasing the loop runs all the
+    # enqueues before the drain task's first step, so the queue really fills up.
+    handed = bus._call_soon
+
+    def counting(fn: Any, *args: Any) -> bool:
+        ok = handed(fn, *args)
+        delivered.append(1)
+        return ok
+
+    bus._call_soon = counting  # type: ignore[method-assign]
     session = kit.peer_session(endpoint)
     try:
 
@@ -207,5 +215,48 @@ def test_a_put_refused_as_queue_full_keeps_its_id(loop_thread: Any, kit: Any, tm
         assert ("queue_full", f"id={MAX_PENDING}") in errors
     finally:
         session.close()
-        counter.undeclare()  # type: ignore[no-untyped-call]
+        stop(loop_thread, hub, bus)
+
+
+def test_puts_over_the_byte_budget_are_refused(
+    loop_thread: Any, kit: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The queues hold at most MAX_PENDING_BYTES of payload in all, not only MAX_PENDING observations per cell."""
+    monkeypatch.setattr(zenoh_bus, "MAX_PENDING_BYTES", 1000)
+    hub, bus, endpoint = in_process(loop_thread, kit, tmp_path)
+    release = threading.Event()
+    errors: list[tuple[str, str, str | None]] = []
+    delivered: list[int] = []
+    handed = bus._call_soon
+
+    def counting(fn: Any, *args: Any) -> bool:
+        ok = handed(fn, *args)
+        delivered.append(1)
+        return ok
+
+    bus._call_soon = counting  # type: ignore[method-assign]
+    session = kit.peer_session(endpoint)
+    try:
+
+        def on_error(sample: zenoh.Sample) -> None:
+            body = json.loads(sample.payload.to_bytes())
+            att = sample.attachment
+            errors.append((body["error"], body["message"], att.to_string() if att else None))
+
+        sub = session.declare_subscriber("artgrid/bytes/error", on_error)
+        loop_thread.loop.call_soon_threadsafe(release.wait)
+        try:
+            for i in range(3):  # 600 bytes each: the first fits the budget, the next two do not
+                session.put("artgrid/bytes/observe", b" " * 598 + b"{}", attachment=f"id={i}",
+                            congestion_control=zenoh.CongestionControl.BLOCK)
+            kit.wait_for(lambda: len(delivered) == 3, what="every put delivered")
+        finally:
+            release.set()
+        kit.wait_for(lambda: len(errors) == 3, what="an error for every put")
+        sub.undeclare()
+        full = sorted(att for code, message, att in errors if code == "queue_full" and "bytes" in message)
+        assert full == ["id=1", "id=2"]
+        assert bus._pending_bytes == 0  # what was queued has been taken out again
+    finally:
+        session.close()
         stop(loop_thread, hub, bus)
