@@ -40,17 +40,10 @@ def _usage() -> str:
     return "\n".join(lines)
 
 
-def _resolve(target: str) -> Callable[[list[str]], int] | None:
+def _resolve(target: str) -> Callable[[list[str]], int]:
     module_name, _, attr = target.partition(":")
-    try:
-        module = importlib.import_module(module_name)
-    except ModuleNotFoundError as exc:
-        # Only the command's own module missing means "not there yet"; a missing dependency inside it is a bug.
-        if exc.name is not None and module_name.startswith(exc.name):
-            return None
-        raise
-    func = getattr(module, attr, None)
-    return func if callable(func) else None
+    func: Callable[[list[str]], int] = getattr(importlib.import_module(module_name), attr)
+    return func
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -67,11 +60,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if name not in COMMANDS:
         print(f"artgrid: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
         return 2
-    func = _resolve(COMMANDS[name][0])
-    if func is None:
-        print(f"artgrid {name}: not available yet", file=sys.stderr)
-        return 2
-    return int(func(rest) or 0)
+    return int(_resolve(COMMANDS[name][0])(rest) or 0)
 
 
 if __name__ == "__main__":

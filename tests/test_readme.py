@@ -36,3 +36,11 @@ def test_every_artgrid_command_in_the_readme_exists() -> None:
     used = set(re.findall(r"(?:^|[\s;&|(])artgrid ([a-z][a-z-]*)", blocks, flags=re.M))
     assert used, "the README shows no artgrid commands"
     assert used <= set(COMMANDS), used - set(COMMANDS)
+
+
+def test_every_subcommand_resolves_to_its_function() -> None:
+    import importlib
+
+    for name, (target, _) in COMMANDS.items():
+        module, _, attr = target.partition(":")
+        assert callable(getattr(importlib.import_module(module), attr)), name

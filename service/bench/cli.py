@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import importlib
-import sys
 
 BENCHES = {
     "core": "network learn/recognize: two-level vs flat vs Fuzzy ART",
@@ -20,11 +19,5 @@ def main(argv: list[str]) -> int:
         for name, text in BENCHES.items():
             print(f"  {name:<11} {text}")
         return 0 if argv and argv[0] in ("-h", "--help") else 2
-    try:
-        module = importlib.import_module(f"service.bench.{argv[0]}")
-    except ModuleNotFoundError as exc:
-        if exc.name == f"service.bench.{argv[0]}":
-            print(f"artgrid bench {argv[0]}: not available yet", file=sys.stderr)
-            return 2
-        raise
+    module = importlib.import_module(f"service.bench.{argv[0]}")
     return int(module.main(argv[1:]) or 0)
