@@ -26,12 +26,17 @@ def free_port() -> int:
 
 @dataclass
 class ServiceProcess:
-    """One ``artgrid serve`` subprocess (Zenoh off unless ``zenoh_port`` is given)."""
+    """One ``artgrid serve`` subprocess.
+
+    Zenoh is off unless ``zenoh_port`` (a peer listening there) or ``zenoh_router`` (a client of that router) is
+    given.
+    """
 
     data_dir: Path
     log: Path
     port: int = field(default_factory=free_port)
     zenoh_port: int | None = None
+    zenoh_router: str | None = None
     extra_args: tuple[str, ...] = ()
     process: subprocess.Popen[bytes] | None = None
 
@@ -46,7 +51,12 @@ class ServiceProcess:
 
     def start(self) -> ServiceProcess:
         cmd = [ARTGRID, "serve", "--host", "127.0.0.1", "--port", str(self.port), "--data-dir", str(self.data_dir)]
-        cmd += ["--zenoh-listen", self.zenoh_endpoint] if self.zenoh_port is not None else ["--no-zenoh"]
+        if self.zenoh_port is not None:
+            cmd += ["--zenoh-listen", self.zenoh_endpoint]
+        elif self.zenoh_router is not None:
+            cmd += ["--zenoh-mode", "client", "--zenoh-connect", self.zenoh_router]
+        else:
+            cmd += ["--no-zenoh"]
         cmd += list(self.extra_args)
         env = {k: v for k, v in os.environ.items() if not k.startswith("ARTGRID_")}
         with self.log.open("ab") as log:
