@@ -445,8 +445,10 @@ class ZenohBus:
         except BaseException:
             await self.close()
             raise
+        listen = self.settings.zenoh_listen if self.settings.zenoh_mode != "client" else []
         log.info(
-            "zenoh endpoint up: %s, keys %s", self.settings.zenoh_listen, [f"{KEY_ROOT}/{c}/*" for c in self._chunks]
+            "zenoh endpoint up: %s mode, listening on %s, connected to %s, keys %s", self.settings.zenoh_mode,
+            listen, self.settings.zenoh_connect, [f"{KEY_ROOT}/{c}/*" for c in self._chunks],
         )
 
     async def close(self) -> None:
