@@ -179,21 +179,28 @@ def test_a_learn_in_flight_at_close_is_not_reported_as_refused(loop_thread: Any,
         stop(loop_thread, hub, bus)
 
 
+def count_handed(bus: ZenohBus, handed: list[int]) -> None:
+    """Append to ``handed`` whenever the bus hands a put to its loop.
+
+    Once every put is there, releasing a blocked loop runs all their enqueues before the drain task's first
+    step, so a queue really fills up.
+    """
+    call_soon = bus._call_soon
+
+    def counting(fn: Any, *args: Any) -> bool:
+        ok = call_soon(fn, *args)
+        handed.append(1)
+        return ok
+
+    bus._call_soon = counting  # type: ignore[method-assign]
+
+
 def test_a_put_refused_as_queue_full_keeps_its_id(loop_thread: Any, kit: Any, tmp_path: Path) -> None:
     hub, bus, endpoint = in_process(loop_thread, kit, tmp_path)
     release = threading.Event()
     errors: list[tuple[str, str | None]] = []
     delivered: list[int] = []
-    # Count what the bus hands to its (blocked) loop: once every put is there, releasing the loop runs all the
-    # enqueues before the drain task's first step, so the queue really fills up.
-    handed = bus._call_soon
-
-    def counting(fn: Any, *args: Any) -> bool:
-        ok = handed(fn, *args)
-        delivered.append(1)
-        return ok
-
-    bus._call_soon = counting  # type: ignore[method-assign]
+    count_handed(bus, delivered)
     session = kit.peer_session(endpoint)
     try:
 
@@ -227,14 +234,7 @@ def test_puts_over_the_byte_budget_are_refused(
     release = threading.Event()
     errors: list[tuple[str, str, str | None]] = []
     delivered: list[int] = []
-    handed = bus._call_soon
-
-    def counting(fn: Any, *args: Any) -> bool:
-        ok = handed(fn, *args)
-        delivered.append(1)
-        return ok
-
-    bus._call_soon = counting  # type: ignore[method-assign]
+    count_handed(bus, delivered)
     session = kit.peer_session(endpoint)
     try:
 
