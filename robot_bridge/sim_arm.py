@@ -217,6 +217,8 @@ class SimArm:
         self._held_turn = 0.0  # part rz minus TCP rz when taken
         self.estopped = False
         self.action_count = 0
+        #: ABORTs served so far: a command held before its ACK when one arrives must not start afterwards.
+        self.aborts = 0
         self._pose = home
         self._motion: _Motion | None = None
         self._gripping = False
@@ -381,6 +383,7 @@ class SimArm:
 
     def abort(self) -> bool:
         """Stop the motion under way where it is. Returns whether something was moving."""
+        self.aborts += 1
         if self._motion is None:
             return False
         self._motion.reason = "abort"
@@ -533,7 +536,12 @@ class SimArmServer:
                     raise ArmFault(faults.err_code, f"injected fault on action {n}")
                 if faults.delay_at == n:
                     faults.delay_at = None
+                    aborts = arm.aborts
                     await asyncio.sleep(faults.delay_s)
+                    if arm.aborts != aborts:
+                        # The sender gave up on it and said ABORT: a command it never saw acknowledged must not
+                        # start behind its back.
+                        raise ArmFault(ErrorCode.E_BUSY, f"action {n} aborted before it was acknowledged")
             if req.verb is Verb.HELLO:
                 if p["proto"] != "1":
                     raise ArmFault(ErrorCode.E_PARSE, f"unsupported proto {p['proto']}; this arm speaks proto=1")

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from robot_bridge.client import ArmClient, ArmCommandError
-from robot_bridge.sim_arm import Pose, SimArm, SimArmServer, SimPart, load_parts
+from robot_bridge.sim_arm import Faults, Pose, SimArm, SimArmServer, SimPart, load_parts
 from schemas.arm import ErrorCode, Verb
 
 
@@ -251,3 +251,22 @@ def test_wrist_turns_through_zero_within_its_limits() -> None:
     assert sim_seconds == pytest.approx(340.0 / arm.wrist_speed, rel=0.05)
     assert all(-180.0 <= rz <= 180.0 for rz in seen)
     assert any(abs(rz) < 90.0 for rz in seen)  # it went through 0
+
+
+def test_abort_cancels_a_command_still_waiting_for_its_ack() -> None:
+    """A sender that gave up waiting for an ACK and said ABORT must not see that command start afterwards."""
+
+    async def main() -> None:
+        arm = SimArm(time_scale=50.0, faults=Faults(delay_at=1, delay_s=0.5))
+        before = arm.pose()
+        async with SimArmServer(arm, port=0) as srv, ArmClient("127.0.0.1", srv.port) as c:
+            move = asyncio.create_task(c.request(Verb.MOVEL, {"x": "400", "y": "300", "z": "300", "rz": "0"}))
+            await asyncio.sleep(0.1)  # the move is held before its ACK
+            assert await c.abort() is False  # nothing was moving yet
+            with pytest.raises(ArmCommandError) as info:
+                await move
+            assert info.value.code is ErrorCode.E_BUSY and "aborted" in str(info.value)
+            await asyncio.sleep(0.2)
+            assert arm.pose() == before
+
+    asyncio.run(main())
