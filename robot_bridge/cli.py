@@ -10,6 +10,7 @@ import argparse
 import asyncio
 import contextlib
 import json
+import math
 import os
 import signal
 import sys
@@ -25,6 +26,17 @@ from schemas.arm import ErrorCode
 from schemas.build import BuildOrder
 
 __all__ = ["bridge", "sim_arm"]
+
+
+def _positive(text: str) -> float:
+    """An argparse type: a finite number above 0 (a NaN or infinite timeout would never fire)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number above 0")
+    return value
 
 
 def _err(prog: str, message: str) -> int:
@@ -58,8 +70,8 @@ def bridge(argv: list[str]) -> int:
     ap.add_argument("--dry-run", action="store_true", help="print the commands instead of sending them")
     ap.add_argument("--cell", default="default", help="cell to serve on Zenoh ('*' for all; default 'default')")
     ap.add_argument("--connect", default=DEFAULT_CONNECT, help=f"Zenoh endpoint, client mode ({DEFAULT_CONNECT})")
-    ap.add_argument("--ack-timeout", type=float, default=2.0, help="seconds to wait for an ACK (default 2)")
-    ap.add_argument("--done-timeout", type=float, default=60.0, help="seconds to wait for a DONE (default 60)")
+    ap.add_argument("--ack-timeout", type=_positive, default=2.0, help="seconds to wait for an ACK (default 2)")
+    ap.add_argument("--done-timeout", type=_positive, default=60.0, help="seconds to wait for a DONE (default 60)")
     ap.add_argument("--reconnect-attempts", type=int, default=6, help="reconnection tries after a drop (default 6)")
     ap.add_argument("--quiet", action="store_true", help="print only the final report")
     args = ap.parse_args(argv)
@@ -134,8 +146,8 @@ def sim_arm(argv: list[str]) -> int:
     )
     ap.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     ap.add_argument("--port", type=int, default=DEFAULT_ARM_PORT, help=f"port (default {DEFAULT_ARM_PORT}; 0: any)")
-    ap.add_argument("--time-scale", type=float, default=1.0, help="simulated seconds per real second (default 1)")
-    ap.add_argument("--speed", type=float, default=250.0, help="default speed, mm/s (default 250)")
+    ap.add_argument("--time-scale", type=_positive, default=1.0, help="simulated seconds per real second (default 1)")
+    ap.add_argument("--speed", type=_positive, default=250.0, help="default speed, mm/s (default 250)")
     ap.add_argument("--parts", metavar="FILE", help="initial parts: JSON list of {type, x, y, rz}")
     ap.add_argument(
         "--parts-units",
@@ -145,9 +157,9 @@ def sim_arm(argv: list[str]) -> int:
     )
     ap.add_argument("--calibration", metavar="FILE", help="calibration for --parts-units workspace (default: sim's)")
     ap.add_argument("--world", metavar="FILE", help="JSON file rewritten atomically with the world on every change")
-    ap.add_argument("--hb-interval", type=float, default=1.0, help="seconds between heartbeats (default 1)")
+    ap.add_argument("--hb-interval", type=_positive, default=1.0, help="seconds between heartbeats (default 1)")
     ap.add_argument("--fault-delay-at", type=int, metavar="N", help="hold action command N before its ACK")
-    ap.add_argument("--fault-delay", type=float, default=3.0, metavar="S", help="seconds of that hold (default 3)")
+    ap.add_argument("--fault-delay", type=_positive, default=3.0, metavar="S", help="seconds of that hold (default 3)")
     ap.add_argument("--fault-drop-at", type=int, metavar="N", help="drop the connection after ACKing action N")
     ap.add_argument("--fault-err-at", type=int, metavar="N", help="refuse action command N with --fault-err-code")
     ap.add_argument("--fault-err-code", default="E_LIMIT", choices=[c.value for c in ErrorCode])

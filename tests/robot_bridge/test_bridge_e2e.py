@@ -126,3 +126,18 @@ def test_cli_sim_arm_and_bridge_processes(tmp_path: Path) -> None:
         if arm.stdout is not None:
             arm.stdout.close()
     assert code == 0  # a clean stop on SIGTERM
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["bridge", "--ack-timeout", "nan", "--dry-run", "--order", "-"],
+        ["bridge", "--done-timeout", "inf", "--dry-run", "--order", "-"],
+        ["sim-arm", "--speed", "0", "--port", "0"],
+        ["sim-arm", "--time-scale", "-1", "--port", "0"],
+    ],
+)
+def test_timeouts_and_speeds_must_be_finite_and_positive(argv: list[str]) -> None:
+    r = subprocess.run([sys.executable, "-m", "client.cli", *argv], capture_output=True, text=True, timeout=60,
+                       input="")
+    assert r.returncode == 2 and "must be a finite number above 0" in r.stderr
