@@ -1,22 +1,24 @@
 """Cluster centre seeking (CCS): pick the most distinct inputs to present first (paper Section 5).
 
 Greedy farthest-point selection on the dissimilarity 1 - m between inputs, with m the resonance of
-their Ga1-level representations (registered and shadowed as the network would see them, without
-objects). The first centre is the input with the largest summed dissimilarity to all others; each
-next one maximises its smallest dissimilarity to the centres chosen so far; ties go to the lower
-index. The experiments present the centres first and the rest in random order.
+their Ga1-level representations (registered and shadowed as the network would see them: centred on
+their objects' centroid when the objects are given, else on the grid's activity). The first centre
+is the input with the largest summed dissimilarity to all others; each next one maximises its
+smallest dissimilarity to the centres chosen so far; ties go to the lower index. The experiments
+present the centres first and the rest in random order.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from .config import ARTgridConfig
-from .inputs import as_grid
+from .inputs import as_grid, as_objects
 from .mto import Objects
 from .registration import register
 from .resonance import intersections, support_box
@@ -25,15 +27,21 @@ from .shadow import shadow_transform
 __all__ = ["cluster_centres", "dissimilarity"]
 
 
-def dissimilarity(grids: Sequence[npt.ArrayLike], config: ARTgridConfig | None = None
-                  ) -> npt.NDArray[np.float64]:
-    """Pairwise 1 - m of the inputs' Ga1-level representations (symmetric, zero diagonal)."""
+def dissimilarity(grids: Sequence[npt.ArrayLike], config: ARTgridConfig | None = None,
+                  objects: Sequence[Any] | None = None) -> npt.NDArray[np.float64]:
+    """Pairwise 1 - m of the inputs' Ga1-level representations (symmetric, zero diagonal).
+
+    ``objects``, when given, holds each input's objects (as ``ARTgrid.learn`` takes them), so that the inputs
+    are registered exactly as the network registers them.
+    """
     if isinstance(grids, np.ndarray) and grids.ndim == 3:
         grids = list(grids)
     if not isinstance(grids, Sequence) or len(grids) == 0:
         raise ValueError("grids must be a non-empty sequence of 2-D arrays")
     if config is None:
         config = ARTgridConfig(shape=np.asarray(grids[0]).shape)
+    if objects is not None and len(objects) != len(grids):
+        raise ValueError(f"objects must give one object list per grid: {len(objects)} lists for {len(grids)} grids")
     lc = config.ga1
     stack = np.zeros((len(grids), *config.shape), np.float32)
     for k, g in enumerate(grids):
@@ -41,8 +49,12 @@ def dissimilarity(grids: Sequence[npt.ArrayLike], config: ARTgridConfig | None =
             grid = as_grid(g, config.shape)
         except ValueError as exc:
             raise ValueError(f"grids[{k}]: {exc}") from None
+        try:
+            objs = Objects.empty() if objects is None else as_objects(objects[k])
+        except ValueError as exc:
+            raise ValueError(f"objects[{k}]: {exc}") from None
         if config.registration:
-            grid = register(grid, Objects.empty())[0]
+            grid = register(grid, objs)[0]
         stack[k] = shadow_transform(grid, lc.shadow_alpha, lc.shadow_lmax, lc.shadow_k)
     norms = stack.sum(axis=(1, 2), dtype=np.float64)
     n = len(grids)
@@ -60,7 +72,7 @@ def dissimilarity(grids: Sequence[npt.ArrayLike], config: ARTgridConfig | None =
 
 
 def cluster_centres(grids: Sequence[npt.ArrayLike], fraction: float = 0.125,
-                    config: ARTgridConfig | None = None) -> list[int]:
+                    config: ARTgridConfig | None = None, objects: Sequence[Any] | None = None) -> list[int]:
     """Indices of the CCS centres, in the order they should be presented.
 
     Parameters
@@ -72,6 +84,8 @@ def cluster_centres(grids: Sequence[npt.ArrayLike], fraction: float = 0.125,
         (``round(fraction * len(grids))``, halves rounded up).
     config : ARTgridConfig, optional
         Supplies the Ga1 shadow transform, registration and shape.
+    objects : sequence of object lists, optional
+        Each input's objects, so that registration centres them as the network does.
 
     Examples
     --------
@@ -82,7 +96,7 @@ def cluster_centres(grids: Sequence[npt.ArrayLike], fraction: float = 0.125,
     """
     if isinstance(fraction, bool) or not isinstance(fraction, int | float) or not 0.0 < fraction <= 1.0:
         raise ValueError(f"fraction must lie in (0, 1], got {fraction!r}")
-    dist = dissimilarity(grids, config)
+    dist = dissimilarity(grids, config, objects)
     n = dist.shape[0]
     k = min(n, max(1, math.floor(fraction * n + 0.5)))
     chosen = [int(np.argmax(dist.sum(axis=1)))]

@@ -112,7 +112,8 @@ def _structure_set(inputs: int, families: int, seed: int, generator: Overrides =
 @lru_cache(maxsize=16)
 def _centres(inputs: int, families: int, seed: int, overrides: Overrides, generator: Overrides) -> tuple[int, ...]:
     s = _structure_set(inputs, families, seed, generator)
-    return tuple(cluster_centres(s.grids, fraction=0.125, config=make_config(overrides)))
+    objects = [st.mto for st in s.structures]
+    return tuple(cluster_centres(s.grids, fraction=0.125, config=make_config(overrides), objects=objects))
 
 
 def _orders(task: Task, n: int) -> list[list[int]]:

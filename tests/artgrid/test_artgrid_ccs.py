@@ -43,3 +43,21 @@ def test_validation() -> None:
         cluster_centres([], config=CFG)
     with pytest.raises(ValueError, match=r"grids\[1\]"):
         cluster_centres([A, np.zeros((3, 3))], config=CFG)
+
+
+def test_objects_register_the_inputs_as_the_network_does() -> None:
+    """Two copies of one shape whose objects sit off the shape's middle: registered on the objects, the copies
+    land on different cells, so they are dissimilar; registered on the grid's activity, they coincide."""
+    cfg = ARTgridConfig(shape=(10, 10)).with_overrides({"ga1.shadow_lmax": 1})
+    grid = np.zeros((10, 10))
+    grid[4:6, 2:8] = 1.0
+    left = [(100, 2.5, 5.0, 0.0)]  # the one object listed sits at the shape's left end
+    right = [(100, 7.5, 5.0, 0.0)]  # ... and at its right end
+    assert dissimilarity([grid, grid], config=cfg)[0, 1] == 0.0
+    # By hand: the left copy shifts 3 cells right (cols 5-9), the right one 2 left (cols 0-5): 2 common cells
+    # of 10 and 12, so m = 2 / 20 and the dissimilarity is 0.9.
+    assert dissimilarity([grid, grid], config=cfg, objects=[left, right])[0, 1] == pytest.approx(0.9)
+    with pytest.raises(ValueError, match=r"objects\[1\]"):
+        cluster_centres([grid, grid], config=cfg, objects=[left, [(100, float("nan"), 0.0, 0.0)]])
+    with pytest.raises(ValueError, match="one object list per grid"):
+        cluster_centres([grid, grid], config=cfg, objects=[left])
