@@ -12,7 +12,10 @@ import json
 import logging
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from service.settings import Settings
 
 __all__ = ["replay", "serve"]
 
@@ -53,6 +56,10 @@ def serve(argv: list[str]) -> int:
     except (StoreError, OSError) as exc:
         print(f"artgrid serve: {exc}", file=sys.stderr)
         return 2
+    conflict = _ownership_preflight(settings)
+    if conflict is not None:
+        print(f"artgrid serve: refusing to start: {conflict}", file=sys.stderr)
+        return 2
     logging.basicConfig(level=settings.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     app = create_app(settings)
     # A browser holding the page's event stream would otherwise keep a SIGTERM'd server waiting forever.
@@ -65,6 +72,34 @@ def serve(argv: list[str]) -> int:
         timeout_graceful_shutdown=5,
     )
     return 0
+
+
+def _ownership_preflight(settings: Settings) -> str | None:
+    """Why another live instance's cells forbid this one to start, or None.
+
+    Only for instances that join a Zenoh network (``--zenoh-connect``). It runs before the server starts so that
+    the operator reads one clear line instead of a failed start-up; the Zenoh endpoint repeats the check, with its
+    own tokens declared first, when it claims the cells.
+    """
+    if not settings.zenoh_enabled or not settings.zenoh_connect:
+        return None
+    import zenoh
+
+    from service.bus.ownership import find_conflict, live_owners
+
+    config = zenoh.Config()
+    config.insert_json5("mode", '"client"')
+    config.insert_json5("connect/endpoints", json.dumps(settings.zenoh_connect))
+    config.insert_json5("scouting/multicast/enabled", "false")
+    zenoh.init_log_from_env_or("error")
+    try:
+        session = zenoh.open(config)
+    except zenoh.ZError:
+        return None  # not reachable yet: the endpoint reports it, and checks again when it claims
+    try:
+        return find_conflict(settings.cells, live_owners(session, timeout=5.0))
+    finally:
+        session.close()  # type: ignore[no-untyped-call]
 
 
 def _value(text: str) -> Any:

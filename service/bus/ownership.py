@@ -37,6 +37,8 @@ __all__ = [
     "Ownership",
     "OwnershipConflict",
     "escape_chunk",
+    "find_conflict",
+    "live_owners",
     "owner_key",
     "parse_owner_key",
     "patterns_overlap",
@@ -217,6 +219,30 @@ def patterns_overlap(a: str, b: str) -> bool:
 # --- the live table ---------------------------------------------------------------------------------------------
 
 
+def find_conflict(patterns: list[str], others: list[Owner]) -> str | None:
+    """The refusal message if one of ``patterns`` overlaps a pattern another live instance owns, else None."""
+    for owner in others:
+        for mine in patterns:
+            if patterns_overlap(mine, owner.pattern):
+                return (
+                    f"cells {mine!r} overlap cells {owner.pattern!r} owned by the live instance "
+                    f"{owner.instance!r} (Zenoh session {owner.zid}); one writer per cell: stop that instance "
+                    "or choose other --cells"
+                )
+    return None
+
+
+def live_owners(session: zenoh.Session, timeout: float = 10.0) -> list[Owner]:
+    """Every owner token visible from ``session``."""
+    found = []
+    for reply in session.liveliness().get(f"{OWNERS_ROOT}/**", timeout=timeout):
+        if reply.ok is not None:
+            owner = parse_owner_key(str(reply.ok.key_expr))
+            if owner is not None:
+                found.append(owner)
+    return found
+
+
 class Ownership:
     """This instance's tokens and the table of every live owner on the network, kept by a liveliness subscriber.
 
@@ -251,21 +277,11 @@ class Ownership:
         liveliness = self._session.liveliness()
         for pattern in self.patterns:
             self._tokens.append(liveliness.declare_token(owner_key(pattern, self.instance, self.zid)))
-        others = []
-        for reply in liveliness.get(f"{OWNERS_ROOT}/**", timeout=timeout):
-            if reply.ok is not None:
-                owner = parse_owner_key(str(reply.ok.key_expr))
-                if owner is not None and owner.zid != self.zid:
-                    others.append(owner)
-        for owner in others:
-            for mine in self.patterns:
-                if patterns_overlap(mine, owner.pattern):
-                    self.release()
-                    raise OwnershipConflict(
-                        f"cells {mine!r} overlap cells {owner.pattern!r} owned by the live instance "
-                        f"{owner.instance!r} (Zenoh session {owner.zid}); one writer per cell: stop that instance "
-                        "or choose other --cells"
-                    )
+        others = [owner for owner in live_owners(self._session, timeout) if owner.zid != self.zid]
+        conflict = find_conflict(self.patterns, others)
+        if conflict is not None:
+            self.release()
+            raise OwnershipConflict(conflict)
         with self._lock:
             for owner in others:
                 self._live[owner_key(owner.pattern, owner.instance, owner.zid)] = owner

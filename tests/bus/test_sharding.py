@@ -185,6 +185,7 @@ def test_second_owner_is_refused(fleet: Fleet, kit: Any) -> None:
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     assert proc.returncode != 0
     assert "'first'" in proc.stderr and "line1-*" in proc.stderr and "line1-a" in proc.stderr
+    assert "Traceback" not in proc.stderr  # one clear line for the operator, not a failed start-up
     watcher = kit.peer_session(fleet.router.endpoint)
     try:
         keys = owners(watcher)
