@@ -11,7 +11,7 @@ import os
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Generic, TypeVar, get_args
+from typing import Any, Generic, TypeVar
 from urllib.parse import urlsplit
 
 import httpx
@@ -26,15 +26,16 @@ from client._exceptions import (
     TimedOut,
 )
 from client._inputs import (
+    MODES,
     FrameLike,
     ImageLike,
     ObjectLike,
     check_cell,
     coerce_config,
     coerce_frame,
-    coerce_objects,
+    first_error,
     frame_with_image,
-    image_bytes,
+    observation_parts,
 )
 from client._retry import RetryPolicy
 from schemas import (
@@ -62,7 +63,6 @@ DEFAULT_URL = "http://127.0.0.1:8000"
 DEFAULT_TIMEOUT = 30.0
 
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-_MODES: tuple[str, ...] = get_args(Mode)
 _CELL_LIST = TypeAdapter(list[CellInfo])
 
 
@@ -288,46 +288,30 @@ class BaseClient:
         mode: Mode,
         sequence: Sequence[int] | None,
     ) -> Call[ObserveReply]:
-        check_cell(cell)
-        if mode not in _MODES:
-            raise InvalidInput(0, "validation_error", f"mode must be one of {', '.join(_MODES)}, got {mode!r}")
-        if (objects is None) == (image is None):
-            raise InvalidInput(0, "validation_error", "give exactly one of 'objects' or 'image'")
+        parts = observation_parts(objects, image, cell, mode, sequence)
         idempotent = mode == "recognize"
-        if image is not None:
-            if sequence is not None:
-                raise InvalidInput(
-                    0, "validation_error", "'sequence' refers to objects; for images, send a demonstration"
-                )
-            data, kind, name = image_bytes(image)
+        if isinstance(parts, Observation):
             return Call(
                 "POST",
                 "/observe",
                 _model(ObserveReply),
                 idempotent,
-                data={"cell": cell, "mode": mode},
-                files=[("image", (name, data, kind))],
+                json=parts.model_dump(mode="json", exclude_none=True),
             )
-        assert objects is not None
-        poses = coerce_objects(objects)
-        try:
-            observation = Observation(
-                cell=cell, mode=mode, objects=poses, sequence=list(sequence) if sequence is not None else None
-            )
-        except ValidationError as exc:
-            raise InvalidInput(0, "validation_error", _first_error(exc)) from None
+        data, kind, name = parts
         return Call(
             "POST",
             "/observe",
             _model(ObserveReply),
             idempotent,
-            json=observation.model_dump(mode="json", exclude_none=True),
+            data={"cell": cell, "mode": mode},
+            files=[("image", (name, data, kind))],
         )
 
     def _demonstrate_call(self, frames: Iterable[FrameLike], cell: str, mode: Mode) -> Call[ObserveReply]:
         check_cell(cell)
-        if mode not in _MODES:
-            raise InvalidInput(0, "validation_error", f"mode must be one of {', '.join(_MODES)}, got {mode!r}")
+        if mode not in MODES:
+            raise InvalidInput(0, "validation_error", f"mode must be one of {', '.join(MODES)}, got {mode!r}")
         if isinstance(frames, str | bytes | bytearray | memoryview | os.PathLike):
             raise InvalidInput(0, "validation_error", "frames is a list of frames (object lists or images)")
         coerced = [coerce_frame(f, i) for i, f in enumerate(frames)]
@@ -345,7 +329,7 @@ class BaseClient:
         try:
             demo = Demonstration(cell=cell, mode=mode, frames=as_frames)
         except ValidationError as exc:
-            raise InvalidInput(0, "validation_error", _first_error(exc)) from None
+            raise InvalidInput(0, "validation_error", first_error(exc)) from None
         return Call(
             "POST",
             "/demonstrations",
@@ -426,7 +410,3 @@ def _category_id(category: int) -> int:
     return category
 
 
-def _first_error(exc: ValidationError) -> str:
-    first = exc.errors()[0]
-    loc = ".".join(str(p) for p in first["loc"])
-    return f"{loc + ': ' if loc else ''}{first['msg']}"

@@ -11,12 +11,12 @@ import os
 import re
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, TypeAlias
+from typing import Any, TypeAlias, get_args
 
 from pydantic import ValidationError
 
 from client._exceptions import InvalidInput
-from schemas import CELL_PATTERN, CellConfig, Frame, ImageData, ObjectPose
+from schemas import CELL_PATTERN, CellConfig, Frame, ImageData, Mode, ObjectPose, Observation
 
 __all__ = [
     "FrameLike",
@@ -168,3 +168,43 @@ def coerce_config(config: CellConfig | Mapping[str, Any] | None) -> CellConfig:
         raise _invalid(f"config: {_describe(exc)}", exc) from None
     except (TypeError, ValueError):
         raise _invalid("config must be a CellConfig or a dict") from None
+
+
+MODES: tuple[str, ...] = get_args(Mode)
+
+
+def first_error(exc: ValidationError) -> str:
+    """The first problem pydantic found, as ``location: message``."""
+    first = exc.errors()[0]
+    loc = ".".join(str(p) for p in first["loc"])
+    return f"{loc + ': ' if loc else ''}{first['msg']}"
+
+
+def observation_parts(
+    objects: Iterable[ObjectLike] | None,
+    image: ImageLike | None,
+    cell: str,
+    mode: Mode,
+    sequence: Sequence[int] | None,
+) -> Observation | tuple[bytes, str, str]:
+    """Check one observation before it is sent, over REST or Zenoh alike.
+
+    Returns the validated ``Observation`` of an object list, or ``(bytes, media type, file name)`` of an image;
+    raises :class:`InvalidInput` (status 0: nothing was sent) naming the problem.
+    """
+    check_cell(cell)
+    if mode not in MODES:
+        raise InvalidInput(0, "validation_error", f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+    if (objects is None) == (image is None):
+        raise InvalidInput(0, "validation_error", "give exactly one of 'objects' or 'image'")
+    if image is not None:
+        if sequence is not None:
+            raise InvalidInput(0, "validation_error", "'sequence' refers to objects; for images, send a demonstration")
+        return image_bytes(image)
+    assert objects is not None
+    try:
+        return Observation(
+            cell=cell, mode=mode, objects=coerce_objects(objects), sequence=None if sequence is None else list(sequence)
+        )
+    except ValidationError as exc:
+        raise InvalidInput(0, "validation_error", first_error(exc)) from None

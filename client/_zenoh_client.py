@@ -33,7 +33,7 @@ from client._exceptions import (
     ServerError,
     TimedOut,
 )
-from client._inputs import ImageLike, ObjectLike, check_cell, coerce_objects, image_bytes
+from client._inputs import ImageLike, ObjectLike, check_cell, observation_parts
 from schemas import CategoryInfo, CategoryTree, ErrorReply, Mode, Observation, ObserveReply
 
 __all__ = ["DEFAULT_ENDPOINT", "Subscription", "ZenohClient"]
@@ -197,8 +197,6 @@ class ZenohClient:
         TimedOut
             No service answered within ``timeout``.
         """
-        if mode not in ("learn", "recognize"):
-            raise InvalidInput(0, "validation_error", f"mode must be one of learn, recognize, got {mode!r}")
         payload, encoding = self._payload(objects, image, cell, mode, sequence)
         key = f"artgrid/{cell}/{mode}"
         return self._request(key, ObserveReply, payload, encoding, request_id=request_id)
@@ -241,8 +239,6 @@ class ZenohClient:
         The service handles a cell's puts in arrival order and publishes each reply on ``artgrid/<cell>/result``
         (or an ErrorReply on ``artgrid/<cell>/error``), with ``id=<request_id>`` in the attachment.
         """
-        if mode not in ("learn", "recognize"):
-            raise InvalidInput(0, "validation_error", f"mode must be one of learn, recognize, got {mode!r}")
         payload, encoding = self._payload(objects, image, cell, mode, sequence)
         attachment = _attachment(mode=mode, id=request_id, token=self.token)
         try:
@@ -300,25 +296,11 @@ class ZenohClient:
         mode: Mode,
         sequence: Sequence[int] | None,
     ) -> tuple[bytes, str]:
-        check_cell(cell)
-        if (objects is None) == (image is None):
-            raise InvalidInput(0, "validation_error", "give exactly one of 'objects' or 'image'")
-        if image is not None:
-            if sequence is not None:
-                raise InvalidInput(0, "validation_error", "'sequence' refers to objects; it cannot go with an image")
-            data, kind, _name = image_bytes(image)
-            return data, kind
-        assert objects is not None
-        try:
-            obs = Observation(
-                cell=cell,
-                mode=mode,
-                objects=coerce_objects(objects),
-                sequence=None if sequence is None else list(sequence),
-            )
-        except pydantic.ValidationError as exc:
-            raise InvalidInput(0, "validation_error", f"not a valid observation: {exc}") from None
-        return obs.model_dump_json(exclude_none=True).encode(), _JSON
+        parts = observation_parts(objects, image, cell, mode, sequence)
+        if isinstance(parts, Observation):
+            return parts.model_dump_json(exclude_none=True).encode(), _JSON
+        data, kind, _name = parts
+        return data, kind
 
     def _request(
         self,
