@@ -1,7 +1,7 @@
 """The FastAPI application: ``create_app(settings, hub)``.
 
-The lifespan opens the hub (the SQLite store, every cell loaded) and, when ``settings.zenoh_enabled`` and the
-module ``service.bus.zenoh_bus`` is present, the Zenoh endpoint on the same hub. ``app.state.hub`` holds the hub.
+The lifespan opens the hub (the SQLite store, every cell loaded) and, when ``settings.zenoh_enabled``, the Zenoh
+endpoint on the same hub. ``app.state.hub`` holds the hub.
 
 Errors are always ``schemas.ErrorReply`` JSON: service errors with their own status and code, request
 validation as 422 ``bad_input`` naming the field, unknown routes 404 / 405, and anything unexpected a logged
@@ -10,11 +10,10 @@ validation as 422 ``bad_input`` naming the field, unknown routes 404 / 405, and 
 
 from __future__ import annotations
 
-import importlib
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
@@ -31,10 +30,12 @@ from service.api.metrics import Metrics
 from service.core import CellHub, ServiceError
 from service.settings import Settings
 
+if TYPE_CHECKING:
+    from service.bus.zenoh_bus import ZenohBus
+
 __all__ = ["create_app"]
 
 log = logging.getLogger(__name__)
-_BUS_MODULE = "service.bus.zenoh_bus"
 
 
 def _error(status: int, code: str, message: str, detail: list[dict[str, str]] | None = None,
@@ -43,15 +44,10 @@ def _error(status: int, code: str, message: str, detail: list[dict[str, str]] | 
     return JSONResponse(body.model_dump(exclude_none=True), status_code=status, headers=headers)
 
 
-def _load_bus(hub: CellHub, settings: Settings) -> Any | None:
-    try:
-        module = importlib.import_module(_BUS_MODULE)
-    except ModuleNotFoundError as exc:
-        if exc.name == _BUS_MODULE:
-            log.info("Zenoh endpoint not installed; REST only")
-            return None
-        raise
-    return module.ZenohBus(hub, settings)
+def _load_bus(hub: CellHub, settings: Settings) -> ZenohBus:
+    from service.bus.zenoh_bus import ZenohBus  # zenoh itself loads only when the endpoint is on
+
+    return ZenohBus(hub, settings)
 
 
 def _openapi(app: FastAPI) -> dict[str, Any]:
