@@ -635,69 +635,39 @@ class ZenohBus:
                 if not self._owns(chunk, key, kind):
                     _drop(query)
                     return
-            loop = self._loop
-            if self._closing or loop is None:
-                self._reply_error(query, NotReady("the service is stopping"))
-                return
-            try:
-                asyncio.run_coroutine_threadsafe(self._tracked(self._answer(chunk, kind, query, wildcard)), loop)
-            except RuntimeError:
-                self._reply_error(query, NotReady("the service is stopping"))
+            self._submit(query, self._answer(chunk, kind, query, wildcard), "zenoh query")
 
         return on_query
 
-    async def _tracked(self, coro: Coroutine[Any, Any, None]) -> None:
-        if self._session is None:  # handed over before close but started after it: the session is gone
-            coro.close()
-            return
-        task = asyncio.current_task()
-        if task is not None:
-            self._tasks.add(task)
-        try:
-            await coro
-        finally:
-            if task is not None:
-                self._tasks.discard(task)
-
     async def _answer(self, chunk: str, kind: QueryKind, query: zenoh.Query, wildcard: bool) -> None:
         key = str(query.key_expr)
+        attachment = query.attachment
+        params = parse_attachment(attachment.to_bytes() if attachment is not None else None)
+        if kind == "categories":
+            self._check_token(params, write=False)
+            if wildcard:
+                await self._answer_all_categories(chunk, query)
+            else:
+                query.reply(
+                    key, await self._categories(cell_of_key(key), query.parameters.get("id")), encoding=JSON
+                )
+            return
+        payload = query.payload
+        obs = decode_observation(
+            key,
+            payload.to_bytes() if payload is not None else None,
+            str(query.encoding) if query.encoding is not None else None,
+            params,
+            mode=kind,
+            max_bytes=self.settings.max_body_bytes,
+        )
+        self._check_token(params, write=kind == "learn")
+        token = _current.set(_Request(params.get("id")))
         try:
-            attachment = query.attachment
-            params = parse_attachment(attachment.to_bytes() if attachment is not None else None)
-            if kind == "categories":
-                self._check_token(params, write=False)
-                if wildcard:
-                    await self._answer_all_categories(chunk, query)
-                else:
-                    query.reply(
-                        key, await self._categories(cell_of_key(key), query.parameters.get("id")), encoding=JSON
-                    )
-                return
-            payload = query.payload
-            obs = decode_observation(
-                key,
-                payload.to_bytes() if payload is not None else None,
-                str(query.encoding) if query.encoding is not None else None,
-                params,
-                mode=kind,
-                max_bytes=self.settings.max_body_bytes,
-            )
-            self._check_token(params, write=kind == "learn")
-            token = _current.set(_Request(params.get("id")))
-            try:
-                reply = await self.hub.observe(obs, source="zenoh")
-            finally:
-                _current.reset(token)
-            query.reply(key, reply.model_dump_json(), encoding=JSON)
-        except asyncio.CancelledError:
-            self._reply_error(query, NotReady("the service is stopping"))
-            raise
-        except Exception as exc:
-            if not isinstance(exc, ServiceError):
-                log.exception("zenoh query on %s failed", key)
-            self._reply_error(query, exc)
-        else:
-            _drop(query)
+            reply = await self.hub.observe(obs, source="zenoh")
+        finally:
+            _current.reset(token)
+        query.reply(key, reply.model_dump_json(), encoding=JSON)
 
     async def _categories(self, cell: str, category_id: str | None) -> str:
         if category_id is None:
@@ -719,42 +689,57 @@ class ZenohBus:
         """Answer ``artgrid/<cell>/rest`` queries with ``handler`` (None: refuse them as not ready)."""
         self._rest_handler = handler
 
-    def _submit(self, query: zenoh.Query, coro: Coroutine[Any, Any, None]) -> None:
+    def _submit(self, query: zenoh.Query, coro: Coroutine[Any, Any, None], what: str) -> None:
+        """Hand ``coro`` (which answers ``query``) to the loop, from Zenoh's thread; refuse if stopping."""
         loop = self._loop
         if self._closing or loop is None:
             coro.close()
             self._reply_error(query, NotReady("the service is stopping"))
             return
         try:
-            asyncio.run_coroutine_threadsafe(self._tracked(coro), loop)
+            asyncio.run_coroutine_threadsafe(self._replying(query, coro, what), loop)
         except RuntimeError:
             coro.close()
             self._reply_error(query, NotReady("the service is stopping"))
 
-    def _info_callback(self, chunk: str) -> Callable[[zenoh.Query], None]:
-        def on_query(query: zenoh.Query) -> None:
-            self._submit(query, self._answer_info(chunk, query))
-
-        return on_query
-
-    async def _answer_info(self, chunk: str, query: zenoh.Query) -> None:
+    async def _replying(self, query: zenoh.Query, coro: Coroutine[Any, Any, None], what: str) -> None:
+        """Run an answer as a task ``close()`` waits for; any failure becomes an error reply, and the query is
+        finalised either way."""
+        if self._session is None:  # handed over before close but started after it: the session is gone
+            coro.close()
+            return
+        task = asyncio.current_task()
+        if task is not None:
+            self._tasks.add(task)
         try:
-            attachment = query.attachment
-            self._check_token(parse_attachment(attachment.to_bytes() if attachment is not None else None), write=False)
-            wanted = zenoh.KeyExpr(str(query.key_expr))
-            for info in await self.hub.cells():
-                key = f"{KEY_ROOT}/{info.name}/info"
-                if wanted.intersects(key) and self._owns(chunk, key, "info"):
-                    query.reply(key, info.model_dump_json(), encoding=JSON)
+            await coro
         except asyncio.CancelledError:
             self._reply_error(query, NotReady("the service is stopping"))
             raise
         except Exception as exc:
             if not isinstance(exc, ServiceError):
-                log.exception("zenoh info query on %s failed", query.key_expr)
+                log.exception("%s on %s failed", what, query.key_expr)
             self._reply_error(query, exc)
         else:
             _drop(query)
+        finally:
+            if task is not None:
+                self._tasks.discard(task)
+
+    def _info_callback(self, chunk: str) -> Callable[[zenoh.Query], None]:
+        def on_query(query: zenoh.Query) -> None:
+            self._submit(query, self._answer_info(chunk, query), "zenoh info query")
+
+        return on_query
+
+    async def _answer_info(self, chunk: str, query: zenoh.Query) -> None:
+        attachment = query.attachment
+        self._check_token(parse_attachment(attachment.to_bytes() if attachment is not None else None), write=False)
+        wanted = zenoh.KeyExpr(str(query.key_expr))
+        for info in await self.hub.cells():
+            key = f"{KEY_ROOT}/{info.name}/info"
+            if wanted.intersects(key) and self._owns(chunk, key, "info"):
+                query.reply(key, info.model_dump_json(), encoding=JSON)
 
     def _rest_callback(self, chunk: str) -> Callable[[zenoh.Query], None]:
         def on_query(query: zenoh.Query) -> None:
@@ -768,40 +753,30 @@ class ZenohBus:
             if len(body) > self.settings.max_body_bytes:
                 self._reply_error(query, PayloadTooLarge(f"request body of {len(body)} bytes is over the limit"))
                 return
-            self._submit(query, self._answer_rest(key, query, raw, body))
+            self._submit(query, self._answer_rest(key, query, raw, body), "zenoh rest query")
 
         return on_query
 
     async def _answer_rest(self, key: str, query: zenoh.Query, attachment: bytes | None, body: bytes) -> None:
+        cell = cell_of_key(key)
         try:
-            cell = cell_of_key(key)
-            try:
-                request = RestRequest.parse(attachment, body)
-            except ValueError as exc:
-                raise BadInput(str(exc)) from None
-            path = request.path
-            # The key decides which cell's owner answers, so the path may only be about that cell.
-            if not (path == f"/cells/{cell}" or path.startswith(f"/cells/{cell}/") or path == "/demonstrations"):
-                raise BadInput(f"path {path!r} is not about cell {cell!r}")
-            if path == "/demonstrations" and _json_cell(body) != cell:
-                raise BadInput(f"the demonstration must be JSON naming cell {cell!r}, the key's cell")
-            handler = self._rest_handler
-            if handler is None:
-                raise NotReady("this instance does not serve forwarded requests yet")
-            response = await handler(request)
-            query.reply(
-                key, response.body, encoding=response.headers.get("content-type") or "application/octet-stream",
-                attachment=response.attachment(),
-            )
-        except asyncio.CancelledError:
-            self._reply_error(query, NotReady("the service is stopping"))
-            raise
-        except Exception as exc:
-            if not isinstance(exc, ServiceError):
-                log.exception("zenoh rest query on %s failed", key)
-            self._reply_error(query, exc)
-        else:
-            _drop(query)
+            request = RestRequest.parse(attachment, body)
+        except ValueError as exc:
+            raise BadInput(str(exc)) from None
+        path = request.path
+        # The key decides which cell's owner answers, so the path may only be about that cell.
+        if not (path == f"/cells/{cell}" or path.startswith(f"/cells/{cell}/") or path == "/demonstrations"):
+            raise BadInput(f"path {path!r} is not about cell {cell!r}")
+        if path == "/demonstrations" and _json_cell(body) != cell:
+            raise BadInput(f"the demonstration must be JSON naming cell {cell!r}, the key's cell")
+        handler = self._rest_handler
+        if handler is None:
+            raise NotReady("this instance does not serve forwarded requests yet")
+        response = await handler(request)
+        query.reply(
+            key, response.body, encoding=response.headers.get("content-type") or "application/octet-stream",
+            attachment=response.attachment(),
+        )
 
     @staticmethod
     def _reply_error(query: zenoh.Query, exc: BaseException) -> None:
