@@ -8,6 +8,8 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -86,3 +88,12 @@ class ServiceProcess:
         except subprocess.TimeoutExpired:
             self.process.kill()
             self.process.wait()
+
+    @contextmanager
+    def running(self) -> Iterator[ServiceProcess]:
+        """Start, wait until ready, and stop at the end of the ``with`` block, whatever happens in it."""
+        self.start()
+        try:
+            yield self.wait_ready()
+        finally:
+            self.stop()

@@ -28,12 +28,8 @@ def _blocks() -> list[tuple[str, str]]:
 @pytest.fixture(scope="module")
 def service(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServiceProcess]:
     root = tmp_path_factory.mktemp("readme-server")
-    srv = ServiceProcess(data_dir=root / "data", log=root / "serve.log", zenoh_port=free_port())
-    srv.start()
-    try:
-        yield srv.wait_ready()
-    finally:
-        srv.stop()
+    with ServiceProcess(data_dir=root / "data", log=root / "serve.log", zenoh_port=free_port()).running() as srv:
+        yield srv
 
 
 def test_the_readme_has_runnable_examples() -> None:

@@ -31,13 +31,8 @@ def make_server(tmp: Path, token: str | None = TOKEN, port: int | None = None) -
 
 @pytest.fixture(scope="session")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    srv = make_server(tmp_path_factory.mktemp("artgrid-server"))
-    srv.start()
-    try:
-        srv.wait_ready()
+    with make_server(tmp_path_factory.mktemp("artgrid-server")).running() as srv:
         yield srv
-    finally:
-        srv.stop()
 
 
 @pytest.fixture()

@@ -33,13 +33,8 @@ ARTIFACTS = Path(__file__).resolve().parents[2] / "artifacts"
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
     """A running service with an empty memory."""
     root = tmp_path_factory.mktemp("page-server")
-    srv = Server(data_dir=root / "data", log=root / "serve.log")
-    srv.start()
-    try:
-        srv.wait_ready()
+    with Server(data_dir=root / "data", log=root / "serve.log").running() as srv:
         yield srv
-    finally:
-        srv.stop()
 
 
 @pytest.fixture(scope="module")
