@@ -20,6 +20,7 @@ from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
 from fastapi.responses import JSONResponse
+from fastapi_offline import FastAPIOffline
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 import schemas
@@ -33,7 +34,16 @@ from service.settings import Settings
 if TYPE_CHECKING:
     from service.bus.zenoh_bus import ZenohBus
 
-__all__ = ["create_app"]
+__all__ = ["DOCS_ASSETS", "create_app"]
+
+#: Where the Swagger UI and ReDoc scripts are served from (files shipped in the fastapi-offline package).
+DOCS_ASSETS = "/docs-assets"
+#: The reference pages may load only from the service: ReDoc's sidebar would otherwise fetch a logo from a CDN.
+DOCS_CSP = (
+    "default-src 'self'; script-src 'self' 'unsafe-inline'; style-src 'self' 'unsafe-inline'; "
+    "img-src 'self' data:; font-src 'self' data:; connect-src 'self'; worker-src 'self' blob:"
+)
+_DOCS_PATHS = frozenset({"/docs", "/redoc"})
 
 log = logging.getLogger(__name__)
 
@@ -115,11 +125,15 @@ def create_app(settings: Settings | None = None, hub: CellHub | None = None) -> 
             if owned:
                 await hub.close()
 
-    app = FastAPI(
+    # /docs (Swagger UI) and /redoc load their scripts from the fastapi-offline package, never from a CDN, and
+    # the online validator badge is off: nothing the reference pages load leaves the host.
+    app = FastAPIOffline(
         title="ARTgrid service",
         version="0.1.0",
         description="Two-level ARTgrid memories of robot workcells: observe, learn, recognize, inspect.",
         lifespan=lifespan,
+        static_url=DOCS_ASSETS,
+        swagger_ui_parameters={"validatorUrl": None},
     )
     app.state.hub = hub
     app.state.settings = settings
@@ -167,7 +181,28 @@ def create_app(settings: Settings | None = None, hub: CellHub | None = None) -> 
     app.add_middleware(ForwardMiddleware, state=app.state, instance=settings.instance_name)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     app.add_middleware(_MetricsMiddleware, metrics=metrics)
+    app.add_middleware(_DocsPolicyMiddleware)
     return app
+
+
+class _DocsPolicyMiddleware:
+    """Adds :data:`DOCS_CSP` to the responses of ``/docs`` and ``/redoc``: the browser asks no other host."""
+
+    def __init__(self, app: Any) -> None:
+        self._app = app
+
+    async def __call__(self, scope: Any, receive: Any, send: Any) -> None:
+        if scope["type"] != "http" or scope.get("path") not in _DOCS_PATHS:
+            await self._app(scope, receive, send)
+            return
+
+        async def send_with_policy(message: Any) -> None:
+            if message["type"] == "http.response.start":
+                headers = [*message.get("headers", []), (b"content-security-policy", DOCS_CSP.encode())]
+                message = {**message, "headers": headers}
+            await send(message)
+
+        await self._app(scope, receive, send_with_policy)
 
 
 class _MetricsMiddleware:
