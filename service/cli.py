@@ -36,7 +36,7 @@ def serve(argv: list[str]) -> int:
 
     from service.api.app import create_app
     from service.settings import Settings
-    from service.store import Store, StoreError
+    from service.store import StoreError, open_store
 
     try:
         settings = Settings.from_env_and_args(argv)
@@ -52,7 +52,7 @@ def serve(argv: list[str]) -> int:
         )
         return 2
     try:
-        Store(settings.data_dir).close()  # a memory file that cannot be used is a one-line error, not a traceback
+        open_store(settings.store_address()).close()  # a store that cannot be used is one line, not a traceback
     except (StoreError, OSError) as exc:
         print(f"artgrid serve: {exc}", file=sys.stderr)
         return 2
@@ -115,7 +115,7 @@ def replay(argv: list[str]) -> int:
     from service.core.replay import replay as replay_rows
     from service.perception.catalog import Catalog
     from service.settings import Settings
-    from service.store import Store, StoreError, encode
+    from service.store import SQLiteStore, StoreError, encode
 
     p = argparse.ArgumentParser(
         prog="artgrid replay",
@@ -144,7 +144,7 @@ def replay(argv: list[str]) -> int:
             return 2
         overrides[key.strip()] = _value(val.strip())
     try:
-        store = Store(data_dir)
+        store = SQLiteStore(data_dir)
     except StoreError as exc:
         print(f"artgrid replay: {exc}", file=sys.stderr)
         return 2

@@ -29,6 +29,9 @@ class Settings(BaseSettings):
         Where the REST API listens.
     data_dir
         Folder of the SQLite memory file (``artgrid.sqlite3``); created when missing.
+    store
+        Where the memory lives when not in ``data_dir``: ``sqlite:<folder>`` or ``postgresql://user@host/db``
+        (see :func:`service.store.open_store`). Unset: the SQLite file in ``data_dir``.
     api_token, token_file
         Bearer token required for every request that changes memory; ``token_file`` holds it on its first
         line (a file keeps it out of ``ps`` and shell history). ``api_token`` wins when both are given.
@@ -53,6 +56,7 @@ class Settings(BaseSettings):
     host: str = "127.0.0.1"
     port: int = Field(default=8000, ge=0, le=65535)
     data_dir: Path = Path("artgrid-data")
+    store: str | None = None
     api_token: str | None = None
     token_file: Path | None = None
     insecure: bool = False
@@ -75,6 +79,10 @@ class Settings(BaseSettings):
         if not self.instance_name:
             self.instance_name = f"{socket.gethostname()}:{self.port}"[:128]
         return self
+
+    def store_address(self) -> str:
+        """The store to open: ``store`` when set, else the SQLite file in ``data_dir``."""
+        return self.store or f"sqlite:{self.data_dir}"
 
     def token(self) -> str | None:
         """The configured bearer token: ``api_token``, else the first line of ``token_file``, else None.
@@ -116,6 +124,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--host", help="address to listen on [ARTGRID_HOST, default 127.0.0.1]")
     p.add_argument("--port", type=int, help="TCP port [ARTGRID_PORT, default 8000]")
     p.add_argument("--data-dir", dest="data_dir", type=Path, help="data folder [ARTGRID_DATA_DIR, ./artgrid-data]")
+    p.add_argument(
+        "--store", metavar="ADDRESS",
+        help="sqlite:<folder> or postgresql://user@host/db [ARTGRID_STORE, default the SQLite file in --data-dir]",
+    )
     p.add_argument("--token-file", dest="token_file", type=Path, help="file holding the bearer token")
     p.add_argument(
         "--insecure", action="store_true", default=None, help="allow a non-loopback address without a token"

@@ -24,7 +24,6 @@ import fnmatch
 import logging
 import math
 import re
-import sqlite3
 import time
 from collections import Counter
 from collections.abc import Awaitable, Callable, Sequence
@@ -50,7 +49,7 @@ from service.perception.catalog import Catalog
 from service.perception.errors import ImageTooLargeError, PerceptionError
 from service.perception.imageio import ImageLimits
 from service.settings import Settings
-from service.store import LogRow, Store, decode, encode
+from service.store import LogRow, Store, StoreUnavailableError, decode, encode, open_store
 from service.store.snapshot import SnapshotError
 
 __all__ = ["CellHub", "Listener"]
@@ -66,7 +65,7 @@ async def _write(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
     """Run a store write in a worker thread; a refusal of the database (full disk, I/O, lock) is a clear 503."""
     try:
         return await asyncio.to_thread(fn, *args, **kwargs)
-    except sqlite3.Error as exc:
+    except StoreUnavailableError as exc:
         log.error("the memory store refused a write: %s", exc)
         raise StoreUnavailable(f"the memory store could not commit the change ({exc}); nothing was changed") from None
 
@@ -81,8 +80,8 @@ class CellHub:
     Parameters
     ----------
     settings : Settings
-        ``data_dir`` (the SQLite file), ``cells`` (names owned), ``checkpoint_every``, ``instance_name``,
-        ``max_image_pixels``, ``max_body_bytes``.
+        ``store`` or ``data_dir`` (where the memory lives), ``cells`` (names owned), ``checkpoint_every``,
+        ``instance_name``, ``max_image_pixels``, ``max_body_bytes``.
     catalog : Catalog, optional
         Object types; the default catalog when omitted.
     """
@@ -104,11 +103,11 @@ class CellHub:
 
     async def start(self) -> None:
         """Open the store and load every cell (latest checkpoint + the log after it)."""
-        self._store = await asyncio.to_thread(Store, self.settings.data_dir)
+        self._store = await asyncio.to_thread(open_store, self.settings.store_address())
         for name, config in await asyncio.to_thread(self._store.cells):
             self._cells[name] = await asyncio.to_thread(self._load, name, config)
         self.ready = True
-        log.info("loaded %d cell(s) from %s", len(self._cells), self._store.path)
+        log.info("loaded %d cell(s) from %s", len(self._cells), self._store.location)
 
     def _load(self, name: str, config: dict[str, Any]) -> Cell:
         store = self._require_store()
@@ -144,7 +143,7 @@ class CellHub:
                     blob = await asyncio.to_thread(_state_bytes, net)
                     try:
                         await asyncio.to_thread(store.write_checkpoint, cell.name, last, cell.events, blob)
-                    except sqlite3.Error as exc:
+                    except StoreUnavailableError as exc:
                         # Nothing is lost: the log has every event, the next start replays them.
                         log.error("cell %s: checkpoint at shutdown refused (%s); its log is replayed", cell.name, exc)
                         continue

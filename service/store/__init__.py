@@ -1,6 +1,76 @@
-"""Durable memory: the SQLite observation log with checkpoints, and the state archive format."""
+"""Durable memory: the store interface, its SQLite and PostgreSQL implementations, and the state archive format.
 
+:func:`open_store` picks the implementation from a store address:
+
+- ``sqlite:<folder>`` or a plain folder path: the embedded SQLite file ``<folder>/artgrid.sqlite3`` (the default,
+  with the folder of ``--data-dir``);
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from service.store.base import (
+    Checkpoint,
+    LeaseConflict,
+    LeaseLost,
+    LoggedObject,
+    LogRow,
+    Store,
+    StoreError,
+    StoreUnavailableError,
+)
 from service.store.snapshot import Snapshot, SnapshotError, decode, encode
-from service.store.sqlite import DB_NAME, Checkpoint, LogRow, Store, StoreError
+from service.store.sqlite import DB_NAME, SQLiteStore
 
-__all__ = ["DB_NAME", "Checkpoint", "LogRow", "Snapshot", "SnapshotError", "Store", "StoreError", "decode", "encode"]
+__all__ = [
+    "DB_NAME",
+    "Checkpoint",
+    "LeaseConflict",
+    "LeaseLost",
+    "LogRow",
+    "LoggedObject",
+    "SQLiteStore",
+    "Snapshot",
+    "SnapshotError",
+    "Store",
+    "StoreError",
+    "StoreUnavailableError",
+    "decode",
+    "encode",
+    "is_postgres",
+    "open_store",
+    "sqlite_folder",
+]
+
+_PG_SCHEMES = ("postgresql://", "postgres://")
+
+
+def is_postgres(spec: str) -> bool:
+    """Whether the store address names a PostgreSQL database."""
+    return spec.startswith(_PG_SCHEMES)
+
+
+def sqlite_folder(spec: str | Path) -> Path:
+    """The data folder of an SQLite store address (``sqlite:./data``, ``sqlite://./data`` or a plain path)."""
+    text = str(spec)
+    for prefix in ("sqlite://", "sqlite:"):
+        if text.startswith(prefix):
+            text = text[len(prefix) :]
+            break
+    if not text:
+        raise StoreError("an SQLite store address needs a folder: sqlite:./artgrid-data")
+    return Path(text)
+
+
+def open_store(spec: str | Path, **options: float) -> Store:
+    """Open the store at ``spec`` (see the module docstring); ``options`` go to the PostgreSQL store.
+
+    Raises
+    ------
+    StoreError
+        The address or the database cannot be used; the message is one line naming the problem.
+    """
+    if isinstance(spec, str) and "://" in spec and not spec.startswith("sqlite://"):
+        raise StoreError(f"unknown store address {spec!r}: use sqlite:<folder> or postgresql://user@host/db")
+    return SQLiteStore(sqlite_folder(spec))

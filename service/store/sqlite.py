@@ -19,7 +19,9 @@ Design (decided): writing every category's weights on every learning event would
 Reset and delete remove a cell's log and checkpoint in one transaction (they are explicit requests to forget).
 Import writes the imported log and state as the cell's new log and checkpoint, also in one transaction.
 
-All methods are synchronous and serialised by one lock: the hub calls them from worker threads.
+All methods are synchronous and serialised by one lock: the hub calls them from worker threads. A refusal of
+SQLite (full disk, I/O error, a lock held too long) is raised as
+:class:`~service.store.base.StoreUnavailableError`, chained to the ``sqlite3`` error.
 """
 
 from __future__ import annotations
@@ -29,11 +31,22 @@ import sqlite3
 import threading
 import time
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-__all__ = ["DB_NAME", "Checkpoint", "LogRow", "Store", "StoreError"]
+from service.store.base import (
+    Checkpoint,
+    LoggedObject,
+    LogRow,
+    Store,
+    StoreError,
+    StoreUnavailableError,
+    dump_objects,
+    load_objects,
+)
+
+__all__ = ["DB_NAME", "SQLiteStore"]
 
 DB_NAME = "artgrid.sqlite3"
 
@@ -70,56 +83,12 @@ _COLUMNS = {
 }
 
 
-class StoreError(RuntimeError):
-    """The memory file cannot be used (not SQLite, another program's database, WAL refused)."""
-
-
-#: A resolved object of the log: (type id, x, y, rotation, scale).
-LoggedObject = tuple[int, float, float, float, float]
-
-
-@dataclass(frozen=True)
-class LogRow:
-    """One learning event of the observation log."""
-
-    id: int
-    cell: str
-    ts: float
-    source: str
-    mode: str
-    objects: tuple[LoggedObject, ...]
-    sequence: tuple[int, ...] | None
-
-    def to_json(self) -> dict[str, Any]:
-        """JSON-able form (used in exports)."""
-        return {
-            "id": self.id,
-            "ts": self.ts,
-            "source": self.source,
-            "mode": self.mode,
-            "objects": [list(o) for o in self.objects],
-            "sequence": None if self.sequence is None else list(self.sequence),
-        }
-
-
-@dataclass(frozen=True)
-class Checkpoint:
-    """The latest stored network state of a cell, including log rows up to ``event_id``."""
-
-    event_id: int
-    events: int
-    state: bytes
-
-
 def _row(r: sqlite3.Row) -> LogRow:
-    objects = tuple(
-        (int(o[0]), float(o[1]), float(o[2]), float(o[3]), float(o[4])) for o in json.loads(r["objects"])
-    )
     seq = None if r["sequence"] is None else tuple(int(i) for i in json.loads(r["sequence"]))
-    return LogRow(r["id"], r["cell"], r["ts"], r["source"], r["mode"], objects, seq)
+    return LogRow(r["id"], r["cell"], r["ts"], r["source"], r["mode"], load_objects(r["objects"]), seq)
 
 
-class Store:
+class SQLiteStore(Store):
     """The SQLite file ``<data_dir>/artgrid.sqlite3``.
 
     Parameters
@@ -165,44 +134,45 @@ class Store:
 
     # -- plumbing -------------------------------------------------------------------------------------------------
 
-    class _Tx:
-        def __init__(self, store: Store) -> None:
-            self.store = store
+    @property
+    def location(self) -> str:
+        return str(self.path)
 
-        def __enter__(self) -> sqlite3.Connection:
-            self.store._lock.acquire()
+    @contextmanager
+    def _read(self) -> Iterator[sqlite3.Connection]:
+        with self._lock:
             try:
-                self.store._db.execute("BEGIN IMMEDIATE")
-            except BaseException:
-                self.store._lock.release()
-                raise
-            return self.store._db
+                yield self._db
+            except sqlite3.Error as exc:
+                raise StoreUnavailableError(f"SQLite refused a read of {self.path}: {exc}") from exc
 
-        def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
-            db = self.store._db
+    @contextmanager
+    def _tx(self) -> Iterator[sqlite3.Connection]:
+        """One transaction (``BEGIN IMMEDIATE`` ... ``COMMIT``) under the lock; rolled back on any error."""
+        with self._lock:
+            db = self._db
             try:
-                if exc_type is None:
-                    try:
-                        db.execute("COMMIT")
-                    except BaseException:
-                        # A COMMIT that fails (a deferred constraint, a full disk, I/O) may leave the transaction
-                        # open: every later BEGIN would then fail and reads would see the refused rows.
-                        self._rollback()
-                        raise
-                else:
+                db.execute("BEGIN IMMEDIATE")
+                try:
+                    yield db
+                except BaseException:
                     self._rollback()
-            finally:
-                self.store._lock.release()
+                    raise
+                try:
+                    db.execute("COMMIT")
+                except BaseException:
+                    # A COMMIT that fails (a deferred constraint, a full disk, I/O) may leave the transaction
+                    # open: every later BEGIN would then fail and reads would see the refused rows.
+                    self._rollback()
+                    raise
+            except sqlite3.Error as exc:
+                raise StoreUnavailableError(f"SQLite refused the change ({exc})") from exc
 
-        def _rollback(self) -> None:
-            # SQLite may have rolled back already (SQLITE_FULL, SQLITE_IOERR); a second ROLLBACK would then raise
-            # "no transaction is active" and hide the error that matters.
-            db = self.store._db
-            if db.in_transaction:
-                db.execute("ROLLBACK")
-
-    def _tx(self) -> Store._Tx:
-        return Store._Tx(self)
+    def _rollback(self) -> None:
+        # SQLite may have rolled back already (SQLITE_FULL, SQLITE_IOERR); a second ROLLBACK would then raise
+        # "no transaction is active" and hide the error that matters.
+        if self._db.in_transaction:
+            self._db.execute("ROLLBACK")
 
     def close(self) -> None:
         """Close the file (checkpointing the WAL into the main database)."""
@@ -213,8 +183,8 @@ class Store:
 
     def cells(self) -> list[tuple[str, dict[str, Any]]]:
         """Every stored cell with its network configuration (``ARTgridConfig.to_dict()``)."""
-        with self._lock:
-            rows = self._db.execute("SELECT name, config FROM cells ORDER BY name").fetchall()
+        with self._read() as db:
+            rows = db.execute("SELECT name, config FROM cells ORDER BY name").fetchall()
         return [(r["name"], json.loads(r["config"])) for r in rows]
 
     def create_cell(self, name: str, config: dict[str, Any]) -> bool:
@@ -286,7 +256,7 @@ class Store:
                 ts,
                 source,
                 mode,
-                json.dumps([list(o) for o in objects], allow_nan=False),
+                dump_objects(objects),
                 None if sequence is None else json.dumps(list(sequence)),
             ),
         )
@@ -329,8 +299,8 @@ class Store:
 
     def checkpoint(self, cell: str) -> Checkpoint | None:
         """The latest checkpoint of ``cell``, or None."""
-        with self._lock:
-            r = self._db.execute(
+        with self._read() as db:
+            r = db.execute(
                 "SELECT event_id, events, state FROM checkpoints WHERE cell = ?", (cell,)
             ).fetchone()
         return None if r is None else Checkpoint(int(r["event_id"]), int(r["events"]), bytes(r["state"]))
@@ -339,8 +309,8 @@ class Store:
         """The learning events of ``cell`` with id > ``after``, in order (read in pages, lock held per page)."""
         last = after
         while True:
-            with self._lock:
-                rows = self._db.execute(
+            with self._read() as db:
+                rows = db.execute(
                     "SELECT * FROM observations WHERE cell = ? AND id > ? ORDER BY id LIMIT 500", (cell, last)
                 ).fetchall()
             if not rows:
@@ -351,11 +321,11 @@ class Store:
 
     def count(self, cell: str) -> int:
         """Number of learning events in the log of ``cell``."""
-        with self._lock:
-            return int(self._db.execute("SELECT COUNT(*) FROM observations WHERE cell = ?", (cell,)).fetchone()[0])
+        with self._read() as db:
+            return int(db.execute("SELECT COUNT(*) FROM observations WHERE cell = ?", (cell,)).fetchone()[0])
 
     def last_id(self, cell: str) -> int:
         """Id of the latest log row of ``cell`` (0 when empty)."""
-        with self._lock:
-            r = self._db.execute("SELECT MAX(id) FROM observations WHERE cell = ?", (cell,)).fetchone()[0]
+        with self._read() as db:
+            r = db.execute("SELECT MAX(id) FROM observations WHERE cell = ?", (cell,)).fetchone()[0]
         return 0 if r is None else int(r)

@@ -12,8 +12,7 @@ from service.artgrid import ARTgrid, ARTgridConfig
 from service.core import convert
 from service.core.replay import apply_row, grid_for, net_objects
 from service.perception import Catalog, SceneObject
-from service.store import decode
-from service.store.sqlite import LogRow
+from service.store import LogRow, decode
 
 PROBE = [
     {"type": "cube", "x": 80.0, "y": 110.0},

@@ -15,7 +15,7 @@ import numpy as np
 from service.artgrid import ARTgrid, ARTgridConfig
 from service.core.replay import replay
 from service.perception import Catalog, random_scene
-from service.store import Store, decode
+from service.store import SQLiteStore, decode
 
 
 def _scene(seed: int) -> list[dict[str, Any]]:
@@ -27,7 +27,7 @@ def _scene(seed: int) -> list[dict[str, Any]]:
 
 
 def _replayed_state(data_dir: Path, cell: str) -> dict[str, Any]:
-    store = Store(data_dir)
+    store = SQLiteStore(data_dir)
     try:
         config = ARTgridConfig.from_dict(dict(store.cells())[cell])
         net = ARTgrid(config)
@@ -65,7 +65,7 @@ def test_memory_survives_a_clean_restart(spawn, tmp_path: Path) -> None:  # type
     state = _served_state(s.url, "p")
     # uvicorn re-raises SIGTERM after its graceful shutdown, so the exit status is -SIGTERM.
     assert s.stop() in (0, -15)
-    store = Store(data)
+    store = SQLiteStore(data)
     try:
         # The clean shutdown wrote a checkpoint covering the whole log.
         checkpoint = store.checkpoint("p")
@@ -127,7 +127,7 @@ def test_sigkill_loses_nothing_acknowledged(spawn, tmp_path: Path) -> None:  # t
 
     assert not errors, errors
     assert len(acked) >= 12, "too few observations were acknowledged to test anything"
-    store = Store(data)
+    store = SQLiteStore(data)
     try:
         logged = {row.id: row for row in store.log("k")}
         checkpoint = store.checkpoint("k")

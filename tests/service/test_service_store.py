@@ -14,10 +14,10 @@ import pytest
 from service.artgrid import ARTgrid, ARTgridConfig
 from service.core.replay import replay
 from service.perception import Catalog, random_scene
-from service.store import LogRow, SnapshotError, Store, StoreError, decode, encode
+from service.store import LogRow, SnapshotError, SQLiteStore, StoreError, StoreUnavailableError, decode, encode
 
 
-def _fill(store: Store, cell: str, n: int, checkpoint_every: int = 0) -> ARTgrid:
+def _fill(store: SQLiteStore, cell: str, n: int, checkpoint_every: int = 0) -> ARTgrid:
     net = ARTgrid(ARTgridConfig())
     store.create_cell(cell, net.config.to_dict())
     for seed in range(n):
@@ -30,7 +30,7 @@ def _fill(store: Store, cell: str, n: int, checkpoint_every: int = 0) -> ARTgrid
 
 
 def test_store_is_wal_with_full_sync_and_keeps_the_log(tmp_path: Path) -> None:
-    store = Store(tmp_path)
+    store = SQLiteStore(tmp_path)
     try:
         assert store.create_cell("a", {"x": 1}) and not store.create_cell("a", {"x": 2})
         net = _fill(store, "a", 5, checkpoint_every=2)
@@ -51,7 +51,7 @@ def test_store_is_wal_with_full_sync_and_keeps_the_log(tmp_path: Path) -> None:
         assert db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     finally:
         db.close()
-    store = Store(tmp_path)
+    store = SQLiteStore(tmp_path)
     try:
         assert store._db.execute("PRAGMA synchronous").fetchone()[0] == 2  # FULL
     finally:
@@ -76,7 +76,7 @@ def test_archive_round_trip_and_refusals() -> None:
 
 
 def test_replay_command_rebuilds_with_other_parameters(tmp_path: Path) -> None:
-    store = Store(tmp_path)
+    store = SQLiteStore(tmp_path)
     try:
         net = _fill(store, "src", 12)
     finally:
@@ -91,7 +91,7 @@ def test_replay_command_rebuilds_with_other_parameters(tmp_path: Path) -> None:
     loose = run("src", "--set", "rho2=0.05", "--set", "ga1.vigilance=0.05", "--into", "loose")
     assert loose.returncode == 0, loose.stderr
     assert "12 learning events" in loose.stdout
-    store = Store(tmp_path)
+    store = SQLiteStore(tmp_path)
     try:
         copy = ARTgrid.from_state(decode(store.checkpoint("copy").state).state)  # type: ignore[union-attr]
         loose = ARTgrid.from_state(decode(store.checkpoint("loose").state).state)  # type: ignore[union-attr]
@@ -112,13 +112,14 @@ def test_replay_command_rebuilds_with_other_parameters(tmp_path: Path) -> None:
 
 
 def test_disk_full_reports_the_real_error_and_changes_nothing(tmp_path: Path) -> None:
-    store = Store(tmp_path)
+    store = SQLiteStore(tmp_path)
     try:
         store.create_cell("a", {})
         pages = store._db.execute("PRAGMA page_count").fetchone()[0]
         store._db.execute(f"PRAGMA max_page_count={pages}")  # the file cannot grow: a full disk
-        with pytest.raises(sqlite3.OperationalError, match="full"):
+        with pytest.raises(StoreUnavailableError, match="full") as refused:
             store.append("a", [(1, 1.0, 2.0, 0.0, 1.0)], None, source="test", events=1, checkpoint=b"x" * 100_000)
+        assert isinstance(refused.value.__cause__, sqlite3.OperationalError)
         store._db.execute("PRAGMA max_page_count=1073741823")
         assert store.count("a") == 0 and store.checkpoint("a") is None
         assert store.append("a", [(1, 1.0, 2.0, 0.0, 1.0)], None, source="test", events=1) > 0
@@ -127,7 +128,7 @@ def test_disk_full_reports_the_real_error_and_changes_nothing(tmp_path: Path) ->
 
 
 def test_a_failed_commit_is_rolled_back_and_the_store_stays_usable(tmp_path: Path) -> None:
-    store = Store(tmp_path)
+    store = SQLiteStore(tmp_path)
     try:
         store.create_cell("a", {})
         # A deferred constraint is checked at COMMIT: this makes the COMMIT of a row of cell 'ghost' fail.
@@ -137,8 +138,9 @@ def test_a_failed_commit_is_rolled_back_and_the_store_stays_usable(tmp_path: Pat
             "CREATE TRIGGER guard_ghost AFTER INSERT ON observations WHEN NEW.cell = 'ghost' "
             "BEGIN INSERT INTO guard VALUES ('ghost'); END"
         )
-        with pytest.raises(sqlite3.IntegrityError):
+        with pytest.raises(StoreUnavailableError) as refused:
             store.append("ghost", [(1, 1.0, 2.0, 0.0, 1.0)], None, source="test", events=1)
+        assert isinstance(refused.value.__cause__, sqlite3.IntegrityError)
         assert store.count("ghost") == 0  # the refused row is not visible
         assert store.append("a", [(1, 1.0, 2.0, 0.0, 1.0)], None, source="test", events=1) > 0
         assert store.count("a") == 1
@@ -165,9 +167,9 @@ def _foreign(folder: Path) -> Path:
 
 def test_a_corrupt_or_foreign_file_is_refused_with_a_clear_error(tmp_path: Path) -> None:
     with pytest.raises(StoreError, match=r"not an ARTgrid memory file.*file is not a database"):
-        Store(_garbage(tmp_path / "garbage"))
+        SQLiteStore(_garbage(tmp_path / "garbage"))
     with pytest.raises(StoreError, match=r"not an ARTgrid memory file.*table 'cells' lacks"):
-        Store(_foreign(tmp_path / "foreign"))
+        SQLiteStore(_foreign(tmp_path / "foreign"))
     for folder in ("garbage", "foreign"):
         for command in ("serve", "replay"):
             args = ["--no-zenoh", "--port", "1"] if command == "serve" else ["c"]

@@ -1,0 +1,199 @@
+"""The store interface: what the service core needs from a durable memory, whatever database holds it.
+
+A store keeps, per cell, its configuration, the append-only log of its learning events and the latest
+checkpoint of its whole network (see :mod:`service.store.sqlite` for the design). Two implementations:
+:class:`~service.store.sqlite.SQLiteStore` (one embedded file, the default) and
+:class:`~service.store.postgres.PostgresStore` (a PostgreSQL database several hosts share).
+
+Contract of every implementation:
+
+- each learning event (:meth:`Store.append`) is one transaction; the method returns only after the commit;
+- a failure of the database while reading or writing raises :class:`StoreUnavailableError` (the change was not
+  made, or its outcome is unknown when the connection broke during the commit: see :meth:`Store.last_id`);
+- a database that cannot be used at all (not ours, a newer schema) raises :class:`StoreError` when opened;
+- methods are synchronous and thread-safe: the hub calls them from worker threads.
+
+Stores that several instances share (``shared``) also hold the ownership leases of cells (:meth:`Store.claim`);
+for the embedded store they are no-ops, since one file has one host.
+"""
+
+from __future__ import annotations
+
+import json
+from abc import ABC, abstractmethod
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = [
+    "Checkpoint",
+    "LeaseConflict",
+    "LeaseLost",
+    "LogRow",
+    "LoggedObject",
+    "Store",
+    "StoreError",
+    "StoreUnavailableError",
+    "dump_objects",
+    "load_objects",
+]
+
+
+class StoreError(RuntimeError):
+    """The store cannot be used (not an ARTgrid memory, another program's database, a newer schema, ...)."""
+
+
+class StoreUnavailableError(RuntimeError):
+    """The database refused or failed a read or write (full disk, I/O, lost connection); try again later."""
+
+
+class LeaseConflict(RuntimeError):
+    """Another live instance holds a database lease on cells this instance was asked to own."""
+
+
+class LeaseLost(StoreUnavailableError):
+    """This instance's lease expired or was taken over: it may no longer write its cells."""
+
+
+#: A resolved object of the log: (type id, x, y, rotation, scale).
+LoggedObject = tuple[int, float, float, float, float]
+
+
+@dataclass(frozen=True)
+class LogRow:
+    """One learning event of the observation log."""
+
+    id: int
+    cell: str
+    ts: float
+    source: str
+    mode: str
+    objects: tuple[LoggedObject, ...]
+    sequence: tuple[int, ...] | None
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-able form (used in exports)."""
+        return {
+            "id": self.id,
+            "ts": self.ts,
+            "source": self.source,
+            "mode": self.mode,
+            "objects": [list(o) for o in self.objects],
+            "sequence": None if self.sequence is None else list(self.sequence),
+        }
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """The latest stored network state of a cell, including log rows up to ``event_id``."""
+
+    event_id: int
+    events: int
+    state: bytes
+
+
+def dump_objects(objects: Sequence[LoggedObject]) -> str:
+    """The JSON text of a log row's objects."""
+    return json.dumps([list(o) for o in objects], allow_nan=False)
+
+
+def load_objects(text: str) -> tuple[LoggedObject, ...]:
+    """The objects of a log row from their JSON text."""
+    return tuple((int(o[0]), float(o[1]), float(o[2]), float(o[3]), float(o[4])) for o in json.loads(text))
+
+
+class Store(ABC):
+    """A durable memory of cells: configuration, observation log and checkpoint of each."""
+
+    #: Several instances (possibly on several hosts) use this store: cells are leased (:meth:`claim`) and each
+    #: instance loads only the cells its patterns match.
+    shared: bool = False
+
+    @property
+    @abstractmethod
+    def location(self) -> str:
+        """Where the memory lives, for messages (a path, or a URL without its password)."""
+
+    @abstractmethod
+    def close(self) -> None:
+        """Release the database (and any lease)."""
+
+    # -- cells ----------------------------------------------------------------------------------------------------
+
+    @abstractmethod
+    def cells(self) -> list[tuple[str, dict[str, Any]]]:
+        """Every stored cell with its network configuration (``ARTgridConfig.to_dict()``), by name."""
+
+    @abstractmethod
+    def create_cell(self, name: str, config: dict[str, Any]) -> bool:
+        """Insert a cell; False if it exists already."""
+
+    @abstractmethod
+    def delete_cell(self, name: str) -> None:
+        """Remove a cell, its log and its checkpoint (one transaction)."""
+
+    @abstractmethod
+    def reset_cell(self, name: str) -> None:
+        """Forget a cell's memory (log and checkpoint); its configuration stays."""
+
+    @abstractmethod
+    def replace_cell(self, name: str, config: dict[str, Any], log: Sequence[LogRow], state: bytes) -> int:
+        """Make ``name`` exactly (config, log, state) in one transaction; returns the id of its last log row.
+
+        The log rows get new ids (in their order); the checkpoint covers all of them.
+        """
+
+    # -- the log --------------------------------------------------------------------------------------------------
+
+    @abstractmethod
+    def append(
+        self,
+        cell: str,
+        objects: Sequence[LoggedObject],
+        sequence: Sequence[int] | None,
+        *,
+        source: str,
+        events: int,
+        checkpoint: bytes | None = None,
+        ts: float | None = None,
+    ) -> int:
+        """Commit one learning event; returns its log id.
+
+        ``checkpoint`` is None or the state bytes *after* this event: the checkpoint row and the log row it
+        covers are committed in the same transaction. ``events`` is the cell's number of events including this
+        one.
+        """
+
+    @abstractmethod
+    def write_checkpoint(self, cell: str, event_id: int, events: int, state: bytes) -> None:
+        """Store the state of ``cell`` covering log rows up to ``event_id``."""
+
+    @abstractmethod
+    def checkpoint(self, cell: str) -> Checkpoint | None:
+        """The latest checkpoint of ``cell``, or None."""
+
+    @abstractmethod
+    def log(self, cell: str, after: int = 0) -> Iterator[LogRow]:
+        """The learning events of ``cell`` with id > ``after``, in order (read in pages)."""
+
+    @abstractmethod
+    def count(self, cell: str) -> int:
+        """Number of learning events in the log of ``cell``."""
+
+    @abstractmethod
+    def last_id(self, cell: str) -> int:
+        """Id of the latest log row of ``cell`` (0 when empty)."""
+
+    # -- ownership ------------------------------------------------------------------------------------------------
+
+    def claim(self, instance: str, patterns: Sequence[str], *, wait: float = 0.0) -> None:
+        """Take the lease on ``patterns`` for ``instance``, waiting up to ``wait`` seconds for a live one to end.
+
+        Raises :class:`LeaseConflict` naming the holder when another live instance's patterns overlap. The
+        embedded store has no leases (nothing to do).
+        """
+        return None
+
+    def release(self) -> None:
+        """Give the lease up (a clean stop); the cells are free for another instance at once."""
+        return None
