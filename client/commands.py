@@ -2,14 +2,9 @@
 delete-cell, export and import.
 
 Each is ``NAME(argv) -> int`` as ``client.cli`` expects. Output is a rich table or tree for people and JSON
-(``--json``) for scripts; a failure prints one line on stderr and returns a non-zero code, never a traceback:
-
-====  ==========================================================================
-0     success
-1     the service refused the request, or an input file is unusable
-2     wrong usage (unknown option, missing argument)
-3     the service could not be reached, or gave no reply in time
-====  ==========================================================================
+(``--json``) for scripts; a failure prints one line on stderr and returns a code of :class:`schemas.cli.Exit`
+(1 refused or unusable input, 2 usage, 3 unreachable), never a traceback. The cell is always ``--cell NAME``
+(``create-cell`` and ``delete-cell`` also take it as their one positional argument).
 
 Files given to ``observe``/``learn``/``recognize`` are PNG or JPEG images, or JSON: a list of objects
 (``[{"type": "cube", "x": 90, "y": 100, "rotation": 0}, ...]``) or an Observation-shaped object
@@ -52,6 +47,7 @@ from schemas import (
     Observation,
     ObserveReply,
 )
+from schemas.cli import DEFAULT_CELL, CommandError, Exit, add_cell, cell_of, doc, parser, run
 
 __all__ = [
     "categories",
@@ -66,11 +62,11 @@ __all__ = [
     "recognize",
 ]
 
-EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_UNREACHABLE = 0, 1, 2, 3
+EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_UNREACHABLE = Exit.OK, Exit.FAILED, Exit.USAGE, Exit.UNREACHABLE
 _IMAGE_SUFFIXES = {".png", ".jpg", ".jpeg"}
 
 
-class _FileError(Exception):
+class _FileError(CommandError):
     """An input file that cannot be used; the message names the file."""
 
 
@@ -78,14 +74,24 @@ class _FileError(Exception):
 
 
 def _parser(name: str, description: str) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=f"artgrid {name}", description=description)
+    p = parser(f"artgrid {name}", description)
     conn = p.add_argument_group("connection")
-    conn.add_argument("--url", help="service URL (default $ARTGRID_URL or http://127.0.0.1:8000)")
-    conn.add_argument("--token", help="bearer token (default $ARTGRID_API_TOKEN)")
-    conn.add_argument("--token-file", type=Path, help="file whose first line is the bearer token")
-    conn.add_argument("--timeout", type=float, default=30.0, help="seconds per request (default 30)")
-    p.add_argument("--json", action="store_true", help="print JSON for scripts instead of tables")
+    conn.add_argument("--url", help=doc("service URL", env="ARTGRID_URL", default="http://127.0.0.1:8000"))
+    conn.add_argument("--token", help=doc("bearer token", env="ARTGRID_API_TOKEN", default="none"))
+    conn.add_argument(
+        "--token-file", type=Path, help=doc("file whose first line is the bearer token", env="ARTGRID_TOKEN_FILE")
+    )
+    conn.add_argument("--timeout", type=float, default=30.0, help=doc("seconds per request"))
+    p.add_argument("--json", action="store_true", help=doc("print JSON for scripts instead of tables"))
     return p
+
+
+def _cell(args: argparse.Namespace, *fallbacks: str | None) -> str:
+    """The cell: ``--cell``, else the first of ``fallbacks`` given, else ``$ARTGRID_CELL``, else ``default``."""
+    for name in (args.cell, *fallbacks):
+        if name:
+            return str(name)
+    return os.environ.get("ARTGRID_CELL") or DEFAULT_CELL
 
 
 def _client(args: argparse.Namespace) -> ARTgridClient:
@@ -100,35 +106,23 @@ def _stdout() -> Console:
     return Console(width=None if sys.stdout.isatty() else 160, highlight=False)
 
 
-def _one_line(text: str) -> str:
-    return " ".join(text.split())
-
-
 def _error_line(exc: ARTgridError) -> str:
     if isinstance(exc, ServerError) and exc.status:
         return f"{exc.message} ({exc.error}, HTTP {exc.status})"
     return exc.message
 
 
-def _run(name: str, parser: argparse.ArgumentParser, argv: list[str], body: Callable[[argparse.Namespace], int]) -> int:
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:  # argparse exits on --help (0) and on usage errors (2)
-        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
-    try:
-        return body(args)
-    except _FileError as exc:
-        print(f"artgrid {name}: {_one_line(str(exc))}", file=sys.stderr)
-        return EXIT_ERROR
-    except ConnectionFailed as exc:
-        print(f"artgrid {name}: {_one_line(exc.message)}", file=sys.stderr)
-        return EXIT_UNREACHABLE
-    except ARTgridError as exc:
-        print(f"artgrid {name}: {_one_line(_error_line(exc))}", file=sys.stderr)
-        return EXIT_ERROR
-    except KeyboardInterrupt:
-        print(f"artgrid {name}: interrupted", file=sys.stderr)
-        return 130
+def _run(name: str, p: argparse.ArgumentParser, argv: list[str], body: Callable[[argparse.Namespace], int]) -> int:
+    def main() -> int:
+        args = p.parse_args(argv)
+        try:
+            return body(args)
+        except ConnectionFailed as exc:
+            raise CommandError(exc.message, Exit.UNREACHABLE) from None
+        except ARTgridError as exc:
+            raise CommandError(_error_line(exc)) from None
+
+    return run(f"artgrid {name}", main)
 
 
 def _print_json(value: Any) -> None:
@@ -410,9 +404,12 @@ def _categories_tree(tree: CategoryTree) -> Tree:
 def _observe_parser(name: str, description: str, with_mode: bool) -> argparse.ArgumentParser:
     p = _parser(name, description)
     p.add_argument("files", nargs="+", type=Path, metavar="FILE", help="PNG/JPEG image or JSON object list")
-    p.add_argument("--cell", help="cell name (default: the file's own, else 'default')")
+    p.add_argument(
+        "--cell", metavar="NAME",
+        help=doc("cell name", env="ARTGRID_CELL", default=f"the file's own, else {DEFAULT_CELL}"),
+    )
     if with_mode:
-        p.add_argument("--mode", choices=("learn", "recognize"), help="default: the file's own, else learn")
+        p.add_argument("--mode", choices=("learn", "recognize"), help=doc("mode", default="the file's own, else learn"))
     return p
 
 
@@ -423,7 +420,7 @@ def _send_observations(args: argparse.Namespace, fixed_mode: str | None) -> int:
     with _client(args) as art, _progress(len(inputs), len(inputs) > 1 and not args.json, "sending") as advance:
         for item in inputs:
             mode = fixed_mode or getattr(args, "mode", None) or item.mode or "learn"
-            cell = args.cell or item.cell or "default"
+            cell = _cell(args, item.cell)
             try:
                 reply = art.observe(
                     item.objects,
@@ -473,12 +470,15 @@ def demonstrate(argv: list[str]) -> int:
     """``artgrid demonstrate FRAME... [--cell C] [--mode M]``: send an ordered series of frames as one demonstration."""
     p = _parser("demonstrate", "Send an assembly shown frame by frame; the order objects appear in is learned.")
     p.add_argument("frames", nargs="+", type=Path, metavar="FRAME", help="image or JSON object list, in order")
-    p.add_argument("--cell", help="cell name (default 'default')")
-    p.add_argument("--mode", choices=("learn", "recognize"), help="default learn")
+    p.add_argument(
+        "--cell", metavar="NAME",
+        help=doc("cell name", env="ARTGRID_CELL", default=f"the file's own, else {DEFAULT_CELL}"),
+    )
+    p.add_argument("--mode", choices=("learn", "recognize"), help=doc("mode", default="the file's own, else learn"))
 
     def body(args: argparse.Namespace) -> int:
         frames, file_cell, file_mode = _load_frames(args.frames)
-        cell = args.cell or file_cell or "default"
+        cell = _cell(args, file_cell)
         mode = _mode(args.mode or file_mode or "learn")
         with _client(args) as art:
             reply = art.demonstrate(frames, cell=cell, mode=mode)
@@ -501,12 +501,12 @@ def demonstrate(argv: list[str]) -> int:
 def categories(argv: list[str]) -> int:
     """``artgrid categories [--cell C] [--tree]``: a cell's categories as a table or a Ga1 -> Ga2 tree."""
     p = _parser("categories", "Show a cell's learned categories.")
-    p.add_argument("--cell", default="default", help="cell name (default 'default')")
-    p.add_argument("--tree", action="store_true", help="draw the Ga1 -> Ga2 tree instead of a table")
+    add_cell(p)
+    p.add_argument("--tree", action="store_true", help=doc("draw the Ga1 -> Ga2 tree instead of a table"))
 
     def body(args: argparse.Namespace) -> int:
         with _client(args) as art:
-            tree = art.categories(args.cell)
+            tree = art.categories(cell_of(p, args))
         if args.json:
             _print_json(_dump(tree))
         else:
@@ -555,15 +555,20 @@ def _config_arg(text: str) -> CellConfig:
 
 
 def create_cell(argv: list[str]) -> int:
-    """``artgrid create-cell C [--config JSON]``: create a cell, optionally with its own network parameters."""
+    """``artgrid create-cell --cell C [--config JSON]`` (or ``create-cell C``): create a cell, optionally with its
+    own network parameters."""
     p = _parser("create-cell", "Create a cell.")
-    p.add_argument("cell", help="cell name")
-    p.add_argument("--config", help='CellConfig as JSON, e.g. \'{"ga2": {"vigilance": 0.85}}\', or a JSON file')
+    add_cell(p, required=True, positional=True)
+    p.add_argument(
+        "--config",
+        help=doc('CellConfig as JSON, e.g. \'{"ga2": {"vigilance": 0.85}}\', or a JSON file', default="defaults"),
+    )
 
     def body(args: argparse.Namespace) -> int:
+        cell = cell_of(p, args)
         config = _config_arg(args.config) if args.config is not None else None
         with _client(args) as art:
-            info = art.create_cell(args.cell, config)
+            info = art.create_cell(cell, config)
         if args.json:
             _print_json(_dump(info))
         else:
@@ -574,17 +579,18 @@ def create_cell(argv: list[str]) -> int:
 
 
 def delete_cell(argv: list[str]) -> int:
-    """``artgrid delete-cell C``: delete a cell and all it learned."""
+    """``artgrid delete-cell --cell C`` (or ``delete-cell C``): delete a cell and all it learned."""
     p = _parser("delete-cell", "Delete a cell and its memory.")
-    p.add_argument("cell", help="cell name")
+    add_cell(p, required=True, positional=True)
 
     def body(args: argparse.Namespace) -> int:
+        cell = cell_of(p, args)
         with _client(args) as art:
-            art.delete_cell(args.cell)
+            art.delete_cell(cell)
         if args.json:
-            _print_json({"deleted": args.cell})
+            _print_json({"deleted": cell})
         else:
-            _stdout().print(f"deleted cell {args.cell}")
+            _stdout().print(f"deleted cell {cell}")
         return EXIT_OK
 
     return _run("delete-cell", p, argv, body)
@@ -606,14 +612,15 @@ def _write_atomically(path: Path, data: bytes) -> None:
 
 
 def export(argv: list[str]) -> int:
-    """``artgrid export --cell C OUT``: save a cell's memory to a snapshot file (``-`` for stdout)."""
+    """``artgrid export [--cell C] OUT``: save a cell's memory to a snapshot file (``-`` for stdout)."""
     p = _parser("export", "Export a cell's memory to a snapshot file.")
-    p.add_argument("--cell", required=True, help="cell name")
+    add_cell(p)
     p.add_argument("out", metavar="OUT", help="snapshot file to write, or - for stdout")
 
     def body(args: argparse.Namespace) -> int:
+        cell = cell_of(p, args)
         with _client(args) as art:
-            data = art.export_cell(args.cell)
+            data = art.export_cell(cell)
         if args.out == "-":
             sys.stdout.buffer.write(data)
             sys.stdout.flush()
@@ -624,9 +631,9 @@ def export(argv: list[str]) -> int:
         except OSError as exc:
             raise _FileError(f"{out}: {exc.strerror or exc}") from None
         if args.json:
-            _print_json({"cell": args.cell, "path": str(out), "bytes": len(data)})
+            _print_json({"cell": cell, "path": str(out), "bytes": len(data)})
         else:
-            _stdout().print(f"exported cell {args.cell} to {out} ({len(data)} bytes)")
+            _stdout().print(f"exported cell {cell} to {out} ({len(data)} bytes)")
         return EXIT_OK
 
     return _run("export", p, argv, body)
@@ -635,9 +642,9 @@ def export(argv: list[str]) -> int:
 def import_(argv: list[str]) -> int:
     """``artgrid import --cell C IN [--replace]``: load a snapshot file (``-`` for stdin) into a cell."""
     p = _parser("import", "Import a cell's memory from a snapshot file.")
-    p.add_argument("--cell", required=True, help="cell name")
+    add_cell(p, required=True)
     p.add_argument("src", metavar="IN", help="snapshot file, or - for stdin")
-    p.add_argument("--replace", action="store_true", help="overwrite the cell if it exists")
+    p.add_argument("--replace", action="store_true", help=doc("overwrite the cell if it exists"))
 
     def body(args: argparse.Namespace) -> int:
         if args.src == "-":
@@ -648,7 +655,7 @@ def import_(argv: list[str]) -> int:
             except OSError as exc:
                 raise _FileError(f"{args.src}: {exc.strerror or exc}") from None
         with _client(args) as art:
-            info = art.import_cell(args.cell, data, replace=args.replace)
+            info = art.import_cell(cell_of(p, args), data, replace=args.replace)
         if args.json:
             _print_json(_dump(info))
         else:

@@ -1,6 +1,7 @@
 """Pydantic models for everything that crosses a process boundary of the ARTgrid service.
 
-Imports nothing of the project; holds no logic beyond validation.
+Imports nothing of the project; holds no logic beyond validation, and (schemas.cli) the conventions every
+`artgrid` command keeps: exit codes, one-line errors, option help.
 """
 
 from schemas._types import CELL_PATTERN, MAX_COORD, MAX_FRAMES, MAX_IMAGE_BYTES, MAX_OBJECTS
