@@ -1,7 +1,7 @@
 """``artgrid serve`` and ``artgrid replay``.
 
 ``serve`` refuses a non-loopback address without a token unless ``--insecure`` is given. ``replay`` works on the
-data folder directly (stop the server first, or replay ``--into`` a new cell and restart it to serve that cell).
+data folder directly: the folder's lock refuses it while a server runs there (stop the server first).
 """
 
 from __future__ import annotations
@@ -31,12 +31,18 @@ def _is_loopback(host: str) -> bool:
 
 def serve(argv: list[str]) -> int:
     """Run the service until SIGINT/SIGTERM (a clean stop checkpoints every cell)."""
-    import uvicorn
     from pydantic import ValidationError
 
-    from service.api.app import create_app
     from service.settings import Settings
-    from service.store import StoreError, open_store
+    from service.store import (
+        DataDirInUse,
+        DataDirLock,
+        DataDirUnusable,
+        StoreError,
+        is_postgres,
+        open_store,
+        sqlite_folder,
+    )
 
     try:
         settings = Settings.from_env_and_args(argv)
@@ -51,11 +57,30 @@ def serve(argv: list[str]) -> int:
             file=sys.stderr,
         )
         return 2
+    # An SQLite data folder's lock is held for the whole life of the server (the store re-enters it).
+    folder: DataDirLock | None = None
     try:
-        open_store(settings.store_address()).close()  # a store that cannot be used is one line, not a traceback
-    except (StoreError, OSError) as exc:
+        address = settings.store_address()
+        if folder is None and not is_postgres(address):
+            folder = DataDirLock(sqlite_folder(address)).acquire()
+        open_store(address).close()  # a store that cannot be used is one line, not a traceback
+    except (DataDirInUse, DataDirUnusable, StoreError, OSError) as exc:
+        if folder is not None:
+            folder.release()
         print(f"artgrid serve: {exc}", file=sys.stderr)
         return 2
+    try:
+        return _serve_locked(settings)
+    finally:
+        if folder is not None:
+            folder.release()
+
+
+def _serve_locked(settings: Settings) -> int:
+    import uvicorn
+
+    from service.api.app import create_app
+
     conflict = _ownership_preflight(settings)
     if conflict is not None:
         print(f"artgrid serve: refusing to start: {conflict}", file=sys.stderr)

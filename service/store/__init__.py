@@ -20,12 +20,16 @@ from service.store.base import (
     StoreError,
     StoreUnavailableError,
 )
+from service.store.lock import DataDirInUse, DataDirLock, DataDirUnusable
 from service.store.snapshot import Snapshot, SnapshotError, decode, encode
 from service.store.sqlite import DB_NAME, SQLiteStore
 
 __all__ = [
     "DB_NAME",
     "Checkpoint",
+    "DataDirInUse",
+    "DataDirLock",
+    "DataDirUnusable",
     "LeaseConflict",
     "LeaseLost",
     "LogRow",

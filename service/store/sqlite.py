@@ -45,6 +45,7 @@ from service.store.base import (
     dump_objects,
     load_objects,
 )
+from service.store.lock import DataDirInUse, DataDirLock, DataDirUnusable
 
 __all__ = ["DB_NAME", "SQLiteStore"]
 
@@ -98,16 +99,26 @@ class SQLiteStore(Store):
     """
 
     def __init__(self, data_dir: Path) -> None:
-        data_dir.mkdir(parents=True, exist_ok=True)
+        # The folder's lock first: a second process on one memory file would lose acknowledged learns.
+        self._folder = DataDirLock(data_dir)
+        try:
+            self._folder.acquire()
+        except (DataDirInUse, DataDirUnusable) as exc:
+            raise StoreError(str(exc)) from None
         self.path = data_dir / DB_NAME
         self._lock = threading.Lock()
-        # isolation_level=None: transactions are explicit (BEGIN IMMEDIATE ... COMMIT) so one learning event is
-        # exactly one transaction.
-        self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None, timeout=30.0)
+        try:
+            # isolation_level=None: transactions are explicit (BEGIN IMMEDIATE ... COMMIT) so one learning event
+            # is exactly one transaction.
+            self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None, timeout=30.0)
+        except sqlite3.Error as exc:
+            self._folder.release()
+            raise StoreError(f"cannot open {self.path} ({exc})") from None
         try:
             self._open()
         except BaseException:
             self._db.close()
+            self._folder.release()
             raise
 
     def _open(self) -> None:
@@ -178,6 +189,7 @@ class SQLiteStore(Store):
         """Close the file (checkpointing the WAL into the main database)."""
         with self._lock:
             self._db.close()
+            self._folder.release()
 
     # -- cells ----------------------------------------------------------------------------------------------------
 

@@ -166,3 +166,18 @@ def module_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
         yield s
     finally:
         s.stop(signal.SIGKILL)
+
+
+def memory_of(client: httpx.Client, cell: str) -> tuple[dict[str, object], dict[str, object]]:
+    """A cell's whole memory as comparable values: the export's arrays (as bytes) and JSON, minus its timestamp.
+
+    Two exports of an unchanged memory differ only in ``exported_at`` and the zip's member times.
+    """
+    from service.store import decode
+
+    r = client.get(f"/cells/{cell}/export")
+    assert r.status_code == 200, r.text
+    snap = decode(r.content)
+    state = {k: (v.dtype.str, v.shape, v.tobytes()) if hasattr(v, "tobytes") else v for k, v in snap.state.items()}
+    extra = {k: v for k, v in snap.extra.items() if k != "exported_at"}
+    return state, extra
