@@ -8,7 +8,8 @@ other bytes as ``<N bytes>``. ``--json`` prints one JSON object per sample inste
 
 The session is a Zenoh client by default (``--connect`` the service or a router, default
 ``tcp/127.0.0.1:7447``); ``--mode peer`` makes it a peer. Multicast scouting is off. It runs until Ctrl-C
-(exit 0), ``--count`` samples or ``--duration`` seconds; exit 3 when the session cannot open, 2 on bad usage.
+(exit 0: that is how a watch ends), ``--count`` samples or ``--duration`` seconds; exit 3 when the session cannot
+open, 2 on bad usage.
 
 Imports only the client side and zenoh; nothing of the service.
 """
@@ -28,7 +29,7 @@ from typing import Any, Final
 import zenoh
 
 from client._zenoh_client import DEFAULT_ENDPOINT
-from client.commands import EXIT_OK, EXIT_UNREACHABLE, EXIT_USAGE
+from schemas.cli import CommandError, Exit, doc, parser, run
 
 __all__ = ["Seen", "main", "summarise"]
 
@@ -123,18 +124,18 @@ def _line(seen: Seen) -> str:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="artgrid watch",
-        description="Print every Zenoh sample on KEYEXPR (default artgrid/**): time, key and a short summary.",
+    p = parser(
+        "artgrid watch",
+        "Print every Zenoh sample on KEYEXPR: time, key and a short summary (images as <image/png N bytes>).",
     )
-    p.add_argument("keyexpr", nargs="?", default=DEFAULT_KEYEXPR, help="key expression (default artgrid/**)")
+    p.add_argument("keyexpr", nargs="?", default=DEFAULT_KEYEXPR, help=doc("key expression"))
     p.add_argument(
-        "--connect", action="append", help=f"endpoint to connect to, repeatable (default {DEFAULT_ENDPOINT})"
+        "--connect", action="append", help=doc("endpoint to connect to, repeatable", default=DEFAULT_ENDPOINT)
     )
-    p.add_argument("--mode", choices=("client", "peer"), default="client", help="Zenoh session mode (default client)")
-    p.add_argument("--json", action="store_true", help="one JSON object per sample instead of a line of text")
-    p.add_argument("--count", type=int, help="stop after this many samples")
-    p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--mode", choices=("client", "peer"), default="client", help=doc("Zenoh session mode"))
+    p.add_argument("--json", action="store_true", help=doc("one JSON object per sample instead of a line of text"))
+    p.add_argument("--count", type=int, help=doc("stop after this many samples", default="never"))
+    p.add_argument("--duration", type=float, help=doc("stop after this many seconds", default="never"))
     return p
 
 
@@ -149,25 +150,23 @@ def _open(endpoints: list[str], mode: str) -> zenoh.Session:
 
 def main(argv: list[str]) -> int:
     """Run ``artgrid watch``; see the module docstring."""
-    parser = _parser()
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as exc:
-        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
+    return run("artgrid watch", lambda: _watch(argv))
+
+
+def _watch(argv: list[str]) -> int:
+    p = _parser()
+    args = p.parse_args(argv)
     if (args.count is not None and args.count < 1) or (args.duration is not None and not args.duration > 0):
-        print("artgrid watch: --count and --duration must be positive", file=sys.stderr)
-        return EXIT_USAGE
+        p.error("--count and --duration must be positive")
     try:
         keyexpr = zenoh.KeyExpr(args.keyexpr)
     except zenoh.ZError as exc:
-        print(f"artgrid watch: {args.keyexpr!r} is not a key expression: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        p.error(f"{args.keyexpr!r} is not a key expression: {exc}")
     endpoints = args.connect or [DEFAULT_ENDPOINT]
     try:
         session = _open(endpoints, args.mode)
     except zenoh.ZError as exc:
-        print(f"artgrid watch: cannot open a Zenoh session to {endpoints}: {exc}", file=sys.stderr)
-        return EXIT_UNREACHABLE
+        raise CommandError(f"cannot open a Zenoh session to {endpoints}: {exc}", Exit.UNREACHABLE) from exc
     samples: queue.Queue[Seen] = queue.Queue(maxsize=10_000)
 
     def on_sample(sample: zenoh.Sample) -> None:
@@ -196,14 +195,11 @@ def main(argv: list[str]) -> int:
                 seen = samples.get(timeout=wait)
             except queue.Empty:
                 continue
-            text = json.dumps(as_json(seen), ensure_ascii=False) if args.json else _line(seen)
-            print(text, flush=True)
+            print(json.dumps(as_json(seen), ensure_ascii=False) if args.json else _line(seen), flush=True)
             shown += 1
         subscriber.undeclare()  # type: ignore[no-untyped-call]
-    except KeyboardInterrupt:
-        pass
-    except BrokenPipeError:  # `artgrid watch | head`
+    except (KeyboardInterrupt, BrokenPipeError):  # Ctrl-C is how a watch ends; `artgrid watch | head` too
         pass
     finally:
         session.close()  # type: ignore[no-untyped-call]
-    return EXIT_OK
+    return int(Exit.OK)
