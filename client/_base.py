@@ -24,6 +24,7 @@ from client._exceptions import (
     ProtocolError,
     ServerError,
     TimedOut,
+    error_for,
 )
 from client._inputs import (
     MODES,
@@ -50,6 +51,7 @@ from schemas import (
     Mode,
     Observation,
     ObserveReply,
+    errors,
 )
 
 __all__ = ["DEFAULT_TIMEOUT", "DEFAULT_URL", "BaseClient", "Call", "resolve_token", "resolve_url"]
@@ -169,15 +171,20 @@ def _retry_after(response: httpx.Response) -> float | None:
         return None  # an HTTP date; too rare from this service to be worth parsing
 
 
+def _error_reply(response: httpx.Response) -> ErrorReply | None:
+    try:
+        return ErrorReply.model_validate_json(response.content)
+    except ValidationError:
+        return None
+
+
 def server_error(response: httpx.Response) -> ServerError:
     """The exception for an error response, carrying the service's own code and message."""
     status = response.status_code
+    reply = _error_reply(response)
+    if reply is not None:
+        return error_for(status, reply, request=response.request, response=response)
     cls = STATUS_ERRORS.get(status, ServerError)
-    try:
-        reply = ErrorReply.model_validate_json(response.content)
-        return cls(status, reply.error, reply.message, detail=reply.detail, request=response.request, response=response)
-    except ValidationError:
-        pass
     # Not our ErrorReply (a proxy in between, or the framework's own {"detail": ...}): keep what there is.
     message = f"HTTP {status} {response.reason_phrase}".strip()
     try:
@@ -255,7 +262,8 @@ class BaseClient:
             return None
         if response is None:
             return self.retry.delay(retry)
-        if response.status_code == 503:
+        reply = _error_reply(response)
+        if errors.retryable(reply.error if reply is not None else None, response.status_code):
             return self.retry.delay(retry, _retry_after(response))
         return None
 
@@ -311,13 +319,12 @@ class BaseClient:
     def _demonstrate_call(self, frames: Iterable[FrameLike], cell: str, mode: Mode) -> Call[ObserveReply]:
         check_cell(cell)
         if mode not in MODES:
-            raise InvalidInput(0, "validation_error", f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+            raise InvalidInput.before_sending(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
         if isinstance(frames, str | bytes | bytearray | memoryview | os.PathLike):
-            raise InvalidInput(0, "validation_error", "frames is a list of frames (object lists or images)")
+            raise InvalidInput.before_sending("frames is a list of frames (object lists or images)")
         coerced = [coerce_frame(f, i) for i, f in enumerate(frames)]
         if not 1 <= len(coerced) <= MAX_FRAMES:
-            raise InvalidInput(
-                0, "validation_error", f"a demonstration has 1 to {MAX_FRAMES} frames, got {len(coerced)}"
+            raise InvalidInput.before_sending(f"a demonstration has 1 to {MAX_FRAMES} frames, got {len(coerced)}"
             )
         idempotent = mode == "recognize"
         if all(isinstance(f, tuple) for f in coerced):
@@ -329,7 +336,7 @@ class BaseClient:
         try:
             demo = Demonstration(cell=cell, mode=mode, frames=as_frames)
         except ValidationError as exc:
-            raise InvalidInput(0, "validation_error", first_error(exc)) from None
+            raise InvalidInput.before_sending(first_error(exc)) from None
         return Call(
             "POST",
             "/demonstrations",
@@ -386,9 +393,9 @@ class BaseClient:
             try:
                 body = Path(data).read_bytes()
             except OSError as exc:
-                raise InvalidInput(0, "validation_error", f"cannot read snapshot {data}: {exc.strerror}") from None
+                raise InvalidInput.before_sending(f"cannot read snapshot {data}: {exc.strerror}") from None
         else:
-            raise InvalidInput(0, "validation_error", "a snapshot is bytes or a file path")
+            raise InvalidInput.before_sending("a snapshot is bytes or a file path")
         return Call(
             "POST",
             f"/cells/{check_cell(cell)}/import",
@@ -406,7 +413,7 @@ class BaseClient:
 
 def _category_id(category: int) -> int:
     if isinstance(category, bool) or not isinstance(category, int) or category < 0:
-        raise InvalidInput(0, "validation_error", f"a category id is an integer >= 0, got {category!r}")
+        raise InvalidInput.before_sending(f"a category id is an integer >= 0, got {category!r}")
     return category
 
 

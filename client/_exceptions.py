@@ -20,9 +20,13 @@ built) and server errors the :class:`httpx.Response` (``response``).
 
 from __future__ import annotations
 
+from http import HTTPStatus
 from typing import Any
 
 import httpx
+
+from schemas import ErrorReply
+from schemas.errors import VALIDATION_ERROR
 
 __all__ = [
     "ARTgridError",
@@ -126,6 +130,11 @@ class ServerError(ARTgridError):
 class InvalidInput(ServerError, ValueError):
     """The input was refused: by the service (422) or by the client's validation before sending (status 0)."""
 
+    @classmethod
+    def before_sending(cls, message: str, *, detail: list[dict[str, Any]] | None = None) -> InvalidInput:
+        """The error for input the client's own validation refused (status 0, code ``validation_error``)."""
+        return cls(0, VALIDATION_ERROR.code, message, detail=detail)
+
 
 class Unauthorized(ServerError):
     """A bearer token is required for this call and was missing or wrong (401)."""
@@ -147,14 +156,21 @@ class Unavailable(ServerError):
     """The instance cannot serve now, e.g. starting or stopping (503); reads are retried on it."""
 
 
-#: HTTP status -> the exception raised for it; other statuses raise plain ServerError.
+#: HTTP status -> the exception raised for it; other statuses raise plain ServerError. A Zenoh error reply has
+#: no status: its code's status in :mod:`schemas.errors` stands in, so both clients raise the same exception.
 STATUS_ERRORS: dict[int, type[ServerError]] = {
-    400: InvalidInput,
-    401: Unauthorized,
-    403: Unauthorized,
-    404: NotFound,
-    409: Conflict,
-    413: PayloadTooLarge,
-    422: InvalidInput,
-    503: Unavailable,
+    HTTPStatus.BAD_REQUEST: InvalidInput,
+    HTTPStatus.UNAUTHORIZED: Unauthorized,
+    HTTPStatus.FORBIDDEN: Unauthorized,
+    HTTPStatus.NOT_FOUND: NotFound,
+    HTTPStatus.CONFLICT: Conflict,
+    HTTPStatus.REQUEST_ENTITY_TOO_LARGE: PayloadTooLarge,
+    HTTPStatus.UNPROCESSABLE_ENTITY: InvalidInput,
+    HTTPStatus.SERVICE_UNAVAILABLE: Unavailable,
 }
+
+
+def error_for(status: int, reply: ErrorReply, **context: Any) -> ServerError:
+    """The exception for ``reply`` answered with ``status`` (``context``: ``request``, ``response``)."""
+    cls = STATUS_ERRORS.get(status, ServerError)
+    return cls(status, reply.error, reply.message, detail=reply.detail, **context)

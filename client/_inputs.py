@@ -48,7 +48,7 @@ def _invalid(message: str, exc: ValidationError | None = None) -> InvalidInput:
     detail = None
     if exc is not None:
         detail = [{"loc": ".".join(str(p) for p in e["loc"]), "msg": e["msg"]} for e in exc.errors()]
-    return InvalidInput(0, "validation_error", message, detail=detail)
+    return InvalidInput.before_sending(message, detail=detail)
 
 
 def _describe(exc: ValidationError) -> str:
@@ -194,12 +194,12 @@ def observation_parts(
     """
     check_cell(cell)
     if mode not in MODES:
-        raise InvalidInput(0, "validation_error", f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+        raise InvalidInput.before_sending(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
     if (objects is None) == (image is None):
-        raise InvalidInput(0, "validation_error", "give exactly one of 'objects' or 'image'")
+        raise InvalidInput.before_sending("give exactly one of 'objects' or 'image'")
     if image is not None:
         if sequence is not None:
-            raise InvalidInput(0, "validation_error", "'sequence' refers to objects; for images, send a demonstration")
+            raise InvalidInput.before_sending("'sequence' refers to objects; for images, send a demonstration")
         return image_bytes(image)
     assert objects is not None
     try:
@@ -207,4 +207,4 @@ def observation_parts(
             cell=cell, mode=mode, objects=coerce_objects(objects), sequence=None if sequence is None else list(sequence)
         )
     except ValidationError as exc:
-        raise InvalidInput(0, "validation_error", first_error(exc)) from None
+        raise InvalidInput.before_sending(first_error(exc)) from None

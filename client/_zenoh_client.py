@@ -25,37 +25,21 @@ import pydantic
 import zenoh
 
 from client._exceptions import (
-    STATUS_ERRORS,
     ARTgridError,
     ConnectionFailed,
     InvalidInput,
     ProtocolError,
-    ServerError,
     TimedOut,
+    error_for,
 )
 from client._inputs import ImageLike, ObjectLike, check_cell, observation_parts
-from schemas import CategoryInfo, CategoryTree, ErrorReply, Mode, Observation, ObserveReply
+from schemas import CategoryInfo, CategoryTree, ErrorReply, Mode, Observation, ObserveReply, errors
 
 __all__ = ["DEFAULT_ENDPOINT", "Subscription", "ZenohClient"]
 
 log = logging.getLogger(__name__)
 
 DEFAULT_ENDPOINT: Final = "tcp/127.0.0.1:7447"
-#: ErrorReply code -> the HTTP status REST gives it, so both clients raise the same exception for one error.
-CODE_STATUS: Final = {
-    "bad_input": 422,
-    "validation_error": 422,
-    "unauthorized": 401,
-    "cell_not_found": 404,
-    "category_not_found": 404,
-    "cell_exists": 409,
-    "payload_too_large": 413,
-    "not_ready": 503,
-    "queue_full": 503,
-    "store_unavailable": 503,
-    "no_owner": 503,
-    "owner_unavailable": 503,
-}
 _JSON: Final = "application/json"
 M = TypeVar("M", bound=pydantic.BaseModel)
 
@@ -90,7 +74,7 @@ def _attachment(**params: str | None) -> str | None:
         if v is None:
             continue
         if any(c in v for c in ";=&"):
-            raise InvalidInput(0, "validation_error", f"{k}={v!r}: attachment values cannot contain ';', '=' or '&'")
+            raise InvalidInput.before_sending(f"{k}={v!r}: attachment values cannot contain ';', '=' or '&'")
         parts.append(f"{k}={v}")
     return ";".join(parts) or None
 
@@ -263,7 +247,7 @@ class ZenohClient:
         """One category of the cell."""
         check_cell(cell)
         if isinstance(category_id, bool) or not isinstance(category_id, int) or category_id < 0:
-            raise InvalidInput(0, "validation_error", f"category id {category_id!r}: expected a non-negative integer")
+            raise InvalidInput.before_sending(f"category id {category_id!r}: expected a non-negative integer")
         return self._request(f"artgrid/{cell}/categories?id={category_id}", CategoryInfo)
 
     # --- results ----------------------------------------------------------------------------------------------
@@ -341,9 +325,7 @@ def _service_error(data: bytes, key: str) -> ARTgridError:
         err = ErrorReply.model_validate_json(data)
     except pydantic.ValidationError:
         return ProtocolError(f"unreadable error reply on {key}: {data[:200]!r}")
-    status = CODE_STATUS.get(err.error, 500)
-    cls = STATUS_ERRORS.get(status, ServerError)
-    return cls(status, err.error, err.message, detail=err.detail)
+    return error_for(errors.status_of(err.error), err)
 
 
 def _reader(model: type[M], callback: Callable[[M], None]) -> Callable[[zenoh.Sample], None]:

@@ -1,13 +1,15 @@
-"""Pydantic models for everything that crosses a process boundary of the ARTgrid service.
+"""Everything that crosses a process boundary of the ARTgrid service: the pydantic models and the contract tables.
 
-Imports nothing of the project; holds no logic beyond validation, and (schemas.cli) the conventions every
-`artgrid` command keeps: exit codes, one-line errors, option help.
+The tables: error codes with their HTTP status and retryability (:mod:`schemas.errors`); the conventions every
+`artgrid` command keeps (:mod:`schemas.cli`: exit codes, one-line errors, option help). Imports nothing of the
+project; holds no logic beyond validation and the tables' look-ups.
 """
 
-from schemas._types import CELL_PATTERN, MAX_COORD, MAX_FRAMES, MAX_IMAGE_BYTES, MAX_OBJECTS
+from schemas._types import CELL_PATTERN, MAX_COORD, MAX_FRAMES, MAX_IMAGE_BYTES, MAX_MESSAGE, MAX_OBJECTS
 from schemas.arm import MAX_LINE_BYTES, ArmNotice, ArmReply, ArmRequest, ErrorCode, Verb
 from schemas.build import BuildEvent, BuildOrder
 from schemas.cells import CategoryInfo, CategoryTree, CellConfig, CellInfo, Ga1Node, LevelParams
+from schemas.errors import ERRORS, ErrorSpec
 from schemas.objects import AssemblyStep, MTOObject, ObjectPose, SeenObject
 from schemas.observe import (
     CandidateOutcome,
@@ -23,10 +25,12 @@ from schemas.observe import (
 
 __all__ = [
     "CELL_PATTERN",
+    "ERRORS",
     "MAX_COORD",
     "MAX_FRAMES",
     "MAX_IMAGE_BYTES",
     "MAX_LINE_BYTES",
+    "MAX_MESSAGE",
     "MAX_OBJECTS",
     "ArmNotice",
     "ArmReply",
@@ -42,6 +46,7 @@ __all__ = [
     "Demonstration",
     "ErrorCode",
     "ErrorReply",
+    "ErrorSpec",
     "Frame",
     "Ga1Node",
     "ImageData",

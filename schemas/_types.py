@@ -20,6 +20,9 @@ MAX_FRAMES = 64
 #: Largest encoded image accepted inside JSON (bytes, before base64).
 MAX_IMAGE_BYTES = 20 * 1024 * 1024
 
+#: Longest ``ErrorReply.message``; senders cut longer messages.
+MAX_MESSAGE = 4000
+
 CELL_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$"
 TYPE_NAME_PATTERN = r"^[a-z][a-z0-9_-]{0,31}$"
 

@@ -6,7 +6,7 @@ from typing import Any, Literal
 
 from pydantic import Base64Bytes, BaseModel, ConfigDict, Field, model_validator
 
-from schemas._types import MAX_FRAMES, MAX_IMAGE_BYTES, MAX_OBJECTS, CategoryId, CellName, Coordinate, Unit
+from schemas._types import MAX_FRAMES, MAX_IMAGE_BYTES, MAX_MESSAGE, MAX_OBJECTS, CategoryId, CellName, Coordinate, Unit
 from schemas.objects import AssemblyStep, MTOObject, ObjectPose, SeenObject
 
 Mode = Literal["learn", "recognize"]
@@ -211,12 +211,12 @@ class ErrorReply(BaseModel):
     model_config = ConfigDict(
         extra="forbid",
         json_schema_extra={
-            "examples": [{"error": "validation_error", "message": "objects.0.x: Input should be a finite number"}]
+            "examples": [{"error": "bad_input", "message": "objects.0.x: Input should be a finite number"}]
         },
     )
 
     error: str = Field(max_length=64)
-    message: str = Field(max_length=4000)
+    message: str = Field(max_length=MAX_MESSAGE)
     detail: list[dict[str, str]] | None = None
 
 

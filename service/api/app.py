@@ -4,8 +4,8 @@ The lifespan opens the hub (the SQLite store, every cell loaded) and, when ``set
 endpoint on the same hub. ``app.state.hub`` holds the hub.
 
 Errors are always ``schemas.ErrorReply`` JSON: service errors with their own status and code, request
-validation as 422 ``bad_input`` naming the field, unknown routes 404 / 405, and anything unexpected a logged
-500 with a generic message (no stack trace ever reaches a client).
+validation as ``bad_input`` naming the field, unknown routes ``not_found`` / ``method_not_allowed``, and anything
+unexpected a logged ``internal`` with a generic message (no stack trace ever reaches a client).
 """
 
 from __future__ import annotations
@@ -24,6 +24,8 @@ from fastapi_offline import FastAPIOffline
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 import schemas
+from schemas import errors as codes
+from schemas.errors import ErrorSpec
 from service.api import cells, observe, ops, page
 from service.api.forward import Forwarder, ForwardMiddleware, local_handler
 from service.api.limits import BodyLimitMiddleware
@@ -46,12 +48,14 @@ DOCS_CSP = (
 _DOCS_PATHS = frozenset({"/docs", "/redoc"})
 
 log = logging.getLogger(__name__)
+#: The framework's own refusals (unknown route, wrong method) by status; any other is ``http_error``.
+_HTTP_CODES = {spec.status: spec for spec in (codes.NOT_FOUND, codes.METHOD_NOT_ALLOWED)}
 
 
-def _error(status: int, code: str, message: str, detail: list[dict[str, str]] | None = None,
-           headers: dict[str, str] | None = None) -> JSONResponse:
-    body = schemas.ErrorReply(error=code[:64], message=message[:4000], detail=detail)
-    return JSONResponse(body.model_dump(exclude_none=True), status_code=status, headers=headers)
+def _error(spec: ErrorSpec, message: str, detail: list[dict[str, str]] | None = None,
+           headers: dict[str, str] | None = None, status: int | None = None) -> JSONResponse:
+    body = spec.reply(message, detail)
+    return JSONResponse(body.model_dump(exclude_none=True), status_code=status or spec.status, headers=headers)
 
 
 def _load_bus(hub: CellHub, settings: Settings) -> ZenohBus:
@@ -150,10 +154,10 @@ def create_app(settings: Settings | None = None, hub: CellHub | None = None) -> 
 
     @app.exception_handler(ServiceError)
     async def service_error(request: Request, exc: ServiceError) -> JSONResponse:
-        headers = {"WWW-Authenticate": "Bearer"} if exc.status == 401 else None
-        if exc.status >= 500 and exc.status != 503:
+        headers = {"WWW-Authenticate": "Bearer"} if exc.spec is codes.UNAUTHORIZED else None
+        if exc.spec is codes.INTERNAL:
             log.error("service error on %s %s: %s", request.method, request.url.path, exc)
-        return _error(exc.status, exc.code, str(exc), headers=headers)
+        return _error(exc.spec, str(exc), headers=headers)
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -164,17 +168,17 @@ def create_app(settings: Settings | None = None, hub: CellHub | None = None) -> 
             msg = str(err.get("msg", "invalid"))
             detail.append({"loc": loc[:200], "msg": msg[:500]})
             parts.append(f"{loc}: {msg}")
-        return _error(422, "bad_input", "; ".join(parts) or "invalid request", detail)
+        return _error(codes.BAD_INPUT, "; ".join(parts) or "invalid request", detail)
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
-        code = {404: "not_found", 405: "method_not_allowed"}.get(exc.status_code, "http_error")
-        return _error(exc.status_code, code, str(exc.detail), headers=getattr(exc, "headers", None))
+        spec = _HTTP_CODES.get(exc.status_code, codes.HTTP_ERROR)
+        return _error(spec, str(exc.detail), headers=getattr(exc, "headers", None), status=exc.status_code)
 
     @app.exception_handler(Exception)
     async def unexpected(request: Request, exc: Exception) -> JSONResponse:
         log.exception("unexpected error on %s %s", request.method, request.url.path)
-        return _error(500, "internal", "internal server error (logged on the server)")
+        return _error(codes.INTERNAL, "internal server error (logged on the server)")
 
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
     app.state.forwarder = None

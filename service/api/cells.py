@@ -8,6 +8,7 @@ from fastapi import APIRouter, Body, Path, Query, Request, Response
 
 import schemas
 from schemas import CELL_PATTERN
+from schemas.errors import CATEGORY_NOT_FOUND, CELL_EXISTS, CELL_NOT_FOUND, PAYLOAD_TOO_LARGE, UNAUTHORIZED
 from service.api.deps import Hub, ReadAccess, WriteAccess, errors
 
 __all__ = ["router"]
@@ -17,9 +18,12 @@ router = APIRouter(prefix="/cells", tags=["cells"])
 CellPath = Annotated[str, Path(pattern=CELL_PATTERN, description="Cell name", max_length=64)]
 CategoryPath = Annotated[int, Path(ge=0, le=2**31 - 1, description="Category id")]
 SNAPSHOT_MEDIA = "application/vnd.artgrid.cell+npz"
+_LIST_ERRORS = errors(UNAUTHORIZED, forwarded=False)
+_CELL_ERRORS = errors(UNAUTHORIZED, CELL_NOT_FOUND)
+_CATEGORY_ERRORS = errors(UNAUTHORIZED, CELL_NOT_FOUND, CATEGORY_NOT_FOUND)
 
 
-@router.get("", response_model=list[schemas.CellInfo], responses=errors(401), summary="List the cells")
+@router.get("", response_model=list[schemas.CellInfo], responses=_LIST_ERRORS, summary="List the cells")
 async def list_cells(request: Request, hub: Hub, credentials: ReadAccess) -> list[schemas.CellInfo]:
     """Every cell with its category counts, log size, configuration and owner: this instance's, and with the Zenoh
     endpoint those of every other live instance too."""
@@ -33,7 +37,7 @@ async def list_cells(request: Request, hub: Hub, credentials: ReadAccess) -> lis
     "/{cell}",
     status_code=201,
     response_model=schemas.CellInfo,
-    responses=errors(401, 404, 409),
+    responses=errors(UNAUTHORIZED, CELL_NOT_FOUND, CELL_EXISTS),
     summary="Create a cell with a configuration",
 )
 async def create_cell(
@@ -43,14 +47,14 @@ async def create_cell(
     return await hub.create_cell(cell, config or schemas.CellConfig())
 
 
-@router.get("/{cell}", response_model=schemas.CellInfo, responses=errors(401, 404), summary="One cell")
+@router.get("/{cell}", response_model=schemas.CellInfo, responses=_CELL_ERRORS, summary="One cell")
 async def get_cell(cell: CellPath, hub: Hub, _: ReadAccess) -> schemas.CellInfo:
     """The cell's category counts, number of learning events and configuration."""
     return await hub.cell(cell)
 
 
 @router.delete(
-    "/{cell}", status_code=204, response_class=Response, responses=errors(401, 404), summary="Delete a cell"
+    "/{cell}", status_code=204, response_class=Response, responses=_CELL_ERRORS, summary="Delete a cell"
 )
 async def delete_cell(cell: CellPath, hub: Hub, _: WriteAccess) -> Response:
     """Delete the cell, its memory and its observation log."""
@@ -59,7 +63,7 @@ async def delete_cell(cell: CellPath, hub: Hub, _: WriteAccess) -> Response:
 
 
 @router.post(
-    "/{cell}/reset", response_model=schemas.CellInfo, responses=errors(401, 404), summary="Forget a cell's memory"
+    "/{cell}/reset", response_model=schemas.CellInfo, responses=_CELL_ERRORS, summary="Forget a cell's memory"
 )
 async def reset_cell(cell: CellPath, hub: Hub, _: WriteAccess) -> schemas.CellInfo:
     """Empty the memory and the log; the configuration stays."""
@@ -69,7 +73,7 @@ async def reset_cell(cell: CellPath, hub: Hub, _: WriteAccess) -> schemas.CellIn
 @router.get(
     "/{cell}/categories",
     response_model=schemas.CategoryTree,
-    responses=errors(401, 404),
+    responses=_CELL_ERRORS,
     summary="The Ga1 -> Ga2 category tree",
 )
 async def categories(cell: CellPath, hub: Hub, _: ReadAccess) -> schemas.CategoryTree:
@@ -80,7 +84,7 @@ async def categories(cell: CellPath, hub: Hub, _: ReadAccess) -> schemas.Categor
 @router.get(
     "/{cell}/categories/{id}",
     response_model=schemas.CategoryInfo,
-    responses=errors(401, 404),
+    responses=_CATEGORY_ERRORS,
     summary="One category",
 )
 async def category(cell: CellPath, id: CategoryPath, hub: Hub, _: ReadAccess) -> schemas.CategoryInfo:
@@ -91,7 +95,7 @@ async def category(cell: CellPath, id: CategoryPath, hub: Hub, _: ReadAccess) ->
 @router.get(
     "/{cell}/categories/{id}/prototype.png",
     response_class=Response,
-    responses={200: {"content": {"image/png": {}}, "description": "Grey PNG, white = activity 1"}, **errors(401, 404)},
+    responses={200: {"content": {"image/png": {}}, "description": "Grey PNG, white = activity 1"}, **_CATEGORY_ERRORS},
     summary="A category's prototype as a picture",
 )
 async def prototype(cell: CellPath, id: CategoryPath, hub: Hub, _: ReadAccess) -> Response:
@@ -102,7 +106,7 @@ async def prototype(cell: CellPath, id: CategoryPath, hub: Hub, _: ReadAccess) -
 @router.get(
     "/{cell}/export",
     response_class=Response,
-    responses={200: {"content": {SNAPSHOT_MEDIA: {}}, "description": "The snapshot"}, **errors(401, 404)},
+    responses={200: {"content": {SNAPSHOT_MEDIA: {}}, "description": "The snapshot"}, **_CELL_ERRORS},
     summary="Export a cell as a portable snapshot",
 )
 async def export(cell: CellPath, hub: Hub, _: ReadAccess) -> Response:
@@ -117,7 +121,7 @@ async def export(cell: CellPath, hub: Hub, _: ReadAccess) -> Response:
 @router.post(
     "/{cell}/import",
     response_model=schemas.CellInfo,
-    responses=errors(401, 404, 409, 413),
+    responses=errors(UNAUTHORIZED, CELL_NOT_FOUND, CELL_EXISTS, PAYLOAD_TOO_LARGE),
     summary="Import a snapshot into a cell",
     openapi_extra={
         "requestBody": {

@@ -8,27 +8,26 @@ from typing import Annotated
 from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
-from schemas import ErrorReply
+from schemas import errors as codes
+from schemas.errors import ErrorSpec
 from service.core import CellHub, Unauthorized
 
-__all__ = ["ERRORS", "Hub", "ReadAccess", "WriteAccess", "check_token", "errors"]
+__all__ = ["Hub", "ReadAccess", "WriteAccess", "check_token", "errors"]
 
 _bearer = HTTPBearer(auto_error=False, description="The service's API token (required to change memory).")
 
-#: ErrorReply responses, by status, for the OpenAPI document.
-ERRORS: dict[int | str, dict[str, object]] = {
-    401: {"model": ErrorReply, "description": "Missing or wrong bearer token"},
-    404: {"model": ErrorReply, "description": "Unknown cell or category"},
-    409: {"model": ErrorReply, "description": "The cell exists already"},
-    413: {"model": ErrorReply, "description": "Body or image over the limit"},
-    422: {"model": ErrorReply, "description": "Bad input (the message names the problem)"},
-    503: {"model": ErrorReply, "description": "Starting or stopping, or the store refused a write (disk full)"},
-}
+#: What a request about a cell of another instance may meet on its way there (see :mod:`service.api.forward`).
+FORWARDING: tuple[ErrorSpec, ...] = (codes.NO_OWNER, codes.OWNER_UNAVAILABLE, codes.BAD_OWNER_REPLY)
 
 
-def errors(*codes: int) -> dict[int | str, dict[str, object]]:
-    """The ErrorReply responses for ``codes`` (plus 422 and 503, which any route may give)."""
-    return {c: ERRORS[c] for c in sorted({*codes, 422, 503})}
+def errors(*specs: ErrorSpec, forwarded: bool = True) -> dict[int | str, dict[str, object]]:
+    """The OpenAPI ErrorReply responses of a route that may answer with ``specs`` (codes of :mod:`schemas.errors`).
+
+    Bad input and unavailability are added (any route may give them), and the forwarding codes unless the
+    route is never forwarded (``forwarded=False``).
+    """
+    always = (codes.BAD_INPUT, codes.NOT_READY, codes.STORE_UNAVAILABLE)
+    return codes.openapi_responses(*specs, *always, *(FORWARDING if forwarded else ()))
 
 
 def get_hub(request: Request) -> CellHub:

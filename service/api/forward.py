@@ -8,7 +8,8 @@ table of live owners (:mod:`service.bus.ownership`):
 - ``/cells/<cell>/...`` (any method) and ``POST /demonstrations`` go to the owner's generic
   ``artgrid/<cell>/rest`` queryable, which runs the request through the owner's own REST app: status, body and
   content type come back unchanged;
-- no live owner: 503 ``no_owner``; an owner that went away mid-request: 503 ``owner_unavailable``.
+- no live owner: ``no_owner``; an owner that went away mid-request: ``owner_unavailable``; an error reply of
+  the owner keeps its code and gets that code's status from :mod:`schemas.errors` (every code, no 500s).
 
 The caller's bearer token travels with the request and the owner checks it, as its own REST API would. Every
 response carries ``X-ARTgrid-Served-By``: the instance whose hub answered. A request that arrived forwarded is
@@ -30,7 +31,8 @@ import pydantic
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 import schemas
-from schemas import CELL_PATTERN
+from schemas import CELL_PATTERN, errors
+from schemas.errors import ErrorSpec
 from service.bus.remote import (
     FORWARDED_HEADERS,
     RETURNED_HEADERS,
@@ -51,23 +53,10 @@ FORWARDED: Final = "x-artgrid-forwarded"
 _JSON: Final = "application/json"
 _CELL_PATH: Final = re.compile(r"^/cells/([^/]+)(?:/.*)?$")
 _CELL_RE: Final = re.compile(CELL_PATTERN)
-#: ErrorReply code -> HTTP status, for errors an owner sends as Zenoh error replies.
-_STATUS: Final = {
-    "bad_input": 422,
-    "unauthorized": 401,
-    "cell_not_found": 404,
-    "category_not_found": 404,
-    "cell_exists": 409,
-    "payload_too_large": 413,
-    "not_ready": 503,
-    "queue_full": 503,
-    "store_unavailable": 503,
-}
 
 
-def _error(status: int, code: str, message: str, served_by: str) -> tuple[int, dict[str, str], bytes]:
-    body = schemas.ErrorReply(error=code, message=message[:4000]).model_dump_json(exclude_none=True).encode()
-    return status, {"content-type": _JSON, SERVED_BY: served_by}, body
+def _error(spec: ErrorSpec, message: str, served_by: str) -> tuple[int, dict[str, str], bytes]:
+    return spec.status, {"content-type": _JSON, SERVED_BY: served_by}, spec.body(message)
 
 
 class Forwarder:
@@ -108,7 +97,7 @@ class Forwarder:
 
     def _no_owner(self, cell: str) -> tuple[int, dict[str, str], bytes]:
         return _error(
-            503, "no_owner",
+            errors.NO_OWNER,
             f"no live instance owns cell {cell!r}; instance {self.instance!r} owns {list(self.settings.cells)}",
             self.instance,
         )
@@ -130,15 +119,15 @@ class Forwarder:
 
     def _unavailable(self, cell: str, owner: str) -> tuple[int, dict[str, str], bytes]:
         return _error(
-            503, "owner_unavailable", f"instance {owner!r}, the owner of cell {cell!r}, did not answer", self.instance
+            errors.OWNER_UNAVAILABLE, f"instance {owner!r}, the owner of cell {cell!r}, did not answer", self.instance
         )
 
     def _from_error(self, payload: bytes, owner: str) -> tuple[int, dict[str, str], bytes]:
         try:
             err = schemas.ErrorReply.model_validate_json(payload)
         except pydantic.ValidationError:
-            return _error(502, "bad_owner_reply", f"instance {owner!r} sent an unreadable error", self.instance)
-        return _STATUS.get(err.error, 500), {"content-type": _JSON, SERVED_BY: owner}, payload
+            return _error(errors.BAD_OWNER_REPLY, f"instance {owner!r} sent an unreadable error", self.instance)
+        return errors.status_of(err.error), {"content-type": _JSON, SERVED_BY: owner}, payload
 
     async def observe(self, obs: schemas.Observation, token: str | None) -> tuple[int, dict[str, str], bytes]:
         """Carry an observation to its owner's ``learn`` or ``recognize`` queryable."""

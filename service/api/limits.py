@@ -1,4 +1,4 @@
-"""Request body limit as a pure ASGI middleware (413 ``payload_too_large``).
+"""Request body limit as a pure ASGI middleware (``payload_too_large``).
 
 A declared ``Content-Length`` over the limit is refused before any byte is read. A body without one (chunked)
 is counted as it streams; once it passes the limit, reading stops and whatever the application was about to
@@ -8,10 +8,11 @@ answer is replaced by the 413, so no handler ever sees a truncated body as if it
 from __future__ import annotations
 
 import contextlib
-import json
 from typing import Any
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from schemas.errors import PAYLOAD_TOO_LARGE
 
 __all__ = ["BodyLimitMiddleware"]
 
@@ -21,12 +22,10 @@ class _TooLarge(Exception):
 
 
 def _reply(limit: int) -> tuple[Message, Message]:
-    body = json.dumps(
-        {"error": "payload_too_large", "message": f"request body is larger than the limit of {limit} bytes"}
-    ).encode()
+    body = PAYLOAD_TOO_LARGE.body(f"request body is larger than the limit of {limit} bytes")
     start: Message = {
         "type": "http.response.start",
-        "status": 413,
+        "status": PAYLOAD_TOO_LARGE.status,
         "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()),
                     (b"connection", b"close")],
     }

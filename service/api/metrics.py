@@ -14,6 +14,7 @@ from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, Metri
 from prometheus_client.registry import Collector
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from schemas.errors import INTERNAL
 from service.core import CellHub
 
 __all__ = ["Metrics"]
@@ -65,7 +66,7 @@ class Metrics:
             if scope["type"] != "http":
                 await app(scope, receive, send)
                 return
-            status = {"code": 500}
+            status = {"code": INTERNAL.status}  # no response started: the app failed
 
             async def record(message: Message) -> None:
                 if message["type"] == "http.response.start":

@@ -14,6 +14,7 @@ from starlette.datastructures import UploadFile
 
 import schemas
 from schemas import CELL_PATTERN, MAX_FRAMES
+from schemas.errors import CELL_NOT_FOUND, PAYLOAD_TOO_LARGE, UNAUTHORIZED
 from service.api.deps import Credentials, Hub, check_token, errors
 from service.core import BadInput
 
@@ -106,7 +107,7 @@ async def _json_body(request: Request, model: type[_Body]) -> _Body:
 @router.post(
     "/observe",
     response_model=schemas.ObserveReply,
-    responses=errors(401, 404, 413),
+    responses=errors(UNAUTHORIZED, CELL_NOT_FOUND, PAYLOAD_TOO_LARGE),
     summary="Learn from or recognize one scene (object list or image)",
     openapi_extra=_body_doc("Observation", {"image": {"type": "string", "format": "binary"}}, ["image"]),
 )
@@ -144,7 +145,7 @@ async def observe(request: Request, hub: Hub, credentials: Credentials) -> Respo
 @router.post(
     "/demonstrations",
     response_model=schemas.ObserveReply,
-    responses=errors(401, 404, 413),
+    responses=errors(UNAUTHORIZED, CELL_NOT_FOUND, PAYLOAD_TOO_LARGE),
     summary="Learn an assembly shown frame by frame (the order of appearance becomes the sequence)",
     openapi_extra=_body_doc(
         "Demonstration",

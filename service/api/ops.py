@@ -6,7 +6,7 @@ from fastapi import APIRouter, Request, Response
 from fastapi.responses import JSONResponse
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
-from schemas import ErrorReply
+from schemas.errors import NOT_READY, openapi_responses
 
 __all__ = ["router"]
 
@@ -22,16 +22,14 @@ async def healthz() -> dict[str, str]:
 @router.get(
     "/readyz",
     summary="Readiness",
-    responses={503: {"model": ErrorReply, "description": "Starting or stopping"}},
+    responses=openapi_responses(NOT_READY),
 )
 async def readyz(request: Request) -> Response:
-    """200 once every cell is loaded, 503 while starting or stopping."""
+    """200 once every cell is loaded, ``not_ready`` while starting or stopping."""
     if request.app.state.hub.ready:
         return JSONResponse({"status": "ready"})
-    return JSONResponse(
-        ErrorReply(error="not_ready", message="the service is starting or stopping").model_dump(exclude_none=True),
-        status_code=503,
-    )
+    body = NOT_READY.reply("the service is starting or stopping")
+    return JSONResponse(body.model_dump(exclude_none=True), status_code=NOT_READY.status)
 
 
 @router.get(

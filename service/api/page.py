@@ -43,6 +43,7 @@ from starlette.types import Message, Receive, Scope, Send
 
 import schemas
 from schemas import CELL_PATTERN
+from schemas.errors import CELL_NOT_FOUND, NOT_FOUND, UNAUTHORIZED
 from service.api.deps import Hub, ReadAccess, errors
 from service.core import CellHub
 from service.perception.catalog import Catalog
@@ -225,7 +226,7 @@ def page_router() -> APIRouter:
         "/page/cells/{cell}/recent",
         response_model=list[schemas.ObserveReply],
         summary="Latest observe replies of a cell, newest first",
-        responses=errors(401, 404),
+        responses=errors(UNAUTHORIZED, CELL_NOT_FOUND),
     )
     async def recent(
         cell: CellPath, hub: Hub, _: ReadAccess, limit: Annotated[int, Query(ge=1, le=100)] = 20
@@ -246,8 +247,8 @@ def page_router() -> APIRouter:
     @router.get("/page/{name}", include_in_schema=False)
     async def asset(name: str) -> Response:
         if name not in assets:
-            body = schemas.ErrorReply(error="not_found", message=f"no page asset {name!r}")
-            return JSONResponse(body.model_dump(exclude_none=True), status_code=404)
+            body = NOT_FOUND.reply(f"no page asset {name!r}")
+            return JSONResponse(body.model_dump(exclude_none=True), status_code=NOT_FOUND.status)
         return Response(
             assets[name],
             media_type=_ASSETS[name],

@@ -67,7 +67,17 @@ from typing import Any, Final, Literal, cast
 import pydantic
 import zenoh
 
-from schemas import CELL_PATTERN, MAX_IMAGE_BYTES, ErrorReply, ImageData, Mode, Observation, ObserveReply
+from schemas import (
+    CELL_PATTERN,
+    MAX_IMAGE_BYTES,
+    MAX_MESSAGE,
+    ErrorReply,
+    ImageData,
+    Mode,
+    Observation,
+    ObserveReply,
+    errors,
+)
 from service.bus.ownership import Ownership
 from service.bus.remote import Remote, RestRequest, RestResponse
 from service.core.errors import BadInput, NotReady, PayloadTooLarge, ServiceError, Unauthorized
@@ -96,7 +106,6 @@ MAX_PENDING: Final = 10_000
 #: Payload bytes waiting in all queues together before further puts are refused with ``queue_full`` (a count
 #: alone would let 10 000 images of 25 MiB each pile up).
 MAX_PENDING_BYTES: Final = 256 * 1024 * 1024
-_MAX_MESSAGE: Final = 4000
 #: Seconds :meth:`ZenohBus.close` lets observations the hub is already serving finish before cancelling them.
 _CLOSE_GRACE: Final = 1.0
 _CELL_RE: Final = re.compile(CELL_PATTERN)
@@ -125,8 +134,7 @@ def _drop(query: zenoh.Query) -> None:
 class QueueFull(ServiceError):
     """Too many observations of one cell are waiting; the put is refused rather than memory growing unbounded."""
 
-    status = 503
-    code = "queue_full"
+    spec = errors.QUEUE_FULL
 
 
 class _InvalidPayload(BadInput):
@@ -141,8 +149,8 @@ def error_reply(exc: BaseException) -> ErrorReply:
     """The :class:`schemas.ErrorReply` sent for ``exc`` (a ServiceError keeps its code, anything else is internal)."""
     if isinstance(exc, ServiceError):
         detail = exc.detail if isinstance(exc, _InvalidPayload) else None
-        return ErrorReply(error=exc.code, message=str(exc)[:_MAX_MESSAGE], detail=detail)
-    return ErrorReply(error="internal", message="internal error; see the service log")
+        return exc.spec.reply(str(exc), detail)
+    return errors.INTERNAL.reply("internal error; see the service log")
 
 
 def parse_attachment(raw: bytes | None) -> dict[str, str]:
@@ -206,7 +214,7 @@ def _validation_error(exc: pydantic.ValidationError, encoding: str) -> BadInput:
         )
     detail = [{"loc": ".".join(str(p) for p in e["loc"]) or "(payload)", "msg": e["msg"]} for e in errors[:20]]
     text = "; ".join(f"{d['loc']}: {d['msg']}" for d in detail)
-    return _InvalidPayload(f"payload is not a valid Observation: {text}"[:_MAX_MESSAGE], detail)
+    return _InvalidPayload(f"payload is not a valid Observation: {text}"[:MAX_MESSAGE], detail)
 
 
 def decode_observation(

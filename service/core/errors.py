@@ -1,19 +1,27 @@
 """Errors of the service core; every transport maps them to ``schemas.ErrorReply(error=code, message=...)``.
 
+Each class names its entry of the code table (:mod:`schemas.errors`), which gives its ``code`` and HTTP
+``status``; no status is written here.
+
 Tree::
 
-    ServiceError          500 internal (never raised for bad input)
-    ├── BadInput          422 bad_input
-    ├── CellNotFound      404 cell_not_found
-    ├── CategoryNotFound  404 category_not_found
-    ├── CellExists        409 cell_exists
-    ├── PayloadTooLarge   413 payload_too_large
-    ├── Unauthorized      401 unauthorized
-    ├── NotReady          503 not_ready
-    └── StoreUnavailable  503 store_unavailable
+    ServiceError          internal (never raised for bad input)
+    ├── BadInput          bad_input
+    ├── CellNotFound      cell_not_found
+    ├── CategoryNotFound  category_not_found
+    ├── CellExists        cell_exists
+    ├── PayloadTooLarge   payload_too_large
+    ├── Unauthorized      unauthorized
+    ├── NotReady          not_ready
+    └── StoreUnavailable  store_unavailable
 """
 
 from __future__ import annotations
+
+from typing import Any, ClassVar
+
+from schemas import errors
+from schemas.errors import ErrorSpec
 
 __all__ = [
     "BadInput",
@@ -29,10 +37,17 @@ __all__ = [
 
 
 class ServiceError(Exception):
-    """Root of the errors a client may see; ``status`` is the HTTP status, ``code`` the ErrorReply code."""
+    """Root of the errors a client may see; ``spec`` is its entry of the code table (code, status, retryable)."""
 
-    status: int = 500
-    code: str = "internal"
+    spec: ClassVar[ErrorSpec] = errors.INTERNAL
+    #: The ErrorReply code and the HTTP status, both from ``spec``.
+    code: ClassVar[str] = errors.INTERNAL.code
+    status: ClassVar[int] = errors.INTERNAL.status
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls.code = cls.spec.code
+        cls.status = cls.spec.status
 
     def __init__(self, message: str) -> None:
         super().__init__(message)
@@ -45,54 +60,46 @@ class ServiceError(Exception):
 class BadInput(ServiceError):
     """The request is well-formed enough to read but its content cannot be used."""
 
-    status = 422
-    code = "bad_input"
+    spec = errors.BAD_INPUT
 
 
 class CellNotFound(ServiceError):
     """No cell of that name on this instance."""
 
-    status = 404
-    code = "cell_not_found"
+    spec = errors.CELL_NOT_FOUND
 
 
 class CategoryNotFound(ServiceError):
     """No category with that id in the cell."""
 
-    status = 404
-    code = "category_not_found"
+    spec = errors.CATEGORY_NOT_FOUND
 
 
 class CellExists(ServiceError):
     """A cell of that name exists already."""
 
-    status = 409
-    code = "cell_exists"
+    spec = errors.CELL_EXISTS
 
 
 class PayloadTooLarge(ServiceError):
     """The request body or the image is over the configured limit."""
 
-    status = 413
-    code = "payload_too_large"
+    spec = errors.PAYLOAD_TOO_LARGE
 
 
 class Unauthorized(ServiceError):
     """A bearer token is required and was missing or wrong."""
 
-    status = 401
-    code = "unauthorized"
+    spec = errors.UNAUTHORIZED
 
 
 class NotReady(ServiceError):
     """The instance is starting or stopping."""
 
-    status = 503
-    code = "not_ready"
+    spec = errors.NOT_READY
 
 
 class StoreUnavailable(ServiceError):
     """The memory store refused a write (disk full, I/O error, file locked); nothing was changed."""
 
-    status = 503
-    code = "store_unavailable"
+    spec = errors.STORE_UNAVAILABLE
