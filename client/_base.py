@@ -73,7 +73,9 @@ def resolve_url(url: str | None = None) -> str:
     chosen = url or os.environ.get("ARTGRID_URL") or DEFAULT_URL
     parts = urlsplit(chosen)
     if parts.scheme not in ("http", "https") or not parts.netloc:
-        raise InvalidInput(0, "invalid_url", f"invalid service URL {chosen!r}: expected http(s)://host:port")
+        raise InvalidInput.before_sending(
+            f"invalid service URL {chosen!r}: expected http(s)://host:port", spec=errors.INVALID_URL
+        )
     return chosen.rstrip("/")
 
 
@@ -96,9 +98,11 @@ def read_token_file(path: str | os.PathLike[str]) -> str:
     try:
         lines = Path(path).read_text(encoding="utf-8").strip().splitlines()
     except OSError as exc:
-        raise InvalidInput(0, "invalid_token_file", f"cannot read token file {path}: {exc.strerror}") from None
+        raise InvalidInput.before_sending(
+            f"cannot read token file {path}: {exc.strerror}", spec=errors.INVALID_TOKEN_FILE
+        ) from None
     if not lines or not lines[0].strip():
-        raise InvalidInput(0, "invalid_token_file", f"token file {path} is empty")
+        raise InvalidInput.before_sending(f"token file {path} is empty", spec=errors.INVALID_TOKEN_FILE)
     return lines[0].strip()
 
 

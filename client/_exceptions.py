@@ -26,7 +26,7 @@ from typing import Any
 import httpx
 
 from schemas import ErrorReply
-from schemas.errors import VALIDATION_ERROR
+from schemas.errors import VALIDATION_ERROR, ErrorSpec
 
 __all__ = [
     "ARTgridError",
@@ -131,9 +131,11 @@ class InvalidInput(ServerError, ValueError):
     """The input was refused: by the service (422) or by the client's validation before sending (status 0)."""
 
     @classmethod
-    def before_sending(cls, message: str, *, detail: list[dict[str, Any]] | None = None) -> InvalidInput:
-        """The error for input the client's own validation refused (status 0, code ``validation_error``)."""
-        return cls(0, VALIDATION_ERROR.code, message, detail=detail)
+    def before_sending(
+        cls, message: str, *, detail: list[dict[str, Any]] | None = None, spec: ErrorSpec = VALIDATION_ERROR
+    ) -> InvalidInput:
+        """The error for input the client's own checks refused (status 0; code ``validation_error`` unless ``spec``)."""
+        return cls(0, spec.code, message, detail=detail)
 
 
 class Unauthorized(ServerError):

@@ -30,6 +30,8 @@ __all__ = [
     "ERRORS",
     "HTTP_ERROR",
     "INTERNAL",
+    "INVALID_TOKEN_FILE",
+    "INVALID_URL",
     "MAX_MESSAGE",
     "METHOD_NOT_ALLOWED",
     "NOT_FOUND",
@@ -80,9 +82,12 @@ class ErrorSpec(NamedTuple):
 
 
 BAD_INPUT: Final = ErrorSpec("bad_input", 422, False, "Bad input (the message names the problem)")
+# The client's own refusals, raised before anything is sent (the exception's status is then 0).
 VALIDATION_ERROR: Final = ErrorSpec(
     "validation_error", 422, False, "The client refused the input before sending it"
 )
+INVALID_URL: Final = ErrorSpec("invalid_url", 422, False, "The client was given a service URL it cannot use")
+INVALID_TOKEN_FILE: Final = ErrorSpec("invalid_token_file", 422, False, "The client cannot read its token file")
 UNAUTHORIZED: Final = ErrorSpec("unauthorized", 401, False, "Missing or wrong bearer token")
 CELL_NOT_FOUND: Final = ErrorSpec("cell_not_found", 404, False, "Unknown cell")
 CATEGORY_NOT_FOUND: Final = ErrorSpec("category_not_found", 404, False, "Unknown category")
@@ -125,8 +130,9 @@ def _table(specs: Iterable[ErrorSpec]) -> Mapping[str, ErrorSpec]:
 #: Every error code, by code.
 ERRORS: Final[Mapping[str, ErrorSpec]] = _table(
     (
-        BAD_INPUT, VALIDATION_ERROR, UNAUTHORIZED, CELL_NOT_FOUND, CATEGORY_NOT_FOUND, NOT_FOUND,
-        METHOD_NOT_ALLOWED, HTTP_ERROR, CELL_EXISTS, PAYLOAD_TOO_LARGE, NOT_READY, QUEUE_FULL,
+        BAD_INPUT, VALIDATION_ERROR, INVALID_URL, INVALID_TOKEN_FILE, UNAUTHORIZED, CELL_NOT_FOUND,
+        CATEGORY_NOT_FOUND, NOT_FOUND, METHOD_NOT_ALLOWED, HTTP_ERROR, CELL_EXISTS, PAYLOAD_TOO_LARGE,
+        NOT_READY, QUEUE_FULL,
         STORE_UNAVAILABLE, NO_OWNER, OWNER_UNAVAILABLE, BAD_OWNER_REPLY, INTERNAL,
     )
 )

@@ -22,6 +22,8 @@ from service.settings import Settings
 EXPECTED = {
     "bad_input": (422, False, client.InvalidInput),
     "validation_error": (422, False, client.InvalidInput),
+    "invalid_url": (422, False, client.InvalidInput),
+    "invalid_token_file": (422, False, client.InvalidInput),
     "unauthorized": (401, False, client.Unauthorized),
     "cell_not_found": (404, False, client.NotFound),
     "category_not_found": (404, False, client.NotFound),
