@@ -2,11 +2,13 @@
 
 Pipeline (all OpenCV/numpy, no learned model):
 
-1. **Background model.** Low-saturation bright pixels are table; a plane fitted to their
-   brightness follows a lighting gradient.
-2. **Pixel classes.** A pixel is *dark* (outline) when its brightness is below 60 % of the
-   table's there, and *coloured* when it is saturated and its hue lies within 30 degrees of a
-   catalog colour; dark or coloured pixels are foreground.
+1. **Table model** (:mod:`service.perception.table`): the table's colour at every pixel, from
+   a robust smooth fit to this image or from the cell's empty-table image.
+2. **Pixel classes.** A pixel is *dark* (outline) when every channel is below 45 % of the
+   table's there, and *coloured* when its ratio to the table has a colour of its own (a
+   shadow or a grain line is only darker), it is saturated, and its hue lies within 30 degrees
+   of a catalog colour; dark or coloured pixels are foreground. A table whose own colour is
+   close to a catalog colour (a pink table, a green mat, brown wood) is therefore no block.
 3. **Seeds.** Each catalog colour's mask is eroded by one pixel and split into connected
    components. The dark outlines that every block carries separate touching blocks, also of
    the same colour.
@@ -38,13 +40,15 @@ from service.perception.catalog import Catalog, ObjectType
 from service.perception.imageio import DEFAULT_LIMITS, ImageLimits, load_image
 from service.perception.objects import MAX_SCALE, MIN_SCALE, DetectedObject
 from service.perception.raster import coverage_patch
+from service.perception.table import compare, table_model
 
 __all__ = ["SEED_REACH_PX", "detect"]
 
 SEED_REACH_PX = 6.0
 """How far (pixels) outline pixels may lie from their block's coloured interior."""
 
-_DARK_RATIO = 0.6
+_DARK_RATIO = 0.45
+_MIN_TINT = 0.2  # deviation of the pixel/table ratio from grey that marks a block, not the table
 _HUE_TOLERANCE = 15  # OpenCV hue units (0-180), i.e. 30 degrees
 _MIN_SATURATION = 70
 _MIN_AREA_FRACTION = 0.3  # of the smallest candidate type's area at scale 1
@@ -60,30 +64,6 @@ class _Fit:
     rotation: float
     scale: float
     iou: float
-
-
-def _background_brightness(v: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Per-pixel table brightness: a least-squares plane over unsaturated bright pixels."""
-    h, w = v.shape
-    step = max(1, int(math.sqrt(h * w / 20000)))
-    vs = v[::step, ::step].astype(np.float64)
-    ss = s[::step, ::step]
-    cand = (ss < 50) & (vs > 50)
-    if cand.sum() < 50:
-        level = float(np.percentile(v, 90))
-        return np.full(v.shape, max(level, 40.0), dtype=np.float32)
-    # Dark outlines are excluded by brightness; a second pass drops what the first plane misfits.
-    yy, xx = np.mgrid[0:h:step, 0:w:step]
-    a = np.stack([np.ones(cand.sum()), xx[cand], yy[cand]], axis=1)
-    coef, *_ = np.linalg.lstsq(a, vs[cand], rcond=None)
-    resid = vs[cand] - a @ coef
-    good = np.abs(resid) < max(3.0 * float(np.std(resid)), 8.0)
-    if good.sum() > 20:
-        coef, *_ = np.linalg.lstsq(a[good], vs[cand][good], rcond=None)
-    y_full, x_full = np.mgrid[0:h, 0:w]
-    plane = coef[0] + coef[1] * x_full + coef[2] * y_full
-    out: np.ndarray = np.maximum(plane, 40.0).astype(np.float32)
-    return out
 
 
 def _colour_classes(catalog: Catalog) -> list[tuple[int, list[ObjectType]]]:
@@ -203,6 +183,7 @@ def detect(
     *,
     limits: ImageLimits = DEFAULT_LIMITS,
     min_confidence: float = 0.5,
+    background: bytes | bytearray | memoryview | np.ndarray | None = None,
 ) -> list[DetectedObject]:
     """Find catalog objects in a colour image.
 
@@ -219,6 +200,9 @@ def detect(
         Size limits checked before decoding.
     min_confidence : float
         Regions whose best fit overlaps less than this are dropped as clutter.
+    background : bytes or numpy.ndarray, optional
+        The cell's empty table seen by the same camera (same size); when given it is the table
+        model, so texture and fixed shadows of the table are recognised as table.
 
     Returns
     -------
@@ -227,6 +211,7 @@ def detect(
         symmetry (0 for a disc).
     """
     img = load_image(image, limits)
+    ref = None if background is None else load_image(background, limits)
     h, w = img.shape[:2]
     cal = calibration or Calibration.identity(w, h)
     cat = catalog or Catalog.default()
@@ -235,9 +220,10 @@ def detect(
     hue = hsv[:, :, 0].astype(np.int16)
     sat = hsv[:, :, 1]
     val = hsv[:, :, 2]
-    bg = _background_brightness(val, sat)
-    dark = val < _DARK_RATIO * bg
-    saturated = (sat >= _MIN_SATURATION) & ~dark
+    view = compare(img, table_model(img, ref))
+    bg = cv2.max(cv2.max(view.table[:, :, 0], view.table[:, :, 1]), view.table[:, :, 2])
+    dark = view.brightness < _DARK_RATIO
+    saturated = (sat >= _MIN_SATURATION) & ~dark & (view.tint > _MIN_TINT)
     foreground = dark | saturated
     # Thin dark lines (the outlines) dip below their surroundings even where blur has lifted
     # them above the dark threshold; keeping them out of the seeds keeps touching blocks apart.
