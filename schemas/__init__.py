@@ -5,7 +5,17 @@ The tables: error codes with their HTTP status and retryability (:mod:`schemas.e
 project; holds no logic beyond validation and the tables' look-ups.
 """
 
-from schemas._types import CELL_PATTERN, MAX_COORD, MAX_FRAMES, MAX_IMAGE_BYTES, MAX_MESSAGE, MAX_OBJECTS
+from schemas._types import (
+    CELL_PATTERN,
+    MAX_ANGLE,
+    MAX_COORD,
+    MAX_FRAMES,
+    MAX_IMAGE_BYTES,
+    MAX_MESSAGE,
+    MAX_OBJECTS,
+    MAX_SCALE,
+    MIN_SCALE,
+)
 from schemas.arm import MAX_LINE_BYTES, ArmNotice, ArmReply, ArmRequest, ErrorCode, Verb
 from schemas.build import BuildEvent, BuildOrder
 from schemas.cells import CategoryInfo, CategoryTree, CellConfig, CellInfo, Ga1Node, LevelParams
@@ -26,12 +36,15 @@ from schemas.observe import (
 __all__ = [
     "CELL_PATTERN",
     "ERRORS",
+    "MAX_ANGLE",
     "MAX_COORD",
     "MAX_FRAMES",
     "MAX_IMAGE_BYTES",
     "MAX_LINE_BYTES",
     "MAX_MESSAGE",
     "MAX_OBJECTS",
+    "MAX_SCALE",
+    "MIN_SCALE",
     "ArmNotice",
     "ArmReply",
     "ArmRequest",

@@ -13,6 +13,11 @@ from pydantic import Field, StringConstraints
 #: Largest workspace coordinate accepted, in workspace units (the workspace is 200 x 200; this leaves room for
 #: supply areas and calibrated images while still rejecting absurd values).
 MAX_COORD = 10_000.0
+#: Largest rotation accepted, in degrees either way.
+MAX_ANGLE = 3600.0
+#: Smallest and largest object scale accepted.
+MIN_SCALE = 0.25
+MAX_SCALE = 4.0
 #: Largest number of objects in one scene.
 MAX_OBJECTS = 256
 #: Largest number of frames in one demonstration.
@@ -34,11 +39,11 @@ CellName = Annotated[
 Coordinate = Annotated[float, Field(allow_inf_nan=False, ge=-MAX_COORD, le=MAX_COORD)]
 Angle = Annotated[
     float,
-    Field(allow_inf_nan=False, ge=-3600.0, le=3600.0, description="Degrees, counter-clockwise in the image."),
+    Field(allow_inf_nan=False, ge=-MAX_ANGLE, le=MAX_ANGLE, description="Degrees, counter-clockwise in the image."),
 ]
 Unit = Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=1.0)]
 Signed = Annotated[float, Field(allow_inf_nan=False, ge=-1.0, le=1.0)]
-Scale = Annotated[float, Field(allow_inf_nan=False, ge=0.25, le=4.0)]
+Scale = Annotated[float, Field(allow_inf_nan=False, ge=MIN_SCALE, le=MAX_SCALE)]
 TypeId = Annotated[int, Field(ge=0, le=65_535)]
 TypeName = Annotated[str, StringConstraints(pattern=TYPE_NAME_PATTERN)]
 TypeRef = Annotated[

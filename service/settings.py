@@ -43,6 +43,11 @@ class Settings(BaseSettings):
         The Zenoh endpoint: enabled, session mode, listen and connect locators, multicast scouting.
     max_body_bytes, max_image_pixels
         Request body limit (413 above it) and the largest image (width x height) that is decoded.
+    max_import_bytes, max_import_events
+        The largest inflated size of an imported snapshot and the longest log it may carry (an import replays
+        its log to check it against the memory, costing about as much CPU as learning those events).
+    max_grid_side
+        The largest grid side (rows or columns) a cell's configuration may have.
     instance_name
         Name reported as ``served_by`` and ``owner``; defaults to ``<hostname>:<port>``.
     cells
@@ -68,6 +73,9 @@ class Settings(BaseSettings):
     zenoh_scouting: bool = False
     max_body_bytes: int = Field(default=25 * MiB, ge=1024)
     max_image_pixels: int = Field(default=4096 * 4096, ge=1)
+    max_import_bytes: int = Field(default=256 * MiB, ge=1 * MiB)
+    max_import_events: int = Field(default=10_000, ge=0)
+    max_grid_side: int = Field(default=512, ge=8, le=4096)
     # ASCII only: the name travels in HTTP headers (X-ARTgrid-Served-By) and Zenoh key expressions.
     instance_name: str = Field(default="", pattern=r"^$|^[A-Za-z0-9][A-Za-z0-9_.:@-]{0,127}$")
     cells: list[str] = Field(default_factory=lambda: ["*"])
@@ -150,5 +158,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--instance-name", dest="instance_name")
     p.add_argument("--checkpoint-every", dest="checkpoint_every", type=int, metavar="N")
     p.add_argument("--max-body-bytes", dest="max_body_bytes", type=int, metavar="N")
+    p.add_argument(
+        "--max-import-bytes", dest="max_import_bytes", type=int, metavar="N",
+        help="largest inflated size of an imported snapshot [ARTGRID_MAX_IMPORT_BYTES, default 256 MiB]",
+    )
+    p.add_argument(
+        "--max-import-events", dest="max_import_events", type=int, metavar="N",
+        help="longest log an imported snapshot may carry [ARTGRID_MAX_IMPORT_EVENTS, default 10000]",
+    )
+    p.add_argument(
+        "--max-grid-side", dest="max_grid_side", type=int, metavar="N",
+        help="largest grid side of a cell's configuration [ARTGRID_MAX_GRID_SIDE, default 512]",
+    )
     p.add_argument("--log-level", dest="log_level", choices=["critical", "error", "warning", "info", "debug"])
     return p

@@ -303,8 +303,10 @@ class ARTgrid:
             n_events = _as_int(state["n_events"], "n_events")
         except KeyError as exc:
             raise ValueError(f"state is missing key {exc.args[0]!r}") from None
-        if ids_seen != set(range(next_id)):
-            raise ValueError("state category ids must be exactly 0 .. next_id - 1")
+        # Distinct, non-negative and as many as next_id, all below it: exactly 0 .. next_id - 1 (never build
+        # range(next_id): it comes from the input).
+        if len(ids_seen) != next_id or (ids_seen and max(ids_seen) >= next_id):
+            raise ValueError(f"state category ids must be exactly 0 .. next_id - 1 (next_id is {next_id})")
         if config.flat and net._ga1.size:
             raise ValueError("state of a flat network must not contain Ga1 categories")
         for row, parent in enumerate(net._ga2.parents):

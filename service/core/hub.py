@@ -29,8 +29,10 @@ from collections import Counter
 from collections.abc import Awaitable, Callable, Sequence
 from typing import Any, TypeVar
 
+import numpy as np
+
 import schemas
-from schemas import CELL_PATTERN, MAX_OBJECTS
+from schemas import CELL_PATTERN, MAX_ANGLE, MAX_COORD, MAX_OBJECTS, MAX_SCALE, MIN_SCALE
 from service.artgrid import ARTgrid, ARTgridConfig, ARTgridResult
 from service.core import convert
 from service.core.cell import Cell, LearnEvent
@@ -96,6 +98,7 @@ class CellHub:
         self._listeners: list[Listener] = []
         #: observations answered, by (cell, mode), for the metrics
         self.observed: Counter[tuple[str, str]] = Counter()
+        self._import_slot = asyncio.Semaphore(1)
         side = max(1, math.isqrt(self.settings.max_image_pixels))
         self._image_limits = ImageLimits(max_width=side, max_height=side, max_bytes=self.settings.max_body_bytes)
 
@@ -543,11 +546,42 @@ class CellHub:
 
         return await asyncio.to_thread(build)
 
+    def _check_grid(self, shape: tuple[int, int], where: str) -> None:
+        limit = self.settings.max_grid_side
+        if max(shape) > limit:
+            raise BadInput(
+                f"{where}: grid shape {shape[0]} x {shape[1]} exceeds the largest side of {limit} (--max-grid-side)"
+            )
+
+    def _inspect_import(
+        self, rest: dict[str, Any], declared: dict[str, tuple[tuple[int, ...], Any]]
+    ) -> None:
+        """The snapshot's configuration and declared array shapes against this instance's limits (nothing
+        inflated yet)."""
+        try:
+            config = ARTgridConfig.from_dict(rest.get("config"))  # type: ignore[arg-type]
+        except (ValueError, TypeError, AttributeError, KeyError) as exc:
+            raise BadInput(f"the snapshot's configuration is refused: {exc}") from None
+        self._check_grid(config.shape, "the snapshot's configuration")
+        for level in ("ga1", "ga2"):
+            shape: tuple[int, ...] = declared[f"{level}.weights"][0] if f"{level}.weights" in declared else ()
+            if len(shape) != 3 or shape[1:] != config.shape:
+                raise BadInput(
+                    f"the snapshot's {level}.weights have shape {shape}, not (K, {config.shape[0]}, "
+                    f"{config.shape[1]}) as its configuration says"
+                )
+
     def _validate_import(self, data: bytes) -> tuple[ARTgrid, list[LogRow]]:
         try:
-            snap = decode(data)
+            snap = decode(data, max_bytes=self.settings.max_import_bytes, inspect=self._inspect_import)
         except SnapshotError as exc:
             raise BadInput(f"not a cell snapshot: {exc}") from None
+        known = np.array(self.catalog.ids, np.int64)
+        for level in ("ga1", "ga2"):
+            types = snap.state.get(f"{level}.mto_types")
+            if isinstance(types, np.ndarray) and types.size and not np.isin(types, known).all():
+                bad = int(types[~np.isin(types, known)][0])
+                raise BadInput(f"the snapshot's {level} object matrix has an unknown object type {bad!r}")
         try:
             net = ARTgrid.from_state(snap.state)
         except (ValueError, TypeError) as exc:
@@ -555,13 +589,27 @@ class CellHub:
         raw_log = snap.extra.get("log", [])
         if not isinstance(raw_log, list):
             raise BadInput("the snapshot's 'log' member must be a list")
-        rows: list[LogRow] = []
-        for i, r in enumerate(raw_log):
-            rows.append(_log_row(i, r, self.catalog))
+        if len(raw_log) > self.settings.max_import_events:
+            raise PayloadTooLarge(
+                f"the snapshot's log has {len(raw_log)} events, more than the limit of "
+                f"{self.settings.max_import_events} (--max-import-events)"
+            )
+        rows = [_log_row(i, r, self.catalog) for i, r in enumerate(raw_log)]
+        del snap, raw_log
         if len(rows) != net.n_events:
             raise BadInput(
                 f"the snapshot's log has {len(rows)} events but its network learned {net.n_events}"
             )
+        # The memory must be what its log learns (the store's promise: memory = replay of the log).
+        fresh = ARTgrid(net.config)
+        for i, row in enumerate(rows):
+            try:
+                apply_row(fresh, row, self.catalog)
+            except ValueError as exc:
+                raise BadInput(f"snapshot log[{i}] cannot be learned: {exc}") from None
+        differs = _first_difference(fresh.state_dict(), net.state_dict())
+        if differs is not None:
+            raise BadInput(f"the snapshot's memory is not what its log learns (they differ in {differs})")
         return net, rows
 
     async def import_cell(self, name: str, data: bytes, *, replace: bool = False) -> schemas.CellInfo:
@@ -571,8 +619,9 @@ class CellHub:
         """
         store = self._require_ready()
         self._check_name(name)
-        net, rows = await asyncio.to_thread(self._validate_import, data)
-        blob = await asyncio.to_thread(_state_bytes, net)
+        async with self._import_slot:  # one snapshot is inflated and checked at a time: memory stays bounded
+            net, rows = await asyncio.to_thread(self._validate_import, data)
+            blob = await asyncio.to_thread(_state_bytes, net)
 
         async def install() -> schemas.CellInfo:
             async with self._cells_lock:
@@ -606,6 +655,25 @@ def _finite(v: Any, where: str) -> float:
     return float(v)
 
 
+def _first_difference(a: dict[str, Any], b: dict[str, Any]) -> str | None:
+    """The first key whose values differ between two state dicts, or None."""
+    for key in sorted(set(a) | set(b)):
+        x, y = a.get(key), b.get(key)
+        if isinstance(x, np.ndarray) and isinstance(y, np.ndarray):
+            if x.shape != y.shape or not np.allclose(x, y, rtol=0.0, atol=1e-6):
+                return key
+        elif x != y:
+            return key
+    return None
+
+
+def _bounded(v: Any, where: str, lo: float, hi: float) -> float:
+    out = _finite(v, where)
+    if not lo <= out <= hi:
+        raise BadInput(f"{where} must lie in [{lo:g}, {hi:g}], got {v!r}")
+    return out
+
+
 def _log_row(i: int, r: Any, catalog: Catalog) -> LogRow:
     where = f"snapshot log[{i}]"
     if not isinstance(r, dict):
@@ -620,7 +688,10 @@ def _log_row(i: int, r: Any, catalog: Catalog) -> LogRow:
         t = o[0]
         if isinstance(t, bool) or not isinstance(t, int) or t not in catalog:
             raise BadInput(f"{where}.objects[{j}]: unknown object type {t!r}")
-        x, y, rot, scale = (_finite(v, f"{where}.objects[{j}]") for v in o[1:])
+        at = f"{where}.objects[{j}]"
+        x, y = (_bounded(v, at, -MAX_COORD, MAX_COORD) for v in o[1:3])
+        rot = _bounded(o[3], f"{at} rotation", -MAX_ANGLE, MAX_ANGLE)
+        scale = _bounded(o[4], f"{at} scale", MIN_SCALE, MAX_SCALE)
         objs.append((int(t), x, y, rot, scale))
     seq = r.get("sequence")
     sequence: tuple[int, ...] | None = None

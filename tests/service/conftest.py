@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import os
+import resource
 import signal
 import socket
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -58,14 +59,34 @@ class Server:
         self.stop(signal.SIGKILL)
 
 
+def _limit_address_space(limit: int) -> Callable[[], None]:
+    def apply() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+
+    return apply
+
+
+def peak_rss(server: Server) -> int:
+    """The server process's peak resident memory so far, in bytes (``VmHWM``)."""
+    for line in Path(f"/proc/{server.proc.pid}/status").read_text().splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) * 1024
+    raise AssertionError("no VmHWM in /proc status")
+
+
 def start_server(
     data_dir: Path,
     *args: str,
     env: dict[str, str] | None = None,
     port: int | None = None,
     wait: bool = True,
+    address_space: int | None = None,
 ) -> Server:
-    """Start ``artgrid serve`` with Zenoh off; wait until /readyz answers 200."""
+    """Start ``artgrid serve`` with Zenoh off; wait until /readyz answers 200.
+
+    ``address_space`` (bytes) runs the server under that ``RLIMIT_AS``, so a memory regression fails the test
+    instead of taking the machine down.
+    """
     port = port or free_port()
     full_env = {k: v for k, v in os.environ.items() if not k.startswith("ARTGRID_")}
     full_env["ARTGRID_ZENOH_ENABLED"] = "false"
@@ -75,7 +96,10 @@ def start_server(
     data_dir.parent.mkdir(parents=True, exist_ok=True)
     log_path = data_dir.parent / f"server-{port}.log"
     with open(log_path, "ab") as log:
-        proc = subprocess.Popen(cmd, env=full_env, stdout=subprocess.DEVNULL, stderr=log)
+        proc = subprocess.Popen(
+            cmd, env=full_env, stdout=subprocess.DEVNULL, stderr=log,
+            preexec_fn=None if address_space is None else _limit_address_space(address_space),
+        )
     server = Server(data_dir, port, proc, log_path)
     if not wait:
         return server
