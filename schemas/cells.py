@@ -37,7 +37,17 @@ class CellConfig(BaseModel):
 
     ga1: LevelParams | None = None
     ga2: LevelParams | None = None
-    registration: bool | None = None
+    registration: Literal["align", "centroid", "none"] | bool | None = Field(
+        default=None,
+        description=(
+            "How inputs are translated before matching: 'align' (default for new cells: the centroid as first "
+            "guess, then the shift within align_window that maximises resonance with each candidate), 'centroid' "
+            "(the objects' centroid to the grid centre), 'none'. true/false mean 'centroid'/'none'."
+        ),
+    )
+    align_window: int | None = Field(
+        default=None, ge=0, le=48, description="Largest alignment shift in units per axis; 0 = centroid behaviour."
+    )
     flat: bool | None = None
     choice: Literal["score", "fuzzy"] | None = None
 

@@ -2,7 +2,9 @@
 
 Greedy farthest-point selection on the dissimilarity 1 - m between inputs, with m the resonance of
 their Ga1-level representations (registered and shadowed as the network would see them: centred on
-their objects' centroid when the objects are given, else on the grid's activity). The first centre
+their objects' centroid when the objects are given, else on the grid's activity; with
+``registration="align"`` each pair at the shift within the window that maximises its resonance, the
+network's alignment search). The first centre
 is the input with the largest summed dissimilarity to all others; each next one maximises its
 smallest dissimilarity to the centres chosen so far; ties go to the lower index. The experiments
 present the centres first and the rest in random order.
@@ -17,6 +19,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from .alignment import best_shift, window_around
 from .config import ARTgridConfig
 from .inputs import as_grid, as_objects
 from .mto import Objects
@@ -43,6 +46,7 @@ def dissimilarity(grids: Sequence[npt.ArrayLike], config: ARTgridConfig | None =
     if objects is not None and len(objects) != len(grids):
         raise ValueError(f"objects must give one object list per grid: {len(objects)} lists for {len(grids)} grids")
     lc = config.ga1
+    window = config.align_window if config.registration == "align" else 0
     stack = np.zeros((len(grids), *config.shape), np.float32)
     for k, g in enumerate(grids):
         try:
@@ -53,7 +57,7 @@ def dissimilarity(grids: Sequence[npt.ArrayLike], config: ARTgridConfig | None =
             objs = Objects.empty() if objects is None else as_objects(objects[k])
         except ValueError as exc:
             raise ValueError(f"objects[{k}]: {exc}") from None
-        if config.registration:
+        if config.registration != "none":
             grid = register(grid, objs)[0]
         stack[k] = shadow_transform(grid, lc.shadow_alpha, lc.shadow_lmax, lc.shadow_k)
     norms = stack.sum(axis=(1, 2), dtype=np.float64)
@@ -66,6 +70,15 @@ def dissimilarity(grids: Sequence[npt.ArrayLike], config: ARTgridConfig | None =
             continue
         inter = intersections(stack, None, stack[k], box)
         out[k] = 1.0 - inter / (norms[k] + norms - inter)
+        if window:
+            # Each pair once (the lower index's prototype, the higher one moved); mirrored below.
+            around = window_around(window)
+            for i in range(k):
+                _, both, kept = best_shift(stack[i], float(norms[i]), stack[k], box, float(norms[k]), around)
+                union = kept + norms[i] - both
+                out[k, i] = 1.0 - (both / union if kept > 0 and union > 0 else 0.0)
+    if window:
+        out = np.tril(out) + np.tril(out, -1).T
     out = np.minimum(out, out.T)  # exact anyway; guards symmetry of the greedy ties
     np.fill_diagonal(out, 0.0)
     return out

@@ -19,6 +19,9 @@ __all__ = ["ARTgridConfig", "LevelConfig"]
 
 _LAWS = ("proportional", "fuzzy")
 _CHOICES = ("score", "fuzzy")
+_REGISTRATIONS = ("none", "centroid", "align")
+#: Largest alignment window (units per axis); the search's cost grows with it.
+MAX_ALIGN_WINDOW = 48
 _ALIASES = {
     "rho1": "ga1.vigilance",
     "rho2": "ga2.vigilance",
@@ -183,8 +186,17 @@ class ARTgridConfig:
         starting values.
     shape : tuple of 2 ints
         Grid size (rows m, columns n) of every input.
-    registration : bool
-        Translate each input so that its centroid sits at the grid centre before matching.
+    registration : {"align", "centroid", "none"}
+        How an input is translated before matching. "centroid" moves its centroid (of the objects; of the
+        grid's activity without objects) to the grid centre; "align" takes that as the first guess and then
+        searches, for the candidates that matter, the shift within ``align_window`` that maximises
+        resonance with each one's prototype (see ``alignment``); "none" matches the input where it is.
+        ``True`` and ``False`` are accepted as "centroid" and "none" (the values of configurations written
+        before alignment existed), and :meth:`from_dict` reads a configuration without this key as
+        "centroid", so a memory learned with centroid registration is never re-interpreted.
+    align_window : int
+        Largest shift (units per axis, 0 to 48) of the alignment search around the centroid guess;
+        0 gives exactly the centroid behaviour.
     flat : bool
         Comparison mode without Ga1: Ga2 is searched over all its categories.
     choice : {"score", "fuzzy"}
@@ -195,9 +207,9 @@ class ARTgridConfig:
 
     Examples
     --------
-    >>> cfg = ARTgridConfig().with_overrides({"rho2": 0.85, "registration": False})
-    >>> cfg.ga2.vigilance, cfg.registration
-    (0.85, False)
+    >>> cfg = ARTgridConfig().with_overrides({"rho2": 0.85, "registration": "centroid"})
+    >>> cfg.ga2.vigilance, cfg.registration, ARTgridConfig().registration
+    (0.85, 'centroid', 'align')
     >>> ARTgridConfig.from_dict(cfg.to_dict()) == cfg
     True
     """
@@ -205,7 +217,8 @@ class ARTgridConfig:
     ga1: LevelConfig = field(default_factory=_default_ga1)
     ga2: LevelConfig = field(default_factory=_default_ga2)
     shape: tuple[int, int] = (200, 200)
-    registration: bool = True
+    registration: Literal["none", "centroid", "align"] = "align"
+    align_window: int = 12
     flat: bool = False
     choice: Literal["score", "fuzzy"] = "score"
     choice_alpha: float = 0.001
@@ -221,9 +234,16 @@ class ARTgridConfig:
         if rows < 1 or cols < 1:
             raise ValueError(f"shape must be two positive integers (rows, columns), got {shape!r}")
         object.__setattr__(self, "shape", (rows, cols))
-        for name in ("registration", "flat"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
+        reg = self.registration
+        if isinstance(reg, bool):
+            object.__setattr__(self, "registration", "centroid" if reg else "none")
+        elif reg not in _REGISTRATIONS:
+            raise ValueError(f"registration must be one of {_REGISTRATIONS} (or a bool), got {reg!r}")
+        window = _integer("align_window", self.align_window)
+        if not 0 <= window <= MAX_ALIGN_WINDOW:
+            raise ValueError(f"align_window must lie in [0, {MAX_ALIGN_WINDOW}], got {window}")
+        if not isinstance(self.flat, bool):
+            raise ValueError(f"flat must be a bool, got {self.flat!r}")
         if self.choice not in _CHOICES:
             raise ValueError(f"choice must be one of {_CHOICES}, got {self.choice!r}")
         alpha = _real("choice_alpha", self.choice_alpha)
@@ -238,6 +258,7 @@ class ARTgridConfig:
             "ga2": self.ga2.to_dict(),
             "shape": list(self.shape),
             "registration": self.registration,
+            "align_window": self.align_window,
             "flat": self.flat,
             "choice": self.choice,
             "choice_alpha": self.choice_alpha,
@@ -245,7 +266,11 @@ class ARTgridConfig:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> ARTgridConfig:
-        """Inverse of :meth:`to_dict`: unknown keys raise ValueError, missing keys take defaults."""
+        """Inverse of :meth:`to_dict`: unknown keys raise ValueError, missing keys take defaults.
+
+        The exception is ``registration``: a configuration without it predates alignment and was learned with
+        centroid registration, so it loads as "centroid".
+        """
         if not isinstance(d, Mapping):
             raise ValueError(f"a config must be a mapping, got {type(d).__name__}")
         names = {f.name for f in dataclasses.fields(cls)}
@@ -261,7 +286,8 @@ class ARTgridConfig:
                     level if isinstance(level, LevelConfig)
                     else LevelConfig.from_dict(level, base=getattr(default, name))
                 )
-        for name in ("shape", "registration", "flat", "choice", "choice_alpha"):
+        values["registration"] = "centroid"
+        for name in ("shape", "registration", "align_window", "flat", "choice", "choice_alpha"):
             if name in d:
                 values[name] = d[name]
         if "shape" in values and isinstance(values["shape"], list):

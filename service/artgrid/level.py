@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from .alignment import Shift, Window, best_shift
 from .config import LevelConfig
 from .mto import MTO, Objects, learn_mto
 from .quantize import quantize
@@ -26,6 +27,10 @@ __all__ = ["Level", "Scored", "Search"]
 N_REPORTED = 3
 # MTO entries whose activity decays below this are dropped unless a stored sequence uses them.
 PRUNE_ACTIVITY = 0.01
+# Candidates per level whose best translation the alignment search looks for: the best by the cheap bound
+# at the first guess. At 1000 Ga2 categories each costs ~0.2 ms per level (`artgrid bench core`); the right
+# category of a perturbed input was among the top three in every run of `artgrid experiment paper`.
+N_ALIGNED = 3
 
 
 @dataclass(frozen=True)
@@ -35,6 +40,7 @@ class Scored:
     gain: float
     score: float
     passed: bool
+    shift: Shift = (0, 0)  # the translation (relative to the searched frame) it was scored at
 
 
 @dataclass(frozen=True)
@@ -154,21 +160,24 @@ class Level:
     # -- search ----------------------------------------------------------------------------
 
     def search(self, rows: npt.NDArray[np.intp] | None, grid: npt.NDArray[np.float32], box: Box,
-               norm: float, objects: Objects, cfg: LevelConfig, choice: str, choice_alpha: float
-               ) -> Search:
+               norm: float, objects: Objects, cfg: LevelConfig, choice: str, choice_alpha: float,
+               window: Window | None = None) -> Search:
         """Rank candidate ``rows`` (all categories when None) and find the resonating one.
 
         Resonance is computed for all candidates at once. The RAS needs an assignment per
         candidate, so it runs lazily: a bound on r from the vectorised mtoc1 (the other three
         checks taken at their best) bounds m', and candidates whose bound cannot change the
         outcome or the reported ranking are never assigned.
+
+        With a ``window``, the :data:`N_ALIGNED` best candidates by that bound (by the choice value
+        with ``choice == "fuzzy"``) are moved to the shift within it that maximises their
+        resonance, and scored there (objects shifted alike); the others stay at shift (0, 0).
         """
         idx = np.arange(self.size, dtype=np.intp) if rows is None else rows
         if idx.size == 0:
             return Search(None, ())
         inter = intersections(self.weights[: self.size], rows, grid, box)
         norms = self.norms[idx]
-        m = inter / (norm + norms - inter)
         v = cfg.ras_weights
         limit = cfg.ras_limit
         n_obj = len(objects)
@@ -178,20 +187,33 @@ class Level:
             for vi, ub in zip(v[1:], upper, strict=True):
                 # mtoc_i lies in [0, ub]: its term is at most v_i (2 ub - 1), or |v_i| if v_i < 0.
                 r_bound = r_bound + (vi * (2.0 * ub - 1.0) if vi >= 0 else abs(vi))
-            # Slack against last-bit differences between the bound's sums and the exact ones.
-            bound = m + limit * r_bound * (1.0 - m) + 1e-9
         else:
             share = np.zeros(idx.size)
-            bound = m
+            r_bound = np.zeros(idx.size)
+        in_norm = np.full(idx.size, norm)
+        shifts: dict[int, Shift] = {}
+        if window is not None:
+            m0 = inter / (norm + norms - inter)
+            first = inter / (choice_alpha + norms) if choice == "fuzzy" else m0 + limit * r_bound * (1.0 - m0)
+            for k in np.lexsort((idx, -first))[:N_ALIGNED].tolist():
+                shift, inter[k], in_norm[k] = best_shift(
+                    self.weights[int(idx[k])], float(norms[k]), grid, box, norm, window)
+                if shift != (0, 0):
+                    shifts[k] = shift
+        m = inter / (in_norm + norms - inter)
+        # Slack against last-bit differences between the bound's sums and the exact ones.
+        bound = m + limit * r_bound * (1.0 - m) + 1e-9 if n_obj else m
 
         def exact(k: int) -> Scored:
             mk = float(m[k])
+            shift = shifts.get(k, (0, 0))
             if n_obj:
-                checks = mtoc(objects, self.mtos[int(idx[k])], cfg.d_min, cfg.d_max, float(share[k]))
+                seen = objects.shifted(*shift) if k in shifts else objects
+                checks = mtoc(seen, self.mtos[int(idx[k])], cfg.d_min, cfg.d_max, float(share[k]))
                 gain, score = adapted(mk, checks, v, limit)
             else:
                 gain, score = 0.0, mk
-            return Scored(int(idx[k]), mk, gain, score, score >= cfg.vigilance)
+            return Scored(int(idx[k]), mk, gain, score, score >= cfg.vigilance, shift)
 
         if choice == "fuzzy":
             key = inter / (choice_alpha + norms)

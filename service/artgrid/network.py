@@ -1,10 +1,11 @@
 """The ARTgrid network: a two-level (Ga1 -> Ga2) ART memory of 2-D spatial structures.
 
 One input event runs: validation and copy -> registration (optional) -> per level shadow
-transform -> resonance of all candidates -> RAS -> vigilance test in ranking order -> learning or
-creation. Ga1 searches all its categories, Ga2 only the children of the Ga1 category that
-resonated; an input that no Ga1 category accepts founds a new Ga1 category and a new Ga2 child,
-one that Ga1 accepts but no child does founds a new Ga2 child.
+transform -> resonance of all candidates -> alignment of the best few (``registration="align"``) ->
+RAS -> vigilance test in ranking order -> learning or creation. Ga1 searches all its categories,
+Ga2 only the children of the Ga1 category that resonated; an input that no Ga1 category accepts
+founds a new Ga1 category and a new Ga2 child, one that Ga1 accepts but no child does founds a new
+Ga2 child.
 
 Decisions where the paper and design are silent:
 
@@ -19,23 +20,31 @@ Decisions where the paper and design are silent:
 - Ga1 categories keep an MTO too (the paper gives both levels a RAS); assembly sequences are kept
   by Ga2 categories only.
 - An empty ``sequence`` counts as none offered.
+- Alignment (``registration="align"``, see ``alignment``): each level's best few candidates are scored
+  at their own shift within ``align_window`` of the centroid guess. Ga2 starts from the Ga1 winner's
+  shift (its children were learned in that frame) and keeps the total within the window. A winner
+  learns at its shift; a new Ga1 category copies the input at the centroid guess, a new Ga2 child at
+  its parent's shift. The result's ``offset`` is the centroid offset plus the shift of the reported Ga2
+  category (the Ga1 winner's when no Ga2 category won), so ``mto``, ``assembly`` and their poses minus
+  ``offset`` land on the observed objects.
 """
 
 from __future__ import annotations
 
 import copy as _copy
 from collections.abc import Mapping
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 
+from .alignment import Shift, Window, window_around
 from .config import ARTgridConfig, LevelConfig
 from .inputs import as_grid, as_objects, as_sequence
 from .level import Level, Scored, Search
 from .mto import MTO, MTOEntry, Objects
 from .quantize import quantize
-from .registration import register
+from .registration import register, shift_grid
 from .resonance import support_box
 from .results import ARTgridResult, Candidate, CategoryView, LevelResult
 from .shadow import shadow_transform
@@ -46,14 +55,18 @@ STATE_FORMAT = "artgrid-state/1"
 
 
 class _Prepared:
-    """An input after validation and registration, with one shadowed grid per level."""
+    """An input after validation and registration, with one shadowed grid per level.
+
+    ``frame(number, shift)`` is that level's grid, box, norm and objects moved by a further ``shift``
+    (the alignment's), cached per shift.
+    """
 
     def __init__(self, net: ARTgrid, grid: Any, objects: Any) -> None:
         cfg = net.config
         raw = as_grid(grid, cfg.shape)
         objs = as_objects(objects)
         offset = (0.0, 0.0)
-        if cfg.registration:
+        if cfg.registration != "none":
             raw, objs, offset = register(raw, objs)
             if not raw.any():
                 raise ValueError(
@@ -62,6 +75,7 @@ class _Prepared:
                 )
         self.objects: Objects = objs
         self.offset = offset
+        self.window = cfg.align_window if cfg.registration == "align" else 0
         self.levels: dict[int, tuple[npt.NDArray[np.float32], Any, float]] = {}
         for number, lc in ((1, cfg.ga1), (2, cfg.ga2)):
             if number == 1 and cfg.flat:
@@ -69,6 +83,41 @@ class _Prepared:
             shadowed = shadow_transform(raw, lc.shadow_alpha, lc.shadow_lmax, lc.shadow_k)
             box = support_box(shadowed)
             self.levels[number] = (shadowed, box, float(shadowed.sum(dtype=np.float64)))
+        self._moved: dict[tuple[int, Shift], _Frame] = {}
+
+    def frame(self, number: int, shift: Shift = (0, 0)) -> _Frame:
+        key = (number, shift)
+        got = self._moved.get(key)
+        if got is None:
+            grid, box, norm = self.levels[number]
+            objs = self.objects
+            if shift != (0, 0):
+                grid = shift_grid(grid, *shift)
+                box = support_box(grid)
+                norm = float(grid.sum(dtype=np.float64))
+                objs = objs.shifted(*shift)
+            got = _Frame(grid, box, norm, objs, shift)
+            self._moved[key] = got
+        return got
+
+    def search_window(self, start: Shift) -> Window | None:
+        """Shifts the alignment may add to ``start``, keeping the total within the window; None: no search."""
+        return window_around(self.window, start) if self.window > 0 else None
+
+    def total_offset(self, shift: Shift) -> tuple[float, float]:
+        return (self.offset[0] + shift[0], self.offset[1] + shift[1])
+
+
+class _Frame(NamedTuple):
+    grid: npt.NDArray[np.float32]
+    box: Any
+    norm: float
+    objects: Objects
+    shift: Shift
+
+
+def _plus(a: Shift, b: Shift) -> Shift:
+    return (a[0] + b[0], a[1] + b[1])
 
 
 class ARTgrid:
@@ -152,44 +201,39 @@ class ARTgrid:
         prep = _Prepared(self, grid, objects)
         offered = as_sequence(sequence, len(prep.objects))
         cfg = self._config
-        objs = prep.objects
         row1: int | None = None
         ga1_res = _empty(cfg.ga1)
         ga1_cands: tuple[Candidate, ...] = ()
-        g2, box2, norm2 = prep.levels[2]
         # Both searches run before anything changes, so a failing event leaves the memory as it
         # was (the Ga2 search depends only on the Ga1 winner's children, which learning keeps).
-        if cfg.flat:
-            s2 = self._ga2.search(None, g2, box2, norm2, objs, cfg.ga2, cfg.choice, cfg.choice_alpha)
-        else:
-            g1, box1, norm1 = prep.levels[1]
-            s1 = self._ga1.search(None, g1, box1, norm1, objs, cfg.ga1, cfg.choice, cfg.choice_alpha)
+        s1, s2, base2 = self._search(prep)
+        if s1 is not None:
             ga1_cands = self._candidates(self._ga1, s1)
-            if s1.winner is None:
-                s2 = Search(None, ())
-            else:
-                rows = np.asarray(self._ga1.children[s1.winner.row], dtype=np.intp)
-                s2 = self._ga2.search(rows, g2, box2, norm2, objs, cfg.ga2, cfg.choice, cfg.choice_alpha)
             if s1.winner is not None:
                 row1 = s1.winner.row
-                self._ga1.learn(row1, g1, objs, cfg.ga1, None)
+                f1 = prep.frame(1, s1.winner.shift)
+                self._ga1.learn(row1, f1.grid, f1.objects, cfg.ga1, None)
                 ga1_res = self._level_result(self._ga1, s1.winner, cfg.ga1)
             else:
-                row1 = self._ga1.add(self._new_id(1), g1, MTO.from_objects(objs), -1, None)
+                f1 = prep.frame(1)
+                row1 = self._ga1.add(self._new_id(1), f1.grid, MTO.from_objects(f1.objects), -1, None)
                 ga1_res = _created(self._ga1.ids[row1], cfg.ga1)
         ga2_cands = self._candidates(self._ga2, s2)
         if s2.winner is not None:
             row2 = s2.winner.row
-            self._ga2.learn(row2, g2, objs, cfg.ga2, offered)
+            f2 = prep.frame(2, _plus(base2.shift, s2.winner.shift))
+            self._ga2.learn(row2, f2.grid, f2.objects, cfg.ga2, offered)
             ga2_res = self._level_result(self._ga2, s2.winner, cfg.ga2)
         else:
+            # A new Ga2 child copies the input in its parent's frame (where the Ga1 category resonated).
+            f2 = base2
             parent = -1 if row1 is None else row1
-            row2 = self._ga2.add(self._new_id(2), g2, MTO.from_objects(objs), parent, offered)
+            row2 = self._ga2.add(self._new_id(2), f2.grid, MTO.from_objects(f2.objects), parent, offered)
             if row1 is not None:
                 self._ga1.children[row1].append(row2)
             ga2_res = _created(self._ga2.ids[row2], cfg.ga2)
         self._n_events += 1
-        return self._result(ga1_res, ga2_res, ga1_cands, ga2_cands, row2, prep.offset)
+        return self._result(ga1_res, ga2_res, ga1_cands, ga2_cands, row2, prep.total_offset(f2.shift))
 
     def recognize(self, grid: Any, objects: Any = ()) -> ARTgridResult:
         """Classify the input without learning (beta = 0): nothing is created or changed.
@@ -199,27 +243,41 @@ class ARTgrid:
         """
         prep = _Prepared(self, grid, objects)
         cfg = self._config
-        objs = prep.objects
         ga1_res = _empty(cfg.ga1)
         ga1_cands: tuple[Candidate, ...] = ()
-        rows: npt.NDArray[np.intp] | None = None
-        searched = True
-        if not cfg.flat:
-            g1, box1, norm1 = prep.levels[1]
-            s1 = self._ga1.search(None, g1, box1, norm1, objs, cfg.ga1, cfg.choice, cfg.choice_alpha)
+        s1, s2, base2 = self._search(prep)
+        if s1 is not None:
             ga1_cands = self._candidates(self._ga1, s1)
             ga1_res = self._probe_result(self._ga1, s1, cfg.ga1)
-            if s1.winner is None:
-                searched = False
-            else:
-                rows = np.asarray(self._ga1.children[s1.winner.row], dtype=np.intp)
-        s2 = Search(None, ())
-        if searched:
-            g2, box2, norm2 = prep.levels[2]
-            s2 = self._ga2.search(rows, g2, box2, norm2, objs, cfg.ga2, cfg.choice, cfg.choice_alpha)
         ga2_res = self._probe_result(self._ga2, s2, cfg.ga2)
-        row2 = s2.winner.row if s2.winner is not None else None
-        return self._result(ga1_res, ga2_res, ga1_cands, self._candidates(self._ga2, s2), row2, prep.offset)
+        row2, shift = None, base2.shift
+        if s2.winner is not None:
+            row2, shift = s2.winner.row, _plus(shift, s2.winner.shift)
+        return self._result(ga1_res, ga2_res, ga1_cands, self._candidates(self._ga2, s2), row2,
+                            prep.total_offset(shift))
+
+    def _search(self, prep: _Prepared) -> tuple[Search | None, Search, _Frame]:
+        """Search Ga1 (None in flat mode), then Ga2; also the frame Ga2 was searched in.
+
+        Ga2 is searched among the Ga1 winner's children, starting at the Ga1 winner's shift (flat: all
+        categories from the centroid guess); without a Ga1 winner it is not searched.
+        """
+        cfg = self._config
+        if cfg.flat:
+            f2 = prep.frame(2)
+            s2 = self._ga2.search(None, f2.grid, f2.box, f2.norm, f2.objects, cfg.ga2, cfg.choice,
+                                  cfg.choice_alpha, prep.search_window(f2.shift))
+            return None, s2, f2
+        f1 = prep.frame(1)
+        s1 = self._ga1.search(None, f1.grid, f1.box, f1.norm, f1.objects, cfg.ga1, cfg.choice, cfg.choice_alpha,
+                              prep.search_window(f1.shift))
+        if s1.winner is None:
+            return s1, Search(None, ()), prep.frame(2)
+        f2 = prep.frame(2, s1.winner.shift)
+        rows = np.asarray(self._ga1.children[s1.winner.row], dtype=np.intp)
+        s2 = self._ga2.search(rows, f2.grid, f2.box, f2.norm, f2.objects, cfg.ga2, cfg.choice, cfg.choice_alpha,
+                              prep.search_window(f2.shift))
+        return s1, s2, f2
 
     # -- inspection ------------------------------------------------------------------------
 

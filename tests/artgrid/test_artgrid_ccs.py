@@ -48,7 +48,7 @@ def test_validation() -> None:
 def test_objects_register_the_inputs_as_the_network_does() -> None:
     """Two copies of one shape whose objects sit off the shape's middle: registered on the objects, the copies
     land on different cells, so they are dissimilar; registered on the grid's activity, they coincide."""
-    cfg = ARTgridConfig(shape=(10, 10)).with_overrides({"ga1.shadow_lmax": 1})
+    cfg = ARTgridConfig(shape=(10, 10)).with_overrides({"ga1.shadow_lmax": 1, "registration": "centroid"})
     grid = np.zeros((10, 10))
     grid[4:6, 2:8] = 1.0
     left = [(100, 2.5, 5.0, 0.0)]  # the one object listed sits at the shape's left end
@@ -57,6 +57,11 @@ def test_objects_register_the_inputs_as_the_network_does() -> None:
     # By hand: the left copy shifts 3 cells right (cols 5-9), the right one 2 left (cols 0-5): 2 common cells
     # of 10 and 12, so m = 2 / 20 and the dissimilarity is 0.9.
     assert dissimilarity([grid, grid], config=cfg, objects=[left, right])[0, 1] == pytest.approx(0.9)
+    # Aligned, the 5-cell gap between the two guesses lies within the window: the copies coincide again.
+    aligned = cfg.with_overrides({"registration": "align", "align_window": 5})
+    assert dissimilarity([grid, grid], config=aligned, objects=[left, right])[0, 1] == 0.0
+    narrow = cfg.with_overrides({"registration": "align", "align_window": 2})
+    assert dissimilarity([grid, grid], config=narrow, objects=[left, right])[0, 1] > 0.0
     with pytest.raises(ValueError, match=r"objects\[1\]"):
         cluster_centres([grid, grid], config=cfg, objects=[left, [(100, float("nan"), 0.0, 0.0)]])
     with pytest.raises(ValueError, match="one object list per grid"):

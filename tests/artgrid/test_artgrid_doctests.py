@@ -7,7 +7,7 @@ import importlib
 
 import pytest
 
-MODULES = ["ccs", "config", "fuzzy_art", "mto", "network", "quantize", "ras", "registration", "resonance",
+MODULES = ["alignment", "ccs", "config", "fuzzy_art", "mto", "network", "quantize", "ras", "registration", "resonance",
            "shadow"]
 
 

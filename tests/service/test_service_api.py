@@ -107,8 +107,16 @@ def test_cell_lifecycle_export_import(server, scenes) -> None:  # type: ignore[n
     with server.client() as c:
         r = c.post("/cells/line-1", json={"ga2": {"vigilance": 0.9}, "registration": True})
         assert r.status_code == 201 and r.json()["config"]["ga2"]["vigilance"] == 0.9
+        assert r.json()["config"]["registration"] == "centroid"  # true: the centroid registration of old
         assert c.post("/cells/line-1", json={}).status_code == 409
-        assert c.post("/cells/line-2").status_code == 201  # no body: defaults
+        r = c.post("/cells/line-2")  # no body: defaults
+        assert r.status_code == 201 and (r.json()["config"]["registration"], r.json()["config"]["align_window"]) == (
+            "align", 12)
+        r = c.post("/cells/line-3", json={"registration": "align", "align_window": 6})
+        assert r.status_code == 201 and r.json()["config"]["align_window"] == 6
+        assert c.delete("/cells/line-3").status_code == 204
+        for bad in ({"align_window": 49}, {"registration": "middle"}, {"align_window": -1}):
+            assert c.post("/cells/line-4", json=bad).status_code == 422, bad
         for name in ("arch", "tower", "row"):
             _observe(c, "line-1", scenes[name])
         before = c.get("/cells/line-1/categories").json()
