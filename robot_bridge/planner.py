@@ -5,8 +5,11 @@ Nothing here talks to an arm; :func:`plan_build` either returns a complete, chec
 
 Decisions the design leaves open:
 
-- Targets are the steps' observation-frame poses (``x_obs``, ``y_obs``), or with ``origin`` the registered poses
-  shifted by ``origin - (100, 100)``. The registration is a translation, so the rotation is the step's.
+- An order planned by the service carries ``plan``: the part and target pose of every step. The bridge takes it
+  as given (it only checks that each part is of its step's type) and plans the motion.
+- Otherwise (an order written by hand) targets are the steps' observation-frame poses (``x_obs``, ``y_obs``), or
+  with ``origin`` the registered poses shifted by ``origin - (100, 100)``. The registration is a translation, so
+  the rotation is the step's.
 - Parts are matched to steps per type by :func:`scipy.optimize.linear_sum_assignment` on the workspace distance
   between part and target (total travel with the part in the gripper is minimal). Extra parts stay where they are.
 - Every step expands to eight commands: ``MOVEJ`` above the part, ``MOVEL`` down to its grasp height,
@@ -116,6 +119,8 @@ def _nearest(base: float, period: float, near: float, lo: float, hi: float) -> f
 
 
 def _targets(order: BuildOrder) -> list[tuple[float, float, float]]:
+    if order.plan is not None:
+        return [(p.x, p.y, p.rotation) for p in order.plan]
     if order.origin is None:
         return [(s.x_obs, s.y_obs, s.rotation) for s in order.assembly_sequence]
     dx, dy = order.origin[0] - GRID_CENTRE, order.origin[1] - GRID_CENTRE
@@ -123,7 +128,17 @@ def _targets(order: BuildOrder) -> list[tuple[float, float, float]]:
 
 
 def _assign(order: BuildOrder, part_types: list[int], targets: list[tuple[float, float, float]]) -> list[int]:
-    """Part index for each step, by optimal assignment per type."""
+    """Part index for each step: the service's plan, or an optimal assignment per type."""
+    if order.plan is not None:
+        wrong = [
+            f"step {s.step} needs a {part_type(s.type).name} (type {s.type}) but its planned part {p.part} is type "
+            f"{part_types[p.part]}"
+            for s, p in zip(order.assembly_sequence, order.plan, strict=True)
+            if part_types[p.part] != s.type
+        ]
+        if wrong:
+            raise PlanError(wrong)
+        return [p.part for p in order.plan]
     chosen = [-1] * len(targets)
     problems = []
     for t in sorted({s.type for s in order.assembly_sequence}):

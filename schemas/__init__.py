@@ -17,7 +17,7 @@ from schemas._types import (
     MIN_SCALE,
 )
 from schemas.arm import MAX_LINE_BYTES, ArmNotice, ArmReply, ArmRequest, ErrorCode, Verb
-from schemas.build import BuildEvent, BuildOrder
+from schemas.build import BuildEvent, BuildOrder, BuildRequest, BuildState, BuildStatus, Origin, PlannedStep
 from schemas.cells import CategoryInfo, CategoryTree, CellConfig, CellInfo, Ga1Node, LevelParams
 from schemas.errors import ERRORS, ErrorSpec
 from schemas.objects import AssemblyStep, MTOObject, ObjectPose, SeenObject
@@ -51,6 +51,9 @@ __all__ = [
     "AssemblyStep",
     "BuildEvent",
     "BuildOrder",
+    "BuildRequest",
+    "BuildState",
+    "BuildStatus",
     "CandidateOutcome",
     "CategoryInfo",
     "CategoryTree",
@@ -70,6 +73,8 @@ __all__ = [
     "ObjectPose",
     "Observation",
     "ObserveReply",
+    "Origin",
+    "PlannedStep",
     "SeenObject",
     "Verb",
 ]

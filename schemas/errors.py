@@ -24,6 +24,7 @@ from schemas.observe import ErrorReply
 __all__ = [
     "BAD_INPUT",
     "BAD_OWNER_REPLY",
+    "BUILD_NOT_FOUND",
     "CATEGORY_NOT_FOUND",
     "CELL_EXISTS",
     "CELL_NOT_FOUND",
@@ -36,12 +37,17 @@ __all__ = [
     "METHOD_NOT_ALLOWED",
     "NOT_FOUND",
     "NOT_READY",
+    "NO_BRIDGE_LINK",
     "NO_OWNER",
+    "NO_SEQUENCE",
+    "OUT_OF_WORKSPACE",
     "OWNER_UNAVAILABLE",
+    "PARTS_MISSING",
     "PAYLOAD_TOO_LARGE",
     "QUEUE_FULL",
     "STORE_UNAVAILABLE",
     "UNAUTHORIZED",
+    "UNKNOWN_CATEGORY",
     "VALIDATION_ERROR",
     "ErrorSpec",
     "openapi_responses",
@@ -116,6 +122,19 @@ BAD_OWNER_REPLY: Final = ErrorSpec(
     "bad_owner_reply", 502, True, "The instance owning the cell sent an unreadable reply"
 )
 INTERNAL: Final = ErrorSpec("internal", 500, False, "Unexpected error (logged)")
+# Build orders (POST /cells/{cell}/build, artgrid/<cell>/plan and artgrid/<cell>/build/request).
+UNKNOWN_CATEGORY: Final = ErrorSpec(
+    "unknown_category", 422, False, "The structure to build is no Ga2 category of the cell"
+)
+NO_SEQUENCE: Final = ErrorSpec("no_sequence", 422, False, "The Ga2 category has no stored assembly sequence")
+PARTS_MISSING: Final = ErrorSpec("parts_missing", 422, False, "Not enough loose parts (the message names the types)")
+OUT_OF_WORKSPACE: Final = ErrorSpec(
+    "out_of_workspace", 422, False, "At that origin the structure would leave the workspace"
+)
+BUILD_NOT_FOUND: Final = ErrorSpec("build_not_found", 404, False, "No build order of that id for the cell")
+NO_BRIDGE_LINK: Final = ErrorSpec(
+    "no_bridge_link", 503, False, "The Zenoh endpoint is off, so no order can reach the bridge"
+)
 
 
 def _table(specs: Iterable[ErrorSpec]) -> Mapping[str, ErrorSpec]:
@@ -134,6 +153,7 @@ ERRORS: Final[Mapping[str, ErrorSpec]] = _table(
         CATEGORY_NOT_FOUND, NOT_FOUND, METHOD_NOT_ALLOWED, HTTP_ERROR, CELL_EXISTS, PAYLOAD_TOO_LARGE,
         NOT_READY, QUEUE_FULL,
         STORE_UNAVAILABLE, NO_OWNER, OWNER_UNAVAILABLE, BAD_OWNER_REPLY, INTERNAL,
+        UNKNOWN_CATEGORY, NO_SEQUENCE, PARTS_MISSING, OUT_OF_WORKSPACE, BUILD_NOT_FOUND, NO_BRIDGE_LINK,
     )
 )
 

@@ -8,11 +8,12 @@ flags on the command line.
 from __future__ import annotations
 
 import argparse
+import math
 import socket
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 __all__ = ["Settings", "build_parser"]
@@ -54,6 +55,9 @@ class Settings(BaseSettings):
         fnmatch patterns of the cell names this instance owns; other names are refused with 404.
     checkpoint_every
         Learning events between two checkpoints of a cell's whole network in the store.
+    build_area
+        ``X,Y[,ROT]`` (workspace units, degrees): where a build order for a category id puts the structure when
+        the request gives no origin (default the grid centre, ``100,100,0``).
     """
 
     model_config = SettingsConfigDict(env_prefix="ARTGRID_", extra="ignore")
@@ -80,6 +84,7 @@ class Settings(BaseSettings):
     instance_name: str = Field(default="", pattern=r"^$|^[A-Za-z0-9][A-Za-z0-9_.:@-]{0,127}$")
     cells: list[str] = Field(default_factory=lambda: ["*"])
     checkpoint_every: int = Field(default=100, ge=1)
+    build_area: str = "100,100,0"
     log_level: Literal["critical", "error", "warning", "info", "debug"] = "info"
 
     @model_validator(mode="after")
@@ -113,6 +118,16 @@ class Settings(BaseSettings):
             raise ValueError(f"token file {self.token_file} is empty")
         return lines[0].strip()
 
+    @field_validator("build_area")
+    @classmethod
+    def _check_build_area(cls, value: str) -> str:
+        parse_build_area(value)
+        return value
+
+    def build_origin(self) -> tuple[float, float, float]:
+        """``build_area`` as (x, y, rotation)."""
+        return parse_build_area(self.build_area)
+
     @classmethod
     def from_env_and_args(cls, argv: list[str] | None = None) -> Settings:
         """Settings from the environment, overridden by the ``artgrid serve`` flags in ``argv``."""
@@ -121,6 +136,18 @@ class Settings(BaseSettings):
         if given.pop("no_zenoh", False):
             given["zenoh_enabled"] = False
         return cls(**given)
+
+
+def parse_build_area(text: str) -> tuple[float, float, float]:
+    """``"X,Y"`` or ``"X,Y,ROT"`` as three finite numbers; ValueError naming the problem otherwise."""
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) not in (2, 3) or not all(math.isfinite(v) and abs(v) <= 10_000 for v in values):
+        raise ValueError(f"build area {text!r}: expected X,Y or X,Y,ROT (finite numbers, workspace units and degrees)")
+    x, y, *rot = values
+    return x, y, (rot[0] if rot else 0.0)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -169,6 +196,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--max-grid-side", dest="max_grid_side", type=int, metavar="N",
         help="largest grid side of a cell's configuration [ARTGRID_MAX_GRID_SIDE, default 512]",
+    )
+    p.add_argument(
+        "--build-area", dest="build_area", metavar="X,Y[,ROT]",
+        help="where build orders for a category id go without an origin [ARTGRID_BUILD_AREA, default 100,100,0]",
     )
     p.add_argument("--log-level", dest="log_level", choices=["critical", "error", "warning", "info", "debug"])
     return p

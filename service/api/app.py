@@ -26,7 +26,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 import schemas
 from schemas import errors as codes
 from schemas.errors import ErrorSpec
-from service.api import cells, observe, ops, page
+from service.api import build, cells, observe, ops, page
 from service.api.forward import Forwarder, ForwardMiddleware, local_handler
 from service.api.limits import BodyLimitMiddleware
 from service.api.metrics import Metrics
@@ -149,6 +149,7 @@ def create_app(settings: Settings | None = None, hub: CellHub | None = None) -> 
 
     app.include_router(observe.router)
     app.include_router(cells.router)
+    app.include_router(build.router)
     app.include_router(ops.router)
     app.include_router(page.page_router())
 

@@ -23,7 +23,8 @@ Routes
     The latest observe replies of a cell (newest first), from ``CellHub.recent``.
 ``GET /events``
     Server-sent events: ``event: observe`` with an ``ObserveReply`` as JSON after every observation, from any
-    transport; ``event: resync`` when a slow client fell behind and should reload; a comment line as
+    transport; ``event: build`` with a ``BuildStatus`` when a build order is sent or the bridge reports on it;
+    ``event: resync`` when a slow client fell behind and should reload; a comment line as
     heartbeat every 15 s so proxies keep the connection open and a vanished client is noticed. The stream
     listens for the client's disconnect and unsubscribes from the hub when it ends.
 """
@@ -161,6 +162,9 @@ class EventStream(Response):
         def on_reply(reply: schemas.ObserveReply) -> None:
             loop.call_soon_threadsafe(push, _sse("observe", reply.model_dump_json()))
 
+        def on_build(status: schemas.BuildStatus) -> None:
+            loop.call_soon_threadsafe(push, _sse("build", status.model_dump_json()))
+
         async def wait_disconnect() -> None:
             while True:
                 message: Message = await receive()
@@ -168,6 +172,7 @@ class EventStream(Response):
                     return
 
         unsubscribe = self._hub.add_listener(on_reply)
+        unsubscribe_builds = self._hub.add_build_listener(on_build)
         gone = asyncio.ensure_future(wait_disconnect())
         try:
             await send({"type": "http.response.start", "status": self.status_code, "headers": self.raw_headers})
@@ -191,6 +196,7 @@ class EventStream(Response):
             pass
         finally:
             unsubscribe()
+            unsubscribe_builds()
             gone.cancel()
             with contextlib.suppress(asyncio.CancelledError):
                 await gone

@@ -13,6 +13,8 @@ Key expressions (``<cell>`` is one key chunk, a valid cell name)::
                                       reply per matching cell of every instance: the deployment's cells.
     artgrid/<cell>/rest        get    one REST request about the cell, run by its owner's REST app
                                       (envelope in :mod:`service.bus.remote`); how instances forward requests.
+    artgrid/<cell>/plan, artgrid/<cell>/build/request, artgrid/<cell>/build, artgrid/<cell>/arm/events
+                                      build orders: see :mod:`service.bus.builds`.
 
 Payloads (decided):
 
@@ -78,6 +80,7 @@ from schemas import (
     ObserveReply,
     errors,
 )
+from service.bus.builds import BuildLink
 from service.bus.ownership import Ownership
 from service.bus.remote import Remote, RestRequest, RestResponse
 from service.core.errors import BadInput, NotReady, PayloadTooLarge, ServiceError, Unauthorized
@@ -382,6 +385,7 @@ class ZenohBus:
         self._session: zenoh.Session | None = None
         self._entities: list[Any] = []
         self._outbox: _Outbox | None = None
+        self._builds = BuildLink(self)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._queues: dict[str, _CellQueue] = {}
         self._pending_bytes = 0
@@ -438,6 +442,7 @@ class ZenohBus:
         self._session = session
         self._closing = False
         self._outbox = _Outbox(session)
+        self.hub.publish_order = self._builds.publish
         self._unlisten = self.hub.add_listener(self._on_reply)
         try:
             for chunk in self._chunks:
@@ -450,6 +455,7 @@ class ZenohBus:
                     )
                 self._entities.append(session.declare_queryable(f"{KEY_ROOT}/{chunk}/info", self._info_callback(chunk)))
                 self._entities.append(session.declare_queryable(f"{KEY_ROOT}/{chunk}/rest", self._rest_callback(chunk)))
+                self._entities += self._builds.declare(session, chunk)
         except BaseException:
             await self.close()
             raise
@@ -465,6 +471,8 @@ class ZenohBus:
         if self._session is None:
             return
         self._closing = True
+        if self.hub.publish_order == self._builds.publish:
+            self.hub.publish_order = None
         for entity in self._entities:
             try:
                 entity.undeclare()

@@ -13,7 +13,13 @@ Tree::
     ├── PayloadTooLarge   payload_too_large
     ├── Unauthorized      unauthorized
     ├── NotReady          not_ready
-    └── StoreUnavailable  store_unavailable
+    ├── StoreUnavailable  store_unavailable
+    ├── UnknownCategory   unknown_category   (build orders)
+    ├── NoSequence        no_sequence
+    ├── PartsMissing      parts_missing
+    ├── OutOfWorkspace    out_of_workspace
+    ├── BuildNotFound     build_not_found
+    └── NoBridgeLink      no_bridge_link
 """
 
 from __future__ import annotations
@@ -25,14 +31,20 @@ from schemas.errors import ErrorSpec
 
 __all__ = [
     "BadInput",
+    "BuildNotFound",
     "CategoryNotFound",
     "CellExists",
     "CellNotFound",
+    "NoBridgeLink",
+    "NoSequence",
     "NotReady",
+    "OutOfWorkspace",
+    "PartsMissing",
     "PayloadTooLarge",
     "ServiceError",
     "StoreUnavailable",
     "Unauthorized",
+    "UnknownCategory",
 ]
 
 
@@ -103,3 +115,39 @@ class StoreUnavailable(ServiceError):
     """The memory store refused a write (disk full, I/O error, file locked); nothing was changed."""
 
     spec = errors.STORE_UNAVAILABLE
+
+
+class UnknownCategory(ServiceError):
+    """The structure to build is no Ga2 category of the cell (or the scene was not recognized as one)."""
+
+    spec = errors.UNKNOWN_CATEGORY
+
+
+class NoSequence(ServiceError):
+    """The Ga2 category was learned without an assembly sequence: there is no order to build it in."""
+
+    spec = errors.NO_SEQUENCE
+
+
+class PartsMissing(ServiceError):
+    """The loose parts do not cover the structure; the message names each short type."""
+
+    spec = errors.PARTS_MISSING
+
+
+class OutOfWorkspace(ServiceError):
+    """At the origin asked for, part of the structure would stand outside the workspace."""
+
+    spec = errors.OUT_OF_WORKSPACE
+
+
+class BuildNotFound(ServiceError):
+    """No order of that id was planned for the cell on this instance (or it was forgotten)."""
+
+    spec = errors.BUILD_NOT_FOUND
+
+
+class NoBridgeLink(ServiceError):
+    """The Zenoh endpoint is off, so a build order cannot be published for the bridge."""
+
+    spec = errors.NO_BRIDGE_LINK

@@ -25,6 +25,7 @@ import logging
 import math
 import re
 import time
+import uuid
 from collections import Counter
 from collections.abc import Awaitable, Callable, Sequence
 from typing import Any, TypeVar
@@ -35,16 +36,19 @@ import schemas
 from schemas import CELL_PATTERN, MAX_ANGLE, MAX_COORD, MAX_OBJECTS, MAX_SCALE, MIN_SCALE
 from service.artgrid import ARTgrid, ARTgridConfig, ARTgridResult
 from service.core import convert
+from service.core.build import BuildBook, Part, plan_order, where_it_stands
 from service.core.cell import Cell, LearnEvent
 from service.core.errors import (
     BadInput,
     CategoryNotFound,
     CellExists,
     CellNotFound,
+    NoBridgeLink,
     NotReady,
     PayloadTooLarge,
     ServiceError,
     StoreUnavailable,
+    UnknownCategory,
 )
 from service.core.replay import apply_row, grid_for, net_objects
 from service.perception.catalog import Catalog
@@ -96,6 +100,11 @@ class CellHub:
         self._cells: dict[str, Cell] = {}
         self._cells_lock = asyncio.Lock()
         self._listeners: list[Listener] = []
+        #: Build orders planned here and their progress; publish_order sends an order to the bridge (the Zenoh
+        #: endpoint sets it), build listeners hear every change of a tracked order.
+        self.builds = BuildBook()
+        self.publish_order: Callable[[schemas.BuildOrder], None] | None = None
+        self._build_listeners: list[Callable[[schemas.BuildStatus], None]] = []
         #: observations answered, by (cell, mode), for the metrics
         self.observed: Counter[tuple[str, str]] = Counter()
         self._import_slot = asyncio.Semaphore(1)
@@ -515,6 +524,103 @@ class CellHub:
             return convert.prototype_png(view.prototype)
 
         return await cell.read(png)
+
+    # -- build orders ---------------------------------------------------------------------------------------------
+
+    def add_build_listener(self, fn: Callable[[schemas.BuildStatus], None]) -> Callable[[], None]:
+        """Call ``fn(status)`` on the event loop whenever a build order is planned or the bridge reports on it."""
+        self._build_listeners.append(fn)
+
+        def remove() -> None:
+            if fn in self._build_listeners:
+                self._build_listeners.remove(fn)
+
+        return remove
+
+    def _build_changed(self, status: schemas.BuildStatus) -> None:
+        for fn in list(self._build_listeners):
+            try:
+                fn(status)
+            except Exception:
+                log.exception("build listener %r failed", fn)
+
+    async def plan_build(
+        self, name: str, req: schemas.BuildRequest, *, publish: bool | None = None
+    ) -> schemas.BuildOrder:
+        """Plan the order that builds ``req``'s structure in cell ``name`` and, unless ``publish`` is false
+        (default: ``req.publish``), hand it to the bridge. Nothing of the memory changes, whatever happens.
+
+        Raises UnknownCategory, NoSequence, PartsMissing, OutOfWorkspace (see :mod:`service.core.build`), BadInput
+        for unusable parts or images, NoBridgeLink when the order is to be published but the Zenoh endpoint is off.
+        """
+        self._require_ready()
+        cell = self._get(name)
+        publish = req.publish if publish is None else publish
+        if publish and self.publish_order is None:
+            raise NoBridgeLink("the Zenoh endpoint is off (--no-zenoh): a build order cannot reach the bridge")
+        if req.category is not None:
+            try:
+                info = await self.category(name, req.category)
+            except CategoryNotFound:
+                raise UnknownCategory(f"cell {name!r} has no category {req.category}") from None
+            if info.level != 2:
+                raise UnknownCategory(f"category {req.category} of cell {name!r} is a Ga1 category: name a Ga2 one")
+            category, steps = info.id, info.assembly_sequence
+            x, y, rot = self.settings.build_origin()
+            default = schemas.Origin(x=x, y=y, rotation=rot)
+        else:
+            seen = await self.observe(
+                schemas.Observation(cell=name, mode="recognize", objects=req.objects, image=req.image)
+            )
+            if not seen.recognized or seen.ga2.category is None:
+                raise UnknownCategory(f"the scene is not recognized as any Ga2 category of cell {name!r}")
+            category, steps = seen.ga2.category, seen.assembly_sequence
+            default = where_it_stands(steps) if steps else schemas.Origin(x=0.0, y=0.0)
+        if req.parts is not None:
+            try:
+                loose: list[Any] = convert.resolve_objects(req.parts, self.catalog)
+            except BadInput as exc:
+                raise BadInput(f"parts{exc.message.removeprefix('objects')}") from None
+        else:
+            assert req.parts_image is not None
+            try:
+                loose = await self._detect(bytes(req.parts_image.data))
+            except ServiceError as exc:
+                exc.message = f"parts_image: {exc.message}"
+                raise
+        parts = [
+            Part(int(o.type), self.catalog.get(int(o.type)).name, schemas.ObjectPose(
+                type=int(o.type), x=float(o.x), y=float(o.y), rotation=float(o.rotation), scale=float(o.scale)))
+            for o in loose
+        ]  # fmt: skip
+        order = plan_order(
+            cell=name, order_id=req.order_id or f"build-{uuid.uuid4().hex[:12]}", category=category, steps=steps,
+            parts=parts, origin=req.origin or default, workspace=self._workspace(cell), names=self._type_names(),
+            outlines={t.id: t.local_polygon() for t in self.catalog}, dry_run=req.dry_run,
+        )  # fmt: skip
+        if publish:
+            assert self.publish_order is not None
+            self.publish_order(order)
+            self._build_changed(self.builds.add(order, "sent"))
+        return order
+
+    def _workspace(self, cell: Cell) -> tuple[int, int]:
+        height, width = cell.front.config.shape
+        return int(width), int(height)
+
+    def _type_names(self) -> dict[int, str]:
+        return {t.id: t.name for t in self.catalog}
+
+    def build_status(self, name: str, order_id: str) -> schemas.BuildStatus:
+        """What the bridge reported about an order this instance planned for cell ``name``."""
+        self._get(name)
+        return self.builds.get(name, order_id)
+
+    def build_event(self, event: schemas.BuildEvent) -> None:
+        """Apply one of the bridge's events (orders this instance did not plan are ignored)."""
+        status = self.builds.event(event)
+        if status is not None:
+            self._build_changed(status)
 
     # -- export / import ------------------------------------------------------------------------------------------
 

@@ -39,6 +39,12 @@ EXPECTED = {
     "owner_unavailable": (503, True, client.Unavailable),
     "bad_owner_reply": (502, True, client.ServerError),
     "internal": (500, False, client.ServerError),
+    "unknown_category": (422, False, client.InvalidInput),
+    "no_sequence": (422, False, client.InvalidInput),
+    "parts_missing": (422, False, client.InvalidInput),
+    "out_of_workspace": (422, False, client.InvalidInput),
+    "build_not_found": (404, False, client.NotFound),
+    "no_bridge_link": (503, False, client.Unavailable),
 }
 
 
@@ -56,7 +62,7 @@ def test_core_errors_take_code_and_status_from_the_table() -> None:
         if isinstance(cls, type) and issubclass(cls, core_errors.ServiceError)
     }
     assert found == {c: EXPECTED[c][0] for c in found}
-    assert len(found) == 9
+    assert len(found) == 15
 
 
 @pytest.fixture
