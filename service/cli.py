@@ -1,6 +1,8 @@
 """``artgrid serve`` and ``artgrid replay``.
 
-``serve`` refuses a non-loopback address without a token unless ``--insecure`` is given. ``replay`` works on the
+``serve`` refuses to reach beyond the host without a token unless ``--insecure`` is given: a non-loopback REST
+address, and with Zenoh on a non-loopback listen or connect locator, a peer listening on every interface or
+multicast scouting. ``replay`` works on the
 data folder directly: the folder's lock refuses it while a server runs there (stop the server first).
 """
 
@@ -29,6 +31,44 @@ def _is_loopback(host: str) -> bool:
         return False
 
 
+def _locator_is_loopback(locator: str) -> bool:
+    """Whether a Zenoh locator (``tcp/127.0.0.1:7447``, ``udp/[::1]:7447``, ``unixsock-stream/path``) stays on
+    this host. A host name other than ``localhost`` counts as the network: what it resolves to can change."""
+    proto, sep, rest = locator.partition("/")
+    if not sep:
+        return False
+    if proto.startswith("unixsock") or proto == "unixpipe":
+        return True
+    address = rest.split("?", 1)[0].split("#", 1)[0]
+    host = address.rsplit(":", 1)[0] if address.count(":") == 1 or address.startswith("[") else address
+    return _is_loopback(host)
+
+
+def _network_exposure(settings: Settings) -> str | None:
+    """What of this server reaches beyond the host (as "listen on ..." / "connect to ..."), or None.
+
+    The REST address, and with Zenoh on every listen and connect locator: a write over Zenoh changes memory as
+    much as one over REST. A peer or router with no listen locator listens on every interface (Zenoh's default),
+    and multicast scouting announces the session to the whole network.
+    """
+    if not _is_loopback(settings.host):
+        return f"listen on non-loopback address {settings.host}"
+    if not settings.zenoh_enabled:
+        return None
+    if settings.zenoh_mode != "client":
+        if not settings.zenoh_listen:
+            return f"listen for Zenoh on every interface (a {settings.zenoh_mode} with no --zenoh-listen)"
+        for locator in settings.zenoh_listen:
+            if not _locator_is_loopback(locator):
+                return f"listen for Zenoh on non-loopback endpoint {locator}"
+    for locator in settings.zenoh_connect:
+        if not _locator_is_loopback(locator):
+            return f"connect Zenoh to non-loopback endpoint {locator}"
+    if settings.zenoh_scouting:
+        return "announce the Zenoh session by multicast scouting"
+    return None
+
+
 def serve(argv: list[str]) -> int:
     """Run the service until SIGINT/SIGTERM (a clean stop checkpoints every cell)."""
     from pydantic import ValidationError
@@ -50,9 +90,10 @@ def serve(argv: list[str]) -> int:
     except (ValidationError, ValueError) as exc:
         print(f"artgrid serve: {exc}", file=sys.stderr)
         return 2
-    if not _is_loopback(settings.host) and token is None and not settings.insecure:
+    exposed = _network_exposure(settings)
+    if exposed is not None and token is None and not settings.insecure:
         print(
-            f"artgrid serve: refusing to listen on non-loopback address {settings.host} without a token; "
+            f"artgrid serve: refusing to {exposed} without a token; "
             "set ARTGRID_API_TOKEN or --token-file, or pass --insecure",
             file=sys.stderr,
         )

@@ -118,3 +118,39 @@ def test_instance_names_must_be_ascii_tokens() -> None:
     r = subprocess.run([sys.executable, "-m", "client.cli", "serve", "--instance-name", "ω-1", "--no-zenoh"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "instance_name" in r.stderr
+
+
+def _serve(tmp_path: Path, *args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
+    cmd = [sys.executable, "-m", "client.cli", "serve", "--port", "1", "--data-dir", str(tmp_path / "d"), *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env={"PATH": "/usr/bin:/bin"})
+
+
+def test_zenoh_on_the_network_needs_a_token_too(tmp_path: Path) -> None:
+    """A Zenoh write changes memory as much as a REST one: every listener and connection beyond the host counts."""
+    from .conftest import free_port
+
+    port = free_port()
+    cases = [
+        (("--zenoh-listen", f"tcp/0.0.0.0:{port}"), f"listen for Zenoh on non-loopback endpoint tcp/0.0.0.0:{port}"),
+        (("--zenoh-listen", f"udp/[::]:{port}"), "listen for Zenoh on non-loopback endpoint udp/[::]"),
+        (("--zenoh-listen", "tcp/127.0.0.1:1", "--zenoh-listen", "tcp/robot-host:7447"),
+         "listen for Zenoh on non-loopback endpoint tcp/robot-host:7447"),
+        (("--zenoh-mode", "client", "--zenoh-connect", "tcp/10.1.2.3:7447"), "connect Zenoh to non-loopback"),
+        (("--zenoh-mode", "peer", "--zenoh-connect", "tcp/10.1.2.3:7447"), "connect Zenoh to non-loopback"),
+    ]
+    for args, text in cases:
+        r = _serve(tmp_path, *args)
+        lines = r.stderr.strip().splitlines()
+        assert r.returncode == 2 and len(lines) == 1, (args, r.stderr)
+        assert f"refusing to {text}" in lines[0] and "without a token" in lines[0], (args, r.stderr)
+    assert not (tmp_path / "d").exists()
+    env = {"ARTGRID_ZENOH_LISTEN": "[]"}
+    r = subprocess.run(
+        [sys.executable, "-m", "client.cli", "serve", "--port", "1", "--data-dir", str(tmp_path / "d")],
+        capture_output=True, text=True, timeout=60, env={"PATH": "/usr/bin:/bin", **env},
+    )
+    assert r.returncode == 2 and "listen for Zenoh on every interface" in r.stderr, r.stderr
+    from service.cli import _network_exposure
+
+    for local in (["tcp/127.0.0.1:7447"], ["udp/[::1]:7447"], ["tcp/localhost:7447"], ["unixsock-stream//tmp/z"]):
+        assert _network_exposure(Settings(zenoh_listen=local, zenoh_connect=local)) is None, local
