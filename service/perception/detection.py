@@ -40,7 +40,8 @@ from service.perception.catalog import Catalog, ObjectType
 from service.perception.imageio import DEFAULT_LIMITS, ImageLimits, load_image
 from service.perception.objects import MAX_SCALE, MIN_SCALE, DetectedObject
 from service.perception.raster import coverage_patch
-from service.perception.table import compare, table_model
+from service.perception.table import OFFSET as _OFFSET
+from service.perception.table import TableModel, tint_of
 
 __all__ = ["SEED_REACH_PX", "detect"]
 
@@ -79,6 +80,16 @@ def _colour_classes(catalog: Catalog) -> list[tuple[int, list[ObjectType]]]:
         else:
             classes.append((hue, [t]))
     return classes
+
+
+def _hue_tables(classes: list[tuple[int, list[ObjectType]]]) -> tuple[np.ndarray, np.ndarray]:
+    """Look-up tables over OpenCV hue (0-179, padded to 256): nearest colour class, and whether within tolerance."""
+    hues = np.arange(256, dtype=np.int16)
+    dist = np.stack([np.minimum(np.abs(hues - hc), 180 - np.abs(hues - hc)) for hc, _ in classes], axis=0)
+    nearest = np.argmin(dist, axis=0).astype(np.uint8)
+    close = (np.min(dist, axis=0) <= _HUE_TOLERANCE).astype(np.uint8)
+    close[180:] = 0
+    return nearest, close
 
 
 def _orientation(t: ObjectType, pts: np.ndarray, cx: float, cy: float, moments: tuple[float, float, float]) -> float:
@@ -217,23 +228,30 @@ def detect(
     cat = catalog or Catalog.default()
 
     hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
-    hue = hsv[:, :, 0].astype(np.int16)
-    sat = hsv[:, :, 1]
-    val = hsv[:, :, 2]
-    view = compare(img, table_model(img, ref))
-    bg = cv2.max(cv2.max(view.table[:, :, 0], view.table[:, :, 1]), view.table[:, :, 2])
-    dark = view.brightness < _DARK_RATIO
-    saturated = (sat >= _MIN_SATURATION) & ~dark & (view.tint > _MIN_TINT)
+    hue, sat, val = cv2.split(hsv)
+    classes = _colour_classes(cat)
+    nearest_lut, close_lut = _hue_tables(classes)
+    nearest = cv2.LUT(hue, nearest_lut)
+    table = TableModel(img, ref).image()
+    # Dark: every channel below _DARK_RATIO of the table's (on the ratio's offset scale).
+    thr = cv2.convertScaleAbs(table, alpha=_DARK_RATIO, beta=-_OFFSET * (1.0 - _DARK_RATIO))
+    d_b, d_g, d_r = cv2.split(cv2.compare(img, thr, cv2.CMP_LT))
+    dark = cv2.bitwise_and(cv2.bitwise_and(d_b, d_g), d_r) > 0
+    t_b, t_g, t_r = cv2.split(table)
+    bg = cv2.max(cv2.max(t_b, t_g), t_r)
+    # Coloured: saturated, of a catalog hue, not dark, and tinted against the table (computed
+    # only where the cheaper tests pass).
+    cand = (sat >= _MIN_SATURATION) & (cv2.LUT(hue, close_lut) > 0) & ~dark
+    idx = np.flatnonzero(cand)
+    tinted = tint_of(img.reshape(-1, 3)[idx], table.reshape(-1, 3)[idx]) > _MIN_TINT
+    saturated = np.zeros(h * w, dtype=bool)
+    saturated[idx[tinted]] = True
+    saturated = saturated.reshape(h, w)
     foreground = dark | saturated
     # Thin dark lines (the outlines) dip below their surroundings even where blur has lifted
     # them above the dark threshold; keeping them out of the seeds keeps touching blocks apart.
     ridge = cv2.morphologyEx(val, cv2.MORPH_BLACKHAT, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7)))
     seedable = saturated & (ridge.astype(np.float32) < _RIDGE_RATIO * bg)
-
-    classes = _colour_classes(cat)
-    hue_dist = np.stack([np.minimum(np.abs(hue - hc), 180 - np.abs(hue - hc)) for hc, _ in classes], axis=0)
-    nearest = np.argmin(hue_dist, axis=0)
-    close = np.min(hue_dist, axis=0) <= _HUE_TOLERANCE
 
     px_area = float(cal.pixel_area(np.array([[w / 2.0, h / 2.0]]))[0])
     seeds = np.zeros((h, w), dtype=np.int32)
@@ -241,16 +259,25 @@ def detect(
     kernel = np.ones((3, 3), np.uint8)
     next_label = 1
     for k, (_, members) in enumerate(classes):
-        mask = (seedable & close & (nearest == k)).astype(np.uint8)
-        mask = cv2.erode(mask, kernel)
-        count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=4)
+        mask = (seedable & (nearest == k)).astype(np.uint8)
+        bx, by, bw, bh = cv2.boundingRect(mask)
+        if bw < 3 or bh < 3:
+            continue
+        # Only the box of this colour's pixels is labelled (one pixel of margin for the erosion).
+        y0, y1, x0, x1 = max(by - 1, 0), min(by + bh + 1, h), max(bx - 1, 0), min(bx + bw + 1, w)
+        box = cv2.erode(mask[y0:y1, x0:x1], kernel)
+        count, labels, stats, _ = cv2.connectedComponentsWithStats(box, connectivity=4)
         min_px = _MIN_AREA_FRACTION * min(t.area for t in members) * MIN_SCALE / px_area
+        relabel = np.zeros(count, dtype=np.int32)
         for lab in range(1, count):
             if stats[lab, cv2.CC_STAT_AREA] < min_px:
                 continue
-            seeds[labels == lab] = next_label
+            relabel[lab] = next_label
             seed_types[next_label] = members
             next_label += 1
+        if relabel.any():
+            mapped = relabel[labels]
+            np.copyto(seeds[y0:y1, x0:x1], mapped, where=mapped > 0)
     if next_label == 1:
         return []
 

@@ -27,10 +27,10 @@ import numpy as np
 
 from service.perception.errors import ImageDecodeError
 
-__all__ = ["TableView", "compare", "table_model"]
+__all__ = ["OFFSET", "TableModel", "TableView", "compare", "table_model", "tint_of"]
 
 _STEP = 8  # downsampling of the fit
-_OFFSET = 8.0  # added to pixel and table before dividing: dark pixels do not blow up the ratio
+OFFSET = 8.0  # added to pixel and table before dividing: dark pixels do not blow up the ratio
 
 
 @dataclass(frozen=True)
@@ -54,35 +54,40 @@ class TableView:
     tint: np.ndarray
 
 
-def _design(h: int, w: int) -> np.ndarray:
-    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
-    u = (xx + 0.5) / w - 0.5
-    v = (yy + 0.5) / h - 0.5
-    return np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=-1).reshape(-1, 6)
+def _design(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=-1)
 
 
-def _robust_fit(samples: np.ndarray, h: int, w: int) -> np.ndarray:
-    """Fit a quadratic surface per channel to ``samples`` (h x w x 3); return its values (h x w x 3)."""
-    a = _design(h, w)
+def _grid(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """Normalised coordinates (-0.5..0.5) of the cell centres of an h x w raster."""
+    v, u = np.mgrid[0:h, 0:w].astype(np.float64)
+    return (u + 0.5) / w - 0.5, (v + 0.5) / h - 0.5
+
+
+def _robust_fit(samples: np.ndarray) -> np.ndarray:
+    """Coefficients (6 x 3) of a quadratic surface per channel fitted robustly to ``samples`` (h x w x 3)."""
+    h, w = samples.shape[:2]
+    a = _design(*_grid(h, w)).reshape(-1, 6)
     y = samples.reshape(-1, 3).astype(np.float64)
     keep = np.ones(len(y), dtype=bool)
-    fit = np.empty_like(y)
+    coef = np.zeros((6, 3))
     for _ in range(4):
-        coef, *_ = np.linalg.lstsq(a[keep], y[keep], rcond=None)
+        ak = a[keep]
+        # Normal equations: a 6 x 6 solve (far cheaper than a general least-squares call here).
+        coef = np.linalg.solve(ak.T @ ak + 1e-9 * np.eye(6), ak.T @ y[keep])
         fit = a @ coef
         # Residual relative to the fitted colour, worst channel.
-        r = np.max(np.abs(y - fit) / (np.abs(fit) + _OFFSET), axis=1)
+        r = np.max(np.abs(y - fit) / (np.abs(fit) + OFFSET), axis=1)
         med = float(np.median(r[keep]))
         new = r <= max(3.0 * 1.4826 * med, 0.04)
         if new.sum() < 12 or np.array_equal(new, keep):
             break
         keep = new
-    out: np.ndarray = fit.reshape(h, w, 3).astype(np.float32)
-    return out
+    return coef
 
 
-def table_model(image: np.ndarray, background: np.ndarray | None = None) -> np.ndarray:
-    """The table's colour at every pixel of ``image`` (``float32`` HxWx3 BGR).
+class TableModel:
+    """The table's colour at every pixel of one image (see the module docstring).
 
     Parameters
     ----------
@@ -91,30 +96,56 @@ def table_model(image: np.ndarray, background: np.ndarray | None = None) -> np.n
     background : numpy.ndarray, optional
         The cell's empty-table image, same size as ``image``.
     """
-    h, w = image.shape[:2]
-    sh, sw = max(h // _STEP, 2), max(w // _STEP, 2)
-    small = cv2.resize(image, (sw, sh), interpolation=cv2.INTER_AREA).astype(np.float32)
-    if background is None:
-        fit = _robust_fit(small, sh, sw)
-        return np.asarray(cv2.resize(fit, (w, h), interpolation=cv2.INTER_LINEAR), dtype=np.float32)
-    if background.shape != image.shape:
-        raise ImageDecodeError(
-            f"the empty-table image is {background.shape[1]} x {background.shape[0]} pixels but this image is "
-            f"{w} x {h}; take both with the same camera"
-        )
-    ref = np.asarray(cv2.GaussianBlur(background.astype(np.float32), (0, 0), 1.0), dtype=np.float32)
-    ref_small = cv2.resize(ref, (sw, sh), interpolation=cv2.INTER_AREA)
-    gain = _robust_fit((small + _OFFSET) / (ref_small + _OFFSET), sh, sw)
-    full = cv2.resize(gain, (w, h), interpolation=cv2.INTER_LINEAR)
-    return np.asarray((ref + _OFFSET) * full - _OFFSET, dtype=np.float32)
+
+    def __init__(self, image: np.ndarray, background: np.ndarray | None = None) -> None:
+        h, w = image.shape[:2]
+        self.shape = (h, w)
+        sh, sw = max(h // _STEP, 2), max(w // _STEP, 2)
+        small = cv2.resize(image, (sw, sh), interpolation=cv2.INTER_AREA).astype(np.float32)
+        self._ref: np.ndarray | None = None
+        if background is None:
+            self._coef = _robust_fit(small)
+            return
+        if background.shape != image.shape:
+            raise ImageDecodeError(
+                f"the empty-table image is {background.shape[1]} x {background.shape[0]} pixels but this image "
+                f"is {w} x {h}; take both with the same camera"
+            )
+        ref = np.asarray(cv2.GaussianBlur(background, (0, 0), 1.0), dtype=np.float32)
+        ref_small = cv2.resize(ref, (sw, sh), interpolation=cv2.INTER_AREA)
+        self._ref = ref
+        self._coef = _robust_fit((small + OFFSET) / (ref_small + OFFSET))
+
+    def image(self) -> np.ndarray:
+        """The table colour at every pixel, ``float32`` HxWx3 BGR."""
+        h, w = self.shape
+        sh, sw = max(h // _STEP, 2), max(w // _STEP, 2)
+        low = (_design(*_grid(sh, sw)) @ self._coef).astype(np.float32)
+        full = np.asarray(cv2.resize(low, (w, h), interpolation=cv2.INTER_LINEAR), dtype=np.float32)
+        if self._ref is None:
+            return full
+        return np.asarray((self._ref + OFFSET) * full - OFFSET, dtype=np.float32)
+
+
+def table_model(image: np.ndarray, background: np.ndarray | None = None) -> np.ndarray:
+    """The table's colour at every pixel of ``image`` (``float32`` HxWx3 BGR); see :class:`TableModel`."""
+    return TableModel(image, background).image()
 
 
 def compare(image: np.ndarray, table: np.ndarray) -> TableView:
     """Split each pixel's difference from the table into brightness and tint (see the module docstring)."""
-    num = cv2.add(image.astype(np.float32), _OFFSET)
-    den = cv2.add(cv2.max(table, 0.0), _OFFSET)
+    num = cv2.add(image.astype(np.float32), OFFSET)
+    den = cv2.add(cv2.max(table, 0.0), OFFSET)
     b, g, r = cv2.split(cv2.divide(num, den))
     hi = cv2.max(cv2.max(b, g), r)
     lo = cv2.min(cv2.min(b, g), r)
     tint = cv2.divide(cv2.subtract(hi, lo), cv2.max(hi, 1e-3))
     return TableView(table, np.asarray(hi, np.float32), np.asarray(tint, np.float32))
+
+
+def tint_of(pixels: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """:attr:`TableView.tint` for ``(N, 3)`` pixels and their ``(N, 3)`` table colours."""
+    ratio = (pixels.astype(np.float32) + OFFSET) / (np.maximum(table, 0.0) + OFFSET)
+    hi = ratio.max(axis=1)
+    out: np.ndarray = (hi - ratio.min(axis=1)) / np.maximum(hi, 1e-3)
+    return out
