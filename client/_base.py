@@ -8,6 +8,7 @@ the network (and the only code that sleeps between retries).
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,6 +42,9 @@ from client._inputs import (
 from client._retry import RetryPolicy
 from schemas import (
     MAX_FRAMES,
+    BuildOrder,
+    BuildRequest,
+    BuildStatus,
     CategoryInfo,
     CategoryTree,
     CellConfig,
@@ -53,6 +57,7 @@ from schemas import (
     ObserveReply,
     errors,
 )
+from schemas.build import ORDER_ID_PATTERN
 
 __all__ = ["DEFAULT_TIMEOUT", "DEFAULT_URL", "BaseClient", "Call", "resolve_token", "resolve_url"]
 
@@ -409,6 +414,22 @@ class BaseClient:
             params={"replace": "true" if replace else "false"},
             headers={"Content-Type": "application/octet-stream"},
         )
+
+    @staticmethod
+    def _build_call(cell: str, request: BuildRequest | Mapping[str, Any]) -> Call[BuildOrder]:
+        try:
+            req = request if isinstance(request, BuildRequest) else BuildRequest.model_validate(request)
+        except ValidationError as exc:
+            raise InvalidInput.before_sending(f"build request: {exc.errors()[0]['msg']}") from None
+        body = req.model_dump(mode="json", exclude_none=True)
+        # Planning only leaves everything unchanged and may be retried; sending an order moves a robot: once.
+        return Call("POST", f"/cells/{check_cell(cell)}/build", _model(BuildOrder), not req.publish, json=body)
+
+    @staticmethod
+    def _build_status_call(cell: str, order_id: str) -> Call[BuildStatus]:
+        if not re.match(ORDER_ID_PATTERN, order_id):
+            raise InvalidInput.before_sending(f"bad build order id {order_id!r}")
+        return Call("GET", f"/cells/{check_cell(cell)}/builds/{order_id}", _model(BuildStatus), True)
 
     @staticmethod
     def _health_call() -> Call[dict[str, Any]]:

@@ -12,7 +12,17 @@ import httpx
 
 from client._base import DEFAULT_TIMEOUT, BaseClient, Call
 from client._inputs import FrameLike, ImageLike, ObjectLike
-from schemas import CategoryInfo, CategoryTree, CellConfig, CellInfo, Mode, ObserveReply
+from schemas import (
+    BuildOrder,
+    BuildRequest,
+    BuildStatus,
+    CategoryInfo,
+    CategoryTree,
+    CellConfig,
+    CellInfo,
+    Mode,
+    ObserveReply,
+)
 
 __all__ = ["ARTgridClient"]
 
@@ -308,3 +318,16 @@ class ARTgridClient(BaseClient):
         'ok'
         """
         return self._send(self._health_call())
+
+    def build(self, cell: str, request: BuildRequest | Mapping[str, Any]) -> BuildOrder:
+        """Plan a build order (``POST /cells/{cell}/build``) and, unless ``publish`` is false, send it to the bridge.
+
+        Examples
+        --------
+        >>> order = art.build("cell-1", {"category": 1, "parts_image": supply})  # doctest: +SKIP
+        """
+        return self._send(self._build_call(cell, request))
+
+    def build_status(self, cell: str, order_id: str) -> BuildStatus:
+        """How far an order got (``GET /cells/{cell}/builds/{order_id}``): state, steps done, error, events."""
+        return self._send(self._build_status_call(cell, order_id))

@@ -42,7 +42,7 @@ def _command(name: str):  # type: ignore[no-untyped-def]
 
 #: Commands whose parsers follow schemas.cli so far.
 FOLLOWING = ("observe", "learn", "recognize", "demonstrate", "categories", "cells", "create-cell", "delete-cell",
-             "export", "import", "watch")
+             "export", "import", "watch", "build")
 
 
 def _help_argvs() -> list[tuple[str, list[str]]]:
