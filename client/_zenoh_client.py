@@ -34,6 +34,7 @@ from client._exceptions import (
 )
 from client._inputs import ImageLike, ObjectLike, check_cell, observation_parts
 from schemas import CategoryInfo, CategoryTree, ErrorReply, Mode, Observation, ObserveReply, errors
+from schemas.keys import Topic, cell_key, selector
 
 __all__ = ["DEFAULT_ENDPOINT", "Subscription", "ZenohClient"]
 
@@ -182,7 +183,7 @@ class ZenohClient:
             No service answered within ``timeout``.
         """
         payload, encoding = self._payload(objects, image, cell, mode, sequence)
-        key = f"artgrid/{cell}/{mode}"
+        key = cell_key(cell, Topic(mode))
         return self._request(key, ObserveReply, payload, encoding, request_id=request_id)
 
     def learn(
@@ -227,28 +228,28 @@ class ZenohClient:
         attachment = _attachment(mode=mode, id=request_id, token=self.token)
         try:
             self.session.put(
-                f"artgrid/{cell}/observe",
+                cell_key(cell, Topic.OBSERVE),
                 payload,
                 encoding=encoding,
                 attachment=attachment,
                 congestion_control=zenoh.CongestionControl.BLOCK,
             )
         except zenoh.ZError as exc:
-            raise ConnectionFailed(f"Zenoh put on artgrid/{cell}/observe failed: {exc}") from exc
+            raise ConnectionFailed(f"Zenoh put on {cell_key(cell, Topic.OBSERVE)} failed: {exc}") from exc
 
     # --- memory -----------------------------------------------------------------------------------------------
 
     def categories(self, cell: str) -> CategoryTree:
         """The cell's categories as a Ga1 -> Ga2 tree."""
         check_cell(cell)
-        return self._request(f"artgrid/{cell}/categories", CategoryTree)
+        return self._request(cell_key(cell, Topic.CATEGORIES), CategoryTree)
 
     def category(self, cell: str, category_id: int) -> CategoryInfo:
         """One category of the cell."""
         check_cell(cell)
         if isinstance(category_id, bool) or not isinstance(category_id, int) or category_id < 0:
             raise InvalidInput.before_sending(f"category id {category_id!r}: expected a non-negative integer")
-        return self._request(f"artgrid/{cell}/categories?id={category_id}", CategoryInfo)
+        return self._request(selector(cell_key(cell, Topic.CATEGORIES), id=category_id), CategoryInfo)
 
     # --- results ----------------------------------------------------------------------------------------------
 
@@ -265,9 +266,9 @@ class ZenohClient:
         logged and the subscription goes on. ``on_error`` receives the ErrorReply of refused puts.
         """
         _check_pattern(cell)
-        subs = [self.session.declare_subscriber(f"artgrid/{cell}/result", _reader(ObserveReply, callback))]
+        subs = [self.session.declare_subscriber(cell_key(cell, Topic.RESULT), _reader(ObserveReply, callback))]
         if on_error is not None:
-            subs.append(self.session.declare_subscriber(f"artgrid/{cell}/error", _reader(ErrorReply, on_error)))
+            subs.append(self.session.declare_subscriber(cell_key(cell, Topic.ERROR), _reader(ErrorReply, on_error)))
         return Subscription(subs)
 
     # --- plumbing ---------------------------------------------------------------------------------------------

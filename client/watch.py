@@ -29,11 +29,12 @@ from typing import Any, Final
 import zenoh
 
 from client._zenoh_client import DEFAULT_ENDPOINT
+from schemas import keys
 from schemas.cli import CommandError, Exit, doc, parser, run
 
 __all__ = ["Seen", "main", "summarise"]
 
-DEFAULT_KEYEXPR: Final = "artgrid/**"
+DEFAULT_KEYEXPR: Final = keys.EVERYTHING
 _SUMMARY_CHARS: Final = 160
 _MAGIC: Final = {b"\x89PNG\r\n\x1a\n": "image/png", b"\xff\xd8\xff": "image/jpeg"}
 

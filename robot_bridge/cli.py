@@ -24,6 +24,7 @@ from robot_bridge.sim_arm import Faults, SimArm, SimArmServer, SimPart, load_par
 from robot_bridge.zenoh_link import DEFAULT_CONNECT, ZenohBridge
 from schemas.arm import ErrorCode
 from schemas.build import BuildOrder
+from schemas.keys import Topic, cell_key
 
 __all__ = ["bridge", "sim_arm"]
 
@@ -133,7 +134,7 @@ async def _serve_zenoh(b: Bridge, cell: str, connect: str, dry_run: bool) -> int
         b.execute = forced  # type: ignore[method-assign]
     link = ZenohBridge(b, cell=cell, connect=connect, on_report=report)
     _on_signals(asyncio.get_running_loop(), link.stop)
-    print(f"bridge: serving artgrid/{cell}/build via {connect}", flush=True)
+    print(f"bridge: serving {cell_key(cell, Topic.BUILD)} via {connect}", flush=True)
     await link.run()
     return 0
 

@@ -14,15 +14,14 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
-import re
 from collections.abc import Callable, Iterator
 
 import zenoh
 from pydantic import ValidationError
 
 from robot_bridge.bridge import Bridge, BuildReport
-from schemas._types import CELL_PATTERN
 from schemas.build import BuildEvent, BuildOrder
+from schemas.keys import CellKey, Topic, cell_key, parse_key
 
 __all__ = ["DEFAULT_CONNECT", "ZenohBridge", "open_session"]
 
@@ -93,15 +92,15 @@ class ZenohBridge:
                 pub = publishers.get(ev.cell)
                 if pub is None:
                     pub = session.declare_publisher(
-                        f"artgrid/{ev.cell}/arm/events", congestion_control=zenoh.CongestionControl.BLOCK
+                        cell_key(ev.cell, Topic.ARM_EVENTS), congestion_control=zenoh.CongestionControl.BLOCK
                     )
                     publishers[ev.cell] = pub
                 pub.put(ev.model_dump_json().encode())
 
             self.bridge.on_event = publish
             subs = [
-                session.declare_subscriber(f"artgrid/{self.cell}/build", on_build),
-                session.declare_subscriber(f"artgrid/{self.cell}/arm/abort", on_abort),
+                session.declare_subscriber(cell_key(self.cell, Topic.BUILD), on_build),
+                session.declare_subscriber(cell_key(self.cell, Topic.ARM_ABORT), on_abort),
             ]
             self.ready.set()
             stopper = asyncio.create_task(self._stop.wait())
@@ -128,9 +127,8 @@ class ZenohBridge:
 
     @staticmethod
     def _parse(key: str, payload: bytes, publish: Callable[[BuildEvent], None]) -> BuildOrder | None:
-        key_cell = key.split("/")[1] if key.count("/") >= 2 else "default"
-        if not re.match(CELL_PATTERN, key_cell):
-            key_cell = "default"
+        parsed = parse_key(key)
+        key_cell = parsed.cell if isinstance(parsed, CellKey) else "default"
         try:
             order = BuildOrder.model_validate_json(payload)
         except ValidationError as exc:

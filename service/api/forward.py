@@ -33,6 +33,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 import schemas
 from schemas import CELL_PATTERN, errors
 from schemas.errors import ErrorSpec
+from schemas.keys import Topic, cell_key
 from service.bus.remote import (
     FORWARDED_HEADERS,
     RETURNED_HEADERS,
@@ -137,7 +138,7 @@ class Forwarder:
         attachment = f"token={token}".encode() if token else None
         try:
             reply = await self._remote().call(
-                f"artgrid/{obs.cell}/{obs.mode}", obs.model_dump_json(exclude_none=True).encode(),
+                cell_key(obs.cell, Topic(obs.mode)), obs.model_dump_json(exclude_none=True).encode(),
                 encoding=_JSON, attachment=attachment,
             )
         except NoReply:
@@ -163,7 +164,7 @@ class Forwarder:
             return local
         found = {c.name: c for c in local if self.owns(c.name)}
         attachment = f"token={token}".encode() if token else None
-        for reply in await self._remote().gather("artgrid/*/info", attachment):
+        for reply in await self._remote().gather(cell_key("*", Topic.INFO), attachment):
             if not reply.ok:
                 continue
             try:

@@ -32,6 +32,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from schemas.keys import Topic, cell_key
+
 __all__ = ["main"]
 
 CELL = "bench"
@@ -195,14 +197,15 @@ def _zenoh_throughput(endpoint: str, probe: list[dict[str, Any]], burst: int) ->
                 done.set()
 
     with ZenohClient(endpoint, timeout=30) as zc:
-        sub = zc.session.declare_subscriber(f"artgrid/{CELL}/result", on_result)
+        sub = zc.session.declare_subscriber(cell_key(CELL, Topic.RESULT), on_result)
         zc.recognize(probe, cell=CELL)
         time.sleep(0.5)  # the subscription travels to the service asynchronously
         body = json.dumps({"objects": probe, "mode": "recognize"})
         t0 = time.perf_counter()
         for i in range(burst):
             zc.session.put(
-                f"artgrid/{CELL}/observe", body, attachment=f"id=b{i}", congestion_control=zenoh.CongestionControl.BLOCK
+                cell_key(CELL, Topic.OBSERVE), body, attachment=f"id=b{i}",
+                congestion_control=zenoh.CongestionControl.BLOCK,
             )
         if not done.wait(300):
             raise RuntimeError(f"only {count[0]} of {burst} results arrived")

@@ -4,10 +4,10 @@ Every instance declares, for each of its ``cells`` patterns, a liveliness token:
 
     artgrid/@owners/<pattern>/<instance>/<zid>
 
-``<pattern>`` and ``<instance>`` are escaped with :func:`escape_chunk` (``line1-*`` becomes ``line1-%2A``): a
-pattern's ``*``, ``?`` and ``[`` are Zenoh wildcards or forbidden characters, so a token is never declared on a
-wildcard key; ``<zid>`` is the Zenoh session id, which tells an instance its own tokens apart from those of another
-instance that happens to carry the same name.
+The keys are built and parsed by :mod:`schemas.keys`. ``<pattern>`` and ``<instance>`` are escaped with
+:func:`escape_chunk` (``line1-*`` becomes ``line1-%2A``): a pattern's ``*``, ``?`` and ``[`` are Zenoh wildcards
+or forbidden characters, so a token is never declared on a wildcard key; ``<zid>`` is the Zenoh session id, which
+tells an instance its own tokens apart from those of another instance that happens to carry the same name.
 
 Decided: the ``@owners`` chunk is *verbatim* (it starts with ``@``). Wildcards never match a verbatim chunk, so
 ``artgrid/**`` (subscribers, ``artgrid/*/categories`` gets, the bridge) never sees ownership keys, and no cell name
@@ -23,13 +23,13 @@ vanishes is noticed after the Zenoh lease, 10 s by default): then another instan
 
 from __future__ import annotations
 
-import fnmatch
 import logging
 import threading
-from dataclasses import dataclass
 from typing import Any, Final
 
 import zenoh
+
+from schemas.keys import OWNERS, OWNERS_ALL, OwnerKey, escape_chunk, owner_key, parse_key, unescape_chunk
 
 __all__ = [
     "OWNERS_ROOT",
@@ -47,8 +47,7 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-OWNERS_ROOT: Final = "artgrid/@owners"
-_PLAIN: Final = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_-.")
+OWNERS_ROOT: Final = OWNERS
 #: The characters a cell name can hold (schemas.CELL_PATTERN); patterns are compared over this alphabet.
 _CELL_CHARS: Final = frozenset("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789_-")
 
@@ -57,65 +56,14 @@ class OwnershipConflict(RuntimeError):
     """Another live instance owns cells that this instance was asked to own."""
 
 
-@dataclass(frozen=True)
-class Owner:
-    """One live ownership token: an instance's cell pattern."""
-
-    pattern: str
-    instance: str
-    zid: str
-
-    def owns(self, cell: str) -> bool:
-        return fnmatch.fnmatchcase(cell, self.pattern)
-
-
-def escape_chunk(text: str) -> str:
-    """``text`` as one plain Zenoh key chunk: every character outside ``A-Z a-z 0-9 _ - .`` becomes ``%XX``.
-
-    Examples
-    --------
-    >>> escape_chunk("line1-*")
-    'line1-%2A'
-    >>> escape_chunk("host:8000")
-    'host%3A8000'
-    """
-    return "".join(c if c in _PLAIN else "".join(f"%{b:02X}" for b in c.encode()) for c in text) or "%"
-
-
-def unescape_chunk(chunk: str) -> str:
-    """The inverse of :func:`escape_chunk`."""
-    if chunk == "%":
-        return ""
-    out = bytearray()
-    i = 0
-    while i < len(chunk):
-        if chunk[i] == "%" and i + 3 <= len(chunk):
-            try:
-                out.append(int(chunk[i + 1 : i + 3], 16))
-                i += 3
-                continue
-            except ValueError:
-                pass
-        out.extend(chunk[i].encode())
-        i += 1
-    return out.decode(errors="replace")
-
-
-def owner_key(pattern: str, instance: str, zid: str) -> str:
-    """The liveliness key of one pattern of one instance."""
-    return f"{OWNERS_ROOT}/{escape_chunk(pattern)}/{escape_chunk(instance)}/{escape_chunk(zid)}"
+#: One live ownership token: an instance's cell pattern (the parsed key, see :mod:`schemas.keys`).
+Owner = OwnerKey
 
 
 def parse_owner_key(key: str) -> Owner | None:
     """The :class:`Owner` a liveliness key announces, or None if it is not one of ours."""
-    prefix = OWNERS_ROOT + "/"
-    if not key.startswith(prefix):
-        return None
-    parts = key[len(prefix) :].split("/")
-    if len(parts) != 3:
-        return None
-    pattern, instance, zid = (unescape_chunk(p) for p in parts)
-    return Owner(pattern, instance, zid)
+    parsed = parse_key(key)
+    return parsed if isinstance(parsed, OwnerKey) else None
 
 
 # --- pattern overlap ------------------------------------------------------------------------------------------
@@ -235,7 +183,7 @@ def find_conflict(patterns: list[str], others: list[Owner]) -> str | None:
 def live_owners(session: zenoh.Session, timeout: float = 10.0) -> list[Owner]:
     """Every owner token visible from ``session``."""
     found = []
-    for reply in session.liveliness().get(f"{OWNERS_ROOT}/**", timeout=timeout):
+    for reply in session.liveliness().get(OWNERS_ALL, timeout=timeout):
         if reply.ok is not None:
             owner = parse_owner_key(str(reply.ok.key_expr))
             if owner is not None:
@@ -285,7 +233,7 @@ class Ownership:
         with self._lock:
             for owner in others:
                 self._live[owner_key(owner.pattern, owner.instance, owner.zid)] = owner
-        self._subscriber = liveliness.declare_subscriber(f"{OWNERS_ROOT}/**", self._on_token, history=True)
+        self._subscriber = liveliness.declare_subscriber(OWNERS_ALL, self._on_token, history=True)
 
     def _on_token(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)

@@ -25,6 +25,8 @@ from typing import Any, Final
 
 import zenoh
 
+from schemas.keys import Topic, cell_key
+
 __all__ = [
     "FORWARDED_HEADERS",
     "RETURNED_HEADERS",
@@ -211,7 +213,7 @@ class Remote:
 
     async def rest(self, cell: str, request: RestRequest) -> RestResponse:
         """Carry ``request`` to the owner of ``cell`` and return its response (NoReply, ValueError)."""
-        reply = await self.call(f"artgrid/{cell}/rest", request.body or None, attachment=request.attachment())
+        reply = await self.call(cell_key(cell, Topic.REST), request.body or None, attachment=request.attachment())
         if not reply.ok:
             raise ValueError(reply.payload.decode(errors="replace")[:500])
         return RestResponse.from_reply(reply)

@@ -1,6 +1,7 @@
 """The Zenoh endpoint of the service: observations, replies and queries over eclipse-zenoh 1.x.
 
-Key expressions (``<cell>`` is one key chunk, a valid cell name)::
+The keys are built and parsed by :mod:`schemas.keys`; this endpoint serves these (``<cell>`` is one key chunk, a
+valid cell name)::
 
     artgrid/<cell>/observe     put    an observation; learned or recognized in arrival order per cell
     artgrid/<cell>/result      sub    every reply of the hub (REST, Zenoh put and Zenoh get alike), ObserveReply JSON
@@ -70,7 +71,6 @@ import pydantic
 import zenoh
 
 from schemas import (
-    CELL_PATTERN,
     MAX_IMAGE_BYTES,
     MAX_MESSAGE,
     ErrorReply,
@@ -79,7 +79,9 @@ from schemas import (
     Observation,
     ObserveReply,
     errors,
+    keys,
 )
+from schemas.keys import CellKey, Topic, cell_key, parse_key
 from service.bus.builds import BuildLink
 from service.bus.ownership import Ownership
 from service.bus.remote import Remote, RestRequest, RestResponse
@@ -101,7 +103,7 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-KEY_ROOT: Final = "artgrid"
+KEY_ROOT: Final = keys.ROOT
 IMAGE_ENCODINGS: Final = ("image/png", "image/jpeg")
 JSON: Final = "application/json"
 #: Observations waiting in one cell's queue before further puts are refused with ``queue_full``.
@@ -111,7 +113,6 @@ MAX_PENDING: Final = 10_000
 MAX_PENDING_BYTES: Final = 256 * 1024 * 1024
 #: Seconds :meth:`ZenohBus.close` lets observations the hub is already serving finish before cancelling them.
 _CLOSE_GRACE: Final = 1.0
-_CELL_RE: Final = re.compile(CELL_PATTERN)
 
 QueryKind = Literal["learn", "recognize", "categories"]
 #: Runs a forwarded REST request through this instance's REST app (set by the app, see :meth:`ZenohBus.serve_rest`).
@@ -175,21 +176,20 @@ def parse_attachment(raw: bytes | None) -> dict[str, str]:
 
 
 def cell_of_key(key: str) -> str:
-    """The cell named by a concrete key ``artgrid/<cell>/<verb>``.
+    """The cell named by a concrete key ``artgrid/<cell>/<topic>`` (read by :func:`schemas.keys.parse_key`).
 
     Raises
     ------
     BadInput
         The chunk is not a valid cell name (wildcards included).
     """
-    parts = key.split("/")
-    chunk = parts[1] if len(parts) == 3 and parts[0] == KEY_ROOT else ""
-    if not _CELL_RE.fullmatch(chunk):
+    parsed = parse_key(key)
+    if not isinstance(parsed, CellKey):
         raise BadInput(
-            f"key {key!r} does not name a cell: expected {KEY_ROOT}/<cell>/<verb> where <cell> is 1-64 of "
+            f"key {key!r} does not name a cell: expected {keys.KEY_FORM} where <cell> is 1-64 of "
             "A-Z a-z 0-9 _ - starting with a letter or digit"
         )
-    return chunk
+    return parsed.cell
 
 
 def _json_cell(body: bytes) -> str | None:
@@ -447,22 +447,26 @@ class ZenohBus:
         try:
             for chunk in self._chunks:
                 self._entities.append(
-                    session.declare_subscriber(f"{KEY_ROOT}/{chunk}/observe", self._sample_callback(chunk))
+                    session.declare_subscriber(cell_key(chunk, Topic.OBSERVE), self._sample_callback(chunk))
                 )
                 for kind in ("learn", "recognize", "categories"):
                     self._entities.append(
-                        session.declare_queryable(f"{KEY_ROOT}/{chunk}/{kind}", self._query_callback(chunk, kind))
+                        session.declare_queryable(cell_key(chunk, Topic(kind)), self._query_callback(chunk, kind))
                     )
-                self._entities.append(session.declare_queryable(f"{KEY_ROOT}/{chunk}/info", self._info_callback(chunk)))
-                self._entities.append(session.declare_queryable(f"{KEY_ROOT}/{chunk}/rest", self._rest_callback(chunk)))
+                self._entities.append(
+                    session.declare_queryable(cell_key(chunk, Topic.INFO), self._info_callback(chunk))
+                )
+                self._entities.append(
+                    session.declare_queryable(cell_key(chunk, Topic.REST), self._rest_callback(chunk))
+                )
                 self._entities += self._builds.declare(session, chunk)
         except BaseException:
             await self.close()
             raise
         listen = self.settings.zenoh_listen if self.settings.zenoh_mode != "client" else []
         log.info(
-            "zenoh endpoint up: %s mode, listening on %s, connected to %s, keys %s", self.settings.zenoh_mode,
-            listen, self.settings.zenoh_connect, [f"{KEY_ROOT}/{c}/*" for c in self._chunks],
+            "zenoh endpoint up: %s mode, listening on %s, connected to %s, cell chunks %s", self.settings.zenoh_mode,
+            listen, self.settings.zenoh_connect, self._chunks,
         )
 
     async def close(self) -> None:
@@ -531,7 +535,7 @@ class ZenohBus:
         if not any(fnmatch.fnmatchcase(cell, p) for p in self.settings.cells):
             return False
         for candidate in self._chunks:
-            if zenoh.KeyExpr(f"{KEY_ROOT}/{candidate}/{verb}").includes(key):
+            if zenoh.KeyExpr(cell_key(candidate, Topic(verb))).includes(key):
                 return candidate == chunk
         return False
 
@@ -579,10 +583,11 @@ class ZenohBus:
     def _enqueue(self, item: _Inbound) -> None:
         if self._closing:
             return
-        cell_key = item.key.split("/")[1] if item.key.count("/") == 2 else item.key
-        cq = self._queues.get(cell_key)
+        parsed = parse_key(item.key)
+        queue_name = parsed.cell if isinstance(parsed, CellKey) else item.key
+        cq = self._queues.get(queue_name)
         if cq is None:
-            cq = self._queues[cell_key] = _CellQueue()
+            cq = self._queues[queue_name] = _CellQueue()
         size = len(item.payload or b"")
         full = None
         if cq.items.qsize() >= MAX_PENDING:
@@ -599,17 +604,17 @@ class ZenohBus:
         self._pending_bytes += size
         cq.items.put_nowait(item)
         if cq.task is None:
-            cq.task = asyncio.get_running_loop().create_task(self._drain(cell_key, cq))
+            cq.task = asyncio.get_running_loop().create_task(self._drain(queue_name, cq))
 
-    async def _drain(self, cell_key: str, cq: _CellQueue) -> None:
+    async def _drain(self, queue_name: str, cq: _CellQueue) -> None:
         while not self._closing:
             try:
                 item = cq.items.get_nowait()
                 self._pending_bytes -= len(item.payload or b"")
             except asyncio.QueueEmpty:
                 # Everything runs on the loop thread, so no put can slip in between this check and the removal.
-                if self._queues.get(cell_key) is cq:
-                    del self._queues[cell_key]
+                if self._queues.get(queue_name) is cq:
+                    del self._queues[queue_name]
                 return
             await self._observe_put(item)
 
@@ -695,7 +700,7 @@ class ZenohBus:
     async def _answer_all_categories(self, chunk: str, query: zenoh.Query) -> None:
         wanted = zenoh.KeyExpr(str(query.key_expr))
         for info in await self.hub.cells():
-            key = f"{KEY_ROOT}/{info.name}/categories"
+            key = cell_key(info.name, Topic.CATEGORIES)
             if wanted.intersects(key) and self._owns(chunk, key, "categories"):
                 query.reply(key, (await self.hub.categories(info.name)).model_dump_json(), encoding=JSON)
 
@@ -753,7 +758,7 @@ class ZenohBus:
         self._check_token(parse_attachment(attachment.to_bytes() if attachment is not None else None), write=False)
         wanted = zenoh.KeyExpr(str(query.key_expr))
         for info in await self.hub.cells():
-            key = f"{KEY_ROOT}/{info.name}/info"
+            key = cell_key(info.name, Topic.INFO)
             if wanted.intersects(key) and self._owns(chunk, key, "info"):
                 query.reply(key, info.model_dump_json(), encoding=JSON)
 
@@ -815,17 +820,16 @@ class ZenohBus:
             attachment = "source=rest"
         else:
             attachment = "source=zenoh" + (f";id={request.id}" if request.id is not None else "")
-        outbox.send(f"{KEY_ROOT}/{reply.cell}/result", reply.model_dump_json().encode(), attachment)
+        outbox.send(cell_key(reply.cell, Topic.RESULT), reply.model_dump_json().encode(), attachment)
 
     def _publish_error(self, key: str, exc: BaseException, params: dict[str, str] | None) -> None:
         outbox = self._outbox
         if outbox is None:
             return
-        parts = key.split("/")
-        chunk = parts[1] if len(parts) == 3 and parts[1] and not set(parts[1]) & set("*$?#") else None
-        if chunk is None:
+        parsed = parse_key(key)
+        if not isinstance(parsed, CellKey):
             log.info("zenoh: refused a put on %s: %s", key, exc)
             return
         request_id = params.get("id") if params is not None else None
         attachment = f"id={request_id}" if request_id is not None else None
-        outbox.send(f"{KEY_ROOT}/{chunk}/error", error_reply(exc).model_dump_json().encode(), attachment)
+        outbox.send(cell_key(parsed.cell, Topic.ERROR), error_reply(exc).model_dump_json().encode(), attachment)
