@@ -35,17 +35,12 @@ from robot_bridge.client import ArmClient, ArmCommandError, ArmDisconnected, Arm
 from robot_bridge.limits import ArmLimits
 from robot_bridge.planner import ArmCommand, BuildPlan, MotionSettings, PlanError, check_commands, plan_build
 from schemas.arm import ErrorCode, Verb
-from schemas.build import BuildEvent, BuildOrder
+from schemas.build import BuildEvent, BuildOrder, EventKind
 
 __all__ = ["DEFAULT_ARM_PORT", "Bridge", "BridgeConfig", "BuildReport"]
 
 #: Port of the simulated arm and the bridge's default arm port.
 DEFAULT_ARM_PORT = 7460
-
-EventKind = Literal[
-    "accepted", "planned", "step_started", "step_done", "reconnecting", "resumed", "done", "aborted", "failed"
-]
-
 
 @dataclass(frozen=True)
 class BridgeConfig:

@@ -22,7 +22,7 @@ from robot_bridge.protocol import (
     ReplyReceived,
     Role,
 )
-from schemas.arm import ErrorCode, Verb
+from schemas.arm import ESTOP_VERBS, ErrorCode, Verb
 
 __all__ = ["ArmClient", "ArmCommandError", "ArmDisconnected", "ArmError", "ArmTimeout"]
 
@@ -207,7 +207,7 @@ class ArmClient:
                 self.estopped = True
                 stop = Reply(0, "ERR", ErrorCode.E_ESTOP, "e-stop")
                 for w in self._waiters.values():
-                    if w.verb not in (Verb.STATUS, Verb.PING, Verb.RESET, Verb.ABORT) and not w.done.done():
+                    if w.verb not in ESTOP_VERBS and not w.done.done():
                         w.done.set_result(stop)
                         if not w.ack.done():
                             w.ack.set_result(stop)

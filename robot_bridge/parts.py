@@ -1,13 +1,17 @@
 """What the bridge and the simulated arm know about the parts: rotational symmetry and grasp height.
 
-The design's catalog (``service.perception``) owns the footprints; the arm side needs only how a part may be
-turned without changing it (to minimise wrist turns) and where a gripper takes it. Unknown types are treated as
+The table of the design's types is :mod:`schemas.parts` (the service's catalog draws their footprints); the arm
+side needs only how a part may be turned without changing it (to minimise wrist turns) and where a gripper takes
+it. Unknown types are treated as
 asymmetric (a full 360-degree turn), which is always safe.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+from schemas.parts import DEFAULT_HEIGHT_MM
+from schemas.parts import PART_TYPES as DESIGN_TYPES
 
 __all__ = ["PART_TYPES", "PartType", "angle_diff", "part_type", "symmetric_rotation_error"]
 
@@ -23,19 +27,15 @@ class PartType:
     id: int
     name: str
     symmetry: float
-    height_mm: float = 40.0
+    height_mm: float = DEFAULT_HEIGHT_MM
 
     @property
     def grasp_z(self) -> float:
         return self.height_mm / 2.0
 
 
-PART_TYPES: dict[int, PartType] = {
-    100: PartType(100, "cube", 90.0),
-    101: PartType(101, "beam", 180.0),
-    102: PartType(102, "cylinder", 0.0),
-    103: PartType(103, "prism", 120.0),
-}
+#: The design's part types (:data:`schemas.parts.PART_TYPES`) by id.
+PART_TYPES: dict[int, PartType] = {p.id: PartType(p.id, p.name, p.symmetry_deg, p.height_mm) for p in DESIGN_TYPES}
 
 
 def part_type(type_id: int) -> PartType:

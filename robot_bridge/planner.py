@@ -34,7 +34,7 @@ from robot_bridge.calibration import Calibration, CalibrationError
 from robot_bridge.limits import ArmLimits
 from robot_bridge.parts import PART_TYPES, part_type
 from robot_bridge.protocol import format_number
-from schemas.arm import Verb
+from schemas.arm import MOTION_VERBS, Verb
 from schemas.build import BuildOrder
 
 __all__ = ["ArmCommand", "BuildPlan", "MotionSettings", "PlanError", "StepPlan", "plan_build", "resolve_type"]
@@ -247,7 +247,7 @@ def check_commands(commands: list[ArmCommand], limits: ArmLimits) -> list[str]:
         p = c.params
         v = float(p["v"]) if "v" in p else None
         bad = limits.check_speed(v, None)
-        if c.verb in (Verb.MOVEJ, Verb.MOVEL):
+        if c.verb in MOTION_VERBS:
             x, y, z, rz = (float(p[k]) for k in ("x", "y", "z", "rz"))
             bad = bad or limits.check_point(x, y, z, rz)
             if bad is None and c.verb is Verb.MOVEL and last is not None:

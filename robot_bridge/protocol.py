@@ -37,6 +37,7 @@ from typing import Literal
 
 from pydantic import ValidationError
 
+import schemas.arm
 from schemas.arm import MAX_LINE_BYTES, ArmNotice, ArmReply, ArmRequest, ErrorCode, Verb
 
 __all__ = [
@@ -418,8 +419,8 @@ REQUEST_TRANSITIONS: dict[tuple[RequestPhase, str], RequestPhase] = {
     (RequestPhase.ACKED, "DONE"): RequestPhase.DONE,
     (RequestPhase.ACKED, "ERR"): RequestPhase.FAILED,
 }
-#: Verbs accepted before the handshake.
-HANDSHAKE_VERBS = frozenset({Verb.HELLO, Verb.PING, Verb.STATUS, Verb.BYE})
+#: Verbs accepted before the handshake (the verb table's ``handshake`` trait).
+HANDSHAKE_VERBS = schemas.arm.HANDSHAKE_VERBS
 
 
 # ----------------------------------------------------------------------------------------------------------- events

@@ -21,7 +21,9 @@ Model and decisions:
   as on a controller whose motion program outlives its socket.
 - E-stop (:meth:`SimArm.trigger_estop`, or a fault) stops the motion, answers it ``ERR E_ESTOP``, broadcasts
   ``* EVT ESTOP`` and refuses motion until ``RESET`` (which broadcasts ``* EVT READY``).
-- Fault injection (:class:`Faults`) counts *action* commands (HOME, MOVEJ, MOVEL, GRIP) from 1 since start.
+- Fault injection (:class:`Faults`) counts *action* commands (the verb table's ``action`` trait, see
+  :data:`schemas.arm.VERBS`: HOME, MOVEJ, MOVEL, GRIP) from 1 since start.
+- Each verb has a handler (:attr:`SimArmServer.handlers`); a verb without one is answered ``ERR E_UNKNOWN``.
 - The world (parts and TCP) is readable in process (:meth:`SimArm.world`) and, with ``world_path``, as a JSON
   file rewritten atomically (temp file, fsync, rename) on every change.
 """
@@ -35,7 +37,7 @@ import math
 import os
 import random
 import tempfile
-from collections.abc import Callable, Iterable
+from collections.abc import Awaitable, Callable, Iterable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -54,11 +56,12 @@ from robot_bridge.protocol import (
     Role,
     format_number,
 )
-from schemas.arm import ErrorCode, Verb
+from schemas.arm import VERBS, ErrorCode, Verb
 
 __all__ = ["ArmFault", "Faults", "Pose", "SimArm", "SimArmServer", "SimPart", "load_parts"]
 
-ACTION_VERBS = frozenset({Verb.HOME, Verb.MOVEJ, Verb.MOVEL, Verb.GRIP})
+#: Serves one request: answers it through the callback (ACK, DONE) or raises ArmFault (ERR).
+Handler = Callable[[Request, Callable[[Reply], None], asyncio.StreamWriter], Awaitable[None]]
 
 
 class ArmFault(Exception):
@@ -295,8 +298,14 @@ class SimArm:
         for q in self._listeners:
             q.put_nowait(notice)
 
+    @property
+    def sim_time(self) -> float:
+        """Simulated seconds of motion and gripping done so far."""
+        return self._sim_time
+
     # -- commands
-    def _check_ready(self) -> None:
+    def check_ready(self) -> None:
+        """Refuse an action now: ``E_ESTOP`` while the e-stop is active, ``E_BUSY`` while moving."""
         if self.estopped:
             raise ArmFault(ErrorCode.E_ESTOP, "e-stop active; send RESET")
         if self.moving:
@@ -304,7 +313,7 @@ class SimArm:
 
     def validate_move(self, target: Pose, v: float | None, a: float | None, linear: bool) -> None:
         """Refuse a move before it starts: e-stop, busy, reach, wrist and speed limits."""
-        self._check_ready()
+        self.check_ready()
         problem = self.limits.check_point(target.x, target.y, target.z, target.rz) or self.limits.check_speed(v, a)
         if problem is None and linear:
             here = self.pose()
@@ -340,7 +349,7 @@ class SimArm:
 
     async def grip(self, state: str) -> dict[str, str]:
         """Open or close the gripper; returns the DONE parameters (``held=`` or ``released=``)."""
-        self._check_ready()
+        self.check_ready()
         self._gripping = True
         try:
             await asyncio.sleep(self.grip_time / self.time_scale)
@@ -439,6 +448,20 @@ class SimArmServer:
         self._writers: set[asyncio.StreamWriter] = set()
         self._jobs: set[asyncio.Task[None]] = set()
         self.connections = 0  # accepted so far
+        #: How each verb is served; a verb without a handler (or without traits in the verb table) is answered
+        #: ``ERR E_UNKNOWN``, so a verb added to the protocol but not here fails fast instead of timing out.
+        self.handlers: dict[Verb, Handler] = {
+            Verb.HELLO: self._hello,
+            Verb.PING: self._clock,
+            Verb.STATUS: self._status,
+            Verb.BYE: self._clock,
+            Verb.ABORT: self._abort,
+            Verb.RESET: self._reset,
+            Verb.GRIP: self._grip,
+            Verb.HOME: self._move,
+            Verb.MOVEJ: self._move,
+            Verb.MOVEL: self._move,
+        }
 
     async def start(self) -> None:
         self._server = await asyncio.start_server(self._serve, self.host, self.port)
@@ -492,7 +515,7 @@ class SimArmServer:
                 try:
                     notice = await asyncio.wait_for(notices.get(), self.hb_interval)
                 except TimeoutError:
-                    notice = Notice("HB", params={"t": format_number(self.arm._sim_time)})
+                    notice = Notice("HB", params={"t": format_number(self.arm.sim_time)})
                 send(conn.send_notice(notice))
 
         pump = asyncio.create_task(pump_notices())
@@ -525,65 +548,82 @@ class SimArmServer:
             self._clients.discard(task)
 
     async def _handle(self, req: Request, reply: Callable[[Reply], None], writer: asyncio.StreamWriter) -> None:
-        arm, faults, p = self.arm, self.arm.faults, dict(req.params)
         seq = req.seq
         try:
-            if req.verb in ACTION_VERBS:
-                arm.action_count += 1
-                n = arm.action_count
-                if faults.err_at == n:
-                    faults.err_at = None
-                    raise ArmFault(faults.err_code, f"injected fault on action {n}")
-                if faults.delay_at == n:
-                    faults.delay_at = None
-                    aborts = arm.aborts
-                    await asyncio.sleep(faults.delay_s)
-                    if arm.aborts != aborts:
-                        # The sender gave up on it and said ABORT: a command it never saw acknowledged must not
-                        # start behind its back.
-                        raise ArmFault(ErrorCode.E_BUSY, f"action {n} aborted before it was acknowledged")
-            if req.verb is Verb.HELLO:
-                if p["proto"] != "1":
-                    raise ArmFault(ErrorCode.E_PARSE, f"unsupported proto {p['proto']}; this arm speaks proto=1")
-                reply(Reply(seq, "ACK"))
-                reply(Reply(seq, "DONE", params={"proto": "1", **arm.limits.to_params()}))
-            elif req.verb in (Verb.PING, Verb.STATUS, Verb.BYE):
-                reply(Reply(seq, "ACK"))
-                done = arm.status() if req.verb is Verb.STATUS else {"t": format_number(arm._sim_time)}
-                reply(Reply(seq, "DONE", params=done))
-            elif req.verb is Verb.ABORT:
-                reply(Reply(seq, "ACK"))
-                reply(Reply(seq, "DONE", params={"stopped": "1" if arm.abort() else "0"}))
-            elif req.verb is Verb.RESET:
-                arm.reset()
-                faults_reset = {"estop": "0"}
-                reply(Reply(seq, "ACK"))
-                reply(Reply(seq, "DONE", params=faults_reset))
-            elif req.verb is Verb.GRIP:
-                arm._check_ready()
-                reply(Reply(seq, "ACK"))
-                self._inject_after_ack(writer)
-                reply(Reply(seq, "DONE", params=await arm.grip(p["state"])))
-            else:
-                linear = req.verb is Verb.MOVEL
-                if req.verb is Verb.HOME:
-                    target, linear = arm.home, False
-                else:
-                    x, y, z, rz = (float(p[k]) for k in ("x", "y", "z", "rz"))
-                    target = Pose(x, y, z, rz)
-                v, a = _floats(p, "v", "a")
-                arm.validate_move(target, v, a, linear)
-                reply(Reply(seq, "ACK"))
-                moving = asyncio.create_task(arm.move(target, v, a, linear))
-                await asyncio.sleep(0)  # let the motion start before a fault hits it
-                self._inject_after_ack(writer)
-                arrived = await moving
-                done = {**arm.pose().params(), "t": format_number(arm._sim_time)}
-                if not arrived:
-                    done["stopped"] = "1"
-                reply(Reply(seq, "DONE", params=done))
+            handler = self.handlers.get(req.verb)
+            traits = VERBS.get(req.verb)
+            if handler is None or traits is None:
+                raise ArmFault(ErrorCode.E_UNKNOWN, f"this arm does not serve {req.verb}")
+            if traits.action:
+                await self._count_action()
+            await handler(req, reply, writer)
         except ArmFault as fault:
             reply(Reply(seq, "ERR", fault.code, fault.text[:200]))
+
+    async def _count_action(self) -> None:
+        arm, faults = self.arm, self.arm.faults
+        arm.action_count += 1
+        n = arm.action_count
+        if faults.err_at == n:
+            faults.err_at = None
+            raise ArmFault(faults.err_code, f"injected fault on action {n}")
+        if faults.delay_at == n:
+            faults.delay_at = None
+            aborts = arm.aborts
+            await asyncio.sleep(faults.delay_s)
+            if arm.aborts != aborts:
+                # The sender gave up on it and said ABORT: a command it never saw acknowledged must not
+                # start behind its back.
+                raise ArmFault(ErrorCode.E_BUSY, f"action {n} aborted before it was acknowledged")
+
+    async def _hello(self, req: Request, reply: Callable[[Reply], None], writer: asyncio.StreamWriter) -> None:
+        proto = dict(req.params)["proto"]
+        if proto != "1":
+            raise ArmFault(ErrorCode.E_PARSE, f"unsupported proto {proto}; this arm speaks proto=1")
+        reply(Reply(req.seq, "ACK"))
+        reply(Reply(req.seq, "DONE", params={"proto": "1", **self.arm.limits.to_params()}))
+
+    async def _clock(self, req: Request, reply: Callable[[Reply], None], writer: asyncio.StreamWriter) -> None:
+        reply(Reply(req.seq, "ACK"))
+        reply(Reply(req.seq, "DONE", params={"t": format_number(self.arm.sim_time)}))
+
+    async def _status(self, req: Request, reply: Callable[[Reply], None], writer: asyncio.StreamWriter) -> None:
+        reply(Reply(req.seq, "ACK"))
+        reply(Reply(req.seq, "DONE", params=self.arm.status()))
+
+    async def _abort(self, req: Request, reply: Callable[[Reply], None], writer: asyncio.StreamWriter) -> None:
+        reply(Reply(req.seq, "ACK"))
+        reply(Reply(req.seq, "DONE", params={"stopped": "1" if self.arm.abort() else "0"}))
+
+    async def _reset(self, req: Request, reply: Callable[[Reply], None], writer: asyncio.StreamWriter) -> None:
+        self.arm.reset()
+        reply(Reply(req.seq, "ACK"))
+        reply(Reply(req.seq, "DONE", params={"estop": "0"}))
+
+    async def _grip(self, req: Request, reply: Callable[[Reply], None], writer: asyncio.StreamWriter) -> None:
+        self.arm.check_ready()
+        reply(Reply(req.seq, "ACK"))
+        self._inject_after_ack(writer)
+        reply(Reply(req.seq, "DONE", params=await self.arm.grip(dict(req.params)["state"])))
+
+    async def _move(self, req: Request, reply: Callable[[Reply], None], writer: asyncio.StreamWriter) -> None:
+        arm, p = self.arm, dict(req.params)
+        if req.verb is Verb.HOME:
+            target, linear = arm.home, False
+        else:
+            x, y, z, rz = (float(p[k]) for k in ("x", "y", "z", "rz"))
+            target, linear = Pose(x, y, z, rz), req.verb is Verb.MOVEL
+        v, a = _floats(p, "v", "a")
+        arm.validate_move(target, v, a, linear)
+        reply(Reply(req.seq, "ACK"))
+        moving = asyncio.create_task(arm.move(target, v, a, linear))
+        await asyncio.sleep(0)  # let the motion start before a fault hits it
+        self._inject_after_ack(writer)
+        arrived = await moving
+        done = {**arm.pose().params(), "t": format_number(arm.sim_time)}
+        if not arrived:
+            done["stopped"] = "1"
+        reply(Reply(req.seq, "DONE", params=done))
 
     def _inject_after_ack(self, writer: asyncio.StreamWriter) -> None:
         faults, n = self.arm.faults, self.arm.action_count

@@ -2,14 +2,17 @@
 
 Requests are ``<seq> <VERB> k=v ...``; replies ``<seq> ACK``, ``<seq> DONE [k=v ...]`` or
 ``<seq> ERR <CODE> <text>``; unsolicited notices ``* EVT ESTOP|FAULT|READY`` and heartbeats ``* HB t=...``.
-Units are millimetres and degrees in the robot base frame. These models only validate; the framing and the
-line codec live in ``robot_bridge``.
+Units are millimetres and degrees in the robot base frame. :data:`VERBS` is the verb table: each verb's traits
+(handshake, action, served during e-stop, motion). These models only validate; the framing and the line codec
+live in ``robot_bridge``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from enum import StrEnum
-from typing import Annotated, Literal
+from types import MappingProxyType
+from typing import Annotated, Final, Literal, NamedTuple
 
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints
 
@@ -30,6 +33,51 @@ class Verb(StrEnum):
     ABORT = "ABORT"
     RESET = "RESET"
     BYE = "BYE"
+
+
+class VerbTraits(NamedTuple):
+    """What kind of command a verb is; the protocol, the bridge's client, the planner and the simulated arm read it.
+
+    Attributes
+    ----------
+    handshake : bool
+        Accepted before the ``HELLO`` handshake has completed.
+    action : bool
+        Acts on the arm (moves it or the gripper): refused while moving (``E_BUSY``) or in e-stop (``E_ESTOP``),
+        counted by the simulated arm's fault injection.
+    during_estop : bool
+        Served while the e-stop is active; an ``* EVT ESTOP`` does not fail a request of this verb.
+    motion : bool
+        Moves the tool to a target pose given as ``x y z rz`` (checked against the arm's limits).
+    """
+
+    handshake: bool
+    action: bool
+    during_estop: bool
+    motion: bool
+
+
+#: Every verb's traits (a test checks every verb has an entry).
+VERBS: Final[Mapping[Verb, VerbTraits]] = MappingProxyType({
+    Verb.HELLO: VerbTraits(handshake=True, action=False, during_estop=False, motion=False),
+    Verb.PING: VerbTraits(handshake=True, action=False, during_estop=True, motion=False),
+    Verb.STATUS: VerbTraits(handshake=True, action=False, during_estop=True, motion=False),
+    Verb.HOME: VerbTraits(handshake=False, action=True, during_estop=False, motion=False),
+    Verb.MOVEJ: VerbTraits(handshake=False, action=True, during_estop=False, motion=True),
+    Verb.MOVEL: VerbTraits(handshake=False, action=True, during_estop=False, motion=True),
+    Verb.GRIP: VerbTraits(handshake=False, action=True, during_estop=False, motion=False),
+    Verb.ABORT: VerbTraits(handshake=False, action=False, during_estop=True, motion=False),
+    Verb.RESET: VerbTraits(handshake=False, action=False, during_estop=True, motion=False),
+    Verb.BYE: VerbTraits(handshake=True, action=False, during_estop=False, motion=False),
+})
+#: Verbs accepted before the handshake.
+HANDSHAKE_VERBS: Final = frozenset(v for v, t in VERBS.items() if t.handshake)
+#: Verbs that act on the arm.
+ACTION_VERBS: Final = frozenset(v for v, t in VERBS.items() if t.action)
+#: Verbs served (and not failed) while the e-stop is active.
+ESTOP_VERBS: Final = frozenset(v for v, t in VERBS.items() if t.during_estop)
+#: Verbs that move the tool to a target pose.
+MOTION_VERBS: Final = frozenset(v for v, t in VERBS.items() if t.motion)
 
 
 class ErrorCode(StrEnum):

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -13,6 +13,14 @@ from schemas.observe import ImageData
 ORDER_ID_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.:-]{0,63}$"
 #: What a build order's state can be, as the service tracks it from the bridge's events.
 BuildState = Literal["planned", "sent", "accepted", "running", "done", "failed", "aborted"]
+
+#: What a :class:`BuildEvent` reports, in the order a build meets them (``reconnecting``/``resumed`` only when the
+#: arm link drops; one of ``done``, ``aborted``, ``failed`` ends every order).
+EventKind = Literal[
+    "accepted", "planned", "step_started", "step_done", "reconnecting", "resumed", "done", "aborted", "failed"
+]
+#: Every event kind, in that order.
+EVENT_KINDS: tuple[EventKind, ...] = get_args(EventKind)
 
 _STEP: Any = {
     "step": 1,
@@ -168,9 +176,7 @@ class BuildEvent(BaseModel):
 
     order_id: str = Field(max_length=64)
     cell: CellName
-    kind: Literal[
-        "accepted", "planned", "step_started", "step_done", "reconnecting", "resumed", "done", "aborted", "failed"
-    ]
+    kind: EventKind
     step: int | None = Field(default=None, ge=0)
     of: int | None = Field(default=None, ge=0)
     message: ShortText = ""

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from schemas.keys import Topic, cell_key
+from schemas.parts import PART_TYPES
 
 __all__ = ["main"]
 
@@ -48,7 +49,7 @@ def _free_port() -> int:
 def _scenes(n: int, seed: int) -> list[list[dict[str, Any]]]:
     """``n`` structures of 3-6 blocks, each a jittered copy of one of a few families."""
     rng = random.Random(seed)
-    types = ["cube", "beam", "cylinder", "prism"]
+    types = [p.name for p in PART_TYPES]
 
     def block() -> tuple[str, float, float, int]:
         return rng.choice(types), rng.uniform(60, 140), rng.uniform(60, 140), rng.choice([0, 90])

@@ -1,5 +1,8 @@
 """The object catalog: block types, their footprints, colours and rotational symmetry.
 
+The default catalog is the design's table of part types, :data:`schemas.parts.PART_TYPES`; a catalog file
+(below) replaces it for a service that works with other blocks.
+
 A type's footprint is given in workspace units at scale 1 and rotation 0, centred on its
 centroid, in the workspace frame (x right, y down). Rotations are degrees counter-clockwise as
 seen in the image, so a rotation of +90 turns the local x axis to point toward -y.
@@ -31,17 +34,17 @@ import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal, cast
+from typing import Any, cast, get_args
 
 import numpy as np
 import yaml
 
+from schemas.parts import PART_TYPES, Shape
 from service.perception.errors import CatalogError, UnknownObjectType
 
 __all__ = ["SHAPES", "Catalog", "ObjectType", "Shape"]
 
-Shape = Literal["square", "rectangle", "disc", "triangle"]
-SHAPES: tuple[Shape, ...] = ("square", "rectangle", "disc", "triangle")
+SHAPES: tuple[Shape, ...] = get_args(Shape)
 
 _SHAPE_SYMMETRY: dict[str, float] = {"square": 90.0, "rectangle": 180.0, "disc": 0.0, "triangle": 120.0}
 
@@ -144,13 +147,7 @@ class ObjectType:
 
 
 def _default_types() -> tuple[ObjectType, ...]:
-    tri_h = 24.0 * math.sqrt(3.0) / 2.0
-    return (
-        ObjectType(100, "cube", "square", (20.0, 20.0), (220, 40, 40), 90.0),
-        ObjectType(101, "beam", "rectangle", (40.0, 20.0), (40, 80, 220), 180.0),
-        ObjectType(102, "cylinder", "disc", (20.0, 20.0), (40, 170, 60), 0.0),
-        ObjectType(103, "prism", "triangle", (24.0, tri_h), (235, 200, 40), 120.0),
-    )
+    return tuple(ObjectType(p.id, p.name, p.shape, p.size, p.colour, p.symmetry_deg) for p in PART_TYPES)
 
 
 class Catalog:

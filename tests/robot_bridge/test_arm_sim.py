@@ -197,7 +197,7 @@ def test_move_duration_follows_speed_and_time_scale() -> None:
     async def main() -> float:
         arm = SimArm(time_scale=1.0, speed=100.0, home=Pose(400.0, 0.0, 300.0, 0.0))
         await arm.move(Pose(400.0, 0.0, 200.0, 0.0), v=1000.0)  # 100 mm at 1000 mm/s
-        return arm._sim_time
+        return arm.sim_time
 
     assert asyncio.run(main()) == pytest.approx(0.1, rel=0.2)
 
@@ -244,7 +244,7 @@ def test_wrist_turns_through_zero_within_its_limits() -> None:
             seen.append(arm.pose().rz)
             await asyncio.sleep(0.01)
         await move
-        return arm._sim_time, seen
+        return arm.sim_time, seen
 
     sim_seconds, seen = asyncio.run(main())
     arm = SimArm()
@@ -268,5 +268,24 @@ def test_abort_cancels_a_command_still_waiting_for_its_ack() -> None:
             assert info.value.code is ErrorCode.E_BUSY and "aborted" in str(info.value)
             await asyncio.sleep(0.2)
             assert arm.pose() == before
+
+    asyncio.run(main())
+
+
+def test_a_verb_without_a_handler_is_answered_unknown_not_timed_out() -> None:
+    async def main() -> None:
+        arm = SimArm(time_scale=50)
+        async with SimArmServer(arm, port=0) as srv:
+            del srv.handlers[Verb.MOVEL]  # a verb the protocol knows but this dispatch does not serve
+            reader, writer = await asyncio.open_connection("127.0.0.1", srv.port)
+            writer.write(b"1 HELLO proto=1\n")
+            hello = await _lines(reader, 2)
+            assert hello[0] == b"1 ACK\n" and hello[1].startswith(b"1 DONE proto=1")
+            writer.write(b"2 MOVEL x=300 y=0 z=100 rz=0\n3 PING\n")
+            got = await _lines(reader, 3)
+            assert got[0].startswith(b"2 ERR E_UNKNOWN") and b"MOVEL" in got[0]
+            assert got[1] == b"3 ACK\n" and got[2].startswith(b"3 DONE t=")
+            assert arm.action_count == 0  # refused before it counted as an action
+            writer.close()
 
     asyncio.run(main())
