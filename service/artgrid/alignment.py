@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from .resonance import Box
+from .resonance import Box, kernel
 
 __all__ = ["Shift", "Window", "best_shift", "window_around"]
 
@@ -135,8 +135,7 @@ def best_shift(
             y, x = dy - window.y0, dx - window.x0
             inter = float(np.minimum(sub[y:y + h, x:x + w], patch).sum(dtype=np.float64))
             kept = norm if inside else _kept(patch, r0 + dy, c0 + dx, rows, cols)
-            union = kept + weight_norm - inter
-            got = (inter / union if kept > 0 and union > 0 else 0.0, inter, kept)
+            got = (kernel(inter, kept, weight_norm) if kept > 0 else 0.0, inter, kept)
             seen[shift] = got
         return got
 

@@ -24,7 +24,7 @@ from .config import ARTgridConfig
 from .inputs import as_grid, as_objects
 from .mto import Objects
 from .registration import register
-from .resonance import intersections, support_box
+from .resonance import intersections, kernel, support_box
 from .shadow import shadow_transform
 
 __all__ = ["cluster_centres", "dissimilarity"]
@@ -69,14 +69,13 @@ def dissimilarity(grids: Sequence[npt.ArrayLike], config: ARTgridConfig | None =
             out[k, :] = out[:, k] = 1.0
             continue
         inter = intersections(stack, None, stack[k], box)
-        out[k] = 1.0 - inter / (norms[k] + norms - inter)
+        out[k] = 1.0 - kernel(inter, norms[k], norms)
         if window:
             # Each pair once (the lower index's prototype, the higher one moved); mirrored below.
             around = window_around(window)
             for i in range(k):
                 _, both, kept = best_shift(stack[i], float(norms[i]), stack[k], box, float(norms[k]), around)
-                union = kept + norms[i] - both
-                out[k, i] = 1.0 - (both / union if kept > 0 and union > 0 else 0.0)
+                out[k, i] = 1.0 - (kernel(both, kept, float(norms[i])) if kept > 0 else 0.0)
     if window:
         out = np.tril(out) + np.tril(out, -1).T
     out = np.minimum(out, out.T)  # exact anyway; guards symmetry of the greedy ties

@@ -17,7 +17,7 @@ from .config import LevelConfig
 from .mto import MTO, Objects, learn_mto
 from .quantize import quantize
 from .ras import adapted, mtoc
-from .resonance import Box, intersections
+from .resonance import Box, intersections, kernel
 
 __all__ = ["Level", "Scored", "Search"]
 
@@ -193,14 +193,14 @@ class Level:
         in_norm = np.full(idx.size, norm)
         shifts: dict[int, Shift] = {}
         if window is not None:
-            m0 = inter / (norm + norms - inter)
+            m0 = kernel(inter, norm, norms)
             first = inter / (choice_alpha + norms) if choice == "fuzzy" else m0 + limit * r_bound * (1.0 - m0)
             for k in np.lexsort((idx, -first))[:N_ALIGNED].tolist():
                 shift, inter[k], in_norm[k] = best_shift(
                     self.weights[int(idx[k])], float(norms[k]), grid, box, norm, window)
                 if shift != (0, 0):
                     shifts[k] = shift
-        m = inter / (in_norm + norms - inter)
+        m = kernel(inter, in_norm, norms)
         # Slack against last-bit differences between the bound's sums and the exact ones.
         bound = m + limit * r_bound * (1.0 - m) + 1e-9 if n_obj else m
 

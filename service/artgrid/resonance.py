@@ -4,19 +4,57 @@ Since |I v W| = |I| + |W| - |I ^ W| and |I ^ W| vanishes off the input's support
 needs |I ^ W| on the bounding box of the input's support, for all categories of a level at once,
 plus the |W| it keeps per category. With activities quantised to 2**-24 (see ``quantize``) this
 is exact, not an approximation.
+
+:func:`kernel` is the one place the formula is written: :func:`resonance`, the levels' search
+(``Level.search``) and the cluster-centre selection (``ccs``) all call it with their (|I ^ W|, |I|, |W|).
 """
 
 from __future__ import annotations
 
+from typing import Any, overload
+
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["Box", "intersections", "resonance", "support_box"]
+__all__ = ["Box", "intersections", "kernel", "resonance", "support_box"]
 
 # Categories per block when summing |I ^ W|: keeps the temporary small enough to stay in cache.
 _BLOCK = 64
 
 Box = tuple[int, int, int, int]
+
+
+@overload
+def kernel(inter: float, norm_input: float, norm_weights: float) -> float: ...
+@overload
+def kernel(
+    inter: npt.NDArray[np.float64], norm_input: float | npt.NDArray[np.float64], norm_weights: npt.ArrayLike
+) -> npt.NDArray[np.float64]: ...
+@overload
+def kernel(
+    inter: npt.ArrayLike, norm_input: float | npt.NDArray[np.float64], norm_weights: npt.NDArray[np.float64]
+) -> npt.NDArray[np.float64]: ...
+
+
+def kernel(inter: Any, norm_input: Any, norm_weights: Any) -> Any:
+    """m = |I ^ W| / (|I| + |W| - |I ^ W|): plain floats give a float, arrays broadcast; two empty grids give 1.
+
+    The scalar case stays plain arithmetic: the alignment search calls it once per shift it tries.
+
+    Examples
+    --------
+    >>> kernel(np.array([1.0, 0.0, 0.0]), 2.0, np.array([3.0, 1.0, 0.0])).tolist()   # 1/(2+3-1); disjoint; input only
+    [0.25, 0.0, 0.0]
+    >>> kernel(0.0, 0.0, 0.0)
+    1.0
+    """
+    if isinstance(inter, float) and isinstance(norm_input, float) and isinstance(norm_weights, float):
+        union = norm_input + norm_weights - inter
+        return inter / union if union > 0 else 1.0
+    both = np.asarray(inter, dtype=np.float64)
+    either = np.asarray(norm_input, dtype=np.float64) + np.asarray(norm_weights, dtype=np.float64) - both
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(either > 0, both / np.where(either > 0, either, 1.0), 1.0)
 
 
 def support_box(grid: npt.NDArray[np.float32]) -> Box | None:
@@ -85,8 +123,5 @@ def resonance(grid: npt.ArrayLike, weights: npt.ArrayLike) -> float | npt.NDArra
         stack = stack[None]
     if stack.ndim != 3 or stack.shape[1:] != inp.shape:
         raise ValueError(f"weights must have shape {inp.shape} or (K, *{inp.shape}), got {stack.shape}")
-    both = np.minimum(stack, inp).sum(axis=(1, 2))
-    either = np.maximum(stack, inp).sum(axis=(1, 2))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        m = np.where(either > 0, both / np.where(either > 0, either, 1.0), 1.0)
+    m = kernel(np.minimum(stack, inp).sum(axis=(1, 2)), inp.sum(), stack.sum(axis=(1, 2)))
     return float(m[0]) if single else m

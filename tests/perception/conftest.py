@@ -8,10 +8,7 @@ import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
 
-
-def _resonance(a: np.ndarray, b: np.ndarray) -> float:
-    """m = sum(min(a, b)) / sum(max(a, b)), the ARTgrid resonance of two grids."""
-    return float(np.minimum(a, b).sum() / np.maximum(a, b).sum())
+from service.artgrid import resonance as artgrid_resonance
 
 
 def _match(truth: Sequence[object], found: Sequence[object]) -> list[tuple[int, int, float]]:
@@ -25,7 +22,10 @@ def _match(truth: Sequence[object], found: Sequence[object]) -> list[tuple[int, 
 
 @pytest.fixture
 def resonance() -> Callable[[np.ndarray, np.ndarray], float]:
-    return _resonance
+    def of(a: np.ndarray, b: np.ndarray) -> float:
+        return float(artgrid_resonance(a, b))
+
+    return of
 
 
 @pytest.fixture
