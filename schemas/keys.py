@@ -3,21 +3,24 @@
 Every key lives under ``artgrid``; ``<cell>`` is one key chunk, a valid cell name (or, where a subscriber or a
 get wants many cells, a chunk with wildcards such as ``*`` or ``line-$*``)::
 
-    artgrid/<cell>/observe      put    an observation (service: learned or recognized in arrival order)
-    artgrid/<cell>/result       sub    every reply of the service's hub, ObserveReply JSON
-    artgrid/<cell>/error        sub    ErrorReply JSON for a put on ``observe`` that could not be used
-    artgrid/<cell>/learn        get    learn the query's payload, reply ObserveReply JSON
-    artgrid/<cell>/recognize    get    recognize the query's payload, reply ObserveReply JSON
-    artgrid/<cell>/categories   get    CategoryTree JSON; ``?id=N``: the CategoryInfo of category N
-    artgrid/<cell>/info         get    CellInfo JSON of the cell (a wildcard: every instance's cells)
-    artgrid/<cell>/rest         get    one REST request about the cell, run by its owner
-    artgrid/<cell>/build        put    a BuildOrder for the cell's robot bridge
-    artgrid/<cell>/arm/events   sub    the bridge's BuildEvent JSON
-    artgrid/<cell>/arm/abort    put    abort the build under way
+    artgrid/<cell>/observe        put   an observation (service: learned or recognized in arrival order)
+    artgrid/<cell>/result         sub   every reply of the service's hub, ObserveReply JSON
+    artgrid/<cell>/error          sub   ErrorReply JSON for a put on ``observe`` that could not be used
+    artgrid/<cell>/learn          get   learn the query's payload, reply ObserveReply JSON
+    artgrid/<cell>/recognize      get   recognize the query's payload, reply ObserveReply JSON
+    artgrid/<cell>/categories     get   CategoryTree JSON; ``?id=N``: the CategoryInfo of category N
+    artgrid/<cell>/info           get   CellInfo JSON of the cell (a wildcard: every instance's cells)
+    artgrid/<cell>/rest           get   one REST request about the cell, run by its owner
+    artgrid/<cell>/plan           get   BuildRequest JSON -> the BuildOrder the service would send
+    artgrid/<cell>/build/request  put   BuildRequest JSON: the service plans it and publishes the order
+    artgrid/<cell>/build          put   a BuildOrder for the cell's robot bridge
+    artgrid/<cell>/arm/events     sub   the bridge's BuildEvent JSON
+    artgrid/<cell>/arm/abort      put   abort the build under way
     artgrid/@owners/<pattern>/<instance>/<zid>   liveliness token of an instance's cell pattern
 
-Who serves which key, and the payloads, are described where they are served (``service.bus``,
-``robot_bridge.zenoh_link``). Nothing outside ``schemas`` writes a key literal; a test holds every module to it.
+Who serves which key, and the payloads, are described where they are served (``service.bus.zenoh_bus``,
+``service.bus.builds``, ``robot_bridge.zenoh_link``). Nothing outside ``schemas`` writes a key literal; a test
+holds every module to it.
 
 >>> cell_key("cell-1", Topic.RESULT)
 'artgrid/cell-1/result'
@@ -81,7 +84,9 @@ class Topic(StrEnum):
     CATEGORIES = "categories"
     INFO = "info"
     REST = "rest"
+    PLAN = "plan"
     BUILD = "build"
+    BUILD_REQUEST = "build/request"
     ARM_EVENTS = "arm/events"
     ARM_ABORT = "arm/abort"
 

@@ -1,6 +1,6 @@
 """Build orders on Zenoh: planning queries and requests in, orders out to the bridge, its events back in.
 
-Keys (``<cell>`` one chunk, owned by this instance)::
+Keys (built and parsed by :mod:`schemas.keys`) (``<cell>`` one chunk, owned by this instance)::
 
     artgrid/<cell>/plan            get   BuildRequest JSON -> BuildOrder JSON (nothing is sent to the bridge)
     artgrid/<cell>/build/request   put   BuildRequest JSON: plan it and publish the order; a refusal goes out
@@ -18,7 +18,6 @@ from __future__ import annotations
 import asyncio
 import fnmatch
 import logging
-import re
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, Final
 
@@ -26,6 +25,7 @@ import pydantic
 import zenoh
 
 import schemas
+from schemas.keys import CellKey, Topic, cell_key, parse_key
 from service.core.errors import BadInput, PayloadTooLarge, ServiceError
 
 if TYPE_CHECKING:
@@ -37,7 +37,6 @@ log = logging.getLogger(__name__)
 
 MAX_REQUESTS_IN_FLIGHT: Final = 64
 _JSON: Final = "application/json"
-_CELL_RE: Final = re.compile(schemas.CELL_PATTERN)
 
 
 class BuildLink:
@@ -50,11 +49,10 @@ class BuildLink:
     # -- declarations ------------------------------------------------------------------------------------------
 
     def declare(self, session: zenoh.Session, chunk: str) -> list[Any]:
-        root = f"artgrid/{chunk}"
         return [
-            session.declare_queryable(f"{root}/plan", self._on_plan(chunk)),
-            session.declare_subscriber(f"{root}/build/request", self._on_request(chunk)),
-            session.declare_subscriber(f"{root}/arm/events", self._on_event(chunk)),
+            session.declare_queryable(cell_key(chunk, Topic.PLAN), self._on_plan(chunk)),
+            session.declare_subscriber(cell_key(chunk, Topic.BUILD_REQUEST), self._on_request(chunk)),
+            session.declare_subscriber(cell_key(chunk, Topic.ARM_EVENTS), self._on_event(chunk)),
         ]
 
     def publish(self, order: schemas.BuildOrder) -> None:
@@ -62,20 +60,20 @@ class BuildLink:
         outbox = self.bus._outbox
         if outbox is None:
             raise ServiceError("the Zenoh endpoint is closing")
-        outbox.send(f"artgrid/{order.cell}/build", order.model_dump_json().encode(), None)
+        outbox.send(cell_key(order.cell, Topic.BUILD), order.model_dump_json().encode(), None)
 
     # -- helpers -------------------------------------------------------------------------------------------------
 
-    def _cell(self, chunk: str, key: str, verb: str) -> str | None:
+    def _cell(self, chunk: str, key: str, topic: Topic) -> str | None:
         """The cell of ``key`` when this chunk's declaration should serve it (owned, first to match), else None."""
-        parts = key.split("/")
-        if len(parts) != 2 + verb.count("/") + 1 or parts[0] != "artgrid" or "/".join(parts[2:]) != verb:
+        parsed = parse_key(key)
+        if not isinstance(parsed, CellKey) or parsed.topic is not topic:
             return None
-        cell = parts[1]
-        if not _CELL_RE.match(cell) or not any(fnmatch.fnmatchcase(cell, p) for p in self.bus.settings.cells):
+        cell = parsed.cell
+        if not any(fnmatch.fnmatchcase(cell, p) for p in self.bus.settings.cells):
             return None
         for candidate in self.bus._chunks:
-            if zenoh.KeyExpr(f"artgrid/{candidate}/{verb}").includes(key):
+            if zenoh.KeyExpr(cell_key(candidate, topic)).includes(key):
                 return cell if candidate == chunk else None
         return None
 
@@ -94,7 +92,7 @@ class BuildLink:
     def _on_plan(self, chunk: str) -> Callable[[zenoh.Query], None]:
         def on_query(query: zenoh.Query) -> None:
             key = str(query.key_expr)
-            cell = self._cell(chunk, key, "plan")
+            cell = self._cell(chunk, key, Topic.PLAN)
             if cell is None:
                 from service.bus.zenoh_bus import _drop
 
@@ -122,7 +120,7 @@ class BuildLink:
         def on_sample(sample: zenoh.Sample) -> None:
             if sample.kind != zenoh.SampleKind.PUT:
                 return
-            cell = self._cell(chunk, str(sample.key_expr), "build/request")
+            cell = self._cell(chunk, str(sample.key_expr), Topic.BUILD_REQUEST)
             if cell is None:
                 return
             attachment = sample.attachment
@@ -152,7 +150,7 @@ class BuildLink:
         except Exception as exc:
             if not isinstance(exc, ServiceError):
                 log.exception("zenoh build request for %s failed", cell)
-            self.bus._publish_error(f"artgrid/{cell}/build", exc, params)
+            self.bus._publish_error(cell_key(cell, Topic.BUILD), exc, params)
         finally:
             self._in_flight -= 1
 
@@ -160,7 +158,7 @@ class BuildLink:
 
     def _on_event(self, chunk: str) -> Callable[[zenoh.Sample], None]:
         def on_sample(sample: zenoh.Sample) -> None:
-            if sample.kind != zenoh.SampleKind.PUT or self._cell(chunk, str(sample.key_expr), "arm/events") is None:
+            if sample.kind != zenoh.SampleKind.PUT or self._cell(chunk, str(sample.key_expr), Topic.ARM_EVENTS) is None:
                 return
             if len(sample.payload) > 64 * 1024:
                 return
@@ -169,7 +167,7 @@ class BuildLink:
             except pydantic.ValidationError:
                 log.info("zenoh: ignored an unreadable build event on %s", sample.key_expr)
                 return
-            if f"artgrid/{event.cell}/arm/events" != str(sample.key_expr):
+            if cell_key(event.cell, Topic.ARM_EVENTS) != str(sample.key_expr):
                 return  # an event must come on its own cell's key
             self.bus._call_soon(self.bus.hub.build_event, event)
 
