@@ -54,7 +54,7 @@ _HUE_TOLERANCE = 15  # OpenCV hue units (0-180), i.e. 30 degrees
 _MIN_SATURATION = 70
 _MIN_AREA_FRACTION = 0.3  # of the smallest candidate type's area at scale 1
 _SPLIT_IOU = 0.8
-_RIDGE_RATIO = 0.12  # depth of a line dip, relative to table brightness, that marks an outline
+_RIDGE_RATIO = 0.12  # depth of a line dip, relative to the brightness around it, that marks an outline
 
 
 @dataclass(frozen=True)
@@ -237,8 +237,6 @@ def detect(
     thr = cv2.convertScaleAbs(table, alpha=_DARK_RATIO, beta=-_OFFSET * (1.0 - _DARK_RATIO))
     d_b, d_g, d_r = cv2.split(cv2.compare(img, thr, cv2.CMP_LT))
     dark = cv2.bitwise_and(cv2.bitwise_and(d_b, d_g), d_r) > 0
-    t_b, t_g, t_r = cv2.split(table)
-    bg = cv2.max(cv2.max(t_b, t_g), t_r)
     # Coloured: saturated, of a catalog hue, not dark, and tinted against the table (computed
     # only where the cheaper tests pass).
     cand = (sat >= _MIN_SATURATION) & (cv2.LUT(hue, close_lut) > 0) & ~dark
@@ -251,7 +249,9 @@ def detect(
     # Thin dark lines (the outlines) dip below their surroundings even where blur has lifted
     # them above the dark threshold; keeping them out of the seeds keeps touching blocks apart.
     ridge = cv2.morphologyEx(val, cv2.MORPH_BLACKHAT, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7)))
-    seedable = saturated & (ridge.astype(np.float32) < _RIDGE_RATIO * bg)
+    # The dip is measured against the closed brightness (pixel + dip), i.e. the block's own, so a
+    # dark table does not make every small dip on a bright block look like an outline.
+    seedable = saturated & (ridge.astype(np.float32) * (1.0 - _RIDGE_RATIO) < _RIDGE_RATIO * val.astype(np.float32))
 
     px_area = float(cal.pixel_area(np.array([[w / 2.0, h / 2.0]]))[0])
     seeds = np.zeros((h, w), dtype=np.int32)
@@ -305,14 +305,17 @@ def detect(
         best = _fit(region, members, cal)
         if best is not None and best.iou < _SPLIT_IOU and region.area > 1.6 * min(t.area for t in members) * 0.85**2:
             parts = _split(mask)
-        if len(parts) > 1:
-            for part in parts:
-                sub = _Region(part, y0, x0, cal)
-                if sub.area < _MIN_AREA_FRACTION * smallest:
-                    continue
-                f = _fit(sub, members, cal)
-                if f is not None:
-                    found.append(f)
+        fits: list[_Fit] = []
+        for part in parts if len(parts) > 1 else []:
+            sub = _Region(part, y0, x0, cal)
+            if sub.area < _MIN_AREA_FRACTION * smallest:
+                continue
+            f = _fit(sub, members, cal)
+            if f is not None:
+                fits.append(f)
+        # A split stands only if its parts fit clearly better than the whole did.
+        if fits and (best is None or min(f.iou for f in fits) > best.iou + 0.05):
+            found.extend(fits)
         elif best is not None:
             if best.iou < min_confidence:
                 alt = _fit(region, all_types, cal)

@@ -31,14 +31,12 @@ from service.perception.calibration import DEFAULT_WORKSPACE, Calibration
 from service.perception.catalog import Catalog
 from service.perception.errors import InvalidObjectError
 from service.perception.imageio import encode_image, load_image
+from service.perception.markers import DEFAULT_MARKERS, MARKER_DICTIONARY, MARKER_SIZE
 from service.perception.objects import SceneObject
 from service.perception.raster import coverage, coverage_patch, inset
 from service.perception.scenes import random_scene
 
 __all__ = [
-    "DEFAULT_MARKERS",
-    "MARKER_DICTIONARY",
-    "MARKER_SIZE",
     "TABLES",
     "Shot",
     "draw_markers",
@@ -56,21 +54,6 @@ _TABLE_BGR: dict[str, tuple[float, float, float]] = {
     "mat": (72.0, 112.0, 52.0),
     "wood": (48.0, 78.0, 118.0),
 }
-
-MARKER_DICTIONARY = "DICT_4X4_50"
-"""OpenCV ArUco dictionary of the calibration markers."""
-
-MARKER_SIZE = 16.0
-"""Side of a calibration marker's black square, in workspace units."""
-
-DEFAULT_MARKERS: dict[int, tuple[float, float]] = {
-    0: (-12.0, -12.0),
-    1: (212.0, -12.0),
-    2: (212.0, 212.0),
-    3: (-12.0, 212.0),
-}
-"""Marker id -> workspace position of its centre: just outside the four workspace corners."""
-
 
 @dataclass(frozen=True)
 class Shot:
@@ -98,6 +81,19 @@ class Shot:
     table: str
     markers: dict[int, tuple[float, float]] = field(default_factory=dict)
     params: dict[str, Any] = field(default_factory=dict)
+
+    def to_image(self, pts: np.ndarray | list[list[float]]) -> np.ndarray:
+        """Where workspace points ``(N, 2)`` appear in the image, lens distortion included."""
+        p = self.calibration.to_image(pts)
+        k1 = float(self.params.get("distortion", 0.0))
+        if not k1:
+            return p
+        h, w = self.image.shape[:2]
+        c = np.array([w / 2.0, h / 2.0])
+        r0 = float(np.hypot(*c))
+        d = (p - c) / r0
+        out: np.ndarray = c + d * (1.0 + k1 * np.sum(d * d, axis=1, keepdims=True)) * r0
+        return out
 
 
 def tilted_view(
@@ -274,16 +270,18 @@ def table_shot(
     scene = list(objects) if objects is not None else random_scene(rng, n, catalog=cat, touching=0.35)
     tilt = bool(rng.random() < 0.4) if tilted is None else bool(tilted)
     if tilt:
-        cal = tilted_view(
-            width,
-            height,
-            float(rng.uniform(5.0, 20.0)),
-            float(rng.uniform(0.0, 360.0)),
-            spin_deg=float(rng.uniform(-15.0, 15.0)),
-            fill=float(rng.uniform(0.85, 0.95)),
-            distance=float(rng.uniform(350.0, 600.0)),
-            span=250.0,
-        )
+        angles = (float(rng.uniform(5.0, 20.0)), float(rng.uniform(0.0, 360.0)))
+        spin, share = float(rng.uniform(-15.0, 15.0)), float(rng.uniform(0.85, 0.95))
+        distance = float(rng.uniform(350.0, 600.0))
+        # The markers' papers (and so the workspace) must lie inside the image: step back until they do.
+        reach = max(abs(v) for xy in DEFAULT_MARKERS.values() for v in (xy[0] - 100.0, xy[1] - 100.0)) + MARKER_SIZE
+        ring = np.array([[100.0 + reach * sx, 100.0 + reach * sy] for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+        while True:
+            cal = tilted_view(width, height, *angles, spin_deg=spin, fill=share, distance=distance, span=280.0)
+            p = cal.to_image(ring)
+            if share < 0.3 or (p.min() >= 4 and p[:, 0].max() <= width - 4 and p[:, 1].max() <= height - 4):
+                break
+            share *= 0.95
     else:
         cal = Calibration.identity(width, height)
     with_markers = tilt if markers is None else bool(markers)
