@@ -27,6 +27,7 @@ from client._sync import ARTgridClient
 from client.commands import _client, _dump, _FileError, _load_observation, _parser, _print_json, _run, _stdout
 from schemas import BuildOrder, BuildStatus
 from schemas.cli import CommandError, Exit, add_cell, cell_of, doc
+from schemas.keys import Topic, cell_key
 
 __all__ = ["main", "parse_origin"]
 
@@ -137,7 +138,8 @@ def main(argv: list[str]) -> int:
                 _print_json(_dump(order))
             else:
                 _stdout().print(_plan_table(order))
-                print("dry run: nothing was sent" if args.dry_run else f"sent to the bridge on artgrid/{cell}/build")
+                sent = f"sent to the bridge on {cell_key(cell, Topic.BUILD)}"
+                print("dry run: nothing was sent" if args.dry_run else sent)
             if args.dry_run or not args.wait:
                 return int(Exit.OK)
             status = _follow(art, order, args.wait_timeout, bar_on=not args.json)

@@ -30,7 +30,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sim-arm": ("robot_bridge.cli:sim_arm", "run the simulated arm controller on a TCP socket"),
     "demo": ("robot_bridge.demo:main", "teach, recognize and build a structure end to end on loopback"),
     "build": ("client.build:main", "plan a build order for a learned structure and send it to the robot bridge"),
-    "watch": ("client.watch:main", "print every Zenoh sample of the conversation (default artgrid/**)"),
+    "watch": ("client.watch:main", "print every Zenoh sample of the conversation (or of one key expression)"),
 }
 
 

@@ -60,8 +60,8 @@ def bridge(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(
         prog="artgrid bridge",
         description="Turn build orders into pick-and-place commands for an arm controller over TCP. With --order, "
-        "run that one order and exit; otherwise serve orders put on artgrid/<cell>/build over Zenoh and publish "
-        "progress on artgrid/<cell>/arm/events.",
+        f"run that one order and exit; otherwise serve orders put on {cell_key('<cell>', Topic.BUILD)} over Zenoh "
+        f"and publish progress on {cell_key('<cell>', Topic.ARM_EVENTS)}.",
     )
     ap.add_argument("--order", metavar="FILE", help="a BuildOrder JSON file ('-' for stdin): run it and exit")
     ap.add_argument("--arm-host", default="127.0.0.1", help="arm controller host (default 127.0.0.1)")
