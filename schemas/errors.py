@@ -29,6 +29,7 @@ __all__ = [
     "CELL_EXISTS",
     "CELL_NOT_FOUND",
     "ERRORS",
+    "HOST_REFUSED",
     "HTTP_ERROR",
     "INTERNAL",
     "INVALID_TOKEN_FILE",
@@ -40,6 +41,7 @@ __all__ = [
     "NO_BRIDGE_LINK",
     "NO_OWNER",
     "NO_SEQUENCE",
+    "ORIGIN_REFUSED",
     "OUT_OF_WORKSPACE",
     "OWNER_UNAVAILABLE",
     "PARTS_MISSING",
@@ -122,6 +124,11 @@ BAD_OWNER_REPLY: Final = ErrorSpec(
     "bad_owner_reply", 502, True, "The instance owning the cell sent an unreadable reply"
 )
 INTERNAL: Final = ErrorSpec("internal", 500, False, "Unexpected error (logged)")
+# The boundary: requests from web pages elsewhere and host names this service does not answer to.
+ORIGIN_REFUSED: Final = ErrorSpec(
+    "origin_refused", 403, False, "A web page of another origin may not change memory (see --allowed-origin)"
+)
+HOST_REFUSED: Final = ErrorSpec("host_refused", 421, False, "The Host header names no host this service answers to")
 # Build orders (POST /cells/{cell}/build, artgrid/<cell>/plan and artgrid/<cell>/build/request).
 UNKNOWN_CATEGORY: Final = ErrorSpec(
     "unknown_category", 422, False, "The structure to build is no Ga2 category of the cell"
@@ -154,6 +161,7 @@ ERRORS: Final[Mapping[str, ErrorSpec]] = _table(
         NOT_READY, QUEUE_FULL,
         STORE_UNAVAILABLE, NO_OWNER, OWNER_UNAVAILABLE, BAD_OWNER_REPLY, INTERNAL,
         UNKNOWN_CATEGORY, NO_SEQUENCE, PARTS_MISSING, OUT_OF_WORKSPACE, BUILD_NOT_FOUND, NO_BRIDGE_LINK,
+        ORIGIN_REFUSED, HOST_REFUSED,
     )
 )
 

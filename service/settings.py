@@ -49,6 +49,10 @@ class Settings(BaseSettings):
         its log to check it against the memory, costing about as much CPU as learning those events).
     max_grid_side
         The largest grid side (rows or columns) a cell's configuration may have.
+    allowed_hosts, allowed_origins
+        Host names the service answers to besides the loopback names and its bind address (a non-loopback bind
+        with none set answers to any), and web origins whose pages may change memory besides the service's own (see
+        :mod:`service.api.guard`).
     instance_name
         Name reported as ``served_by`` and ``owner``; defaults to ``<hostname>:<port>``.
     cells
@@ -80,6 +84,8 @@ class Settings(BaseSettings):
     max_import_bytes: int = Field(default=256 * MiB, ge=1 * MiB)
     max_import_events: int = Field(default=10_000, ge=0)
     max_grid_side: int = Field(default=512, ge=8, le=4096)
+    allowed_hosts: list[str] = Field(default_factory=list)
+    allowed_origins: list[str] = Field(default_factory=list)
     # ASCII only: the name travels in HTTP headers (X-ARTgrid-Served-By) and Zenoh key expressions.
     instance_name: str = Field(default="", pattern=r"^$|^[A-Za-z0-9][A-Za-z0-9_.:@-]{0,127}$")
     cells: list[str] = Field(default_factory=lambda: ["*"])
@@ -200,6 +206,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--build-area", dest="build_area", metavar="X,Y[,ROT]",
         help="where build orders for a category id go without an origin [ARTGRID_BUILD_AREA, default 100,100,0]",
+    )
+    p.add_argument(
+        "--allowed-host", dest="allowed_hosts", action="append", metavar="NAME",
+        help="host name the service answers to besides loopback names, repeatable [ARTGRID_ALLOWED_HOSTS, "
+        "default none; a non-loopback bind without any answers to every name]",
+    )
+    p.add_argument(
+        "--allowed-origin", dest="allowed_origins", action="append", metavar="ORIGIN",
+        help="web origin whose pages may change memory, repeatable [ARTGRID_ALLOWED_ORIGINS, default none but "
+        "the service's own]",
     )
     p.add_argument("--log-level", dest="log_level", choices=["critical", "error", "warning", "info", "debug"])
     return p

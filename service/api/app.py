@@ -28,6 +28,7 @@ from schemas import errors as codes
 from schemas.errors import ErrorSpec
 from service.api import build, cells, observe, ops, page
 from service.api.forward import Forwarder, ForwardMiddleware, local_handler
+from service.api.guard import OriginGuardMiddleware
 from service.api.limits import BodyLimitMiddleware
 from service.api.metrics import Metrics
 from service.core import CellHub, ServiceError
@@ -187,6 +188,10 @@ def create_app(settings: Settings | None = None, hub: CellHub | None = None) -> 
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
     app.add_middleware(_MetricsMiddleware, metrics=metrics)
     app.add_middleware(_DocsPolicyMiddleware)
+    app.add_middleware(
+        OriginGuardMiddleware, bind_host=settings.host, allowed_hosts=settings.allowed_hosts,
+        allowed_origins=settings.allowed_origins,
+    )
     return app
 
 

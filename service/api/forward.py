@@ -34,6 +34,7 @@ import schemas
 from schemas import CELL_PATTERN, errors
 from schemas.errors import ErrorSpec
 from schemas.keys import Topic, cell_key
+from service.api.guard import FORWARDED_HOST
 from service.bus.remote import (
     FORWARDED_HEADERS,
     RETURNED_HEADERS,
@@ -179,7 +180,7 @@ class Forwarder:
 
 def local_handler(app: ASGIApp, instance: str) -> tuple[Any, httpx.AsyncClient]:
     """The handler of forwarded requests (runs them through ``app``) and the client to close at shutdown."""
-    client = httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url="http://artgrid.forwarded")
+    client = httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url=f"http://{FORWARDED_HOST}")
 
     async def handle(request: RestRequest) -> RestResponse:
         headers = {k: v for k, v in request.headers.items() if k in FORWARDED_HEADERS}

@@ -45,6 +45,8 @@ EXPECTED = {
     "out_of_workspace": (422, False, client.InvalidInput),
     "build_not_found": (404, False, client.NotFound),
     "no_bridge_link": (503, False, client.Unavailable),
+    "origin_refused": (403, False, client.Unauthorized),
+    "host_refused": (421, False, client.ServerError),
 }
 
 
