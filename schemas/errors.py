@@ -47,6 +47,7 @@ __all__ = [
     "PARTS_MISSING",
     "PAYLOAD_TOO_LARGE",
     "QUEUE_FULL",
+    "REQUEST_TIMEOUT",
     "STORE_UNAVAILABLE",
     "UNAUTHORIZED",
     "UNKNOWN_CATEGORY",
@@ -128,6 +129,9 @@ INTERNAL: Final = ErrorSpec("internal", 500, False, "Unexpected error (logged)")
 ORIGIN_REFUSED: Final = ErrorSpec(
     "origin_refused", 403, False, "A web page of another origin may not change memory (see --allowed-origin)"
 )
+REQUEST_TIMEOUT: Final = ErrorSpec(
+    "request_timeout", 408, False, "The request body did not arrive in time (see --body-timeout)"
+)
 HOST_REFUSED: Final = ErrorSpec("host_refused", 421, False, "The Host header names no host this service answers to")
 # Build orders (POST /cells/{cell}/build, artgrid/<cell>/plan and artgrid/<cell>/build/request).
 UNKNOWN_CATEGORY: Final = ErrorSpec(
@@ -161,7 +165,7 @@ ERRORS: Final[Mapping[str, ErrorSpec]] = _table(
         NOT_READY, QUEUE_FULL,
         STORE_UNAVAILABLE, NO_OWNER, OWNER_UNAVAILABLE, BAD_OWNER_REPLY, INTERNAL,
         UNKNOWN_CATEGORY, NO_SEQUENCE, PARTS_MISSING, OUT_OF_WORKSPACE, BUILD_NOT_FOUND, NO_BRIDGE_LINK,
-        ORIGIN_REFUSED, HOST_REFUSED,
+        ORIGIN_REFUSED, HOST_REFUSED, REQUEST_TIMEOUT,
     )
 )
 

@@ -121,6 +121,7 @@ def _serve_locked(settings: Settings) -> int:
     import uvicorn
 
     from service.api.app import create_app
+    from service.api.server import guarded_protocol, raise_open_file_limit
 
     conflict = _ownership_preflight(settings)
     if conflict is not None:
@@ -129,6 +130,8 @@ def _serve_locked(settings: Settings) -> int:
     logging.basicConfig(level=settings.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     app = create_app(settings)
     # A browser holding the page's event stream would otherwise keep a SIGTERM'd server waiting forever.
+    # Room for every allowed connection plus the store, Zenoh and the rest of the process.
+    raise_open_file_limit(settings.max_connections + 256)
     uvicorn.run(
         app,
         host=settings.host,
@@ -136,6 +139,10 @@ def _serve_locked(settings: Settings) -> int:
         log_level=settings.log_level,
         access_log=False,
         timeout_graceful_shutdown=5,
+        http=guarded_protocol(
+            max_connections=settings.max_connections, max_client_connections=settings.max_client_connections,
+            header_timeout=settings.header_timeout,
+        ),
     )
     return 0
 

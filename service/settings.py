@@ -49,6 +49,11 @@ class Settings(BaseSettings):
         its log to check it against the memory, costing about as much CPU as learning those events).
     max_grid_side
         The largest grid side (rows or columns) a cell's configuration may have.
+    header_timeout, body_timeout
+        Seconds a client may take to send a request's headers (the connection is closed) and its body (408).
+    max_connections, max_client_connections
+        Open connections at most, in all and from one client address; a connection over a cap is closed at once
+        (see :mod:`service.api.server`).
     allowed_hosts, allowed_origins
         Host names the service answers to besides the loopback names and its bind address (a non-loopback bind
         with none set answers to any), and web origins whose pages may change memory besides the service's own (see
@@ -85,6 +90,10 @@ class Settings(BaseSettings):
     max_import_events: int = Field(default=10_000, ge=0)
     max_grid_side: int = Field(default=512, ge=8, le=4096)
     allowed_hosts: list[str] = Field(default_factory=list)
+    header_timeout: float = Field(default=10.0, gt=0, le=3600, allow_inf_nan=False)
+    body_timeout: float = Field(default=60.0, gt=0, le=3600, allow_inf_nan=False)
+    max_connections: int = Field(default=512, ge=4)
+    max_client_connections: int = Field(default=256, ge=1)
     allowed_origins: list[str] = Field(default_factory=list)
     # ASCII only: the name travels in HTTP headers (X-ARTgrid-Served-By) and Zenoh key expressions.
     instance_name: str = Field(default="", pattern=r"^$|^[A-Za-z0-9][A-Za-z0-9_.:@-]{0,127}$")
@@ -216,6 +225,22 @@ def build_parser() -> argparse.ArgumentParser:
         "--allowed-origin", dest="allowed_origins", action="append", metavar="ORIGIN",
         help="web origin whose pages may change memory, repeatable [ARTGRID_ALLOWED_ORIGINS, default none but "
         "the service's own]",
+    )
+    p.add_argument(
+        "--header-timeout", dest="header_timeout", type=float, metavar="SECONDS",
+        help="time a client has to send a request's headers [ARTGRID_HEADER_TIMEOUT, default 10]",
+    )
+    p.add_argument(
+        "--body-timeout", dest="body_timeout", type=float, metavar="SECONDS",
+        help="time a client has to send a request's body, else 408 [ARTGRID_BODY_TIMEOUT, default 60]",
+    )
+    p.add_argument(
+        "--max-connections", dest="max_connections", type=int, metavar="N",
+        help="open connections at most [ARTGRID_MAX_CONNECTIONS, default 512]",
+    )
+    p.add_argument(
+        "--max-client-connections", dest="max_client_connections", type=int, metavar="N",
+        help="open connections from one client address at most [ARTGRID_MAX_CLIENT_CONNECTIONS, default 256]",
     )
     p.add_argument("--log-level", dest="log_level", choices=["critical", "error", "warning", "info", "debug"])
     return p

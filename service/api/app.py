@@ -185,7 +185,7 @@ def create_app(settings: Settings | None = None, hub: CellHub | None = None) -> 
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
     app.state.forwarder = None
     app.add_middleware(ForwardMiddleware, state=app.state, instance=settings.instance_name)
-    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes)
+    app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes, body_timeout=settings.body_timeout)
     app.add_middleware(_MetricsMiddleware, metrics=metrics)
     app.add_middleware(_DocsPolicyMiddleware)
     app.add_middleware(

@@ -47,6 +47,7 @@ EXPECTED = {
     "no_bridge_link": (503, False, client.Unavailable),
     "origin_refused": (403, False, client.Unauthorized),
     "host_refused": (421, False, client.ServerError),
+    "request_timeout": (408, False, client.ServerError),
 }
 
 

@@ -1,0 +1,167 @@
+"""The HTTP server's own limits: a connection cap (overall and per client address) and a header timeout.
+
+uvicorn bounds a request's header size (h11) and the idle time between requests (keep-alive), but not how long a
+client may take to send its headers, nor how many connections it may hold: a few hundred sockets sending half a
+request line each would hold the open-file limit and take the service offline. :func:`guarded_protocol` returns
+uvicorn's h11 protocol with:
+
+- ``max_connections`` open connections at most, and ``max_client_connections`` from one client address; a
+  connection over either cap is closed as soon as it is accepted (before its first byte is read), and the
+  refusals are logged once per run ("refusing ...", then "accepting again after refusing N" once none has been
+  refused for a while), never once per attempt;
+- ``header_timeout`` seconds for a request's headers to arrive, counted from the connection or from the end of
+  the previous response; a connection that misses it is closed.
+
+The request body's own deadline (``--body-timeout``, answered 408) is the ASGI middleware's:
+:class:`service.api.limits.BodyLimitMiddleware`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import resource
+import time
+from collections import Counter
+from typing import Any
+
+from uvicorn.protocols.http.h11_impl import H11Protocol
+
+__all__ = ["RefusalLog", "guarded_protocol", "raise_open_file_limit"]
+
+log = logging.getLogger(__name__)
+
+
+class RefusalLog:
+    """Logs a run of refused connections once when it starts and once when it has ended.
+
+    A run ends after :attr:`quiet` seconds without a refusal; the end is logged (with the count) at the next
+    connection accepted or refused, so a sustained attack writes two lines, not one per attempt.
+    """
+
+    quiet = 10.0
+
+    def __init__(self) -> None:
+        self.refusing = False
+        self.refused = 0
+        self.last = 0.0
+
+    def _end_if_quiet(self, now: float) -> None:
+        if self.refusing and now - self.last >= self.quiet:
+            log.warning("accepting connections again after refusing %d", self.refused)
+            self.refusing = False
+            self.refused = 0
+
+    def refuse(self, why: str) -> None:
+        now = time.monotonic()
+        self._end_if_quiet(now)
+        if not self.refusing:
+            self.refusing = True
+            log.warning("refusing new connections: %s (logged once until none is refused for %g s)", why, self.quiet)
+        self.refused += 1
+        self.last = now
+
+    def accepted(self) -> None:
+        self._end_if_quiet(time.monotonic())
+
+
+def raise_open_file_limit(wanted: int) -> int:
+    """Raise the soft open-file limit towards ``wanted`` (never above the hard limit); returns the soft limit."""
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    target = wanted if hard == resource.RLIM_INFINITY else min(wanted, hard)
+    if soft != resource.RLIM_INFINITY and soft < target:
+        try:
+            resource.setrlimit(resource.RLIMIT_NOFILE, (target, hard))
+            soft = target
+        except (ValueError, OSError):
+            pass
+    return int(soft)
+
+
+def guarded_protocol(
+    *, max_connections: int, max_client_connections: int, header_timeout: float
+) -> type[asyncio.Protocol]:
+    """uvicorn's h11 protocol with the caps and the header timeout of the module docstring."""
+    refusals = RefusalLog()
+    per_client: Counter[str] = Counter()
+
+    class GuardedH11Protocol(H11Protocol):
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            self._refused = False
+            self._address: str | None = None
+            self._header_timer: asyncio.TimerHandle | None = None
+            self._cycle_seen: object = None
+
+        def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
+            peer = transport.get_extra_info("peername")
+            address = str(peer[0]) if isinstance(peer, tuple) and peer else "?"
+            why = None
+            if len(self.server_state.connections) >= max_connections:
+                why = f"{max_connections} connections are open (--max-connections)"
+            elif per_client[address] >= max_client_connections:
+                why = f"{address} holds {max_client_connections} connections (--max-client-connections)"
+            if why is not None:
+                self._refused = True
+                self.transport = transport
+                refusals.refuse(why)
+                transport.abort()
+                return
+            refusals.accepted()
+            self._address = address
+            per_client[address] += 1
+            super().connection_made(transport)
+            self._arm_header_timer()
+
+        def connection_lost(self, exc: Exception | None) -> None:
+            if self._refused:
+                return
+            self._cancel_header_timer()
+            if self._address is not None:
+                per_client[self._address] -= 1
+                if per_client[self._address] <= 0:
+                    del per_client[self._address]
+                self._address = None
+            super().connection_lost(exc)
+
+        def data_received(self, data: bytes) -> None:
+            if self._refused:
+                return
+            super().data_received(data)
+
+        def eof_received(self) -> None:
+            if self._refused:
+                return
+            super().eof_received()
+
+        def handle_events(self) -> None:
+            super().handle_events()
+            if self.cycle is not None and self.cycle is not self._cycle_seen:
+                self._cycle_seen = self.cycle  # a request's headers are complete
+                self._cancel_header_timer()
+
+        def on_response_complete(self) -> None:
+            super().on_response_complete()
+            if not self.transport.is_closing() and self._header_timer is None:
+                self._arm_header_timer()  # the next request's headers have the same deadline
+
+        def _arm_header_timer(self) -> None:
+            self._cancel_header_timer()
+            self._header_timer = self.loop.call_later(header_timeout, self._headers_too_slow)
+
+        def _cancel_header_timer(self) -> None:
+            if self._header_timer is not None:
+                self._header_timer.cancel()
+                self._header_timer = None
+
+        def _headers_too_slow(self) -> None:
+            self._header_timer = None
+            if self.cycle is not None and self.cycle is self._cycle_seen and not self.cycle.response_complete:
+                return  # a request is being answered: its body and response have their own limits
+            if not self.transport.is_closing():
+                log.debug("closing a connection from %s: no complete request headers within %g s",
+                          self._address, header_timeout)
+                self.transport.close()
+
+    GuardedH11Protocol.refusals = refusals  # type: ignore[attr-defined]
+    return GuardedH11Protocol

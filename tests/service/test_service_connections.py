@@ -1,0 +1,73 @@
+"""Slow and numerous sockets cannot take the service offline: header and body deadlines, connection caps."""
+
+from __future__ import annotations
+
+import socket
+import time
+
+import httpx
+
+from .conftest import SCENES, Spawner, memory_of
+
+ATTACKER = "127.0.0.3"  # any 127/8 address is this host: the attacker's sockets come from another address
+
+
+def _half_sent(port: int, n: int) -> list[socket.socket]:
+    out = []
+    for _ in range(n):
+        s = socket.socket()
+        s.bind((ATTACKER, 0))
+        s.connect(("127.0.0.1", port))
+        s.sendall(b"POST /observe HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: appl")
+        out.append(s)
+    return out
+
+
+def _closed_by_server(s: socket.socket, within: float) -> bool:
+    s.settimeout(within)
+    try:
+        return s.recv(1024) == b""
+    except ConnectionResetError:
+        return True
+    except TimeoutError:
+        return False
+
+
+def test_slow_and_numerous_sockets_are_bounded(spawn: Spawner) -> None:
+    s = spawn("--header-timeout", "2", "--body-timeout", "2", "--max-client-connections", "16",
+              "--max-connections", "64")
+    with s.client() as c:
+        assert c.post("/observe", json={"cell": "k", "objects": SCENES["arch"]}).status_code == 200
+        before = memory_of(c, "k")
+    socks = _half_sent(s.port, 100)
+    try:
+        # One client address holds at most 16: the rest were closed at once, and others are still served.
+        local = httpx.Client(base_url=s.url, transport=httpx.HTTPTransport(local_address="127.0.0.1"), timeout=10)
+        with local:
+            assert local.get("/healthz").status_code == 200
+        refused = [x for x in socks if _closed_by_server(x, 0.5)]
+        assert len(refused) >= 100 - 16, len(refused)
+        # The ones accepted never finish their headers: the header deadline closes them.
+        held = [x for x in socks if x not in refused]
+        assert all(_closed_by_server(x, 30) for x in held)
+    finally:
+        for x in socks:
+            x.close()
+    # A body trickled slower than the body deadline is answered 408 and changes nothing.
+    with socket.create_connection(("127.0.0.1", s.port)) as slow:
+        slow.sendall(b"POST /observe HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+                     b"Content-Length: 1000\r\n\r\n{\"cell\": \"k\",")
+        slow.settimeout(30)
+        reply = b""
+        while b"\r\n\r\n" not in reply:
+            chunk = slow.recv(4096)
+            assert chunk, "closed without an answer"
+            reply += chunk
+        assert reply.startswith(b"HTTP/1.1 408"), reply[:200]
+        assert b"connection: close" in reply.lower()
+    with s.client() as c:
+        assert memory_of(c, "k") == before
+    time.sleep(0.2)
+    log = s.log()
+    assert log.count("refusing new connections") == 1, log[-3000:]
+    assert "Traceback" not in log, log[-3000:]
