@@ -1,6 +1,7 @@
 """ARTgrid: a two-level Adaptive Resonance Theory network for 2-D spatial structures of objects.
 
-A pure library (numpy, scipy, opencv). Start with :class:`ARTgrid` and :class:`ARTgridConfig`::
+A pure library (numpy, scipy, opencv; numba compiles the search kernels). Start with :class:`ARTgrid` and
+:class:`ARTgridConfig`::
 
     from service.artgrid import ARTgrid, ARTgridConfig
     net = ARTgrid(ARTgridConfig())

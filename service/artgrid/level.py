@@ -3,15 +3,24 @@
 Weights are one contiguous float32 array of shape (capacity, m, n); rows ``[0, size)`` are the
 categories in creation order, so a row index orders like the category id. The capacity doubles
 when full, which keeps creation amortised O(1) without per-category arrays.
+
+Beside the weights a level keeps what its search bounds need, updated with every change of a
+category: per-block sums of each prototype (``kernels.BLOCK`` cells square) and the MTOs padded
+into (capacity, entries) arrays. The search (:meth:`Level.search`) reads a prototype's cells and
+assigns its objects only for candidates whose bounds say they can still matter; it returns
+exactly what the exhaustive search (:meth:`Level.search_exhaustive`, kept as the reference)
+returns.
 """
 
 from __future__ import annotations
 
+import heapq
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
+from . import kernels
 from .alignment import Shift, Window, best_shift
 from .config import LevelConfig
 from .mto import MTO, Objects, learn_mto
@@ -55,6 +64,8 @@ class Level:
     def __init__(self, shape: tuple[int, int], capacity: int = 8) -> None:
         self.shape = shape
         self.size = 0
+        # Search with :meth:`search_exhaustive` instead (same results; for benchmarks and tests).
+        self.exhaustive = False
         self.weights = np.zeros((capacity, *shape), np.float32)
         self.norms = np.zeros(capacity, np.float64)
         self.ids: list[int] = []
@@ -68,6 +79,13 @@ class Level:
         self.type_act = np.zeros((capacity, 0), np.float64)
         self.type_cnt = np.zeros((capacity, 0), np.float64)  # entries per type
         self.act_total = np.zeros(capacity, np.float64)
+        # Search bounds: per-block prototype sums and the MTOs as padded arrays.
+        self.blocks = np.zeros((capacity, *kernels.block_shape(shape)), np.float64)
+        self.obj_types = np.zeros((capacity, 0), np.int64)
+        self.obj_x = np.zeros((capacity, 0), np.float64)
+        self.obj_y = np.zeros((capacity, 0), np.float64)
+        self.obj_act = np.zeros((capacity, 0), np.float64)
+        self.obj_count = np.zeros(capacity, np.int64)
 
     # -- storage ---------------------------------------------------------------------------
 
@@ -76,16 +94,12 @@ class Level:
         weights = np.zeros((cap, *self.shape), np.float32)
         weights[: self.size] = self.weights[: self.size]
         self.weights = weights
-        for name in ("norms", "act_total"):
+        for name in ("norms", "act_total", "obj_count", "blocks", "type_act", "type_cnt",
+                     "obj_types", "obj_x", "obj_y", "obj_act"):
             old = getattr(self, name)
-            new = np.zeros(cap, np.float64)
+            new = np.zeros((cap, *old.shape[1:]), old.dtype)
             new[: self.size] = old[: self.size]
             setattr(self, name, new)
-        for name in ("type_act", "type_cnt"):
-            old2 = getattr(self, name)
-            new2 = np.zeros((cap, old2.shape[1]), np.float64)
-            new2[: self.size] = old2[: self.size]
-            setattr(self, name, new2)
 
     def _refresh_types(self, row: int) -> None:
         per_type = self.mtos[row].type_activity()
@@ -105,6 +119,25 @@ class Level:
         for t in self.mtos[row].types.tolist():
             self.type_cnt[row, self.type_cols[t]] += 1.0
         self.act_total[row] = float(self.mtos[row].activity.sum())
+        mto = self.mtos[row]
+        e = len(mto)
+        if e > self.obj_types.shape[1]:
+            wide = max(e, 2 * self.obj_types.shape[1])
+            for name in ("obj_types", "obj_x", "obj_y", "obj_act"):
+                old = getattr(self, name)
+                wider = np.zeros((old.shape[0], wide), old.dtype)
+                wider[:, : old.shape[1]] = old
+                setattr(self, name, wider)
+        self.obj_count[row] = e
+        self.obj_types[row, :e] = mto.types
+        self.obj_x[row, :e] = mto.poses[:, 0]
+        self.obj_y[row, :e] = mto.poses[:, 1]
+        self.obj_act[row, :e] = mto.activity
+
+    def _refresh_weights(self, row: int) -> None:
+        w = self.weights[row]
+        self.norms[row] = float(w.sum(dtype=np.float64))
+        kernels.block_sums(w, (0, w.shape[0], 0, w.shape[1]), self.blocks[row])
 
     def add(self, cid: int, grid: npt.NDArray[np.float32], mto: MTO, parent: int,
             sequence: tuple[int, ...] | None, count: int = 1) -> int:
@@ -113,7 +146,7 @@ class Level:
             self._grow()
         row = self.size
         self.weights[row] = grid
-        self.norms[row] = float(self.weights[row].sum(dtype=np.float64))
+        self._refresh_weights(row)
         self.size += 1
         self.ids.append(cid)
         self.counts.append(count)
@@ -138,7 +171,7 @@ class Level:
         else:
             new = cfg.beta * np.minimum(i, w) + (1.0 - cfg.beta) * w  # eq. (1)
         self.weights[row] = np.clip(quantize(new), 0.0, 1.0)
-        self.norms[row] = float(self.weights[row].sum(dtype=np.float64))
+        self._refresh_weights(row)
         self.counts[row] += 1
         mto, where = learn_mto(self.mtos[row], objects, cfg.beta, cfg.d_max)
         sequence = self.sequences[row]
@@ -164,6 +197,32 @@ class Level:
                window: Window | None = None) -> Search:
         """Rank candidate ``rows`` (all categories when None) and find the resonating one.
 
+        Returns exactly what :meth:`search_exhaustive` returns, reading less. Every candidate first
+        gets an upper bound of its adapted resonance m' from block sums (|I ^ W| <= sum over blocks
+        of min(|I|_b, |W|_b)) and from object distances (:func:`kernels.object_bounds`), neither of
+        which reads a prototype cell or runs an assignment. Candidates are then taken in the order
+        of that bound: a candidate's cells are read only while its bound can still change the
+        outcome or the reported ranking, and its objects are assigned only while the bound with its
+        exact m still can. The bounds are >= the exact values (see the kernels; a 1e-9 slack absorbs
+        last-bit differences), so every skipped candidate is one the exhaustive search ranks below
+        the reported ones; ties are broken by row as there.
+
+        With a ``window``, the :data:`N_ALIGNED` candidates to align are found the same way, by the
+        bound of the exhaustive search's selection key, and are aligned and scored exactly.
+        """
+        if self.exhaustive:
+            return self.search_exhaustive(rows, grid, box, norm, objects, cfg, choice, choice_alpha, window)
+        idx = np.arange(self.size, dtype=np.intp) if rows is None else rows
+        if idx.size == 0:
+            return Search(None, ())
+        return _Bounded(self, idx, grid, box, norm, objects, cfg, choice, choice_alpha).run(window)
+
+    def search_exhaustive(self, rows: npt.NDArray[np.intp] | None, grid: npt.NDArray[np.float32], box: Box,
+                          norm: float, objects: Objects, cfg: LevelConfig, choice: str, choice_alpha: float,
+                          window: Window | None = None) -> Search:
+        """The reference search: the resonance of every candidate; assignments bounded by type counts.
+
+        Kept to check :meth:`search` against and to time it beside (``artgrid bench core``).
         Resonance is computed for all candidates at once. The RAS needs an assignment per
         candidate, so it runs lazily: a bound on r from the vectorised mtoc1 (the other three
         checks taken at their best) bounds m', and candidates whose bound cannot change the
@@ -269,3 +328,167 @@ class Level:
         m3 = pairs / n
         m4 = np.where(total > 0, inter / np.where(total > 0, total, 1.0), 0.0)
         return share, (m2, m3, np.minimum(m4, 1.0))
+
+
+_UNBOUNDED = 2.0  # above any m' (m' <= 1): "evaluate exactly"
+
+
+class _Bounded:
+    """One bounded search of a level's candidates ``idx`` (see :meth:`Level.search`)."""
+
+    def __init__(self, lv: Level, idx: npt.NDArray[np.intp], grid: npt.NDArray[np.float32], box: Box, norm: float,
+                 objects: Objects, cfg: LevelConfig, choice: str, choice_alpha: float) -> None:
+        self.lv, self.idx, self.grid, self.box, self.norm = lv, idx, grid, box, norm
+        self.objects, self.cfg, self.choice, self.choice_alpha = objects, cfg, choice, choice_alpha
+        self.rows64 = idx.astype(np.int64, copy=False)
+        self.top = kernels.block_bounds(lv.blocks, self.rows64, kernels.block_sums(grid, box), box)
+        self.norms = lv.norms[idx]
+        self.norm_list: list[float] = self.norms.tolist()
+        self.row_list: list[int] = idx.tolist()
+        m_top = self.top / (norm + self.norms - self.top)
+        self.m_top = m_top
+        v, limit = cfg.ras_weights, cfg.ras_limit
+        if len(objects):
+            checks = kernels.object_bounds(lv, self.rows64, objects.types, objects.poses, cfg.d_min, cfg.d_max)
+            self.share = checks[:, 0]
+            r_top = v[0] * (2.0 * self.share - 1.0)
+            for i, vi in enumerate(v[1:], start=1):
+                r_top = r_top + (vi * (2.0 * checks[:, i] - 1.0) if vi >= 0 else abs(vi))
+            self.gain_top: list[float] = (limit * r_top).tolist()
+            self.bound = m_top + limit * r_top * (1.0 - m_top) + 1e-9
+        else:
+            self.share = np.zeros(idx.size)
+            self.gain_top = [0.0] * idx.size
+            self.bound = m_top.copy()
+        self.known: dict[int, tuple[float, float, float]] = {}  # k -> (|I ^ W|, m, bound of m' with that m)
+        self.shifts: dict[int, Shift] = {}
+
+    def resonance(self, k: int) -> tuple[float, float, float]:
+        """Exact |I ^ W| and m of candidate ``k`` (at shift (0, 0) unless aligned), and m' bounded with it."""
+        got = self.known.get(k)
+        if got is None:
+            inter = float(kernels.intersect_rows(self.lv.weights, self.rows64[k:k + 1], self.grid, self.box)[0])
+            mk = inter / (self.norm + self.norm_list[k] - inter)
+            got = (inter, mk, mk + self.gain_top[k] * (1.0 - mk) + 1e-9 if len(self.objects) else mk)
+            self.known[k] = got
+        return got
+
+    def exact(self, k: int, mk: float) -> Scored:
+        cfg = self.cfg
+        shift = self.shifts.get(k, (0, 0))
+        if len(self.objects):
+            seen = self.objects.shifted(*shift) if k in self.shifts else self.objects
+            checks = mtoc(seen, self.lv.mtos[self.row_list[k]], cfg.d_min, cfg.d_max, float(self.share[k]))
+            gain, score = adapted(mk, checks, cfg.ras_weights, cfg.ras_limit)
+        else:
+            gain, score = 0.0, mk
+        return Scored(self.row_list[k], mk, gain, score, score >= cfg.vigilance, shift)
+
+    def align(self, window: Window) -> None:
+        """Align the candidates the exhaustive search aligns: its N_ALIGNED best by its key ``first``.
+
+        ``first`` is the choice value (fuzzy) or m' bounded by type counts, both at shift (0, 0);
+        they are made exact in the order of their block-sum bounds until no further one can enter.
+        An aligned candidate is then scored exactly (its m at its shift is not bounded by the blocks).
+        """
+        cfg, lv, idx = self.cfg, self.lv, self.idx
+        limit = cfg.ras_limit
+        if self.choice == "fuzzy":
+            first_top = self.top / (self.choice_alpha + self.norms)
+        else:
+            r_type = np.zeros(idx.size)
+            if len(self.objects):
+                v = cfg.ras_weights
+                share, upper = lv._type_bounds(idx, self.objects)
+                r_type = v[0] * (2.0 * share - 1.0)
+                for vi, ub in zip(v[1:], upper, strict=True):
+                    r_type = r_type + (vi * (2.0 * ub - 1.0) if vi >= 0 else abs(vi))
+            first_top = self.m_top + limit * r_type * (1.0 - self.m_top) + 1e-9
+            r_list: list[float] = r_type.tolist()
+        chosen: list[tuple[float, int, int]] = []  # (-first, row, k), best first
+        for k in np.lexsort((idx, -first_top)).tolist():
+            if len(chosen) == N_ALIGNED and first_top[k] < -chosen[-1][0]:
+                break
+            inter, m0, _ = self.resonance(k)
+            if self.choice == "fuzzy":
+                first = inter / (self.choice_alpha + self.norm_list[k])
+            else:
+                first = m0 + limit * r_list[k] * (1.0 - m0)
+            chosen.append((-first, self.row_list[k], k))
+            chosen.sort()
+            del chosen[N_ALIGNED:]
+        for _, row, k in chosen:
+            shift, inter, kept = best_shift(lv.weights[row], self.norm_list[k], self.grid, self.box, self.norm,
+                                            window)
+            mk = inter / (kept + self.norm_list[k] - inter)
+            self.known[k] = (inter, mk, _UNBOUNDED)
+            self.bound[k] = _UNBOUNDED
+            if shift != (0, 0):
+                self.shifts[k] = shift
+
+    def run(self, window: Window | None) -> Search:
+        if window is not None:
+            self.align(window)
+        if self.choice == "fuzzy":
+            return self._fuzzy()
+        best: list[Scored] = []
+        for k in np.lexsort((self.idx, -self.bound)).tolist():
+            full = len(best) == N_REPORTED
+            if full and self.bound[k] < best[-1].score:
+                break
+            _, mk, tighter = self.resonance(k)
+            if full and tighter < best[-1].score:
+                continue
+            best.append(self.exact(k, mk))
+            best.sort(key=lambda c: (-c.score, c.row))
+            del best[N_REPORTED:]
+        first = best[0]
+        return Search(first if first.passed else None, tuple(best))
+
+    def _fuzzy(self) -> Search:
+        """The Fuzzy ART choice order T = |I ^ W| / (alpha + |W|), made exact lazily.
+
+        A queue holds each candidate under its T bounded by the block sums; a candidate's cells are
+        read when it reaches the head, and it goes back under its exact T. A candidate at the head
+        with its exact T is the next in the exhaustive order (ties by row, as there). Past the
+        reported places, a candidate whose m' bound is below vigilance can neither be reported nor
+        pass, so it is dropped unread.
+        """
+        vigilance = self.cfg.vigilance
+        key_top = (self.top / (self.choice_alpha + self.norms)).tolist()
+        heap: list[tuple[float, int, int, bool]] = []
+        for k in range(self.idx.size):
+            if k in self.known:
+                inter = self.known[k][0]
+                heap.append((-(inter / (self.choice_alpha + self.norm_list[k])), self.row_list[k], k, True))
+            else:
+                heap.append((-key_top[k], self.row_list[k], k, False))
+        heapq.heapify(heap)
+        ranked: list[Scored] = []
+        winner: Scored | None = None
+        pos = 0
+        while heap:
+            _, row, k, is_exact = heapq.heappop(heap)
+            if not is_exact:
+                if pos >= N_REPORTED:
+                    if winner is not None:
+                        break
+                    if self.bound[k] < vigilance:
+                        continue
+                inter = self.resonance(k)[0]
+                heapq.heappush(heap, (-(inter / (self.choice_alpha + self.norm_list[k])), row, k, True))
+                continue
+            _, mk, tighter = self.resonance(k)
+            report = pos < N_REPORTED
+            hunt = winner is None and tighter >= vigilance
+            pos += 1
+            if not (report or hunt):
+                if winner is not None:
+                    break
+                continue
+            s = self.exact(k, mk)
+            if report:
+                ranked.append(s)
+            if winner is None and s.passed:
+                winner = s
+        return Search(winner, tuple(ranked))

@@ -47,7 +47,7 @@ from .quantize import quantize
 from .registration import register, shift_grid
 from .resonance import support_box
 from .results import ARTgridResult, Candidate, CategoryView, LevelResult
-from .shadow import shadow_transform
+from .shadow import shadow_transforms
 
 __all__ = ["ARTgrid"]
 
@@ -77,12 +77,16 @@ class _Prepared:
         self.offset = offset
         self.window = cfg.align_window if cfg.registration == "align" else 0
         self.levels: dict[int, tuple[npt.NDArray[np.float32], Any, float]] = {}
-        for number, lc in ((1, cfg.ga1), (2, cfg.ga2)):
-            if number == 1 and cfg.flat:
-                continue
-            shadowed = shadow_transform(raw, lc.shadow_alpha, lc.shadow_lmax, lc.shadow_k)
-            box = support_box(shadowed)
-            self.levels[number] = (shadowed, box, float(shadowed.sum(dtype=np.float64)))
+        numbers = [n for n, _ in ((1, cfg.ga1), (2, cfg.ga2)) if not (n == 1 and cfg.flat)]
+        specs = [(lc.shadow_alpha, lc.shadow_lmax, lc.shadow_k) for lc in (cfg.ga1 if n == 1 else cfg.ga2
+                                                                            for n in numbers)]
+        # One set of dilations serves both levels (same input, same structuring element).
+        for number, (shadowed, (r0, r1, c0, c1)) in zip(numbers, shadow_transforms(raw, specs), strict=True):
+            window = shadowed[r0:r1, c0:c1]
+            box = support_box(window)
+            if box is not None:
+                box = (box[0] + r0, box[1] + r0, box[2] + c0, box[3] + c0)
+            self.levels[number] = (shadowed, box, float(window.sum(dtype=np.float64)))
         self._moved: dict[tuple[int, Shift], _Frame] = {}
 
     def frame(self, number: int, shift: Shift = (0, 0)) -> _Frame:
@@ -278,6 +282,19 @@ class ARTgrid:
         s2 = self._ga2.search(rows, f2.grid, f2.box, f2.norm, f2.objects, cfg.ga2, cfg.choice, cfg.choice_alpha,
                               prep.search_window(f2.shift))
         return s1, s2, f2
+
+    @property
+    def exhaustive_search(self) -> bool:
+        """Whether both levels use the exhaustive reference search instead of the bounded one.
+
+        Both return the same results; the exhaustive search reads every candidate's prototype
+        and is kept to check and benchmark the bounded one against. Not part of the state.
+        """
+        return self._ga1.exhaustive
+
+    @exhaustive_search.setter
+    def exhaustive_search(self, value: bool) -> None:
+        self._ga1.exhaustive = self._ga2.exhaustive = bool(value)
 
     # -- inspection ------------------------------------------------------------------------
 

@@ -12,13 +12,15 @@ The design fixes the transform as this single pass from the original structure (
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import cv2
 import numpy as np
 import numpy.typing as npt
 
 from .quantize import quantize
 
-__all__ = ["shadow_transform"]
+__all__ = ["shadow_transform", "shadow_transforms"]
 
 _CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
 
@@ -50,33 +52,52 @@ def shadow_transform(
     >>> shadow_transform(g, alpha=0.8, lmax=3).astype(np.float64).round(3).tolist()
     [[1.0, 0.8, 0.4, 0.0, 0.0]]
     """
+    return shadow_transforms(grid, [(alpha, lmax, k)])[0][0]
+
+
+def shadow_transforms(
+    grid: npt.ArrayLike, specs: Sequence[tuple[float, int, int]]
+) -> list[tuple[npt.NDArray[np.float32], tuple[int, int, int, int]]]:
+    """Shadowed copies of ``grid`` for several ``(alpha, lmax, k)`` at once.
+
+    The levels of a network shadow the same input with the same structuring element, so the
+    dilations are computed once, up to the largest ``lmax``, and shared; each copy equals
+    :func:`shadow_transform` with its own parameters, bit for bit. With each copy comes a window
+    ``(r0, r1, c0, c1)`` outside which it is zero.
+    """
     src = np.asarray(grid, dtype=np.float32)
     if src.ndim != 2:
         raise ValueError(f"grid must be 2-D, got shape {src.shape}")
-    if k not in (1, 2):
-        raise ValueError(f"k must be 1 or 2, got {k!r}")
-    if not 0.0 <= alpha <= 1.0:
-        raise ValueError(f"alpha must lie in [0, 1], got {alpha!r}")
+    for alpha, _, k in specs:
+        if k not in (1, 2):
+            raise ValueError(f"k must be 1 or 2, got {k!r}")
+        if not 0.0 <= alpha <= 1.0:
+            raise ValueError(f"alpha must lie in [0, 1], got {alpha!r}")
     rows = np.flatnonzero(src.any(axis=1))
-    if rows.size == 0 or lmax <= 1:
-        return quantize(src)
+    whole = (0, src.shape[0], 0, src.shape[1])
+    if rows.size == 0:
+        return [(quantize(src), whole) for _ in specs]
     cols = np.flatnonzero(src.any(axis=0))
     # The halo reaches at most lmax - 1 cells beyond the support, so work on that window only.
-    reach = int(lmax) - 1
+    reach = max(int(lmax) for _, lmax, _ in specs) - 1
     r0, r1 = max(0, int(rows[0]) - reach), min(src.shape[0], int(rows[-1]) + 1 + reach)
     c0, c1 = max(0, int(cols[0]) - reach), min(src.shape[1], int(cols[-1]) + 1 + reach)
-    full = np.zeros_like(src)
-    full[r0:r1, c0:c1] = _window(np.ascontiguousarray(src[r0:r1, c0:c1]), alpha, int(lmax), k)
-    return quantize(full)
-
-
-def _window(src: npt.NDArray[np.float32], alpha: float, lmax: int, k: int) -> npt.NDArray[np.float32]:
-    halo = np.zeros_like(src)
-    dilated: npt.NDArray[np.float32] = src
-    for d in range(1, int(lmax)):
+    window = np.ascontiguousarray(src[r0:r1, c0:c1])
+    dilated = [window]
+    for _ in range(reach):
         # Border value 0: content never leaks in from beyond the grid edge.
-        dilated = np.asarray(
-            cv2.dilate(dilated, _CROSS, borderType=cv2.BORDER_CONSTANT, borderValue=0), np.float32
-        )
-        np.maximum(halo, np.float32(alpha / d**k) * dilated, out=halo)
-    return np.where(src != 0, src, halo).astype(np.float32, copy=False)
+        dilated.append(np.asarray(
+            cv2.dilate(dilated[-1], _CROSS, borderType=cv2.BORDER_CONSTANT, borderValue=0), np.float32
+        ))
+    out = []
+    for alpha, lmax, k in specs:
+        full = np.zeros_like(src)
+        if int(lmax) <= 1:
+            full[r0:r1, c0:c1] = quantize(window)
+        else:
+            halo = np.zeros_like(window)
+            for d in range(1, int(lmax)):
+                np.maximum(halo, np.float32(alpha / d**k) * dilated[d], out=halo)
+            full[r0:r1, c0:c1] = quantize(np.where(window != 0, window, halo))
+        out.append((full, (r0, r1, c0, c1)))
+    return out

@@ -13,6 +13,10 @@ What it measures, honestly:
 - Fuzzy ART gets N categories through ``FuzzyART.from_weights``: row j is the complement-coded
   flattened grid of variant j, exactly what learning N distinct inputs stores (learning them one
   by one would take O(N^2) full-size comparisons and minutes of set-up for nothing measured).
+- The two-level memory is timed twice: with its bounded search (what the network runs) and with
+  the exhaustive reference search (``exhaustive_search = True``, the previous design: every
+  candidate's prototype read, assignments bounded by type counts only), which returns the same
+  results.
 - Then each model sees ``repeats`` fresh variants: first ``recognize`` on each (nothing changes),
   then ``learn`` on each, applied to a copy of the memory. The models take turns per
   observation, so load from other processes falls on all of them alike. Times are per call,
@@ -43,6 +47,8 @@ SHAPE = (200, 200)
 # Footprints (width, height) of the catalog's blocks at rotation 0, in workspace units.
 _FOOTPRINTS = {100: (20, 20), 101: (40, 20), 102: (20, 20), 103: (24, 21)}
 Obj = tuple[int, float, float, float]
+EXHAUSTIVE = "exhaustive"  # the two-level memory searched by the reference search
+MODES = ("two-level", EXHAUSTIVE, "flat", "fuzzy-art")
 
 
 @dataclass(frozen=True)
@@ -154,9 +160,11 @@ def run(sizes: Sequence[int], repeats: int, seed: int = 0, out: Callable[[str], 
         probe = _Stream(max(1, round(math.sqrt(n))), seed)  # same families as the memories
         probe.rng = np.random.default_rng(seed + 1)  # fresh jitter
         tests = [probe.next() for _ in range(repeats)]
+        nets[EXHAUSTIVE] = nets["two-level"].copy()
+        nets[EXHAUSTIVE].exhaustive_search = True
         learners = {mode: net.copy() for mode, net in nets.items()}
-        recog: dict[str, list[float]] = {m: [] for m in ("two-level", "flat", "fuzzy-art")}
-        learn: dict[str, list[float]] = {m: [] for m in ("two-level", "flat", "fuzzy-art")}
+        recog: dict[str, list[float]] = {m: [] for m in MODES}
+        learn: dict[str, list[float]] = {m: [] for m in MODES}
         for grid, objs in tests:
             for mode, net in nets.items():
                 recog[mode] += _times(lambda t: net.recognize(t[0], t[1]), [(grid, objs)])  # noqa: B023
@@ -165,7 +173,7 @@ def run(sizes: Sequence[int], repeats: int, seed: int = 0, out: Callable[[str], 
             for mode, net in learners.items():
                 learn[mode] += _times(lambda t: net.learn(t[0], t[1]), [(grid, objs)])  # noqa: B023
             learn["fuzzy-art"] += _times(art.learn, [grid])
-        for mode in ("two-level", "flat"):
+        for mode in MODES[:-1]:
             rows.append(_row(mode, nets[mode].n_ga2, learn[mode], recog[mode]))
         rows.append(_row("fuzzy-art", n, learn["fuzzy-art"], recog["fuzzy-art"]))
         del art, nets, learners
@@ -183,7 +191,7 @@ def _report(rows: Sequence[Row], out: Callable[[str], None]) -> None:
     by_size: dict[int, dict[str, Row]] = {}
     size_of: dict[int, int] = {}
     for k, r in enumerate(rows):
-        group = k // 3
+        group = k // len(MODES)
         by_size.setdefault(group, {})[r.mode] = r
         if r.mode == "fuzzy-art":
             size_of[group] = r.categories
@@ -192,7 +200,7 @@ def _report(rows: Sequence[Row], out: Callable[[str], None]) -> None:
         if two is None:
             continue
         parts = [f"~{size_of.get(group, two.categories)} categories:"]
-        for other in ("flat", "fuzzy-art"):
+        for other in MODES[1:]:
             o = modes.get(other)
             if o is not None:
                 parts.append(

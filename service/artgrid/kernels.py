@@ -1,0 +1,249 @@
+"""Compiled inner loops of the search (numba), with typed Python entry points.
+
+Each kernel is compiled once for fixed argument types when this module is imported (and cached
+on disk by numba, so later processes load it), never in the middle of a request. All of them
+release the GIL, so recognitions in several threads run on several cores.
+
+Exactness: every activity the network compares is a multiple of 2**-24 in [0, 1] (see
+``quantize``), so every partial sum below is an integer times 2**-24 far below 2**53 * 2**-24
+and exact in float64. Sums are therefore independent of the order of addition, which is why the
+kernels may let the compiler reorder them (``reassoc``, to vectorise) and still return exactly
+what ``numpy`` returns for the same sums.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numba
+import numpy as np
+import numpy.typing as npt
+
+__all__ = ["BLOCK", "block_bounds", "block_shape", "block_sums", "intersect_rows", "object_bounds"]
+
+# Side of the square blocks whose sums bound |I ^ W| before any cell is read: per block,
+# sum min(I, W) <= min(sum I, sum W). 8 was the best trade between the bound's tightness and its
+# cost in `artgrid bench core`.
+BLOCK = 8
+
+_OPTS: dict[str, Any] = {"nogil": True, "cache": True, "boundscheck": False}
+
+
+def _intersect_rows(weights: Any, rows: Any, grid: Any, r0: int, r1: int, c0: int, c1: int) -> Any:
+    out = np.empty(rows.shape[0], np.float64)
+    for j in range(rows.shape[0]):
+        w = weights[rows[j]]
+        acc = 0.0
+        for r in range(r0, r1):
+            wr = w[r]
+            gr = grid[r]
+            line = 0.0
+            for c in range(c0, c1):
+                a = wr[c]
+                b = gr[c]
+                line += np.float64(a if a < b else b)
+            acc += line
+        out[j] = acc
+    return out
+
+
+def _block_sums(grid: Any, r0: int, r1: int, c0: int, c1: int, out: Any) -> None:
+    out[:] = 0.0
+    for r in range(r0, r1):
+        br = r // BLOCK
+        for c in range(c0, c1):
+            out[br, c // BLOCK] += np.float64(grid[r, c])
+
+
+def _block_bounds(blocks: Any, rows: Any, mine: Any, b0: int, b1: int, d0: int, d1: int) -> Any:
+    out = np.empty(rows.shape[0], np.float64)
+    for j in range(rows.shape[0]):
+        w = blocks[rows[j]]
+        acc = 0.0
+        for r in range(b0, b1):
+            for c in range(d0, d1):
+                a = w[r, c]
+                b = mine[r, c]
+                acc += a if a < b else b
+        out[j] = acc
+    return out
+
+
+def _insert(buf: Any, size: int, value: float) -> None:
+    """Insert ``value`` into the ascending ``buf[:size]`` (a handful of entries)."""
+    i = size
+    while i > 0 and buf[i - 1] > value:
+        buf[i] = buf[i - 1]
+        i -= 1
+    buf[i] = value
+
+
+def _object_bounds(types: Any, xs: Any, ys: Any, acts: Any, counts: Any, totals: Any, type_act: Any, rows: Any,
+                   in_types: Any, in_x: Any, in_y: Any, kinds: Any, kind_counts: Any, kind_cols: Any,
+                   d_min: float, d_max: float, out: Any) -> None:
+    n = in_types.shape[0]
+    width = types.shape[1]
+    span = d_max - d_min
+    # Distances are compared with a margin so that a last-bit difference from the exact
+    # assignment's arithmetic can only loosen the bound.
+    reach = d_max * (1.0 + 1e-12) + 1e-12
+    near_in = np.zeros(n, np.bool_)
+    near_e = np.zeros(width, np.bool_)
+    best = np.zeros(width, np.float64)
+    all_act = np.zeros(width + 1, np.float64)
+    gains = np.zeros(width + 1, np.float64)
+    near_act = np.zeros(width + 1, np.float64)
+    for j in range(rows.shape[0]):
+        row = rows[j]
+        e = counts[row]
+        total = totals[row]
+        # mtoc1, exactly as the vectorised type count computes it (same operations, same order).
+        inter = 0.0
+        for t in range(kinds.shape[0]):
+            col = kind_cols[t]
+            if col >= 0:
+                a = type_act[row, col]
+                c = np.float64(kind_counts[t])
+                inter += c if c < a else a
+        out[j, 0] = inter / max(np.float64(n), total)
+        for i in range(n):
+            near_in[i] = False
+        for q in range(e):
+            near_e[q] = False
+            best[q] = 0.0
+        for i in range(n):
+            for q in range(e):
+                if types[row, q] != in_types[i]:
+                    continue
+                dx = in_x[i] - xs[row, q]
+                dy = in_y[i] - ys[row, q]
+                d = np.sqrt(dx * dx + dy * dy)
+                if d < reach:
+                    near_in[i] = True
+                    near_e[q] = True
+                el = (d_max - d) / span
+                if el > 1.0:
+                    el = 1.0
+                if el > best[q]:
+                    best[q] = el
+        pairs = 0
+        matched = 0
+        matched_act = 0.0
+        den = 0.0
+        num = 0.0
+        for t in range(kinds.shape[0]):
+            kind = kinds[t]
+            a_in = 0
+            for i in range(n):
+                if in_types[i] == kind and near_in[i]:
+                    a_in += 1
+            e_t = 0
+            b_t = 0
+            for q in range(e):
+                if types[row, q] == kind:
+                    _ins(all_act, e_t, acts[row, q])
+                    _ins(gains, e_t, acts[row, q] * best[q])
+                    e_t += 1
+                    if near_e[q]:
+                        _ins(near_act, b_t, acts[row, q])
+                        b_t += 1
+            p_t = min(kind_counts[t], e_t)
+            if p_t == 0:
+                continue
+            pairs += p_t
+            k_t = min(a_in, b_t)
+            matched += k_t
+            for u in range(k_t):
+                matched_act += near_act[b_t - 1 - u]
+            for u in range(p_t):
+                den += all_act[u]
+                num += gains[e_t - 1 - u]
+        if pairs == 0:
+            out[j, 1] = 0.0
+        elif den > 0.0:
+            out[j, 1] = min(1.0, num / den)
+        else:
+            out[j, 1] = 1.0
+        out[j, 2] = matched / n if n > 0 else 0.0
+        out[j, 3] = min(1.0, matched_act / total) if total > 0.0 else 0.0
+
+
+_f32_3d = numba.types.Array(numba.float32, 3, "C")
+_f32_2d = numba.types.Array(numba.float32, 2, "C")
+_f64_3d = numba.types.Array(numba.float64, 3, "C")
+_f64_2d = numba.types.Array(numba.float64, 2, "C")
+_f64_1d = numba.types.Array(numba.float64, 1, "C")
+_i64_2d = numba.types.Array(numba.int64, 2, "C")
+_i64_1d = numba.types.Array(numba.int64, 1, "C")
+_int = numba.int64
+_real = numba.float64
+
+_ins = numba.njit(numba.void(_f64_1d, _int, _real), **_OPTS)(_insert)
+_intersect = numba.njit(_f64_1d(_f32_3d, _i64_1d, _f32_2d, _int, _int, _int, _int), fastmath={"reassoc"},
+                        **_OPTS)(_intersect_rows)
+_blocks = numba.njit(numba.void(_f32_2d, _int, _int, _int, _int, _f64_2d), **_OPTS)(_block_sums)
+_bounds = numba.njit(_f64_1d(_f64_3d, _i64_1d, _f64_2d, _int, _int, _int, _int), **_OPTS)(_block_bounds)
+_objects = numba.njit(
+    numba.void(_i64_2d, _f64_2d, _f64_2d, _f64_2d, _i64_1d, _f64_1d, _f64_2d, _i64_1d, _i64_1d, _f64_1d,
+               _f64_1d, _i64_1d, _i64_1d, _i64_1d, _real, _real, _f64_2d),
+    **_OPTS,
+)(_object_bounds)
+
+
+def intersect_rows(weights: npt.NDArray[np.float32], rows: npt.NDArray[np.int64], grid: npt.NDArray[np.float32],
+                   box: tuple[int, int, int, int]) -> npt.NDArray[np.float64]:
+    """|I ^ W_j| over ``box`` for the prototypes ``weights[rows]`` (exact, see the module docstring).
+
+    ``box`` must contain the input's support (the grid is zero outside it).
+    """
+    r0, r1, c0, c1 = box
+    out: npt.NDArray[np.float64] = _intersect(weights, rows, grid, r0, r1, c0, c1)
+    return out
+
+
+def block_shape(shape: tuple[int, int]) -> tuple[int, int]:
+    """Blocks per axis for a grid of ``shape`` (the last blocks may be partial)."""
+    return -(-shape[0] // BLOCK), -(-shape[1] // BLOCK)
+
+
+def block_sums(grid: npt.NDArray[np.float32], box: tuple[int, int, int, int],
+               out: npt.NDArray[np.float64] | None = None) -> npt.NDArray[np.float64]:
+    """Per-block sums of ``grid`` (zero outside ``box``), shape :func:`block_shape`."""
+    if out is None:
+        out = np.empty(block_shape((grid.shape[0], grid.shape[1])), np.float64)
+    r0, r1, c0, c1 = box
+    _blocks(grid, r0, r1, c0, c1, out)
+    return out
+
+
+def block_bounds(blocks: npt.NDArray[np.float64], rows: npt.NDArray[np.int64], mine: npt.NDArray[np.float64],
+                 box: tuple[int, int, int, int]) -> npt.NDArray[np.float64]:
+    """Upper bounds of |I ^ W_j|: sum over the blocks of ``box`` of min(block sum of I, of W_j)."""
+    r0, r1, c0, c1 = box
+    out: npt.NDArray[np.float64] = _bounds(blocks, rows, mine, r0 // BLOCK, (r1 - 1) // BLOCK + 1,
+                                           c0 // BLOCK, (c1 - 1) // BLOCK + 1)
+    return out
+
+
+def object_bounds(level: Any, rows: npt.NDArray[np.int64], in_types: npt.NDArray[np.int64],
+                  in_poses: npt.NDArray[np.float64], d_min: float, d_max: float) -> npt.NDArray[np.float64]:
+    """Per candidate: mtoc1 exactly, and upper bounds of mtoc2, mtoc3, mtoc4 from distances alone.
+
+    ``level`` is a :class:`~service.artgrid.level.Level` (its padded object arrays, per-type
+    activities and totals are read). mtoc1 is computed with the operations of the vectorised
+    type count, in its order, so it equals what the exact checks are given. Per object type t the
+    exact assignment keeps p_t = min(inputs of t, entries of t) pairs, of which at most
+    k_t = min(inputs with an entry of t nearer than d_max, entries with such an input) are
+    matched. So mtoc3 <= sum k_t / N; mtoc4 <= the k_t largest activities of near entries over
+    the total; and mtoc2, an activity-weighted mean elasticity over the pairs, <= (the p_t largest
+    products activity x best elasticity of an entry) / (the p_t smallest activities), summed over
+    types. Columns: mtoc1, and the bounds of mtoc2, mtoc3, mtoc4.
+    """
+    kinds, kind_counts = np.unique(in_types, return_counts=True)
+    cols = np.array([level.type_cols.get(int(t), -1) for t in kinds.tolist()], np.int64)
+    out = np.empty((rows.shape[0], 4), np.float64)
+    _objects(level.obj_types, level.obj_x, level.obj_y, level.obj_act, level.obj_count, level.act_total,
+             level.type_act, rows, in_types, np.ascontiguousarray(in_poses[:, 0]),
+             np.ascontiguousarray(in_poses[:, 1]), kinds.astype(np.int64), kind_counts.astype(np.int64), cols,
+             float(d_min), float(d_max), out)
+    return out

@@ -1,0 +1,251 @@
+"""The bounded search against the exhaustive reference search, and the kernels' bounds.
+
+The bounded search (block-sum and object-distance bounds, compiled kernels, lazy reads) must
+return exactly what the exhaustive search returns: the same winners, candidates, scores and so
+the same memory, learn after learn, in every configuration that changes the search.
+"""
+
+from __future__ import annotations
+
+import itertools
+from typing import Any
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from service.artgrid import ARTgrid, ARTgridConfig, kernels, mtoc, shadow_transform
+from service.artgrid.mto import MTO, Objects
+from service.artgrid.quantize import quantize
+from service.artgrid.ras import type_share
+from service.artgrid.shadow import shadow_transforms
+
+SHAPE = (44, 37)  # not a multiple of the block side: partial blocks on both axes
+FAST = settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+Obj = tuple[int, float, float, float]
+
+
+@st.composite
+def scenes(draw: Any) -> tuple[np.ndarray, list[Obj]]:
+    """A few filled rectangles on a family's layout, each with an object near its centre."""
+    family = draw(st.integers(0, 3))
+    rng = np.random.default_rng(family)
+    grid = np.zeros(SHAPE, np.float32)
+    objs: list[Obj] = []
+    for _ in range(int(rng.integers(1, 5))):
+        r, c = int(rng.integers(0, SHAPE[0] - 12)), int(rng.integers(0, SHAPE[1] - 12))
+        dr, dc = draw(st.integers(-2, 2)), draw(st.integers(-2, 2))
+        r, c = min(max(r + dr, 0), SHAPE[0] - 12), min(max(c + dc, 0), SHAPE[1] - 12)
+        value = draw(st.sampled_from([1.0, 0.75, 0.5]))
+        grid[r:r + 12, c:c + 12] = np.maximum(grid[r:r + 12, c:c + 12], value)
+        kind = int(rng.integers(100, 104)) if draw(st.booleans()) else draw(st.integers(100, 103))
+        objs.append((kind, c + 6 + draw(st.floats(-9, 9)), r + 6 + draw(st.floats(-9, 9)), 0.0))
+    if draw(st.booleans()):
+        objs = objs[: draw(st.integers(0, len(objs)))]
+    return grid, objs
+
+
+configs = st.fixed_dictionaries({
+    "choice": st.sampled_from(["score", "fuzzy"]),
+    "flat": st.booleans(),
+    "registration": st.sampled_from(["none", "centroid", "align"]),
+    "align_window": st.integers(0, 5),
+    "ga1.vigilance": st.sampled_from([0.3, 0.58, 0.8, 0.9]),
+    "ga2.vigilance": st.sampled_from([0.5, 0.81, 0.95, 0.99]),
+    "ga1.shadow_lmax": st.integers(1, 4),
+    "ga2.shadow_lmax": st.integers(1, 3),
+    "ga2.law": st.sampled_from(["proportional", "fuzzy"]),
+    "ga1.ras_weights": st.sampled_from([(0.4, 0.2, 0.2, 0.2), (0.25, 0.25, -0.25, 0.25), (-0.1, 0.5, 0.2, 0.2)]),
+    "ga1.ras_limit": st.sampled_from([0.0, 0.3, 1.0]),
+    "ga1.d_min": st.sampled_from([0.0, 2.0]),
+    "ga1.d_max": st.sampled_from([3.0, 8.0]),
+})
+
+
+def _same_state(a: dict[str, Any], b: dict[str, Any]) -> None:
+    assert a.keys() == b.keys()
+    for key, value in a.items():
+        if isinstance(value, np.ndarray):
+            assert value.dtype == b[key].dtype and np.array_equal(value, b[key]), key
+        else:
+            assert value == b[key], key
+
+
+@FAST
+@given(configs, st.lists(scenes(), min_size=8, max_size=30), scenes())
+def test_bounded_search_returns_exactly_what_the_exhaustive_search_returns(
+    overrides: dict[str, Any], stream: list[tuple[np.ndarray, list[Obj]]], probe: tuple[np.ndarray, list[Obj]]
+) -> None:
+    cfg = ARTgridConfig(shape=SHAPE).with_overrides(overrides)
+    fast, reference = ARTgrid(cfg), ARTgrid(cfg)
+    reference.exhaustive_search = True
+    for grid, objs in stream:
+        assert fast.recognize(grid, objs) == reference.recognize(grid, objs)
+        assert fast.learn(grid, objs) == reference.learn(grid, objs)
+    for grid, objs in [*stream, probe]:
+        assert fast.recognize(grid, objs) == reference.recognize(grid, objs)
+    _same_state(fast.state_dict(), reference.state_dict())
+    # A memory loaded from its state searches alike too (the bounds' bookkeeping is rebuilt).
+    loaded = ARTgrid.from_state(fast.state_dict())
+    assert loaded.recognize(*probe) == reference.recognize(*probe)
+
+
+def _family_stream(seed: int, count: int) -> list[tuple[np.ndarray, list[Obj]]]:
+    """Jittered variants of three families of blocks, some with a block left out: many close categories."""
+    rng = np.random.default_rng(seed)
+    families = [[(int(rng.integers(100, 104)), int(rng.integers(4, SHAPE[1] - 12)), int(rng.integers(4, SHAPE[0] - 12)))
+                 for _ in range(int(rng.integers(2, 5)))] for _ in range(3)]
+    out = []
+    for j in range(count):
+        grid = np.zeros(SHAPE, np.float32)
+        objs: list[Obj] = []
+        for kind, c, r in families[j % 3]:
+            if rng.random() < 0.15:
+                continue
+            c2 = int(np.clip(c + rng.integers(-2, 3), 0, SHAPE[1] - 8))
+            r2 = int(np.clip(r + rng.integers(-2, 3), 0, SHAPE[0] - 8))
+            grid[r2:r2 + 8, c2:c2 + 8] = 1.0
+            objs.append((kind, c2 + 4.0 + float(rng.normal(0, 1)), r2 + 4.0 + float(rng.normal(0, 1)), 0.0))
+        if not grid.any():
+            grid[0:4, 0:4] = 1.0
+        out.append((grid, objs))
+    return out
+
+
+@settings(max_examples=12, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from(["score", "fuzzy"]), st.booleans(),
+       st.sampled_from(["centroid", "align"]))
+def test_bounded_search_equals_the_exhaustive_one_on_close_families(seed: int, choice: str, flat: bool,
+                                                                   registration: str) -> None:
+    cfg = ARTgridConfig(shape=SHAPE).with_overrides({
+        "choice": choice, "flat": flat, "registration": registration, "align_window": 4,
+        "ga1.vigilance": 0.85, "ga2.vigilance": 0.97,
+    })
+    fast, reference = ARTgrid(cfg), ARTgrid(cfg)
+    reference.exhaustive_search = True
+    stream = _family_stream(seed, 40)
+    for grid, objs in stream:
+        assert fast.learn(grid, objs) == reference.learn(grid, objs)
+    for grid, objs in _family_stream(seed + 1, 12):
+        assert fast.recognize(grid, objs) == reference.recognize(grid, objs)
+    _same_state(fast.state_dict(), reference.state_dict())
+
+
+def test_exhaustive_search_is_a_switch_of_the_network_not_of_its_state() -> None:
+    net = ARTgrid(ARTgridConfig(shape=SHAPE))
+    assert net.exhaustive_search is False
+    net.exhaustive_search = True
+    assert net.copy().exhaustive_search is True
+    assert ARTgrid.from_state(net.state_dict()).exhaustive_search is False
+
+
+quantised = arrays(np.float32, SHAPE, elements=st.one_of(st.just(0.0), st.floats(0.0, 1.0, width=32))).map(quantize)
+
+
+@FAST
+@given(st.lists(quantised, min_size=1, max_size=5), quantised, st.data())
+def test_kernels_sum_exactly_and_block_bounds_hold(stack: list[np.ndarray], grid: np.ndarray, data: Any) -> None:
+    weights = np.ascontiguousarray(np.stack(stack))
+    rows = np.array(data.draw(st.lists(st.integers(0, len(stack) - 1), max_size=6)), np.int64)
+    r0 = data.draw(st.integers(0, SHAPE[0] - 1))
+    c0 = data.draw(st.integers(0, SHAPE[1] - 1))
+    box = (r0, data.draw(st.integers(r0 + 1, SHAPE[0])), c0, data.draw(st.integers(c0 + 1, SHAPE[1])))
+    inside = np.zeros_like(grid)
+    inside[box[0]:box[1], box[2]:box[3]] = grid[box[0]:box[1], box[2]:box[3]]
+    # Reference: plain float64 sums over the whole grid.
+    expected = [float(np.minimum(weights[j].astype(np.float64), inside.astype(np.float64)).sum()) for j in rows]
+    assert kernels.intersect_rows(weights, rows, inside, box).tolist() == expected
+    blocks = np.stack([kernels.block_sums(w, (0, SHAPE[0], 0, SHAPE[1])) for w in weights])
+    for w, b in zip(weights, blocks, strict=True):
+        assert b.sum() == float(w.astype(np.float64).sum())
+    bounds = kernels.block_bounds(blocks, rows, kernels.block_sums(inside, box), box)
+    assert all(b >= e for b, e in zip(bounds.tolist(), expected, strict=True))
+
+
+def test_block_bound_is_tight_when_one_side_dominates_each_block() -> None:
+    w = np.zeros(SHAPE, np.float32)
+    w[:8, :8] = 0.5
+    grid = np.zeros(SHAPE, np.float32)
+    grid[:8, :8] = 1.0
+    grid[8:16, 8:16] = 1.0
+    box = (0, 16, 0, 16)
+    bound = kernels.block_bounds(kernels.block_sums(w, (0, 20, 0, 21))[None], np.array([0], np.int64),
+                                 kernels.block_sums(grid, box), box)
+    assert bound.tolist() == [32.0]  # 64 cells of min(0.5, 1)
+
+
+class _Stored:
+    """The arrays object_bounds reads, for MTOs given directly (as a level keeps them)."""
+
+    def __init__(self, mtos: list[MTO]) -> None:
+        width = max([len(m) for m in mtos] + [1])
+        kinds = sorted({int(t) for m in mtos for t in m.types})
+        self.type_cols = {t: i for i, t in enumerate(kinds)}
+        self.obj_types = np.zeros((len(mtos), width), np.int64)
+        self.obj_x = np.zeros((len(mtos), width))
+        self.obj_y = np.zeros((len(mtos), width))
+        self.obj_act = np.zeros((len(mtos), width))
+        self.obj_count = np.array([len(m) for m in mtos], np.int64)
+        self.act_total = np.array([float(m.activity.sum()) for m in mtos])
+        self.type_act = np.zeros((len(mtos), len(kinds)))
+        for j, m in enumerate(mtos):
+            e = len(m)
+            self.obj_types[j, :e], self.obj_act[j, :e] = m.types, m.activity
+            self.obj_x[j, :e], self.obj_y[j, :e] = m.poses[:, 0], m.poses[:, 1]
+            for t, a in m.type_activity().items():
+                self.type_act[j, self.type_cols[t]] = a
+
+
+kinds_ = st.integers(1, 3)
+coord = st.floats(0, 30)
+entries = st.lists(st.tuples(kinds_, coord, coord, st.floats(0.0, 1.0)), max_size=6)
+inputs = st.lists(st.tuples(kinds_, coord, coord), min_size=1, max_size=6)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(entries, min_size=1, max_size=4), inputs, st.sampled_from([(0.0, 5.0), (8.0, 15.0), (2.0, 3.0)]))
+def test_object_bounds_hold_over_the_exact_checks(stored: list[list[tuple[int, float, float, float]]],
+                                                  given_objs: list[tuple[int, float, float]],
+                                                  ramp: tuple[float, float]) -> None:
+    mtos = [MTO(np.array([e[0] for e in s], np.int64), np.array([[e[1], e[2], 0.0] for e in s]).reshape(-1, 3),
+                np.array([e[3] for e in s], np.float64)) for s in stored]
+    objs = Objects(np.array([o[0] for o in given_objs], np.int64), np.array([[o[1], o[2], 0.0] for o in given_objs]))
+    level = _Stored(mtos)
+    got = kernels.object_bounds(level, np.arange(len(mtos), dtype=np.int64), objs.types, objs.poses, *ramp)
+    for row, mto in zip(got.tolist(), mtos, strict=True):
+        exact = mtoc(objs, mto, *ramp)
+        assert row[0] == type_share(objs, mto)
+        for bound, value in zip(row[1:], exact[1:], strict=True):
+            assert bound >= value - 1e-12
+
+
+def _shadow_by_definition(grid: np.ndarray, alpha: float, lmax: int, k: int) -> np.ndarray:
+    """Eq. 4-5 cell by cell: a zero cell takes max over sources of I * alpha / d**k for 1 <= d < lmax."""
+    out = grid.astype(np.float64).copy()
+    sources = list(zip(*np.nonzero(grid), strict=True))
+    for r, c in itertools.product(range(grid.shape[0]), range(grid.shape[1])):
+        if grid[r, c] != 0:
+            continue
+        best = 0.0
+        for sr, sc in sources:
+            d = abs(sr - r) + abs(sc - c)
+            if 1 <= d < lmax:
+                best = max(best, float(grid[sr, sc]) * float(np.float32(alpha / d**k)))
+        out[r, c] = best
+    return out
+
+
+@settings(max_examples=25, deadline=None)
+@given(arrays(np.float32, (9, 11), elements=st.sampled_from([0.0, 0.0, 0.0, 0.5, 1.0])),
+       st.lists(st.tuples(st.floats(0, 1), st.integers(1, 6), st.sampled_from([1, 2])), min_size=1, max_size=3))
+def test_shared_dilations_give_each_level_its_own_transform(grid: np.ndarray,
+                                                             specs: list[tuple[float, int, int]]) -> None:
+    together = shadow_transforms(grid, specs)
+    for (alpha, lmax, k), (shadowed, (r0, r1, c0, c1)) in zip(specs, together, strict=True):
+        np.testing.assert_allclose(shadowed, _shadow_by_definition(grid, alpha, lmax, k), rtol=0, atol=1e-7)
+        np.testing.assert_array_equal(shadowed, shadow_transform(grid, alpha, lmax, k))
+        outside = shadowed.copy()
+        outside[r0:r1, c0:c1] = 0
+        assert not outside.any()
