@@ -7,7 +7,7 @@ Exit codes are the same for every command (the README's table is checked against
 1     ``FAILED``      the service refused the request, an input is unusable, or the work failed (a build aborted)
 2     ``USAGE``       wrong usage: unknown option, missing or malformed argument, or a bad setting (flag or variable)
 3     ``UNREACHABLE`` the service, the Zenoh router or the arm could not be reached, or gave no reply in time
-4     ``CANNOT_START`` a server cannot start here: port in use, data folder unwritable or held by another process,
+4     ``CANNOT_START`` cannot run here: a port in use, the data folder unusable or held by another process, the
                       cells owned by another live instance
 130   ``INTERRUPTED`` stopped by Ctrl-C before it finished
 ====  ==============  =================================================================================================
@@ -73,8 +73,8 @@ EXIT_MEANINGS: dict[Exit, str] = {
     Exit.FAILED: "the service refused the request, an input is unusable, or the work failed (a build aborted)",
     Exit.USAGE: "wrong usage: unknown option, missing or malformed argument, or a bad setting (flag or variable)",
     Exit.UNREACHABLE: "the service, the Zenoh router or the arm could not be reached, or gave no reply in time",
-    Exit.CANNOT_START: "a server cannot start here: port in use, data folder unwritable or held by another "
-    "process, cells owned by another live instance",
+    Exit.CANNOT_START: "cannot run here: a port in use, the data folder unusable or held by another process, "
+    "the cells owned by another live instance",
     Exit.INTERRUPTED: "stopped by Ctrl-C before it finished",
 }
 

@@ -2,19 +2,28 @@
 
 ``serve`` refuses to reach beyond the host without a token unless ``--insecure`` is given: a non-loopback REST
 address, and with Zenoh on a non-loopback listen or connect locator, a peer listening on every interface or
-multicast scouting. ``replay`` works on the
-data folder directly: the folder's lock refuses it while a server runs there (stop the server first).
+multicast scouting. ``replay`` works on the data folder directly: the folder's lock refuses it (exit 4) while a
+server runs there (stop the server first).
 """
 
 from __future__ import annotations
 
-import argparse
+import contextlib
+import errno
 import ipaddress
 import json
 import logging
+import os
+import re
+import signal
+import socket
 import sys
+import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
+
+from schemas.cli import CommandError, Exit, add_cell, cell_of, doc, one_line, parser, run
 
 if TYPE_CHECKING:
     from service.settings import Settings
@@ -70,109 +79,245 @@ def _network_exposure(settings: Settings) -> str | None:
 
 
 def serve(argv: list[str]) -> int:
-    """Run the service until SIGINT/SIGTERM (a clean stop checkpoints every cell)."""
-    from pydantic import ValidationError
+    """Run the service until SIGINT/SIGTERM (a clean stop checkpoints every cell).
 
-    from service.settings import Settings
-    from service.store import (
-        DataDirInUse,
-        DataDirLock,
-        DataDirUnusable,
-        StoreError,
-        is_postgres,
-        open_store,
-        sqlite_folder,
-    )
+    Every reason it cannot start is one line on stderr naming the flag or variable to change, and an exit code
+    of :class:`schemas.cli.Exit`: 2 for a bad setting, 4 when this machine cannot host it (a port in use, the
+    data folder unusable or held by another process, its cells owned by another live instance), 3 when a
+    client-mode instance gave up on its router (``--zenoh-retry-for``).
+    """
+    return run("artgrid serve", lambda: _serve(argv))
+
+
+def _serve(argv: list[str]) -> int:
+    from service.settings import SettingError, Settings
 
     try:
         settings = Settings.from_env_and_args(argv)
+    except SettingError as exc:
+        raise CommandError(str(exc), Exit.USAGE) from None
+    try:
         token = settings.token()
-    except (ValidationError, ValueError) as exc:
-        print(f"artgrid serve: {exc}", file=sys.stderr)
-        return 2
+    except ValueError as exc:
+        raise CommandError(f"{exc}; fix --token-file (ARTGRID_TOKEN_FILE)", Exit.USAGE) from None
     exposed = _network_exposure(settings)
     if exposed is not None and token is None and not settings.insecure:
-        print(
-            f"artgrid serve: refusing to {exposed} without a token; "
+        raise CommandError(
+            f"refusing to {exposed} without a token; "
             "set ARTGRID_API_TOKEN or --token-file, or pass --insecure",
-            file=sys.stderr,
+            Exit.USAGE,
         )
-        return 2
-    # An SQLite data folder's lock is held for the whole life of the server (the store re-enters it).
-    folder: DataDirLock | None = None
+    if settings.zenoh_enabled and settings.zenoh_mode == "client" and not settings.zenoh_connect:
+        raise CommandError(
+            "--zenoh-mode client needs a router to connect to: give --zenoh-connect (ARTGRID_ZENOH_CONNECT)",
+            Exit.USAGE,
+        )
+    _check_zenoh_locators(settings)
+    with _data_folder(settings):
+        _check_store(settings)
+        rest = _bind_rest(settings)
+        try:
+            _zenoh_preflight(settings)
+            return _run_server(settings, rest)
+        finally:
+            rest.close()
+
+
+@contextlib.contextmanager
+def _data_folder(settings: Settings) -> Iterator[None]:
+    """Hold an SQLite data folder's lock for the whole life of the server (the store re-enters it); a folder
+    that another process holds, or that cannot be used, is one line and exit 4."""
+    from service.store import DataDirInUse, DataDirLock, DataDirUnusable, is_postgres, sqlite_folder
+
+    address = settings.store_address()
+    if is_postgres(address):
+        yield
+        return
     try:
-        address = settings.store_address()
-        if folder is None and not is_postgres(address):
-            folder = DataDirLock(sqlite_folder(address)).acquire()
-        open_store(address).close()  # a store that cannot be used is one line, not a traceback
-    except (DataDirInUse, DataDirUnusable, StoreError, OSError) as exc:
-        if folder is not None:
-            folder.release()
-        print(f"artgrid serve: {exc}", file=sys.stderr)
-        return 2
+        folder = DataDirLock(sqlite_folder(address)).acquire()
+    except (DataDirInUse, DataDirUnusable) as exc:
+        where = "--store (ARTGRID_STORE)" if settings.store else "--data-dir (ARTGRID_DATA_DIR)"
+        raise CommandError(f"{exc}; or change {where}", Exit.CANNOT_START) from None
     try:
-        return _serve_locked(settings)
+        yield
     finally:
-        if folder is not None:
-            folder.release()
+        folder.release()
 
 
-def _serve_locked(settings: Settings) -> int:
-    import uvicorn
+def _check_store(settings: Settings) -> None:
+    from service.store import open_store
 
-    from service.api.app import create_app
-    from service.api.server import guarded_protocol, raise_open_file_limit
-
-    conflict = _ownership_preflight(settings)
-    if conflict is not None:
-        print(f"artgrid serve: refusing to start: {conflict}", file=sys.stderr)
-        return 2
-    logging.basicConfig(level=settings.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    app = create_app(settings)
-    # A browser holding the page's event stream would otherwise keep a SIGTERM'd server waiting forever.
-    # Room for every allowed connection plus the store, Zenoh and the rest of the process.
-    raise_open_file_limit(settings.max_connections + 256)
-    uvicorn.run(
-        app,
-        host=settings.host,
-        port=settings.port,
-        log_level=settings.log_level,
-        access_log=False,
-        timeout_graceful_shutdown=5,
-        http=guarded_protocol(
-            max_connections=settings.max_connections, max_client_connections=settings.max_client_connections,
-            header_timeout=settings.header_timeout,
-        ),
-    )
-    return 0
+    try:
+        open_store(settings.store_address()).close()  # a store that cannot be used is one line, not a traceback
+    except (RuntimeError, OSError) as exc:  # StoreError and the folder's refusals are RuntimeErrors
+        where = "--store (ARTGRID_STORE)" if settings.store else "--data-dir (ARTGRID_DATA_DIR)"
+        text = f"{exc.strerror}: {exc.filename}" if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise CommandError(f"cannot use the memory at {settings.store_address()}: {text}; change {where}",
+                           Exit.CANNOT_START) from None
 
 
-def _ownership_preflight(settings: Settings) -> str | None:
-    """Why another live instance's cells forbid this one to start, or None.
+def _bind_rest(settings: Settings) -> socket.socket:
+    """The REST listening socket, bound now so that a port in use is one clear line."""
+    return _bind(settings.host, settings.port, "--port (ARTGRID_PORT) or --host (ARTGRID_HOST)")
 
-    Only for instances that join a Zenoh network (``--zenoh-connect``). It runs before the server starts so that
-    the operator reads one clear line instead of a failed start-up; the Zenoh endpoint repeats the check, with its
-    own tokens declared first, when it claims the cells.
-    """
-    if not settings.zenoh_enabled or not settings.zenoh_connect:
-        return None
+
+def _bind(host: str, port: int, change: str, kind: int = socket.SOCK_STREAM) -> socket.socket:
+    try:
+        infos = socket.getaddrinfo(host.strip("[]"), port, type=kind, flags=socket.AI_PASSIVE)
+    except socket.gaierror as exc:
+        raise CommandError(f"cannot listen on {host}: {exc.strerror}; change {change}", Exit.CANNOT_START) from None
+    family, socktype, proto, _, address = infos[0]
+    sock = socket.socket(family, socktype, proto)
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind(address)
+    except OSError as exc:
+        sock.close()
+        why = "is in use" if exc.errno == errno.EADDRINUSE else f"cannot be used ({exc.strerror})"
+        raise CommandError(f"port {port} on {host} {why}; change {change}", Exit.CANNOT_START) from None
+    return sock
+
+
+def _zenoh_listeners(settings: Settings) -> list[tuple[str, str, int, int]]:
+    """The TCP/UDP listen locators as (locator, host, port, socket type); others are left to Zenoh."""
+    out: list[tuple[str, str, int, int]] = []
+    for locator in settings.zenoh_listen if settings.zenoh_mode != "client" else []:
+        proto, _, rest = locator.partition("/")
+        address = rest.split("#", 1)[0].split("?", 1)[0]
+        host, sep, port = address.rpartition(":")
+        if proto in ("tcp", "udp") and sep and port.isdigit():
+            out.append((locator, host, int(port), socket.SOCK_STREAM if proto == "tcp" else socket.SOCK_DGRAM))
+    return out
+
+
+def _zenoh_text(exc: BaseException) -> str:
+    """A Zenoh error without its Rust source locations."""
+    text = re.sub(r"\s+at \S+\.rs:\d+\.?", "", str(exc))
+    inner = re.search(r'msg: "(.*?)"', text)
+    return one_line(inner.group(1) if inner else text)
+
+
+def _check_zenoh_locators(settings: Settings) -> None:
+    if not settings.zenoh_enabled:
+        return
     import zenoh
 
+    from service.bus.zenoh_bus import zenoh_config
+
+    zenoh.init_log_from_env_or("error")
+    try:
+        zenoh_config(settings)
+    except zenoh.ZError as exc:
+        raise CommandError(
+            f"bad Zenoh locator: {_zenoh_text(exc)}; fix --zenoh-listen (ARTGRID_ZENOH_LISTEN) or --zenoh-connect "
+            "(ARTGRID_ZENOH_CONNECT)",
+            Exit.USAGE,
+        ) from None
+
+
+def _zenoh_preflight(settings: Settings) -> None:
+    """Check, before the server starts, what would make the Zenoh endpoint fail: malformed locators, a listen
+    port in use, no router (client mode: retried with backoff), another live instance owning our cells."""
+    if not settings.zenoh_enabled:
+        return
+    for locator, host, port, kind in _zenoh_listeners(settings):
+        _bind(host, port, f"--zenoh-listen (ARTGRID_ZENOH_LISTEN, now {locator}) or pass --no-zenoh", kind).close()
+    if not settings.zenoh_connect:
+        return
+    session = _connect_zenoh(settings)
+    if session is None:
+        return
     from service.bus.ownership import find_conflict, live_owners
+
+    try:
+        conflict = find_conflict(settings.cells, live_owners(session, timeout=5.0))
+    finally:
+        session.close()
+    if conflict is not None:
+        raise CommandError(f"refusing to start: {conflict}; change --cells (ARTGRID_CELLS)", Exit.CANNOT_START)
+
+
+def _connect_zenoh(settings: Settings) -> Any:
+    """A client session to the ``--zenoh-connect`` locators, for the ownership check.
+
+    A peer that cannot reach them yet starts anyway (its session keeps trying; None is returned). A client-mode
+    instance needs its router: it retries with exponential backoff (0.5 s doubling to 10 s), one line per try
+    on stderr, for ``--zenoh-retry-for`` seconds (0: as long as it takes), then gives up with exit code 3.
+    """
+    import zenoh
 
     config = zenoh.Config()
     config.insert_json5("mode", '"client"')
     config.insert_json5("connect/endpoints", json.dumps(settings.zenoh_connect))
     config.insert_json5("scouting/multicast/enabled", "false")
-    zenoh.init_log_from_env_or("error")
-    try:
-        session = zenoh.open(config)
-    except zenoh.ZError:
-        return None  # not reachable yet: the endpoint reports it, and checks again when it claims
-    try:
-        return find_conflict(settings.cells, live_owners(session, timeout=5.0))
-    finally:
-        session.close()  # type: ignore[no-untyped-call]
+    where = ", ".join(settings.zenoh_connect)
+    started, delay, tries = time.monotonic(), 0.5, 0
+    while True:
+        tries += 1
+        try:
+            return zenoh.open(config)
+        except zenoh.ZError as exc:
+            if settings.zenoh_mode != "client":
+                return None  # not reachable yet: the endpoint's own session keeps trying and checks again
+            reason = _zenoh_text(exc)
+        waited = time.monotonic() - started
+        if settings.zenoh_retry_for and waited + delay > settings.zenoh_retry_for:
+            raise CommandError(
+                f"no Zenoh router at {where} after {tries} tries in {waited:.0f} s ({reason}); start it or change "
+                "--zenoh-connect (ARTGRID_ZENOH_CONNECT)",
+                Exit.UNREACHABLE,
+            )
+        print(
+            f"artgrid serve: Zenoh router at {where} not reachable (try {tries}); retrying in {delay:g} s",
+            file=sys.stderr,
+            flush=True,
+        )
+        time.sleep(delay)
+        delay = min(delay * 2, 10.0)
+
+
+def _run_server(settings: Settings, rest: socket.socket) -> int:
+    import uvicorn
+
+    from service.api.app import create_app
+    from service.api.server import guarded_protocol, raise_open_file_limit
+
+    logging.basicConfig(level=settings.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    app = create_app(settings)
+    # Room for every allowed connection plus the store, Zenoh and the rest of the process.
+    raise_open_file_limit(settings.max_connections + 256)
+
+    class Server(uvicorn.Server):
+        """Stops cleanly on SIGINT or SIGTERM and then exits 0, instead of raising the signal again after."""
+
+        @contextlib.contextmanager
+        def capture_signals(self) -> Iterator[None]:
+            previous = {sig: signal.signal(sig, self.handle_exit) for sig in (signal.SIGINT, signal.SIGTERM)}
+            try:
+                yield
+            finally:
+                for sig, handler in previous.items():
+                    signal.signal(sig, handler)
+
+    # A browser holding the page's event stream would otherwise keep a SIGTERM'd server waiting forever.
+    server = Server(
+        uvicorn.Config(
+            app,
+            host=settings.host,
+            port=settings.port,
+            log_level=settings.log_level,
+            access_log=False,
+            timeout_graceful_shutdown=5,
+            http=guarded_protocol(
+                max_connections=settings.max_connections, max_client_connections=settings.max_client_connections,
+                header_timeout=settings.header_timeout,
+            ),
+        )
+    )
+    server.run(sockets=[rest])
+    if not server.started:
+        raise CommandError("the service did not start (see the log above)", Exit.CANNOT_START)
+    return int(Exit.OK)
 
 
 def _value(text: str) -> Any:
@@ -183,68 +328,78 @@ def _value(text: str) -> Any:
 
 
 def replay(argv: list[str]) -> int:
-    """Rebuild a cell's memory from its observation log, optionally with other parameters or into a new cell."""
+    """Rebuild a cell's memory from its observation log, optionally with other parameters or into a new cell.
+
+    It works on the data folder directly, so it is refused (exit 4) while a server holds that folder: stop the
+    server first. A missing memory file or cell, or an ``--into`` cell that exists, exits 1; a malformed
+    ``--set`` exits 2.
+    """
+    p = parser(
+        "artgrid replay",
+        "Rebuild a cell's memory from its observation log: a fresh network + the log in order. With --set the\n"
+        "network takes other parameters; with --into the result becomes a new cell (its log a copy of the\n"
+        "source's), otherwise it replaces the cell's memory and configuration. The data folder must not be in\n"
+        "use by a running server.",
+    )
+    add_cell(p, required=True, positional=True, what=" whose log is replayed")
+    p.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+        help=doc("parameter override, repeatable: rho1, rho2, beta1, beta2, ga2.vigilance, registration, ...",
+                 default="none"),
+    )
+    p.add_argument("--into", metavar="NEWCELL", help=doc("write the result as a new cell", default="the cell itself"))
+    p.add_argument(
+        "--data-dir", type=Path, metavar="DIR", help=doc("data folder", env="ARTGRID_DATA_DIR", default="artgrid-data")
+    )
+
+    def body() -> int:
+        args = p.parse_args(argv)
+        return _replay(cell_of(p, args), args.overrides, args.into, args.data_dir)
+
+    return run("artgrid replay", body)
+
+
+def _replay(cell: str, override_args: list[str], into: str | None, data_dir: Path | None) -> int:
     from service.artgrid import ARTgrid, ARTgridConfig
     from service.core.replay import replay as replay_rows
     from service.perception.catalog import Catalog
-    from service.settings import Settings
-    from service.store import SQLiteStore, StoreError, encode
+    from service.store import SQLiteStore, encode
 
-    p = argparse.ArgumentParser(
-        prog="artgrid replay",
-        description="Rebuild a cell's memory from its observation log: a fresh network + the log in order. "
-        "With --set the network takes other parameters; with --into the result becomes a new cell (its log a "
-        "copy of the source's), otherwise it replaces the cell's memory and configuration.",
-    )
-    p.add_argument("cell", help="cell whose log is replayed")
-    p.add_argument(
-        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-        help="parameter override, repeatable: rho1, rho2, beta1, beta2, ga2.vigilance, registration, ...",
-    )
-    p.add_argument("--into", metavar="NEWCELL", help="write the result as a new cell")
-    p.add_argument("--data-dir", type=Path, help="data folder [ARTGRID_DATA_DIR, ./artgrid-data]")
-    args = p.parse_args(argv)
-
-    data_dir = args.data_dir if args.data_dir is not None else Settings().data_dir
-    if not (data_dir / "artgrid.sqlite3").exists():
-        print(f"artgrid replay: no memory file in {data_dir}", file=sys.stderr)
-        return 2
     overrides: dict[str, Any] = {}
-    for item in args.overrides:
+    for item in override_args:
         key, sep, val = item.partition("=")
         if not sep or not key:
-            print(f"artgrid replay: --set expects KEY=VALUE, got {item!r}", file=sys.stderr)
-            return 2
+            raise CommandError(f"--set expects KEY=VALUE, got {item!r}", Exit.USAGE)
         overrides[key.strip()] = _value(val.strip())
+    if data_dir is None:
+        data_dir = Path(os.environ.get("ARTGRID_DATA_DIR") or "artgrid-data")
+    if not (data_dir / "artgrid.sqlite3").exists():
+        raise CommandError(f"no memory file in {data_dir}; give the data folder with --data-dir (ARTGRID_DATA_DIR)")
     try:
         store = SQLiteStore(data_dir)
-    except StoreError as exc:
-        print(f"artgrid replay: {exc}", file=sys.stderr)
-        return 2
+    except (RuntimeError, OSError) as exc:  # StoreError and the folder's refusals are RuntimeErrors
+        raise CommandError(str(exc), Exit.CANNOT_START) from None
     try:
         configs = dict(store.cells())
-        if args.cell not in configs:
-            print(f"artgrid replay: no cell named {args.cell!r} in {data_dir}", file=sys.stderr)
-            return 2
-        target = args.into or args.cell
-        if args.into and args.into in configs:
-            print(f"artgrid replay: cell {args.into!r} exists already", file=sys.stderr)
-            return 2
+        if cell not in configs:
+            raise CommandError(f"no cell named {cell!r} in {data_dir}")
+        target = into or cell
+        if into and into in configs:
+            raise CommandError(f"cell {into!r} exists already; choose another --into")
         try:
-            config = ARTgridConfig.from_dict(configs[args.cell]).with_overrides(overrides)
+            config = ARTgridConfig.from_dict(configs[cell]).with_overrides(overrides)
         except ValueError as exc:
-            print(f"artgrid replay: {exc}", file=sys.stderr)
-            return 2
-        rows = list(store.log(args.cell))
+            raise CommandError(f"--set: {exc}", Exit.USAGE) from None
+        rows = list(store.log(cell))
         net = ARTgrid(config)
         events, _ = replay_rows(net, rows, Catalog.default())
         store.replace_cell(target, config.to_dict(), rows, encode(net.state_dict()))
         print(
-            f"replayed {events} learning events of {args.cell!r} into {target!r}: "
+            f"replayed {events} learning events of {cell!r} into {target!r}: "
             f"{net.n_ga1} Ga1 and {net.n_ga2} Ga2 categories"
         )
         if overrides:
             print("with " + ", ".join(f"{k}={v!r}" for k, v in overrides.items()))
     finally:
         store.close()
-    return 0
+    return int(Exit.OK)

@@ -1,22 +1,26 @@
 """Settings of one service instance, from ``ARTGRID_*`` environment variables and ``artgrid serve`` flags.
 
 Flags win over the environment, the environment wins over the defaults. Lists (``zenoh_listen``,
-``zenoh_connect``, ``cells``) are JSON in the environment (``ARTGRID_CELLS='["line-*"]'``) and repeatable
-flags on the command line.
+``zenoh_connect``, ``cells``) are repeatable flags on the command line and, in the environment, a JSON list
+(``ARTGRID_CELLS='["line-*"]'``) or a comma-separated one (``ARTGRID_ZENOH_LISTEN=tcp/0.0.0.0:7447``, what a
+compose file says). A bad value is a :class:`SettingError` naming the flag, else the variable, it came from.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import socket
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import Field, field_validator, model_validator
-from pydantic_settings import BaseSettings, SettingsConfigDict
+from pydantic import Field, ValidationError, field_validator, model_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
-__all__ = ["Settings", "build_parser"]
+from schemas.cli import doc, parser
+
+__all__ = ["SettingError", "Settings", "build_parser", "env_name", "split_list"]
 
 MiB = 1024 * 1024
 
@@ -41,7 +45,9 @@ class Settings(BaseSettings):
     protect_reads
         Also require the token for reads and recognize (health, readiness and metrics stay open).
     zenoh_*
-        The Zenoh endpoint: enabled, session mode, listen and connect locators, multicast scouting.
+        The Zenoh endpoint: enabled, session mode, listen and connect locators, multicast scouting; and how long
+        a client-mode instance retries its router at start (``zenoh_retry_for`` seconds, 0 for as long as it
+        takes), logging each try.
     max_body_bytes, max_image_pixels
         Request body limit (413 above it) and the largest image (width x height) that is decoded.
     max_import_bytes, max_import_events
@@ -81,26 +87,32 @@ class Settings(BaseSettings):
     protect_reads: bool = False
     zenoh_enabled: bool = True
     zenoh_mode: Literal["peer", "client", "router"] = "peer"
-    zenoh_listen: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
-    zenoh_connect: list[str] = Field(default_factory=list)
+    zenoh_listen: Annotated[list[str], NoDecode] = Field(default_factory=lambda: ["tcp/127.0.0.1:7447"])
+    zenoh_connect: Annotated[list[str], NoDecode] = Field(default_factory=list)
     zenoh_scouting: bool = False
+    zenoh_retry_for: float = Field(default=0.0, ge=0, allow_inf_nan=False)
     max_body_bytes: int = Field(default=25 * MiB, ge=1024)
     max_image_pixels: int = Field(default=4096 * 4096, ge=1)
     max_import_bytes: int = Field(default=256 * MiB, ge=1 * MiB)
     max_import_events: int = Field(default=10_000, ge=0)
     max_grid_side: int = Field(default=512, ge=8, le=4096)
-    allowed_hosts: list[str] = Field(default_factory=list)
+    allowed_hosts: Annotated[list[str], NoDecode] = Field(default_factory=list)
     header_timeout: float = Field(default=10.0, gt=0, le=3600, allow_inf_nan=False)
     body_timeout: float = Field(default=60.0, gt=0, le=3600, allow_inf_nan=False)
     max_connections: int = Field(default=512, ge=4)
     max_client_connections: int = Field(default=256, ge=1)
-    allowed_origins: list[str] = Field(default_factory=list)
+    allowed_origins: Annotated[list[str], NoDecode] = Field(default_factory=list)
     # ASCII only: the name travels in HTTP headers (X-ARTgrid-Served-By) and Zenoh key expressions.
     instance_name: str = Field(default="", pattern=r"^$|^[A-Za-z0-9][A-Za-z0-9_.:@-]{0,127}$")
-    cells: list[str] = Field(default_factory=lambda: ["*"])
+    cells: Annotated[list[str], NoDecode] = Field(default_factory=lambda: ["*"])
     checkpoint_every: int = Field(default=100, ge=1)
     build_area: str = "100,100,0"
     log_level: Literal["critical", "error", "warning", "info", "debug"] = "info"
+
+    @field_validator("zenoh_listen", "zenoh_connect", "cells", "allowed_hosts", "allowed_origins", mode="before")
+    @classmethod
+    def _lists(cls, value: Any) -> Any:
+        return split_list(value)
 
     @model_validator(mode="after")
     def _default_instance_name(self) -> Settings:
@@ -145,12 +157,70 @@ class Settings(BaseSettings):
 
     @classmethod
     def from_env_and_args(cls, argv: list[str] | None = None) -> Settings:
-        """Settings from the environment, overridden by the ``artgrid serve`` flags in ``argv``."""
+        """Settings from the environment, overridden by the ``artgrid serve`` flags in ``argv``.
+
+        Raises
+        ------
+        SettingError
+            A value that is not valid, named by the flag it came from, else by its environment variable.
+        """
         args = build_parser().parse_args(argv or [])
         given: dict[str, Any] = {k: v for k, v in vars(args).items() if v is not None}
         if given.pop("no_zenoh", False):
             given["zenoh_enabled"] = False
-        return cls(**given)
+        try:
+            return cls(**given)
+        except ValidationError as exc:
+            raise SettingError.from_validation(exc, set(given)) from None
+
+
+class SettingError(ValueError):
+    """A setting with a bad value; the message names the flag or ``ARTGRID_*`` variable to change."""
+
+    @classmethod
+    def from_validation(cls, exc: ValidationError, from_flags: set[str] | None = None) -> SettingError:
+        first = exc.errors()[0]
+        name = str(first["loc"][0]) if first["loc"] else ""
+        message = first["msg"].removeprefix("Value error, ")
+        if name in (from_flags or set()):
+            where = FLAGS.get(name, "--" + name.replace("_", "-"))
+        elif name:
+            where = env_name(name)
+        else:
+            where = "settings"
+        got = first.get("input")
+        shown = f"={got!r}" if isinstance(got, (str, int, float)) and not isinstance(got, bool) else ""
+        return cls(f"{where}{shown}: {message[:1].lower()}{message[1:]}")
+
+
+def env_name(field: str) -> str:
+    """The environment variable of a setting: ``ARTGRID_<FIELD>``."""
+    return "ARTGRID_" + field.upper()
+
+
+def split_list(value: Any) -> Any:
+    """A list setting from the environment: a JSON list (``["a", "b"]``) or a comma-separated list (``a,b``)."""
+    if not isinstance(value, str):
+        return value
+    text = value.strip()
+    if text.startswith("["):
+        try:
+            parsed = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"not a JSON list: {exc.msg}") from None
+        if not isinstance(parsed, list) or not all(isinstance(v, str) for v in parsed):
+            raise ValueError("a JSON list of strings is expected")
+        return parsed
+    return [part.strip() for part in text.split(",") if part.strip()]
+
+
+#: The flag of each setting that has one and is not spelled ``--<field-with-dashes>``.
+FLAGS = {"zenoh_enabled": "--no-zenoh", "allowed_hosts": "--allowed-host", "allowed_origins": "--allowed-origin"}
+
+
+def _default_of(field: str) -> Any:
+    info = Settings.model_fields[field]
+    return info.get_default(call_default_factory=True)
 
 
 def parse_build_area(text: str) -> tuple[float, float, float]:
@@ -166,81 +236,72 @@ def parse_build_area(text: str) -> tuple[float, float, float]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The flags of ``artgrid serve``; each has an ``ARTGRID_<NAME>`` environment variable."""
-    p = argparse.ArgumentParser(
-        prog="artgrid serve",
-        description="Run the ARTgrid service: REST API (and the Zenoh endpoint) over durable per-cell memories.",
+    """The flags of ``artgrid serve``; each has an ``ARTGRID_<NAME>`` environment variable, and flags win."""
+    p = parser(
+        "artgrid serve",
+        "Run the ARTgrid service: REST API (and the Zenoh endpoint) over durable per-cell memories.\n\n"
+        "Every flag is also an environment variable ARTGRID_<NAME>; flags win over the environment. List\n"
+        "settings take a repeated flag, or in the environment a JSON list or a comma-separated list.",
     )
-    p.add_argument("--host", help="address to listen on [ARTGRID_HOST, default 127.0.0.1]")
-    p.add_argument("--port", type=int, help="TCP port [ARTGRID_PORT, default 8000]")
-    p.add_argument("--data-dir", dest="data_dir", type=Path, help="data folder [ARTGRID_DATA_DIR, ./artgrid-data]")
+
+    def add(field: str, text: str, *, default: str | None = None, **kwargs: Any) -> None:
+        shown = default if default is not None else _shown_default(field)
+        flag = FLAGS.get(field, "--" + field.replace("_", "-"))
+        p.add_argument(flag, dest=field, default=None, help=doc(text, env=env_name(field), default=shown), **kwargs)
+
+    add("host", "address to listen on")
+    add("port", "TCP port of the REST API", type=int)
+    add("data_dir", "data folder (created when missing)", type=Path, metavar="DIR")
+    add(
+        "store", "sqlite:<folder> or postgresql://user@host/db", metavar="ADDRESS",
+        default="the SQLite file in --data-dir",
+    )
+    add(
+        "token_file", "file whose first line is the bearer token (ARTGRID_API_TOKEN gives the token itself)",
+        type=Path, metavar="FILE", default="none: no token",
+    )
+    add("insecure", "allow a non-loopback address without a token", action="store_true", default="off")
+    add("protect_reads", "require the token for reads and recognize too", action="store_true", default="off")
     p.add_argument(
-        "--store", metavar="ADDRESS",
-        help="sqlite:<folder> or postgresql://user@host/db [ARTGRID_STORE, default the SQLite file in --data-dir]",
+        "--no-zenoh", dest="no_zenoh", action="store_true", default=None,
+        help=doc("disable the Zenoh endpoint", env="ARTGRID_ZENOH_ENABLED=false", default="enabled"),
     )
-    p.add_argument("--token-file", dest="token_file", type=Path, help="file holding the bearer token")
-    p.add_argument(
-        "--insecure", action="store_true", default=None, help="allow a non-loopback address without a token"
+    add("zenoh_mode", "Zenoh session mode", choices=["peer", "client", "router"])
+    add("zenoh_listen", "Zenoh locator to listen on, repeatable (not in client mode)", action="append",
+        metavar="LOCATOR")
+    add("zenoh_connect", "Zenoh locator to connect to (a router), repeatable", action="append", metavar="LOCATOR")
+    add("zenoh_scouting", "find Zenoh peers by multicast scouting", action="store_true", default="off")
+    add(
+        "zenoh_retry_for", "seconds a client-mode instance keeps retrying its router at start (0: forever)",
+        type=float, metavar="S",
     )
-    p.add_argument(
-        "--protect-reads", dest="protect_reads", action="store_true", default=None,
-        help="require the token for reads and recognize too",
+    add("cells", "fnmatch pattern of the cells this instance owns, repeatable", action="append", metavar="PATTERN")
+    add("instance_name", "name reported as served_by and owner", metavar="NAME", default="<hostname>:<port>")
+    add("checkpoint_every", "learning events between two checkpoints of a cell", type=int, metavar="N")
+    add("max_body_bytes", "largest request body", type=int, metavar="N")
+    add("max_image_pixels", "largest image (width x height) that is decoded", type=int, metavar="N")
+    add("max_import_bytes", "largest inflated size of an imported snapshot", type=int, metavar="N")
+    add("max_import_events", "longest log an imported snapshot may carry", type=int, metavar="N")
+    add("max_grid_side", "largest grid side of a cell's configuration", type=int, metavar="N")
+    add("build_area", "where build orders for a category id go without an origin", metavar="X,Y[,ROT]")
+    add(
+        "allowed_hosts", "host name the service answers to besides loopback names, repeatable", action="append",
+        metavar="NAME", default="none; a non-loopback bind without any answers to every name",
     )
-    p.add_argument("--no-zenoh", dest="no_zenoh", action="store_true", default=None, help="disable the Zenoh endpoint")
-    p.add_argument(
-        "--zenoh-listen", dest="zenoh_listen", action="append", metavar="LOCATOR",
-        help="Zenoh listen locator, repeatable [default tcp/127.0.0.1:7447]",
+    add(
+        "allowed_origins", "web origin whose pages may change memory, repeatable", action="append",
+        metavar="ORIGIN", default="none but the service's own",
     )
-    p.add_argument(
-        "--zenoh-connect", dest="zenoh_connect", action="append", metavar="LOCATOR",
-        help="Zenoh locator to connect to, repeatable",
-    )
-    p.add_argument("--zenoh-mode", dest="zenoh_mode", choices=["peer", "client", "router"])
-    p.add_argument("--cells", action="append", metavar="PATTERN", help="cell name pattern this instance owns")
-    p.add_argument("--instance-name", dest="instance_name")
-    p.add_argument("--checkpoint-every", dest="checkpoint_every", type=int, metavar="N")
-    p.add_argument("--max-body-bytes", dest="max_body_bytes", type=int, metavar="N")
-    p.add_argument(
-        "--max-import-bytes", dest="max_import_bytes", type=int, metavar="N",
-        help="largest inflated size of an imported snapshot [ARTGRID_MAX_IMPORT_BYTES, default 256 MiB]",
-    )
-    p.add_argument(
-        "--max-import-events", dest="max_import_events", type=int, metavar="N",
-        help="longest log an imported snapshot may carry [ARTGRID_MAX_IMPORT_EVENTS, default 10000]",
-    )
-    p.add_argument(
-        "--max-grid-side", dest="max_grid_side", type=int, metavar="N",
-        help="largest grid side of a cell's configuration [ARTGRID_MAX_GRID_SIDE, default 512]",
-    )
-    p.add_argument(
-        "--build-area", dest="build_area", metavar="X,Y[,ROT]",
-        help="where build orders for a category id go without an origin [ARTGRID_BUILD_AREA, default 100,100,0]",
-    )
-    p.add_argument(
-        "--allowed-host", dest="allowed_hosts", action="append", metavar="NAME",
-        help="host name the service answers to besides loopback names, repeatable [ARTGRID_ALLOWED_HOSTS, "
-        "default none; a non-loopback bind without any answers to every name]",
-    )
-    p.add_argument(
-        "--allowed-origin", dest="allowed_origins", action="append", metavar="ORIGIN",
-        help="web origin whose pages may change memory, repeatable [ARTGRID_ALLOWED_ORIGINS, default none but "
-        "the service's own]",
-    )
-    p.add_argument(
-        "--header-timeout", dest="header_timeout", type=float, metavar="SECONDS",
-        help="time a client has to send a request's headers [ARTGRID_HEADER_TIMEOUT, default 10]",
-    )
-    p.add_argument(
-        "--body-timeout", dest="body_timeout", type=float, metavar="SECONDS",
-        help="time a client has to send a request's body, else 408 [ARTGRID_BODY_TIMEOUT, default 60]",
-    )
-    p.add_argument(
-        "--max-connections", dest="max_connections", type=int, metavar="N",
-        help="open connections at most [ARTGRID_MAX_CONNECTIONS, default 512]",
-    )
-    p.add_argument(
-        "--max-client-connections", dest="max_client_connections", type=int, metavar="N",
-        help="open connections from one client address at most [ARTGRID_MAX_CLIENT_CONNECTIONS, default 256]",
-    )
-    p.add_argument("--log-level", dest="log_level", choices=["critical", "error", "warning", "info", "debug"])
+    add("header_timeout", "seconds a client has to send a request's headers", type=float, metavar="SECONDS")
+    add("body_timeout", "seconds a client has to send a request's body, else 408", type=float, metavar="SECONDS")
+    add("max_connections", "open connections at most", type=int, metavar="N")
+    add("max_client_connections", "open connections from one client address at most", type=int, metavar="N")
+    add("log_level", "log level", choices=["critical", "error", "warning", "info", "debug"])
     return p
+
+
+def _shown_default(field: str) -> str:
+    value = _default_of(field)
+    if isinstance(value, list):
+        return ",".join(value) if value else "none"
+    return "none" if value is None else str(value)

@@ -40,14 +40,13 @@ def _command(name: str):  # type: ignore[no-untyped-def]
     return getattr(importlib.import_module(module), attr)
 
 
-#: Commands whose parsers follow schemas.cli so far.
-FOLLOWING = ("observe", "learn", "recognize", "demonstrate", "categories", "cells", "create-cell", "delete-cell",
-             "export", "import", "watch", "build")
+#: Commands not yet moved onto schemas.cli (every other command, and every new one, is checked).
+NOT_YET = {"experiment", "bench", "bridge", "sim-arm", "demo"}
 
 
 def _help_argvs() -> list[tuple[str, list[str]]]:
     out: list[tuple[str, list[str]]] = []
-    for name in FOLLOWING:
+    for name in (n for n in COMMANDS if n not in NOT_YET):
         out.append((name, ["--help"]))
         out += [(name, [sub, "--help"]) for sub in SUBCOMMANDS.get(name, [])]
     return out
@@ -70,7 +69,8 @@ def test_every_option_states_its_default(name: str, argv: list[str], capsys: pyt
         positional_cell = any(not a.option_strings and "cell" in a.dest for a in p._actions)
         assert not positional_cell or "--cell" in options, f"{p.prog}: a cell named without --cell"
         assert not options & {"--cell-name", "--cell-id"}, p.prog
-    assert "``" not in out and ":class:" not in out and ".. " not in out, "raw reStructuredText in the help"
+    raw = re.search(r"``|:(class|func|data|meth):`|^\s*\.\. \w|^\s*[=-]{4,}\s+[=-]{4,}", out, flags=re.M)
+    assert raw is None, f"raw reStructuredText in the help: {raw.group(0) if raw else ''}"
     assert "None" not in out and "False" not in out, "a default shown as a Python value"
 
 

@@ -117,7 +117,7 @@ def test_instance_names_must_be_ascii_tokens() -> None:
     assert Settings(instance_name="line1-a.plant:8001").instance_name == "line1-a.plant:8001"
     r = subprocess.run([sys.executable, "-m", "client.cli", "serve", "--instance-name", "ω-1", "--no-zenoh"],
                        capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and "instance_name" in r.stderr
+    assert r.returncode == 2 and "--instance-name" in r.stderr and len(r.stderr.splitlines()) == 1, r.stderr
 
 
 def _serve(tmp_path: Path, *args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:

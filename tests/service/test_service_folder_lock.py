@@ -30,12 +30,12 @@ def test_a_second_server_replay_and_the_store_are_refused_while_one_serves(spawn
         before = memory_of(c, "k")
 
     second = _artgrid("serve", "--port", str(free_port()), "--data-dir", str(data), "--log-level", "warning")
-    assert second.returncode == 2
+    assert second.returncode == 4  # cannot run here: the folder is held
     lines = second.stderr.strip().splitlines()
     assert len(lines) == 1 and "in use by process" in lines[0] and str(data) in lines[0], second.stderr
 
     replayed = _artgrid("replay", "k", "--data-dir", str(data))
-    assert replayed.returncode == 2
+    assert replayed.returncode == 4
     assert len(replayed.stderr.strip().splitlines()) == 1 and "in use" in replayed.stderr, replayed.stderr
 
     with pytest.raises(StoreError, match="in use by process"):

@@ -104,10 +104,11 @@ def test_replay_command_rebuilds_with_other_parameters(tmp_path: Path) -> None:
     # Every scene of the log is different: the default vigilance gives each its own category, a very low one
     # merges them.
     assert net.n_ga1 == 12 and loose.n_ga1 < net.n_ga1 and loose.n_ga2 < net.n_ga2
-    for args, text in ((("nope",), "no cell named"), (("src", "--set", "rho9=1"), "unknown config override"),
-                       (("src", "--into", "copy"), "exists already"), (("src", "--set", "novalue"), "KEY=VALUE")):
+    cases = ((("nope",), "no cell named", 1), (("src", "--set", "rho9=1"), "unknown config override", 2),
+             (("src", "--into", "copy"), "exists already", 1), (("src", "--set", "novalue"), "KEY=VALUE", 2))
+    for args, text, code in cases:
         bad = run(*args)
-        assert bad.returncode == 2 and text in bad.stderr
+        assert bad.returncode == code and text in bad.stderr and len(bad.stderr.splitlines()) == 1, bad.stderr
     assert run("--help").returncode == 0
 
 
@@ -175,5 +176,5 @@ def test_a_corrupt_or_foreign_file_is_refused_with_a_clear_error(tmp_path: Path)
             args = ["--no-zenoh", "--port", "1"] if command == "serve" else ["c"]
             r = subprocess.run([sys.executable, "-m", "client.cli", command, *args, "--data-dir",
                                 str(tmp_path / folder)], capture_output=True, text=True, timeout=60)
-            assert r.returncode == 2, (command, r.stderr)
+            assert r.returncode == 4, (command, r.stderr)  # the data folder is unusable: cannot run here
             assert "not an ARTgrid memory file" in r.stderr and "Traceback" not in r.stderr, (command, r.stderr)
