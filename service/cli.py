@@ -100,6 +100,7 @@ def _serve(argv: list[str]) -> int:
         token = settings.token()
     except ValueError as exc:
         raise CommandError(f"{exc}; fix --token-file (ARTGRID_TOKEN_FILE)", Exit.USAGE) from None
+    _check_zenoh_locators(settings)
     exposed = _network_exposure(settings)
     if exposed is not None and token is None and not settings.insecure:
         raise CommandError(
@@ -112,7 +113,6 @@ def _serve(argv: list[str]) -> int:
             "--zenoh-mode client needs a router to connect to: give --zenoh-connect (ARTGRID_ZENOH_CONNECT)",
             Exit.USAGE,
         )
-    _check_zenoh_locators(settings)
     with _data_folder(settings):
         _check_store(settings)
         rest = _bind_rest(settings)
