@@ -311,6 +311,16 @@ class AsyncARTgridClient(BaseClient):
         """
         return await self._send(self._import_call(cell, data, replace))
 
+    async def object_types(self) -> dict[str, int]:
+        """The service's object types, name -> type id (``GET /page/catalog.json``): what ``type`` may say.
+
+        Examples
+        --------
+        >>> (await art.object_types())["cube"]  # doctest: +SKIP
+        100
+        """
+        return await self._send(self._object_types_call())
+
     async def health(self) -> dict[str, Any]:
         """The service's liveness report (``GET /healthz``).
 

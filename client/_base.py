@@ -172,6 +172,16 @@ def _json_object(response: httpx.Response) -> dict[str, Any]:
     return value if isinstance(value, dict) else {"status": value}
 
 
+def _object_types(response: httpx.Response) -> dict[str, int]:
+    types = _json_object(response).get("types")
+    if not isinstance(types, list):
+        raise ProtocolError("the catalog reply has no list of types")
+    try:
+        return {str(t["name"]): int(t["id"]) for t in types}
+    except (KeyError, TypeError, ValueError):
+        raise ProtocolError("the catalog reply has a type without a name or id") from None
+
+
 def _retry_after(response: httpx.Response) -> float | None:
     value = response.headers.get("retry-after")
     try:
@@ -434,6 +444,10 @@ class BaseClient:
     @staticmethod
     def _health_call() -> Call[dict[str, Any]]:
         return Call("GET", "/healthz", _json_object, True)
+
+    @staticmethod
+    def _object_types_call() -> Call[dict[str, int]]:
+        return Call("GET", "/page/catalog.json", _object_types, True)
 
 
 def _category_id(category: int) -> int:

@@ -309,6 +309,16 @@ class ARTgridClient(BaseClient):
         """
         return self._send(self._import_call(cell, data, replace))
 
+    def object_types(self) -> dict[str, int]:
+        """The service's object types, name -> type id (``GET /page/catalog.json``): what ``type`` may say.
+
+        Examples
+        --------
+        >>> (art.object_types())["cube"]  # doctest: +SKIP
+        100
+        """
+        return self._send(self._object_types_call())
+
     def health(self) -> dict[str, Any]:
         """The service's liveness report (``GET /healthz``).
 

@@ -9,8 +9,10 @@ Each is ``NAME(argv) -> int`` as ``client.cli`` expects. Output is a rich table 
 Files given to ``observe``/``learn``/``recognize`` are PNG or JPEG images, or JSON: a list of objects
 (``[{"type": "cube", "x": 90, "y": 100, "rotation": 0}, ...]``) or an Observation-shaped object
 (``{"objects": [...], "sequence": [...], "cell": ..., "mode": ...}``). Every file is read and checked before
-the first one is sent, so a typo in the tenth file does not leave nine learned. ``--cell``/``--mode`` given
-on the command line win over the file's own ``cell``/``mode``; the command ``learn``/``recognize`` fixes the mode.
+the first one is sent (its JSON, its objects, its cell name, and each object type against the service's catalog,
+fetched once), so a typo in the tenth file does not leave nine learned; a refused batch sends nothing.
+``--cell``/``--mode`` given on the command line win over the file's own ``cell``/``mode``; the command
+``learn``/``recognize`` fixes the mode.
 """
 
 from __future__ import annotations
@@ -33,8 +35,8 @@ from rich.table import Table
 from rich.tree import Tree
 
 from client._base import read_token_file
-from client._exceptions import ARTgridError, ConnectionFailed, InvalidInput, ServerError
-from client._inputs import FrameLike, ObjectLike, image_type
+from client._exceptions import ARTgridError, Conflict, ConnectionFailed, InvalidInput, ServerError
+from client._inputs import FrameLike, ObjectLike, check_cell, coerce_objects, image_type
 from client._sync import ARTgridClient
 from schemas import (
     CategoryInfo,
@@ -279,6 +281,35 @@ def _load_frames(paths: Sequence[Path]) -> tuple[list[FrameLike], str | None, st
     return frames, None, None
 
 
+def _frame_objects(frame: FrameLike) -> Sequence[ObjectLike] | None:
+    if isinstance(frame, Frame):
+        return frame.objects
+    if isinstance(frame, list):
+        return frame
+    return None
+
+
+def _check_batch(art: ARTgridClient, entries: Sequence[tuple[str, Sequence[ObjectLike] | None, str]]) -> None:
+    """Check every input of a batch before the first is sent: its cell name, its objects, and each object's type
+    against the service's catalog (fetched once). Images were checked to be PNG or JPEG when read; what they show
+    is known only once the service detects it."""
+    types: dict[str, int] | None = None
+    for label, objects, cell in entries:
+        try:
+            check_cell(cell)
+            poses = coerce_objects(objects) if objects is not None else []
+        except InvalidInput as exc:
+            raise _FileError(f"{label}: {exc.message}; nothing was sent") from None
+        for j, pose in enumerate(poses):
+            if types is None:
+                types = art.object_types()
+            ref = pose.type
+            if (ref not in types.values()) if isinstance(ref, int) else (ref not in types):
+                known = ", ".join(f"{name} ({tid})" for name, tid in types.items())
+                raise _FileError(f"{label}: objects[{j}]: unknown object type {ref!r} (the service knows {known}); "
+                                 "nothing was sent")
+
+
 # -- rendering replies -----------------------------------------------------------------------------------------
 
 
@@ -414,27 +445,26 @@ def _observe_parser(name: str, description: str, with_mode: bool) -> argparse.Ar
 
 
 def _send_observations(args: argparse.Namespace, fixed_mode: str | None) -> int:
-    inputs = [_load_observation(path) for path in args.files]
+    try:
+        inputs = [_load_observation(path) for path in args.files]
+    except _FileError as exc:
+        raise _FileError(f"{exc.message}; nothing was sent") from None
     done: list[tuple[str, ObserveReply]] = []
     failure: ARTgridError | None = None
-    with _client(args) as art, _progress(len(inputs), len(inputs) > 1 and not args.json, "sending") as advance:
-        for item in inputs:
-            mode = fixed_mode or getattr(args, "mode", None) or item.mode or "learn"
-            cell = _cell(args, item.cell)
-            try:
-                reply = art.observe(
-                    item.objects,
-                    image=item.image,
-                    cell=cell,
-                    mode=_mode(mode),
-                    sequence=item.sequence,
-                )
-            except ARTgridError as exc:
-                exc.message = f"{item.path}: {exc.message}"
-                failure = exc
-                break
-            done.append((str(item.path), reply))
-            advance(item.path.name)
+    modes = [_mode(fixed_mode or getattr(args, "mode", None) or item.mode or "learn") for item in inputs]
+    cells = [_cell(args, item.cell) for item in inputs]
+    with _client(args) as art:
+        _check_batch(art, [(str(i.path), i.objects, c) for i, c in zip(inputs, cells, strict=True)])
+        with _progress(len(inputs), len(inputs) > 1 and not args.json, "sending") as advance:
+            for item, mode, cell in zip(inputs, modes, cells, strict=True):
+                try:
+                    reply = art.observe(item.objects, image=item.image, cell=cell, mode=mode, sequence=item.sequence)
+                except ARTgridError as exc:
+                    exc.message = f"{item.path}: {exc.message}"
+                    failure = exc
+                    break
+                done.append((str(item.path), reply))
+                advance(item.path.name)
     if args.json:
         _print_json([_dump(r) for _, r in done])
     elif done:
@@ -477,10 +507,14 @@ def demonstrate(argv: list[str]) -> int:
     p.add_argument("--mode", choices=("learn", "recognize"), help=doc("mode", default="the file's own, else learn"))
 
     def body(args: argparse.Namespace) -> int:
-        frames, file_cell, file_mode = _load_frames(args.frames)
+        try:
+            frames, file_cell, file_mode = _load_frames(args.frames)
+        except _FileError as exc:
+            raise _FileError(f"{exc.message}; nothing was sent") from None
         cell = _cell(args, file_cell)
         mode = _mode(args.mode or file_mode or "learn")
         with _client(args) as art:
+            _check_batch(art, [(f"frame {i + 1}", _frame_objects(f), cell) for i, f in enumerate(frames)])
             reply = art.demonstrate(frames, cell=cell, mode=mode)
         if args.json:
             _print_json(_dump(reply))
@@ -654,8 +688,12 @@ def import_(argv: list[str]) -> int:
                 data = Path(args.src).read_bytes()
             except OSError as exc:
                 raise _FileError(f"{args.src}: {exc.strerror or exc}") from None
+        cell = cell_of(p, args)
         with _client(args) as art:
-            info = art.import_cell(cell_of(p, args), data, replace=args.replace)
+            try:
+                info = art.import_cell(cell, data, replace=args.replace)
+            except Conflict:
+                raise _FileError(f"cell {cell!r} exists already; pass --replace to overwrite it (HTTP 409)") from None
         if args.json:
             _print_json(_dump(info))
         else:

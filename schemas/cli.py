@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 from collections import deque
 from collections.abc import Callable
@@ -92,8 +93,9 @@ class CommandError(Exception):
 
 
 def one_line(text: str) -> str:
-    """``text`` with every run of whitespace (newlines too) made one space."""
-    return " ".join(str(text).split())
+    """``text`` with every run of whitespace (newlines too) made one space, and without the ``Value error, ``
+    prefix pydantic puts before a validator's own words."""
+    return re.sub(r"\b(?:Value error|Assertion failed), ", "", " ".join(str(text).split()))
 
 
 def _shown(value: Any) -> str:

@@ -132,7 +132,8 @@ def test_categories_cells_export_import_delete(server: Any, cell: str, files: di
     imported = json.loads(run(["import", "--cell", copy, str(snapshot), "--json"], server.url).stdout)
     assert (imported["ga1_categories"], imported["ga2_categories"]) == (2, 2)
     again = run(["import", "--cell", copy, str(snapshot)], server.url)
-    assert_one_line_error(again, 1, "409")
+    assert_one_line_error(again, 1, "409", "--replace")
+    assert "replace=true" not in again.stderr
     assert run(["import", "--cell", copy, str(snapshot), "--replace"], server.url).returncode == 0
 
     deleted = run(["delete-cell", copy], server.url)
@@ -163,6 +164,31 @@ def test_errors_are_one_line_with_exit_codes(server: Any, cell: str, files: dict
         assert cell not in {c.name for c in art.cells()}
     assert run(["learn"], server.url).returncode == 2
     assert run(["categories", "--no-such-option"], server.url).returncode == 2
+
+
+def test_a_batch_is_checked_whole_before_the_first_is_sent(server: Any, cell: str, files: dict[str, Path],
+                                                            tmp_path: Path) -> None:
+    """An unknown object type (name or id) or a bad cell name in any file refuses the batch; nothing is learned."""
+    bad = {
+        "badtype.json": [{"type": "banana", "x": 100, "y": 100}],
+        "badid.json": [{"type": 999, "x": 100, "y": 100}],
+        "badcell.json": {"objects": TOWER, "cell": "no/such"},
+        "badpose.json": [{"type": "cube", "x": "left", "y": 100}],
+    }
+    for name, value in bad.items():
+        path = tmp_path / name
+        path.write_text(json.dumps(value))
+        refused = run(["learn", str(files["tower.json"]), str(files["row.json"]), str(path), "--cell", cell]
+                      if name != "badcell.json" else ["learn", str(files["tower.json"]), str(path)], server.url)
+        assert_one_line_error(refused, 1, name, "nothing was sent")
+    assert "unknown object type 'banana'" in run(["learn", str(tmp_path / "badtype.json")], server.url).stderr
+    assert "unknown object type 999" in run(["learn", str(tmp_path / "badid.json")], server.url).stderr
+    demo = run(["demonstrate", str(files["frame1.json"]), str(tmp_path / "badtype.json"), "--cell", cell], server.url)
+    assert_one_line_error(demo, 1, "frame 2", "banana")
+    with ARTgridClient(server.url, token=TOKEN) as art:
+        assert cell not in {c.name for c in art.cells()}
+        assert "default" not in {c.name for c in art.cells()}
+        assert art.object_types()["cube"] == 100
 
 
 def test_unreachable_service(tmp_path: Path) -> None:
