@@ -1,6 +1,11 @@
 # The whole ARTgrid stack: a Zenoh router, the service, the robot bridge and the simulated arm.
+#   openssl rand -hex 16 > docker/artgrid-token       # the API token, a file the host keeps (mode 0644)
 #   docker compose -f docker/compose.yaml up --build
-# REST is published on 127.0.0.1:8000 only. Set ARTGRID_API_TOKEN before exposing it anywhere else.
+#   artgrid cells --token-file docker/artgrid-token  # the host's CLI reads the same file back
+# REST is published on 127.0.0.1:8000 only. The service refuses to start without the token file (or with an
+# empty one); there is no built-in default token.
+# The router image is pinned to the minor version of the eclipse-zenoh Python package in pyproject.toml
+# (tests/docker/test_compose.py checks that they agree): Zenoh speaks one protocol within a minor version.
 
 x-artgrid-image: &artgrid-image
   build:
@@ -9,44 +14,47 @@ x-artgrid-image: &artgrid-image
   image: artgrid:latest
   restart: unless-stopped
 
+# Every instance of the service: the token from the secret file, health on /readyz, and it starts only once the
+# router answers (a client-mode instance that still finds no router retries with backoff, one log line a try).
+x-artgrid-service: &artgrid-service
+  <<: *artgrid-image
+  secrets:
+    - artgrid_token
+  depends_on:
+    zenoh:
+      condition: service_healthy
+  healthcheck:
+    test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/readyz', timeout=3)"]
+    interval: 10s
+    timeout: 5s
+    retries: 5
+    start_period: 20s
+
 services:
   zenoh:
     image: eclipse/zenoh:1.10.2
     restart: unless-stopped
+    # The REST plugin answers the health check inside the container only (it is not published).
+    command: ["--rest-http-port", "127.0.0.1:8000"]
     ports:
       - "127.0.0.1:7447:7447"
     environment:
       RUST_LOG: info
+    healthcheck:
+      test: ["CMD", "wget", "-q", "-O", "/dev/null", "http://127.0.0.1:8000/@/local/router"]
+      interval: 5s
+      timeout: 3s
+      retries: 10
+      start_period: 5s
 
   artgrid:
-    <<: *artgrid-image
-    command:
-      - serve
-      - --host
-      - 0.0.0.0
-      - --port
-      - "8000"
-      - --data-dir
-      - /data
-      - --zenoh-mode
-      - client
-      - --zenoh-connect
-      - tcp/zenoh:7447
-    environment:
-      ARTGRID_API_TOKEN: ${ARTGRID_API_TOKEN:-change-me-artgrid-token}
-      ARTGRID_INSTANCE_NAME: artgrid-1
+    <<: *artgrid-service
+    command: [serve, --host, 0.0.0.0, --port, "8000", --data-dir, /data, --token-file, /run/secrets/artgrid_token,
+              --zenoh-mode, client, --zenoh-connect, tcp/zenoh:7447, --instance-name, artgrid-1]
     ports:
       - "127.0.0.1:8000:8000"
     volumes:
       - artgrid-data:/data
-    depends_on:
-      - zenoh
-    healthcheck:
-      test: ["CMD", "python", "-c", "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/healthz', timeout=3)"]
-      interval: 10s
-      timeout: 5s
-      retries: 5
-      start_period: 20s
 
   sim-arm:
     <<: *artgrid-image
@@ -63,6 +71,8 @@ services:
     volumes:
       - bridge-data:/data
     depends_on:
+      zenoh:
+        condition: service_healthy
       artgrid:
         condition: service_healthy
       sim-arm:
@@ -72,34 +82,33 @@ services:
   # "artgrid" service (it owns every cell, so the shards would refuse to start beside it):
   #   docker compose -f docker/compose.yaml --profile sharded up --build zenoh artgrid-line1 artgrid-line2
   # Each REST API serves every cell; requests for the other instance's cells are forwarded to it over Zenoh.
-  # One volume for both: a replacement started with the same --cells takes over the same memory.
+  # One volume, a folder each (a data folder admits one process at a time): a replacement started with the same
+  # --cells and folder takes over that memory.
   artgrid-line1:
-    <<: *artgrid-image
+    <<: *artgrid-service
     profiles: [sharded]
-    command: [serve, --host, 0.0.0.0, --port, "8000", --data-dir, /data, --zenoh-mode, client,
-              --zenoh-connect, tcp/zenoh:7447, --cells, "line1-*", --instance-name, artgrid-line1]
-    environment:
-      ARTGRID_API_TOKEN: ${ARTGRID_API_TOKEN:-change-me-artgrid-token}
+    command: [serve, --host, 0.0.0.0, --port, "8000", --data-dir, /data/line1, --token-file,
+              /run/secrets/artgrid_token, --zenoh-mode, client, --zenoh-connect, tcp/zenoh:7447, --cells, "line1-*",
+              --instance-name, artgrid-line1]
     ports:
       - "127.0.0.1:8001:8000"
     volumes:
       - artgrid-shards:/data
-    depends_on:
-      - zenoh
 
   artgrid-line2:
-    <<: *artgrid-image
+    <<: *artgrid-service
     profiles: [sharded]
-    command: [serve, --host, 0.0.0.0, --port, "8000", --data-dir, /data, --zenoh-mode, client,
-              --zenoh-connect, tcp/zenoh:7447, --cells, "line2-*", --instance-name, artgrid-line2]
-    environment:
-      ARTGRID_API_TOKEN: ${ARTGRID_API_TOKEN:-change-me-artgrid-token}
+    command: [serve, --host, 0.0.0.0, --port, "8000", --data-dir, /data/line2, --token-file,
+              /run/secrets/artgrid_token, --zenoh-mode, client, --zenoh-connect, tcp/zenoh:7447, --cells, "line2-*",
+              --instance-name, artgrid-line2]
     ports:
       - "127.0.0.1:8002:8000"
     volumes:
       - artgrid-shards:/data
-    depends_on:
-      - zenoh
+
+secrets:
+  artgrid_token:
+    file: ./artgrid-token
 
 volumes:
   artgrid-data:
