@@ -15,22 +15,14 @@ ROOT = Path(__file__).resolve().parents[1]
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
 PACKAGES = ("schemas", "service", "client", "robot_bridge")
 
-#: distribution -> the module it is imported as (None: used by another library, not imported by name)
-IMPORT_NAMES = {
-    "fastapi": "fastapi",
+#: distributions not imported under their own name (None: used by another library, not imported by name)
+IMPORT_NAMES: dict[str, str | None] = {
     "fastapi-offline": "fastapi_offline",
-    "uvicorn": "uvicorn",
-    "pydantic": "pydantic",
     "pydantic-settings": "pydantic_settings",
     "python-multipart": None,  # FastAPI parses multipart forms with it
-    "numpy": "numpy",
-    "scipy": "scipy",
     "opencv-python-headless": "cv2",
     "eclipse-zenoh": "zenoh",
-    "httpx": "httpx",
     "prometheus-client": "prometheus_client",
-    "matplotlib": "matplotlib",
-    "rich": "rich",
     "pyyaml": "yaml",
 }
 
@@ -41,9 +33,10 @@ def _sources() -> str:
 
 def test_every_dependency_is_imported() -> None:
     names = [re.split(r"[<>=!~\[ ]", d, maxsplit=1)[0].lower() for d in PYPROJECT["project"]["dependencies"]]
-    assert set(names) == set(IMPORT_NAMES), set(names) ^ set(IMPORT_NAMES)
+    assert set(IMPORT_NAMES) <= set(names), set(IMPORT_NAMES) - set(names)
     code = _sources()
-    for dist, module in IMPORT_NAMES.items():
+    for dist in names:
+        module = IMPORT_NAMES.get(dist, dist.replace("-", "_"))
         if module is not None:
             assert re.search(rf"^\s*(import|from) {module}\b", code, flags=re.M), f"{dist} is never imported"
     assert "typer" not in (ROOT / "README.md").read_text()
