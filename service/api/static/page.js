@@ -30,6 +30,8 @@
     loads: { cells: 0, tree: 0, recent: 0 },
     timers: new Map(),
     opened: false,
+    // Build orders of the selected cell, by id: the latest BuildStatus of each (newest first when shown).
+    builds: new Map(),
   };
 
   const $ = (id) => document.getElementById(id);
@@ -235,6 +237,11 @@
     if (cell === state.selected) return;
     state.selected = cell;
     state.recent = [];
+    state.builds = new Map();
+    renderBuilds();
+    $("b-category").value = "";
+    $("b-send").disabled = true;
+    $("b-target").textContent = "Choose \u201cBuild\u201d on a Ga2 category that has an assembly sequence.";
     if (push) history.replaceState(null, "", `#cell=${encodeURIComponent(cell)}`);
     if (!$("f-cell").dataset.touched) $("f-cell").value = cell;
     renderCells();
@@ -347,6 +354,9 @@
           steps.map((s) => el("li", { title: `${num(s.x)}, ${num(s.y)}, ${num(s.rotation)}°` }, typeName(s.type))),
         ),
       );
+      const build = el("button", { type: "button", class: "build-btn", dataset: { category: String(id) } }, "Build");
+      build.addEventListener("click", () => chooseBuild(id, steps.length));
+      figure.append(build);
     }
     const flash = state.flash;
     if (flash && flash.cell === state.selected && flash.level === level && flash.id === id) figure.classList.add("hit");
@@ -491,7 +501,127 @@
       }
       onReply(reply);
     });
+    source.addEventListener("build", (event) => {
+      let status;
+      try {
+        status = JSON.parse(event.data);
+      } catch (_) {
+        return;
+      }
+      onBuild(status);
+    });
     source.addEventListener("resync", refreshAll);
+  }
+
+  // ---- build orders -------------------------------------------------------------------------------------------
+
+  function chooseBuild(category, steps) {
+    $("b-category").value = String(category);
+    $("b-target").textContent = `Ga2 #${category} of ${state.selected} (${steps} steps)`;
+    $("b-send").disabled = false;
+    $("build-panel").scrollIntoView({ block: "nearest" });
+  }
+
+  function buildSource() {
+    return document.querySelector('input[name="b-source"]:checked').value;
+  }
+
+  function readBase64(file) {
+    return new Promise((resolve, reject) => {
+      const reader = new FileReader();
+      reader.onload = () => resolve(String(reader.result).replace(/^data:[^,]*,/, ""));
+      reader.onerror = () => reject(reader.error);
+      reader.readAsDataURL(file);
+    });
+  }
+
+  function showBuildReply(nodes, isError) {
+    const box = $("build-reply");
+    box.hidden = false;
+    box.classList.toggle("error", isError);
+    box.replaceChildren(...nodes);
+  }
+
+  async function submitBuild(event) {
+    event.preventDefault();
+    const cell = state.selected;
+    const category = Number($("b-category").value);
+    if (!cell || !Number.isInteger(category)) return;
+    const body = { category };
+    if (buildSource() === "image") {
+      const file = $("b-image").files[0];
+      if (!file) {
+        showBuildReply([el("p", {}, "Choose an image of the supply area first.")], true);
+        return;
+      }
+      body.parts_image = { encoding: file.type === "image/jpeg" ? "image/jpeg" : "image/png", data: await readBase64(file) };
+    } else {
+      const latest = state.recent[0];
+      if (!latest || !Array.isArray(latest.objects)) {
+        showBuildReply([el("p", {}, "This cell has no observation yet to take the parts from.")], true);
+        return;
+      }
+      body.parts = latest.objects.map((o) => ({ type: o.type, x: o.x, y: o.y, rotation: o.rotation }));
+    }
+    const x = $("b-x").value, y = $("b-y").value;
+    if (x !== "" && y !== "") body.origin = { x: Number(x), y: Number(y), rotation: Number($("b-rot").value || 0) };
+    const button = $("b-send");
+    button.disabled = true;
+    try {
+      const response = await fetch(cellUrl(cell, "/build"), {
+        method: "POST",
+        headers: headers({ "Content-Type": "application/json" }),
+        body: JSON.stringify(body),
+      });
+      if (!response.ok) {
+        showBuildReply([el("p", {}, `The service refused the build: ${await errorText(response)}`)], true);
+        return;
+      }
+      const order = await response.json();
+      showBuildReply([el("p", {}, `Order ${order.order_id} sent to the bridge: ${order.assembly_sequence.length} steps.`)], false);
+      if (!state.builds.has(order.order_id)) {
+        onBuild({ order_id: order.order_id, cell, category: order.category, state: "sent", steps_done: 0, of: order.assembly_sequence.length, events: [] });
+      }
+    } catch (err) {
+      showBuildReply([el("p", {}, `Could not reach the service: ${err.message}`)], true);
+    } finally {
+      button.disabled = false;
+    }
+  }
+
+  function onBuild(status) {
+    if (!status || status.cell !== state.selected) return;
+    state.builds.delete(status.order_id);
+    state.builds.set(status.order_id, status);
+    renderBuilds();
+  }
+
+  function renderBuilds() {
+    const list = $("builds");
+    const items = [...state.builds.values()].reverse();
+    if (!items.length) {
+      list.replaceChildren(el("li", { class: "empty" }, "None yet."));
+      return;
+    }
+    list.replaceChildren(
+      ...items.map((b) => {
+        const events = Array.isArray(b.events) ? b.events : [];
+        const last = events.length ? events[events.length - 1] : null;
+        const lastText = last ? `${last.kind}${last.step ? ` ${last.step}` : ""}${last.message ? `: ${last.message}` : ""}` : "";
+        return el(
+          "li",
+          { class: `build state-${b.state}`, dataset: { order: b.order_id, state: b.state } },
+          el("strong", {}, b.order_id),
+          " ",
+          el("span", { class: "build-state" }, b.state),
+          " ",
+          el("progress", { max: String(b.of || 1), value: String(b.steps_done || 0) }),
+          " ",
+          el("span", { class: "muted" }, `${b.steps_done || 0}/${b.of || 0}`),
+          el("div", { class: "muted build-event" }, b.error ? `error: ${b.error}` : lastText),
+        );
+      }),
+    );
   }
 
   // ---- the observe form ---------------------------------------------------------------------------------------
@@ -600,6 +730,12 @@
       });
     }
     $("observe-form").addEventListener("submit", submit);
+    $("build-form").addEventListener("submit", submitBuild);
+    for (const radio of document.querySelectorAll('input[name="b-source"]')) {
+      radio.addEventListener("change", () => {
+        $("b-src-image").hidden = buildSource() !== "image";
+      });
+    }
     $("show-mto").addEventListener("change", (e) => document.body.classList.toggle("hide-mto", !e.target.checked));
   }
 
