@@ -7,13 +7,15 @@ loose parts are an image of the supply area or a JSON object list. The plan is p
 taken, where it goes); without ``--dry-run`` the order goes to the bridge. ``--wait`` follows the order
 (``GET /cells/{cell}/builds/{id}``, which the service keeps from the bridge's events) with a progress bar on
 stderr until the bridge reports it done (exit 0), failed or aborted (exit 1), or ``--wait-timeout`` passes with
-no end (exit 3: no bridge answered).
+no end (exit 3: no bridge answered). With ``--wait``, a refusal because no bridge serves the cell yet (nothing was
+sent) is retried for up to 15 s, so ``artgrid bridge ... &`` just before works.
 """
 
 from __future__ import annotations
 
 import argparse
 import base64
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -22,16 +24,19 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from client._exceptions import ServerError
 from client._inputs import image_type
 from client._sync import ARTgridClient
 from client.commands import _client, _dump, _FileError, _load_observation, _parser, _print_json, _run, _stdout
-from schemas import BuildOrder, BuildStatus
+from schemas import BuildOrder, BuildStatus, errors
 from schemas.cli import CommandError, Exit, add_cell, cell_of, doc
 from schemas.keys import Topic, cell_key
 
 __all__ = ["main", "parse_origin"]
 
 _FINAL = ("done", "failed", "aborted")
+#: Seconds ``--wait`` gives a bridge to appear when the service says none serves the cell yet.
+BRIDGE_WAIT = 15.0
 
 
 def parse_origin(text: str) -> dict[str, float]:
@@ -100,6 +105,23 @@ def _follow(art: ARTgridClient, order: BuildOrder, timeout: float, bar_on: bool)
             time.sleep(0.25)
 
 
+def _send(art: ARTgridClient, cell: str, request: dict[str, Any], bridge_wait: float) -> BuildOrder:
+    """Send the request; with ``bridge_wait``, a ``no_bridge`` refusal (nothing was sent) is retried that long, so a
+    bridge started just before is found once it has connected."""
+    deadline = time.monotonic() + bridge_wait
+    told = False
+    while True:
+        try:
+            return art.build(cell, request)
+        except ServerError as exc:
+            if exc.error != errors.NO_BRIDGE.code or time.monotonic() > deadline:
+                raise
+            if not told:
+                print(f"artgrid build: waiting for a bridge for cell {cell}", file=sys.stderr, flush=True)
+                told = True
+            time.sleep(0.5)
+
+
 def main(argv: list[str]) -> int:
     """Run ``artgrid build``; see the module docstring."""
     p = _parser("build", "Plan a build order for a learned structure, send it to the robot bridge, follow it.")
@@ -133,7 +155,7 @@ def main(argv: list[str]) -> int:
         if args.order_id is not None:
             request["order_id"] = args.order_id
         with _client(args) as art:
-            order = art.build(cell, request)
+            order = _send(art, cell, request, bridge_wait=min(BRIDGE_WAIT, args.wait_timeout) if args.wait else 0.0)
             if args.json:
                 _print_json(_dump(order))
             else:

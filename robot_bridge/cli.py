@@ -9,12 +9,15 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import dataclasses
 import json
 import math
 import os
 import signal
 import sys
+from collections.abc import Coroutine
 from pathlib import Path
+from typing import Any, TypeVar
 
 from pydantic import ValidationError
 
@@ -27,6 +30,8 @@ from schemas.build import BuildOrder
 from schemas.keys import Topic, cell_key
 
 __all__ = ["bridge", "sim_arm"]
+
+T = TypeVar("T")
 
 
 def _positive(text: str) -> float:
@@ -75,7 +80,16 @@ def bridge(argv: list[str]) -> int:
     ap.add_argument("--done-timeout", type=_positive, default=60.0, help="seconds to wait for a DONE (default 60)")
     ap.add_argument("--reconnect-attempts", type=int, default=6, help="reconnection tries after a drop (default 6)")
     ap.add_argument("--quiet", action="store_true", help="print only the final report")
+    ap.add_argument(
+        "--sim-arm", metavar="PARTS",
+        help="drive a simulated arm, run in this process, holding these loose parts (JSON, workspace units: the "
+        "file given to 'artgrid build --parts') instead of the arm at --arm-host/--arm-port",
+    )  # fmt: skip
+    ap.add_argument("--time-scale", type=_positive, default=10.0, help="speed-up of --sim-arm (default 10)")
+    ap.add_argument("--orders", type=int, default=0, help="stop after this many orders from Zenoh (default 0: never)")
     args = ap.parse_args(argv)
+    if args.orders < 0:
+        return _err(ap.prog, "--orders must be 0 (never stop) or more")
     if not 0 < args.arm_port < 65536:
         return _err(ap.prog, f"--arm-port {args.arm_port} is not a TCP port")
     if args.ack_timeout <= 0 or args.done_timeout <= 0 or args.reconnect_attempts < 1:
@@ -92,6 +106,12 @@ def bridge(argv: list[str]) -> int:
         reconnect_attempts=args.reconnect_attempts,
     )
     out = None if args.quiet else (lambda line: print(line, flush=True))
+    sim: SimArm | None = None
+    if args.sim_arm:
+        try:
+            sim = SimArm(_workspace_parts(args.sim_arm, cal), time_scale=args.time_scale)
+        except ValueError as exc:
+            return _err(ap.prog, str(exc))
     order: BuildOrder | None = None
     if args.order:
         try:
@@ -108,10 +128,10 @@ def bridge(argv: list[str]) -> int:
     b = Bridge(config, cal, log_path=args.log, out=out)
     try:
         if order is not None:
-            report = asyncio.run(b.execute(order))
+            report = asyncio.run(_with_sim(sim, b, b.execute(order)))
             print(json.dumps(report.to_dict()), flush=True)
             return 0 if report.status in ("done", "dry_run") else 1
-        return asyncio.run(_serve_zenoh(b, args.cell, args.connect, args.dry_run))
+        return asyncio.run(_with_sim(sim, b, _serve_zenoh(b, args.cell, args.connect, args.dry_run, args.orders)))
     except BrokenPipeError:
         # stdout closed early (e.g. piped into head): stop quietly, as other command-line tools do
         with contextlib.suppress(OSError):
@@ -121,9 +141,34 @@ def bridge(argv: list[str]) -> int:
         b.close()
 
 
-async def _serve_zenoh(b: Bridge, cell: str, connect: str, dry_run: bool) -> int:
+def _workspace_parts(path: str, cal: Calibration) -> list[SimPart]:
+    """Loose parts from a JSON file in workspace units, placed on the simulated table in robot mm."""
+    parts = []
+    for p in load_parts(path):
+        x, y = cal.to_robot(p.x, p.y)
+        parts.append(SimPart(p.id, p.type, x, y, cal.rz_to_robot(p.x, p.y, p.rz)))
+    return parts
+
+
+async def _with_sim(sim: SimArm | None, b: Bridge, work: Coroutine[Any, Any, T]) -> T:
+    """Run ``work`` with the bridge pointed at ``sim`` served on a loopback port of its own (when given)."""
+    if sim is None:
+        return await work
+    async with SimArmServer(sim, "127.0.0.1", 0) as server:
+        b.config = dataclasses.replace(b.config, arm_host="127.0.0.1", arm_port=server.port)
+        print(f"bridge: simulated arm on 127.0.0.1:{server.port}", flush=True)
+        return await work
+
+
+async def _serve_zenoh(b: Bridge, cell: str, connect: str, dry_run: bool, orders: int = 0) -> int:
+    done = 0
+
     def report(r: BuildReport) -> None:
+        nonlocal done
         print(json.dumps(r.to_dict()), flush=True)
+        done += 1
+        if orders and done >= orders:
+            link.stop()
 
     if dry_run:
         original = b.execute
@@ -173,14 +218,10 @@ def sim_arm(argv: list[str]) -> int:
     parts: list[SimPart] = []
     try:
         if args.parts:
-            parts = load_parts(args.parts)
             if args.parts_units == "workspace":
-                cal = _calibration(args.calibration)
-                mapped = []
-                for p in parts:
-                    x, y = cal.to_robot(p.x, p.y)
-                    mapped.append(SimPart(p.id, p.type, x, y, cal.rz_to_robot(p.x, p.y, p.rz)))
-                parts = mapped
+                parts = _workspace_parts(args.parts, _calibration(args.calibration))
+            else:
+                parts = load_parts(args.parts)
         faults = Faults(
             delay_at=args.fault_delay_at,
             delay_s=args.fault_delay,

@@ -43,7 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from robot_bridge.limits import ArmLimits
-from robot_bridge.parts import angle_diff, part_type, symmetric_rotation_error
+from robot_bridge.parts import PART_TYPES, angle_diff, part_type, symmetric_rotation_error
 from robot_bridge.protocol import (
     BadRequest,
     Connection,
@@ -129,8 +129,23 @@ class _Motion:
         return Pose(s.x + f * (t.x - s.x), s.y + f * (t.y - s.y), s.z + f * (t.z - s.z), s.rz + f * (t.rz - s.rz))
 
 
+def _type_id(ref: object) -> int:
+    if isinstance(ref, str) and not ref.isdigit():
+        known = {t.name: t.id for t in PART_TYPES.values()}
+        if ref not in known:
+            raise ValueError(f"unknown part type {ref!r} (known: {', '.join(sorted(known))})")
+        return known[ref]
+    if isinstance(ref, int | float | str):
+        return int(ref)
+    raise TypeError(f"a part type is an id or a name, got {ref!r}")
+
+
 def load_parts(path: str | Path) -> list[SimPart]:
-    """Read initial parts from JSON: a list (or ``{"parts": [...]}``) of ``{type, x, y, rz}`` in mm."""
+    """Read initial parts from JSON: a list (or ``{"parts": [...]}``) of ``{type, x, y, rz}`` in mm.
+
+    ``type`` may be a catalog name (``"cube"``) and ``rotation`` may stand for ``rz``, so the file of loose parts
+    given to ``artgrid build --parts`` (object poses) also loads the arm (with ``--parts-units workspace``).
+    """
     try:
         data = json.loads(Path(path).read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError) as exc:
@@ -143,10 +158,10 @@ def load_parts(path: str | Path) -> list[SimPart]:
         try:
             part = SimPart(
                 id=int(item.get("id", i + 1)),
-                type=int(item["type"]),
+                type=_type_id(item["type"]),
                 x=float(item["x"]),
                 y=float(item["y"]),
-                rz=float(item.get("rz", 0.0)),
+                rz=float(item.get("rz", item.get("rotation", 0.0))),
             )
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise ValueError(f"parts file {path}: part {i} is malformed ({exc})") from None

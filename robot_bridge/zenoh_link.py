@@ -6,6 +6,9 @@ off, so it talks to exactly the router or peer it is told. Orders run one at a t
 :class:`schemas.BuildOrder` (or names another cell than its key) is answered by a ``failed`` event with order id
 ``invalid`` and the validation message. Events use congestion control BLOCK so none is dropped.
 
+While serving, the bridge holds a liveliness token ``artgrid/@bridges/<cell>/<id>``: the service sends an order
+only when one is alive.
+
 Zenoh calls subscriber callbacks on its own threads; they only hand payloads to the event loop.
 """
 
@@ -14,6 +17,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import uuid
 from collections.abc import Callable, Iterator
 
 import zenoh
@@ -21,7 +25,7 @@ from pydantic import ValidationError
 
 from robot_bridge.bridge import Bridge, BuildReport
 from schemas.build import BuildEvent, BuildOrder
-from schemas.keys import CellKey, Topic, cell_key, parse_key
+from schemas.keys import CellKey, Topic, bridge_token, cell_key, parse_key
 
 __all__ = ["DEFAULT_CONNECT", "ZenohBridge", "open_session"]
 
@@ -102,6 +106,8 @@ class ZenohBridge:
                 session.declare_subscriber(cell_key(self.cell, Topic.BUILD), on_build),
                 session.declare_subscriber(cell_key(self.cell, Topic.ARM_ABORT), on_abort),
             ]
+            # The service sends an order only while a bridge for its cell holds a token (so none is lost).
+            token = session.liveliness().declare_token(bridge_token(self.cell, uuid.uuid4().hex[:16]))
             self.ready.set()
             stopper = asyncio.create_task(self._stop.wait())
             try:
@@ -119,6 +125,7 @@ class ZenohBridge:
                             self.on_report(report)
             finally:
                 stopper.cancel()
+                token.undeclare()  # type: ignore[no-untyped-call]
                 for sub in subs:
                     sub.undeclare()  # type: ignore[no-untyped-call]
                 for pub in publishers.values():

@@ -38,6 +38,7 @@ __all__ = [
     "METHOD_NOT_ALLOWED",
     "NOT_FOUND",
     "NOT_READY",
+    "NO_BRIDGE",
     "NO_BRIDGE_LINK",
     "NO_OWNER",
     "NO_SEQUENCE",
@@ -143,6 +144,9 @@ OUT_OF_WORKSPACE: Final = ErrorSpec(
     "out_of_workspace", 422, False, "At that origin the structure would leave the workspace"
 )
 BUILD_NOT_FOUND: Final = ErrorSpec("build_not_found", 404, False, "No build order of that id for the cell")
+NO_BRIDGE: Final = ErrorSpec(
+    "no_bridge", 503, True, "No robot bridge serves the cell (nothing was sent; start one and retry)"
+)
 NO_BRIDGE_LINK: Final = ErrorSpec(
     "no_bridge_link", 503, False, "The Zenoh endpoint is off, so no order can reach the bridge"
 )
@@ -164,7 +168,7 @@ ERRORS: Final[Mapping[str, ErrorSpec]] = _table(
         CATEGORY_NOT_FOUND, NOT_FOUND, METHOD_NOT_ALLOWED, HTTP_ERROR, CELL_EXISTS, PAYLOAD_TOO_LARGE,
         NOT_READY, QUEUE_FULL,
         STORE_UNAVAILABLE, NO_OWNER, OWNER_UNAVAILABLE, BAD_OWNER_REPLY, INTERNAL,
-        UNKNOWN_CATEGORY, NO_SEQUENCE, PARTS_MISSING, OUT_OF_WORKSPACE, BUILD_NOT_FOUND, NO_BRIDGE_LINK,
+        UNKNOWN_CATEGORY, NO_SEQUENCE, PARTS_MISSING, OUT_OF_WORKSPACE, BUILD_NOT_FOUND, NO_BRIDGE, NO_BRIDGE_LINK,
         ORIGIN_REFUSED, HOST_REFUSED, REQUEST_TIMEOUT,
     )
 )

@@ -17,6 +17,7 @@ get wants many cells, a chunk with wildcards such as ``*`` or ``line-$*``)::
     artgrid/<cell>/arm/events     sub   the bridge's BuildEvent JSON
     artgrid/<cell>/arm/abort      put   abort the build under way
     artgrid/@owners/<pattern>/<instance>/<zid>   liveliness token of an instance's cell pattern
+    artgrid/@bridges/<cell>/<id>                 liveliness token of a robot bridge serving the cell (or ``*``)
 
 Who serves which key, and the payloads, are described where they are served (``service.bus.zenoh_bus``,
 ``service.bus.builds``, ``robot_bridge.zenoh_link``). Nothing outside ``schemas`` writes a key literal; a test
@@ -43,6 +44,7 @@ from typing import Final
 from schemas._types import CELL_PATTERN
 
 __all__ = [
+    "BRIDGES",
     "EVERYTHING",
     "KEY_FORM",
     "OWNERS",
@@ -51,6 +53,8 @@ __all__ = [
     "CellKey",
     "OwnerKey",
     "Topic",
+    "bridge_token",
+    "bridges_of",
     "cell_key",
     "escape_chunk",
     "owner_key",
@@ -66,6 +70,8 @@ EVERYTHING: Final = f"{ROOT}/**"
 OWNERS: Final = f"{ROOT}/@owners"
 #: Every ownership token.
 OWNERS_ALL: Final = f"{OWNERS}/**"
+#: The prefix of the bridges' liveliness tokens: the service sends a build order only while one covers its cell.
+BRIDGES: Final = f"{ROOT}/@bridges"
 #: How a cell's key reads, for error messages.
 KEY_FORM: Final = f"{ROOT}/<cell>/<topic>"
 
@@ -114,6 +120,20 @@ class OwnerKey:
 def cell_key(cell: str, topic: Topic) -> str:
     """The key of ``topic`` for ``cell`` (a cell name, or a chunk with wildcards for subscribers and gets)."""
     return f"{ROOT}/{cell}/{topic.value}"
+
+
+def bridge_token(cell: str, bridge_id: str) -> str:
+    """The liveliness token a bridge serving ``cell`` (a name or ``*``) holds; ``bridge_id`` tells bridges apart.
+
+    >>> bridge_token("cell-1", "b1"), bridge_token("*", "b2")
+    ('artgrid/@bridges/cell-1/b1', 'artgrid/@bridges/*/b2')
+    """
+    return f"{BRIDGES}/{cell}/{escape_chunk(bridge_id)}"
+
+
+def bridges_of(cell: str) -> str:
+    """The key expression that finds the tokens of the bridges serving ``cell`` (a ``*`` token matches too)."""
+    return f"{BRIDGES}/{cell}/**"
 
 
 def selector(key: str, **params: str | int) -> str:

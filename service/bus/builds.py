@@ -8,8 +8,11 @@ Keys (built and parsed by :mod:`schemas.keys`) (``<cell>`` one chunk, owned by t
     artgrid/<cell>/build           pub   the BuildOrder for the bridge (REST-planned orders too)
     artgrid/<cell>/arm/events      sub   the bridge's BuildEvent JSON, folded into the orders' status
 
-Sending an order to the bridge moves a robot, so a ``build/request`` needs the attachment ``token=<token>`` when
-the service has a token; a ``plan`` get is a read. At most :data:`MAX_REQUESTS_IN_FLIGHT` build requests are
+An order is sent only when a bridge serving the cell holds its liveliness token
+(``artgrid/@bridges/<cell or *>/<id>``, see :func:`schemas.keys.bridge_token`); otherwise the request is
+refused with ``no_bridge`` and nothing is sent, rather than the order being lost. Sending an order moves a
+robot, so a ``build/request`` needs the attachment ``token=<token>`` when the service has a token; a ``plan``
+get is a read. At most :data:`MAX_REQUESTS_IN_FLIGHT` build requests are
 planned at once; more are refused with ``queue_full``.
 """
 
@@ -25,7 +28,7 @@ import pydantic
 import zenoh
 
 import schemas
-from schemas.keys import CellKey, Topic, cell_key, parse_key
+from schemas.keys import CellKey, Topic, bridges_of, cell_key, parse_key
 from service.core.errors import BadInput, PayloadTooLarge, ServiceError
 
 if TYPE_CHECKING:
@@ -36,6 +39,8 @@ __all__ = ["MAX_REQUESTS_IN_FLIGHT", "BuildLink"]
 log = logging.getLogger(__name__)
 
 MAX_REQUESTS_IN_FLIGHT: Final = 64
+#: Seconds the service waits for the bridges' liveliness tokens before sending an order.
+BRIDGE_QUERY_SECONDS: Final = 2.0
 _JSON: Final = "application/json"
 
 
@@ -54,6 +59,18 @@ class BuildLink:
             session.declare_subscriber(cell_key(chunk, Topic.BUILD_REQUEST), self._on_request(chunk)),
             session.declare_subscriber(cell_key(chunk, Topic.ARM_EVENTS), self._on_event(chunk)),
         ]
+
+    async def bridge_present(self, cell: str) -> bool:
+        """The hub's ``bridge_present``: whether some bridge's liveliness token covers ``cell``."""
+        session = self.bus._session
+        if session is None:
+            return False
+
+        def ask() -> bool:
+            replies = session.liveliness().get(bridges_of(cell), timeout=BRIDGE_QUERY_SECONDS)
+            return any(r.ok is not None for r in replies)
+
+        return await asyncio.to_thread(ask)
 
     def publish(self, order: schemas.BuildOrder) -> None:
         """The hub's ``publish_order``: the order goes to the bridge on ``artgrid/<cell>/build`` (BLOCK)."""

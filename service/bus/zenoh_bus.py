@@ -443,6 +443,7 @@ class ZenohBus:
         self._closing = False
         self._outbox = _Outbox(session)
         self.hub.publish_order = self._builds.publish
+        self.hub.bridge_present = self._builds.bridge_present
         self._unlisten = self.hub.add_listener(self._on_reply)
         try:
             for chunk in self._chunks:
@@ -477,6 +478,7 @@ class ZenohBus:
         self._closing = True
         if self.hub.publish_order == self._builds.publish:
             self.hub.publish_order = None
+            self.hub.bridge_present = None
         for entity in self._entities:
             try:
                 entity.undeclare()

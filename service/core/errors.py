@@ -19,6 +19,7 @@ Tree::
     ├── PartsMissing      parts_missing
     ├── OutOfWorkspace    out_of_workspace
     ├── BuildNotFound     build_not_found
+    ├── NoBridge          no_bridge
     └── NoBridgeLink      no_bridge_link
 """
 
@@ -35,6 +36,7 @@ __all__ = [
     "CategoryNotFound",
     "CellExists",
     "CellNotFound",
+    "NoBridge",
     "NoBridgeLink",
     "NoSequence",
     "NotReady",
@@ -145,6 +147,12 @@ class BuildNotFound(ServiceError):
     """No order of that id was planned for the cell on this instance (or it was forgotten)."""
 
     spec = errors.BUILD_NOT_FOUND
+
+
+class NoBridge(ServiceError):
+    """No robot bridge holds a liveliness token for the cell, so an order would be lost; nothing was sent."""
+
+    spec = errors.NO_BRIDGE
 
 
 class NoBridgeLink(ServiceError):

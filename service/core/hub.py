@@ -43,6 +43,7 @@ from service.core.errors import (
     CategoryNotFound,
     CellExists,
     CellNotFound,
+    NoBridge,
     NoBridgeLink,
     NotReady,
     PayloadTooLarge,
@@ -104,6 +105,8 @@ class CellHub:
         #: endpoint sets it), build listeners hear every change of a tracked order.
         self.builds = BuildBook()
         self.publish_order: Callable[[schemas.BuildOrder], None] | None = None
+        #: Whether a bridge serves a cell (the Zenoh endpoint asks the bridges' liveliness tokens).
+        self.bridge_present: Callable[[str], Awaitable[bool]] | None = None
         self._build_listeners: list[Callable[[schemas.BuildStatus], None]] = []
         #: observations answered, by (cell, mode), for the metrics
         self.observed: Counter[tuple[str, str]] = Counter()
@@ -551,7 +554,8 @@ class CellHub:
         (default: ``req.publish``), hand it to the bridge. Nothing of the memory changes, whatever happens.
 
         Raises UnknownCategory, NoSequence, PartsMissing, OutOfWorkspace (see :mod:`service.core.build`), BadInput
-        for unusable parts or images, NoBridgeLink when the order is to be published but the Zenoh endpoint is off.
+        for unusable parts or images, NoBridgeLink when the order is to be published but the Zenoh endpoint is off,
+        NoBridge when no bridge serves the cell (an order put then would be lost).
         """
         self._require_ready()
         cell = self._get(name)
@@ -600,6 +604,11 @@ class CellHub:
         )  # fmt: skip
         if publish:
             assert self.publish_order is not None
+            if self.bridge_present is not None and not await self.bridge_present(name):
+                raise NoBridge(
+                    f"no robot bridge serves cell {name!r}, so the order was not sent: start one "
+                    f"(artgrid bridge --cell {name}) and try again"
+                )
             self.publish_order(order)
             self._build_changed(self.builds.add(order, "sent"))
         return order

@@ -161,10 +161,35 @@ def test_refusals_name_the_problem_and_leave_memory_alone(api: httpx.Client, arc
     assert memory(api, cell) == before
 
 
+def test_without_a_bridge_nothing_is_sent(
+    api: httpx.Client, raw: zenoh.Session, kit: Kit, arch_cell: tuple[str, int]
+) -> None:
+    cell, ga2 = arch_cell
+    orders = Collector(raw, f"artgrid/{cell}/build")
+    errors = Collector(raw, f"artgrid/{cell}/error")
+    r = api.post(f"/cells/{cell}/build", json={"category": ga2, "parts": PARTS, "order_id": "lost-1"})
+    assert (r.status_code, r.json()["error"]) == (503, "no_bridge"), r.text
+    assert f"artgrid bridge --cell {cell}" in r.json()["message"]
+    raw.put(f"artgrid/{cell}/build/request", json.dumps({"category": ga2, "parts": PARTS}), attachment="id=q")
+    assert json.loads(errors.wait(kit)[0][1])["error"] == "no_bridge"
+    # a bridge for another cell does not count; one for every cell does
+    other = raw.liveliness().declare_token("artgrid/@bridges/another-cell/x")
+    assert api.post(f"/cells/{cell}/build", json={"category": ga2, "parts": PARTS}).status_code == 503
+    anywhere = raw.liveliness().declare_token("artgrid/@bridges/*/y")
+    assert api.post(f"/cells/{cell}/build", json={"category": ga2, "parts": PARTS}).status_code == 200
+    anywhere.undeclare()
+    other.undeclare()
+    assert api.get(f"/cells/{cell}/builds/lost-1").status_code == 404
+    assert len(orders.wait(kit)) == 1
+    orders.sub.undeclare()
+    errors.sub.undeclare()
+
+
 def test_a_sent_order_reaches_the_bridge_key_and_its_events_come_back(
     service: Service, api: httpx.Client, raw: zenoh.Session, kit: Kit, arch_cell: tuple[str, int]
 ) -> None:
     cell, ga2 = arch_cell
+    token = raw.liveliness().declare_token(f"artgrid/@bridges/{cell}/test")
     orders = Collector(raw, f"artgrid/{cell}/build")
     stream: list[str] = []
 
@@ -200,12 +225,14 @@ def test_a_sent_order_reaches_the_bridge_key_and_its_events_come_back(
     raw.put(f"artgrid/{cell}/arm/events", json.dumps({"order_id": "o-2", "cell": cell, "kind": "failed"}))
     assert api.get(f"/cells/{cell}/builds/o-2").status_code == 404
     orders.sub.undeclare()
+    token.undeclare()
 
 
 def test_zenoh_plan_get_and_build_request_put(
     raw: zenoh.Session, kit: Kit, api: httpx.Client, arch_cell: tuple[str, int]
 ) -> None:
     cell, ga2 = arch_cell
+    token = raw.liveliness().declare_token(f"artgrid/@bridges/{cell}/test")
     orders = Collector(raw, f"artgrid/{cell}/build")
     errors = Collector(raw, f"artgrid/{cell}/error")
     replies = list(raw.get(f"artgrid/{cell}/plan", payload=json.dumps({"category": ga2, "parts": PARTS}), timeout=30))
@@ -224,3 +251,4 @@ def test_zenoh_plan_get_and_build_request_put(
     assert len(orders.samples) == 1
     orders.sub.undeclare()
     errors.sub.undeclare()
+    token.undeclare()

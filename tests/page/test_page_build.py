@@ -60,7 +60,9 @@ def bridge(server: ServiceProcess) -> Iterator[tuple[zenoh.Session, list[dict[st
 
     with zenoh.open(config) as session:
         session.declare_subscriber(f"artgrid/{CELL}/build", on_order)
+        token = session.liveliness().declare_token(f"artgrid/@bridges/{CELL}/page-test")
         yield session, orders, got
+        token.undeclare()
 
 
 def test_build_from_the_page_and_follow_the_arm(

@@ -44,6 +44,7 @@ EXPECTED = {
     "parts_missing": (422, False, client.InvalidInput),
     "out_of_workspace": (422, False, client.InvalidInput),
     "build_not_found": (404, False, client.NotFound),
+    "no_bridge": (503, True, client.Unavailable),
     "no_bridge_link": (503, False, client.Unavailable),
     "origin_refused": (403, False, client.Unauthorized),
     "host_refused": (421, False, client.ServerError),
@@ -65,7 +66,7 @@ def test_core_errors_take_code_and_status_from_the_table() -> None:
         if isinstance(cls, type) and issubclass(cls, core_errors.ServiceError)
     }
     assert found == {c: EXPECTED[c][0] for c in found}
-    assert len(found) == 15
+    assert len(found) == 16
 
 
 @pytest.fixture
