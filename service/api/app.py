@@ -50,6 +50,8 @@ _DOCS_PATHS = frozenset({"/docs", "/redoc"})
 
 log = logging.getLogger(__name__)
 #: The framework's own refusals (unknown route, wrong method) by status; any other is ``http_error``.
+#: Every 500 closes its connection and says so.
+_CLOSE = {"Connection": "close"}
 _HTTP_CODES = {spec.status: spec for spec in (codes.NOT_FOUND, codes.METHOD_NOT_ALLOWED)}
 
 
@@ -159,6 +161,7 @@ def create_app(settings: Settings | None = None, hub: CellHub | None = None) -> 
         headers = {"WWW-Authenticate": "Bearer"} if exc.spec is codes.UNAUTHORIZED else None
         if exc.spec is codes.INTERNAL:
             log.error("service error on %s %s: %s", request.method, request.url.path, exc)
+            headers = _CLOSE
         return _error(exc.spec, str(exc), headers=headers)
 
     @app.exception_handler(RequestValidationError)
@@ -180,7 +183,9 @@ def create_app(settings: Settings | None = None, hub: CellHub | None = None) -> 
     @app.exception_handler(Exception)
     async def unexpected(request: Request, exc: Exception) -> JSONResponse:
         log.exception("unexpected error on %s %s", request.method, request.url.path)
-        return _error(codes.INTERNAL, "internal server error (logged on the server)")
+        # The server drops the connection after an unhandled error: say so, so the client opens a fresh one
+        # for its next call instead of finding this one reset.
+        return _error(codes.INTERNAL, "internal server error (logged on the server)", headers=_CLOSE)
 
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
     app.state.forwarder = None
