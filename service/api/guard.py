@@ -1,4 +1,7 @@
-"""Host and Origin checks as a pure ASGI middleware: a web page elsewhere cannot use the operator's browser.
+"""Path, Host and Origin checks as a pure ASGI middleware: a web page elsewhere cannot use the operator's browser.
+
+Every request's path must be canonical (:func:`schemas.paths.canonical_path`: no dot-segment, written out or
+percent-encoded), else 422 ``bad_input``: routing and forwarding read the cell from the path as text.
 
 Two attacks need no token when the service runs without one on loopback:
 
@@ -32,7 +35,8 @@ from urllib.parse import urlsplit
 
 from starlette.types import ASGIApp, Receive, Scope, Send
 
-from schemas.errors import HOST_REFUSED, ORIGIN_REFUSED, ErrorSpec
+from schemas.errors import BAD_INPUT, HOST_REFUSED, ORIGIN_REFUSED, ErrorSpec
+from schemas.paths import canonical_path
 
 __all__ = ["FORWARDED_HOST", "OriginGuardMiddleware"]
 
@@ -114,6 +118,12 @@ class OriginGuardMiddleware:
                 origin = value.decode("latin-1")
             elif name == b"sec-fetch-site":
                 fetch_site = value.strip().lower()
+        raw_path = scope.get("raw_path") or scope.get("path", "/").encode("utf-8")
+        try:
+            canonical_path(raw_path.decode("latin-1"))
+        except ValueError as exc:
+            await _refuse(send, BAD_INPUT, str(exc))
+            return
         if host is not None and not self._host_ok(host):
             await _refuse(send, HOST_REFUSED, f"this service does not answer to the host name {host[:100]!r}")
             return

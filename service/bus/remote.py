@@ -26,6 +26,7 @@ from typing import Any, Final
 import zenoh
 
 from schemas.keys import Topic, cell_key
+from schemas.paths import canonical_path
 
 __all__ = [
     "FORWARDED_HEADERS",
@@ -89,6 +90,7 @@ class RestRequest:
             raise ValueError(f"method {method!r} is not allowed")
         if not isinstance(path, str) or not path.startswith("/") or not isinstance(query, str):
             raise ValueError("path must be an absolute path and query a string")
+        canonical_path(path)  # the owner's server would normalise /cells/a/../b into a request about b
         if not isinstance(headers, dict) or not all(isinstance(v, str) for v in headers.values()):
             raise ValueError("headers must map names to strings")
         kept = {k.lower(): v for k, v in headers.items() if k.lower() in FORWARDED_HEADERS}
