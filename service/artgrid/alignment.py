@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from .kernels import intersect_at
 from .resonance import Box, kernel
 
 __all__ = ["Shift", "Window", "best_shift", "window_around"]
@@ -133,7 +134,7 @@ def best_shift(
         if got is None:
             dx, dy = shift
             y, x = dy - window.y0, dx - window.x0
-            inter = float(np.minimum(sub[y:y + h, x:x + w], patch).sum(dtype=np.float64))
+            inter = intersect_at(sub, grid, box, y, x)
             kept = norm if inside else _kept(patch, r0 + dy, c0 + dx, rows, cols)
             got = (kernel(inter, kept, weight_norm) if kept > 0 else 0.0, inter, kept)
             seen[shift] = got

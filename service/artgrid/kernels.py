@@ -19,7 +19,7 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["BLOCK", "block_bounds", "block_shape", "block_sums", "intersect_rows", "object_bounds"]
+__all__ = ["BLOCK", "block_bounds", "block_shape", "block_sums", "intersect_at", "intersect_rows", "object_bounds"]
 
 # Side of the square blocks whose sums bound |I ^ W| before any cell is read: per block,
 # sum min(I, W) <= min(sum I, sum W). 8 was the best trade between the bound's tightness and its
@@ -45,6 +45,20 @@ def _intersect_rows(weights: Any, rows: Any, grid: Any, r0: int, r1: int, c0: in
             acc += line
         out[j] = acc
     return out
+
+
+def _intersect_at(sub: Any, grid: Any, r0: int, r1: int, c0: int, c1: int, y: int, x: int) -> float:
+    acc = 0.0
+    for r in range(r0, r1):
+        sr = sub[y + r - r0]
+        gr = grid[r]
+        line = 0.0
+        for c in range(c0, c1):
+            a = sr[x + c - c0]
+            b = gr[c]
+            line += np.float64(a if a < b else b)
+        acc += line
+    return acc
 
 
 def _block_sums(grid: Any, r0: int, r1: int, c0: int, c1: int, out: Any) -> None:
@@ -181,6 +195,8 @@ _real = numba.float64
 _ins = numba.njit(numba.void(_f64_1d, _int, _real), **_OPTS)(_insert)
 _intersect = numba.njit(_f64_1d(_f32_3d, _i64_1d, _f32_2d, _int, _int, _int, _int), fastmath={"reassoc"},
                         **_OPTS)(_intersect_rows)
+_at = numba.njit(_real(_f32_2d, _f32_2d, _int, _int, _int, _int, _int, _int), fastmath={"reassoc"},
+                 **_OPTS)(_intersect_at)
 _blocks = numba.njit(numba.void(_f32_2d, _int, _int, _int, _int, _f64_2d), **_OPTS)(_block_sums)
 _bounds = numba.njit(_f64_1d(_f64_3d, _i64_1d, _f64_2d, _int, _int, _int, _int), **_OPTS)(_block_bounds)
 _objects = numba.njit(
@@ -199,6 +215,13 @@ def intersect_rows(weights: npt.NDArray[np.float32], rows: npt.NDArray[np.int64]
     r0, r1, c0, c1 = box
     out: npt.NDArray[np.float64] = _intersect(weights, rows, grid, r0, r1, c0, c1)
     return out
+
+
+def intersect_at(sub: npt.NDArray[np.float32], grid: npt.NDArray[np.float32], box: tuple[int, int, int, int],
+                 y: int, x: int) -> float:
+    """|I ^ W| of the box of ``grid`` against the same-sized window of ``sub`` at row ``y``, column ``x`` (exact)."""
+    r0, r1, c0, c1 = box
+    return float(_at(sub, grid, r0, r1, c0, c1, y, x))
 
 
 def block_shape(shape: tuple[int, int]) -> tuple[int, int]:

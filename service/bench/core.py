@@ -1,7 +1,8 @@
 """Core benchmark: time per learn and per recognize of the ARTgrid network against its flat mode
 and a classic Fuzzy ART, for memories of about 10, 100 and 1000 Ga2 categories.
 
-Run as ``python -m service.bench.core [--sizes 10,100,1000] [--repeats 30] [--json PATH]``.
+Run as ``python -m service.bench.core [--sizes 10,100,1000] [--repeats 30] [--registration align|centroid|none]
+[--json PATH]``.
 
 What it measures, honestly:
 
@@ -102,8 +103,8 @@ class _Stream:
         return render(objs), objs
 
 
-def _build(n: int, flat: bool, seed: int) -> ARTgrid:
-    cfg = ARTgridConfig().with_overrides({"ga2.vigilance": 0.97, "flat": flat})
+def _build(n: int, flat: bool, seed: int, registration: str = "align") -> ARTgrid:
+    cfg = ARTgridConfig().with_overrides({"ga2.vigilance": 0.97, "flat": flat, "registration": registration})
     net = ARTgrid(cfg)
     stream = _Stream(max(1, round(math.sqrt(n))), seed)
     for _ in range(50 * n):
@@ -140,7 +141,8 @@ def _fuzzy(n: int, seed: int) -> FuzzyART:
     return FuzzyART.from_weights(weights, rho=0.97, alpha=0.001, beta=0.08)
 
 
-def run(sizes: Sequence[int], repeats: int, seed: int = 0, out: Callable[[str], None] = print) -> list[Row]:
+def run(sizes: Sequence[int], repeats: int, seed: int = 0, out: Callable[[str], None] = print,
+        registration: str = "align") -> list[Row]:
     """Build the memories, time them and return one row per (mode, size).
 
     The three models are timed in turn on each observation (two-level, flat, Fuzzy ART, then
@@ -152,7 +154,7 @@ def run(sizes: Sequence[int], repeats: int, seed: int = 0, out: Callable[[str], 
         for flat in (False, True):
             mode = "flat" if flat else "two-level"
             t0 = time.perf_counter()
-            nets[mode] = _build(n, flat, seed)
+            nets[mode] = _build(n, flat, seed, registration)
             net = nets[mode]
             out(f"built {mode:9s} memory: {net.n_ga1} Ga1, {net.n_ga2} Ga2 categories from "
                 f"{net.n_events} learn events in {time.perf_counter() - t0:.1f} s")
@@ -241,9 +243,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=_positive, default=30,
                         help="timed calls per model and operation (default 30)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the synthetic structures (default 0)")
+    parser.add_argument("--registration", choices=("align", "centroid", "none"), default="align",
+                        help="the networks' registration (default align, the network's default)")
     parser.add_argument("--json", metavar="PATH", help="also write the rows as a JSON list to PATH")
     args = parser.parse_args(argv)
-    rows = run(args.sizes, args.repeats, args.seed)
+    rows = run(args.sizes, args.repeats, args.seed, registration=args.registration)
     _report(rows, print)
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
