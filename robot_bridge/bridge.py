@@ -75,15 +75,18 @@ class BuildReport:
     failed_command: str | None = None
     reconnects: int = 0
     assignment: dict[int, int] = field(default_factory=dict)  # step -> index into the order's parts
+    arm_unreachable: bool = False  # the arm could not be reached at all (``artgrid bridge`` exits 3)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
 
 class _Stop(Exception):
-    def __init__(self, status: Literal["aborted", "failed"], message: str, code: str | None = None) -> None:
+    def __init__(
+        self, status: Literal["aborted", "failed"], message: str, code: str | None = None, unreachable: bool = False
+    ) -> None:
         super().__init__(message)
-        self.status, self.message, self.code = status, message, code
+        self.status, self.message, self.code, self.unreachable = status, message, code, unreachable
 
 
 class Bridge:
@@ -209,7 +212,7 @@ class Bridge:
             report.message = f"built {n_steps} steps"
             return self._finish(report, "done")
         except _Stop as stop:
-            report.message, report.error_code = stop.message, stop.code
+            report.message, report.error_code, report.arm_unreachable = stop.message, stop.code, stop.unreachable
             return self._finish(report, stop.status)
         except asyncio.CancelledError:
             # the build's task was cancelled (Ctrl-C): the move under way must not run on unattended
@@ -243,7 +246,7 @@ class Bridge:
                 await asyncio.sleep(delay)
                 delay = min(delay * 2, self.config.backoff_max)
         where = "" if first else f" after {attempts} attempts"
-        raise _Stop("failed", f"arm unreachable{where}: {last}", ErrorCode.E_TIMEOUT.value)
+        raise _Stop("failed", f"arm unreachable{where}: {last}", ErrorCode.E_TIMEOUT.value, unreachable=True)
 
     async def _settle(self, client: ArmClient) -> None:
         """After a reconnect: wait for the arm to finish what it was doing."""

@@ -1,7 +1,8 @@
 """``artgrid bridge`` and ``artgrid sim-arm``.
 
-Exit codes: 0 success (build done, dry run printed, server stopped by a signal); 1 a build that failed or was
-aborted; 2 bad arguments or input files.
+Exit codes (:class:`schemas.cli.Exit`): 0 success (build done, dry run printed, server stopped by a signal); 1 a
+build that failed or was aborted, or an order or parts file that cannot be used; 2 bad arguments; 3 the arm could
+not be reached; 4 ``sim-arm`` cannot listen on its port.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from robot_bridge.sim_arm import Faults, SimArm, SimArmServer, SimPart, load_par
 from robot_bridge.zenoh_link import DEFAULT_CONNECT, ZenohBridge
 from schemas.arm import ErrorCode
 from schemas.build import BuildOrder
+from schemas.cli import DEFAULT_CELL, CommandError, Exit, doc, parser, run
 from schemas.keys import Topic, cell_key
 
 __all__ = ["bridge", "sim_arm"]
@@ -45,9 +47,8 @@ def _positive(text: str) -> float:
     return value
 
 
-def _err(prog: str, message: str) -> int:
-    print(f"{prog}: error: {message}", file=sys.stderr)
-    return 2
+def _usage(message: str) -> CommandError:
+    return CommandError(message, Exit.USAGE)
 
 
 def _calibration(path: str | None) -> Calibration:
@@ -62,42 +63,56 @@ def _on_signals(loop: asyncio.AbstractEventLoop, callback: object) -> None:
 
 def bridge(argv: list[str]) -> int:
     """Run the robot bridge: one build order from a file, or build orders from Zenoh until stopped."""
-    ap = argparse.ArgumentParser(
-        prog="artgrid bridge",
-        description="Turn build orders into pick-and-place commands for an arm controller over TCP. With --order, "
-        f"run that one order and exit; otherwise serve orders put on {cell_key('<cell>', Topic.BUILD)} over Zenoh "
-        f"and publish progress on {cell_key('<cell>', Topic.ARM_EVENTS)}.",
+    ap = parser(
+        "artgrid bridge",
+        "Turn build orders into pick-and-place commands for an arm controller over TCP. With --order, run that\n"
+        f"one order and exit; otherwise serve orders put on {cell_key('<cell>', Topic.BUILD)} over Zenoh and\n"
+        f"publish progress on {cell_key('<cell>', Topic.ARM_EVENTS)}.",
     )
-    ap.add_argument("--order", metavar="FILE", help="a BuildOrder JSON file ('-' for stdin): run it and exit")
-    ap.add_argument("--arm-host", default="127.0.0.1", help="arm controller host (default 127.0.0.1)")
-    ap.add_argument("--arm-port", type=int, default=DEFAULT_ARM_PORT, help=f"arm port (default {DEFAULT_ARM_PORT})")
-    ap.add_argument("--calibration", metavar="FILE", help="workspace->robot calibration (JSON/YAML); default: sim's")
-    ap.add_argument("--log", metavar="FILE", help="append a JSON-lines log of every command, reply and event")
-    ap.add_argument("--dry-run", action="store_true", help="print the commands instead of sending them")
-    ap.add_argument("--cell", default="default", help="cell to serve on Zenoh ('*' for all; default 'default')")
-    ap.add_argument("--connect", default=DEFAULT_CONNECT, help=f"Zenoh endpoint, client mode ({DEFAULT_CONNECT})")
-    ap.add_argument("--ack-timeout", type=_positive, default=2.0, help="seconds to wait for an ACK (default 2)")
-    ap.add_argument("--done-timeout", type=_positive, default=60.0, help="seconds to wait for a DONE (default 60)")
-    ap.add_argument("--reconnect-attempts", type=int, default=6, help="reconnection tries after a drop (default 6)")
-    ap.add_argument("--quiet", action="store_true", help="print only the final report")
+    ap.add_argument(
+        "--order", metavar="FILE", help=doc("a BuildOrder JSON file ('-' for stdin): run it and exit", default="serve")
+    )
+    ap.add_argument("--arm-host", default="127.0.0.1", help=doc("arm controller host"))
+    ap.add_argument("--arm-port", type=int, default=DEFAULT_ARM_PORT, help=doc("arm controller port"))
+    ap.add_argument(
+        "--calibration", metavar="FILE", help=doc("workspace->robot calibration (JSON/YAML)", default="the sim's")
+    )
+    ap.add_argument(
+        "--log", metavar="FILE", help=doc("append a JSON-lines log of every command, reply and event", default="none")
+    )
+    ap.add_argument("--dry-run", action="store_true", help=doc("print the commands instead of sending them"))
+    ap.add_argument("--cell", metavar="NAME", default=DEFAULT_CELL, help=doc("cell to serve on Zenoh ('*' for all)"))
+    ap.add_argument("--connect", default=DEFAULT_CONNECT, metavar="LOCATOR", help=doc("Zenoh router, client mode"))
+    ap.add_argument("--ack-timeout", type=_positive, default=2.0, metavar="S", help=doc("seconds to wait for an ACK"))
+    ap.add_argument("--done-timeout", type=_positive, default=60.0, metavar="S", help=doc("seconds to wait for a DONE"))
+    ap.add_argument(
+        "--reconnect-attempts", type=int, default=6, metavar="N", help=doc("reconnection tries after a drop")
+    )
+    ap.add_argument("--quiet", action="store_true", help=doc("print only the final report"))
     ap.add_argument(
         "--sim-arm", metavar="PARTS",
-        help="drive a simulated arm, run in this process, holding these loose parts (JSON, workspace units: the "
-        "file given to 'artgrid build --parts') instead of the arm at --arm-host/--arm-port",
+        help=doc("drive a simulated arm, run in this process, holding these loose parts (JSON, workspace units: the "
+                 "file given to 'artgrid build --parts') instead of the arm at --arm-host/--arm-port",
+                 default="the arm at --arm-host"),
     )  # fmt: skip
-    ap.add_argument("--time-scale", type=_positive, default=10.0, help="speed-up of --sim-arm (default 10)")
-    ap.add_argument("--orders", type=int, default=0, help="stop after this many orders from Zenoh (default 0: never)")
-    args = ap.parse_args(argv)
+    ap.add_argument("--time-scale", type=_positive, default=10.0, help=doc("speed-up of --sim-arm"))
+    ap.add_argument(
+        "--orders", type=int, default=0, metavar="N", help=doc("stop after this many orders from Zenoh (0: never)")
+    )
+    return run("artgrid bridge", lambda: _bridge(ap.parse_args(argv)))
+
+
+def _bridge(args: argparse.Namespace) -> int:
     if args.orders < 0:
-        return _err(ap.prog, "--orders must be 0 (never stop) or more")
+        raise _usage("--orders must be 0 (never stop) or more")
     if not 0 < args.arm_port < 65536:
-        return _err(ap.prog, f"--arm-port {args.arm_port} is not a TCP port")
-    if args.ack_timeout <= 0 or args.done_timeout <= 0 or args.reconnect_attempts < 1:
-        return _err(ap.prog, "timeouts must be positive and --reconnect-attempts at least 1")
+        raise _usage(f"--arm-port {args.arm_port} is not a TCP port")
+    if args.reconnect_attempts < 1:
+        raise _usage("--reconnect-attempts must be at least 1")
     try:
         cal = _calibration(args.calibration)
     except CalibrationError as exc:
-        return _err(ap.prog, str(exc))
+        raise CommandError(f"--calibration: {exc}") from None
     config = BridgeConfig(
         arm_host=args.arm_host,
         arm_port=args.arm_port,
@@ -111,18 +126,18 @@ def bridge(argv: list[str]) -> int:
         try:
             sim = SimArm(_workspace_parts(args.sim_arm, cal), time_scale=args.time_scale)
         except ValueError as exc:
-            return _err(ap.prog, str(exc))
+            raise CommandError(f"--sim-arm: {exc}") from None
     order: BuildOrder | None = None
     if args.order:
         try:
             text = sys.stdin.read() if args.order == "-" else Path(args.order).read_text(encoding="utf-8")
             order = BuildOrder.model_validate_json(text)
         except OSError as exc:
-            return _err(ap.prog, f"cannot read {args.order}: {exc.strerror}")
+            raise CommandError(f"cannot read {args.order}: {exc.strerror}") from None
         except ValidationError as exc:
             first = exc.errors()[0]
             where = ".".join(str(p) for p in first["loc"]) or "order"
-            return _err(ap.prog, f"{args.order} is not a valid build order: {where}: {first['msg']}")
+            raise CommandError(f"{args.order} is not a valid build order: {where}: {first['msg']}") from None
         if args.dry_run:
             order = order.model_copy(update={"dry_run": True})
     b = Bridge(config, cal, log_path=args.log, out=out)
@@ -130,13 +145,15 @@ def bridge(argv: list[str]) -> int:
         if order is not None:
             report = asyncio.run(_with_sim(sim, b, b.execute(order)))
             print(json.dumps(report.to_dict()), flush=True)
-            return 0 if report.status in ("done", "dry_run") else 1
+            if report.status in ("done", "dry_run"):
+                return int(Exit.OK)
+            return int(Exit.UNREACHABLE if report.arm_unreachable else Exit.FAILED)
         return asyncio.run(_with_sim(sim, b, _serve_zenoh(b, args.cell, args.connect, args.dry_run, args.orders)))
     except BrokenPipeError:
         # stdout closed early (e.g. piped into head): stop quietly, as other command-line tools do
         with contextlib.suppress(OSError):
             sys.stdout = open(os.devnull, "w")  # noqa: SIM115
-        return 1
+        return int(Exit.FAILED)
     finally:
         b.close()
 
@@ -186,35 +203,51 @@ async def _serve_zenoh(b: Bridge, cell: str, connect: str, dry_run: bool, orders
 
 def sim_arm(argv: list[str]) -> int:
     """Run the simulated arm controller until SIGINT/SIGTERM."""
-    ap = argparse.ArgumentParser(
-        prog="artgrid sim-arm",
-        description="A simulated 6-DOF arm over a table, speaking the arm link protocol on a TCP socket.",
+    ap = parser(
+        "artgrid sim-arm", "A simulated 6-DOF arm over a table, speaking the arm link protocol on a TCP socket."
     )
-    ap.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
-    ap.add_argument("--port", type=int, default=DEFAULT_ARM_PORT, help=f"port (default {DEFAULT_ARM_PORT}; 0: any)")
-    ap.add_argument("--time-scale", type=_positive, default=1.0, help="simulated seconds per real second (default 1)")
-    ap.add_argument("--speed", type=_positive, default=250.0, help="default speed, mm/s (default 250)")
-    ap.add_argument("--parts", metavar="FILE", help="initial parts: JSON list of {type, x, y, rz}")
+    ap.add_argument("--host", default="127.0.0.1", help=doc("address to listen on"))
+    ap.add_argument("--port", type=int, default=DEFAULT_ARM_PORT, help=doc("port (0: any free one)"))
+    ap.add_argument("--time-scale", type=_positive, default=1.0, help=doc("simulated seconds per real second"))
+    ap.add_argument("--speed", type=_positive, default=250.0, help=doc("default speed, mm/s"))
+    ap.add_argument("--parts", metavar="FILE", help=doc("initial parts: JSON list of {type, x, y, rz}", default="none"))
     ap.add_argument(
         "--parts-units",
         choices=("mm", "workspace"),
         default="mm",
-        help="units of --parts: robot mm, or workspace units mapped through --calibration (rz: rotation)",
+        help=doc("units of --parts: robot mm, or workspace units mapped through --calibration (rz: rotation)"),
     )
-    ap.add_argument("--calibration", metavar="FILE", help="calibration for --parts-units workspace (default: sim's)")
-    ap.add_argument("--world", metavar="FILE", help="JSON file rewritten atomically with the world on every change")
-    ap.add_argument("--hb-interval", type=_positive, default=1.0, help="seconds between heartbeats (default 1)")
-    ap.add_argument("--fault-delay-at", type=int, metavar="N", help="hold action command N before its ACK")
-    ap.add_argument("--fault-delay", type=_positive, default=3.0, metavar="S", help="seconds of that hold (default 3)")
-    ap.add_argument("--fault-drop-at", type=int, metavar="N", help="drop the connection after ACKing action N")
-    ap.add_argument("--fault-err-at", type=int, metavar="N", help="refuse action command N with --fault-err-code")
-    ap.add_argument("--fault-err-code", default="E_LIMIT", choices=[c.value for c in ErrorCode])
-    ap.add_argument("--fault-estop-at", type=int, metavar="N", help="hit the e-stop during action command N")
-    args = ap.parse_args(argv)
+    ap.add_argument(
+        "--calibration", metavar="FILE", help=doc("calibration for --parts-units workspace", default="the sim's")
+    )
+    ap.add_argument(
+        "--world", metavar="FILE", help=doc("JSON file rewritten atomically with the world on every change",
+                                            default="none")
+    )
+    ap.add_argument("--hb-interval", type=_positive, default=1.0, metavar="S", help=doc("seconds between heartbeats"))
+    ap.add_argument(
+        "--fault-delay-at", type=int, metavar="N", help=doc("hold action command N before its ACK", default="never")
+    )
+    ap.add_argument("--fault-delay", type=_positive, default=3.0, metavar="S", help=doc("seconds of that hold"))
+    ap.add_argument(
+        "--fault-drop-at", type=int, metavar="N", help=doc("drop the connection after ACKing action N", default="never")
+    )
+    ap.add_argument(
+        "--fault-err-at", type=int, metavar="N", help=doc("refuse action command N with --fault-err-code",
+                                                          default="never")
+    )
+    ap.add_argument(
+        "--fault-err-code", default="E_LIMIT", choices=[c.value for c in ErrorCode], help=doc("the code of that ERR")
+    )
+    ap.add_argument(
+        "--fault-estop-at", type=int, metavar="N", help=doc("hit the e-stop during action command N", default="never")
+    )
+    return run("artgrid sim-arm", lambda: _sim_arm(ap.parse_args(argv)))
+
+
+def _sim_arm(args: argparse.Namespace) -> int:
     if not 0 <= args.port < 65536:
-        return _err(ap.prog, f"--port {args.port} is not a TCP port")
-    if args.time_scale <= 0 or args.speed <= 0 or args.hb_interval <= 0:
-        return _err(ap.prog, "--time-scale, --speed and --hb-interval must be positive")
+        raise _usage(f"--port {args.port} is not a TCP port")
     parts: list[SimPart] = []
     try:
         if args.parts:
@@ -232,11 +265,14 @@ def sim_arm(argv: list[str]) -> int:
         )
         arm = SimArm(parts, time_scale=args.time_scale, speed=args.speed, world_path=args.world, faults=faults)
     except (ValueError, OSError) as exc:
-        return _err(ap.prog, str(exc))
+        raise CommandError(str(exc)) from None
     try:
         return asyncio.run(_serve_arm(arm, args.host, args.port, args.hb_interval))
     except OSError as exc:
-        return _err(ap.prog, f"cannot listen on {args.host}:{args.port}: {exc.strerror or exc}")
+        raise CommandError(
+            f"cannot listen on {args.host}:{args.port}: {exc.strerror or exc}; change --port or --host",
+            Exit.CANNOT_START,
+        ) from None
 
 
 async def _serve_arm(arm: SimArm, host: str, port: int, hb_interval: float) -> int:

@@ -38,6 +38,7 @@ from robot_bridge.calibration import Calibration
 from robot_bridge.parts import symmetric_rotation_error
 from robot_bridge.sim_arm import SimArm, SimArmServer, SimPart
 from schemas.build import BuildOrder
+from schemas.cli import CommandError, Exit, doc, parser, run
 from schemas.objects import AssemblyStep
 from schemas.observe import ObserveReply
 
@@ -241,21 +242,23 @@ async def _build(
 
 def main(argv: list[str]) -> int:
     """Run the demo; exit 0 only when the built layout falls in the Ga2 category shown."""
-    ap = argparse.ArgumentParser(
-        prog="artgrid demo",
-        description="Start the service, teach three structures by demonstration, recognize a shifted copy of one, "
-        "build it with the simulated arm from scattered parts, and check that the result is recognized as the "
-        "same Ga2 category. Everything runs on 127.0.0.1.",
+    ap = parser(
+        "artgrid demo",
+        "Start the service, teach three structures by demonstration, recognize a shifted copy of one, build it\n"
+        "with the simulated arm from scattered parts, and check that the result is recognized as the same Ga2\n"
+        "category. Everything runs on 127.0.0.1. Exit 0 only when it is.",
     )
-    ap.add_argument("--structure", choices=sorted(STRUCTURES), default="gate", help="structure to build")
-    ap.add_argument("--seed", type=int, default=7, help="seed of the jitter and the scattering (default 7)")
-    ap.add_argument("--time-scale", type=float, default=20.0, help="simulated arm speed-up (default 20)")
-    ap.add_argument("--service-url", help="use a running service instead of starting one")
-    ap.add_argument("--data-dir", type=Path, help="service data folder (default: a temporary one)")
-    args = ap.parse_args(argv)
+    ap.add_argument("--structure", choices=sorted(STRUCTURES), default="gate", help=doc("structure to build"))
+    ap.add_argument("--seed", type=int, default=7, help=doc("seed of the jitter and the scattering"))
+    ap.add_argument("--time-scale", type=float, default=20.0, help=doc("simulated arm speed-up"))
+    ap.add_argument("--service-url", help=doc("use a running service instead of starting one", default="start one"))
+    ap.add_argument("--data-dir", type=Path, help=doc("service data folder", default="a temporary one"))
+    return run("artgrid demo", lambda: _main(ap, ap.parse_args(argv)))
+
+
+def _main(ap: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     if args.time_scale <= 0:
-        print("artgrid demo: error: --time-scale must be positive", file=sys.stderr)
-        return 2
+        ap.error("--time-scale must be positive")
     started = time.monotonic()
 
     def say(line: str) -> None:
@@ -273,6 +276,5 @@ def main(argv: list[str]) -> int:
                     say(f"service up at {url} (data in {data})")
                     res = run_demo(url, structure=args.structure, seed=args.seed, time_scale=args.time_scale, out=say)
     except (RuntimeError, httpx.HTTPError, OSError) as exc:
-        print(f"artgrid demo: error: {exc}", file=sys.stderr)
-        return 1
-    return 0 if res.same_category else 1
+        raise CommandError(str(exc)) from None
+    return int(Exit.OK if res.same_category else Exit.FAILED)

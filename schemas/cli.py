@@ -47,11 +47,13 @@ __all__ = [
     "Exit",
     "HelpFormatter",
     "add_cell",
+    "add_subcommand",
     "cell_of",
     "doc",
     "one_line",
     "parser",
     "parsers_made",
+    "plain_text",
     "run",
     "undocumented",
 ]
@@ -90,6 +92,12 @@ class CommandError(Exception):
         super().__init__(message)
         self.message = message
         self.code = code
+
+
+def plain_text(text: str) -> str:
+    """A docstring paragraph for ``--help``: reStructuredText's inline markup (````code````, ``:role:`x```) removed."""
+    text = re.sub(r":[a-z]+:`~?([^`]+)`", r"\1", text)
+    return text.replace("``", "")
 
 
 def one_line(text: str) -> str:
@@ -133,6 +141,15 @@ def parser(prog: str, description: str, epilog: str | None = None, **kwargs: Any
     p = argparse.ArgumentParser(
         prog=prog, description=description, epilog=epilog, formatter_class=HelpFormatter, **kwargs
     )
+    _PARSERS.append(p)
+    return p
+
+
+def add_subcommand(
+    subparsers: argparse._SubParsersAction[argparse.ArgumentParser], name: str, help: str, description: str = ""
+) -> argparse.ArgumentParser:
+    """A sub-command's parser (``artgrid experiment paper``) that follows the same conventions as :func:`parser`."""
+    p = subparsers.add_parser(name, help=help, description=description or help, formatter_class=HelpFormatter)
     _PARSERS.append(p)
     return p
 

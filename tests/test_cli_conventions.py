@@ -41,7 +41,7 @@ def _command(name: str):  # type: ignore[no-untyped-def]
 
 
 #: Commands not yet moved onto schemas.cli (every other command, and every new one, is checked).
-NOT_YET = {"experiment", "bench", "bridge", "sim-arm", "demo"}
+NOT_YET: set[str] = set()
 
 
 def _help_argvs() -> list[tuple[str, list[str]]]:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import importlib
 
+from schemas.cli import Exit, parser, run
+
 BENCHES = {
     "core": "network learn/recognize: two-level vs flat vs Fuzzy ART",
     "perception": "image detection and grid rendering",
@@ -14,10 +16,20 @@ BENCHES = {
 
 
 def main(argv: list[str]) -> int:
-    if not argv or argv[0] in ("-h", "--help") or argv[0] not in BENCHES:
-        print("usage: artgrid bench {" + "|".join(BENCHES) + "} [options]")
-        for name, text in BENCHES.items():
-            print(f"  {name:<11} {text}")
-        return 0 if argv and argv[0] in ("-h", "--help") else 2
-    module = importlib.import_module(f"service.bench.{argv[0]}")
-    return int(module.main(argv[1:]) or 0)
+    if argv and argv[0] in BENCHES:
+        module = importlib.import_module(f"service.bench.{argv[0]}")
+        return int(module.main(argv[1:]) or 0)
+    width = max(map(len, BENCHES))
+    p = parser(
+        "artgrid bench",
+        "Benchmarks: each measures and prints figures, comparing things side by side in one run.\n\n"
+        + "\n".join(f"  {name:<{width}}  {text}" for name, text in BENCHES.items())
+        + "\n\nRun 'artgrid bench <what> --help' for its options.",
+    )
+    p.add_argument("what", choices=list(BENCHES), help="the benchmark to run")
+
+    def body() -> int:
+        p.parse_args(argv)  # --help exits 0, anything else is a usage error (2)
+        return int(Exit.USAGE)
+
+    return run("artgrid bench", body)

@@ -40,6 +40,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from schemas.cli import doc
+from schemas.cli import parser as make_parser
 from service.artgrid import ARTgrid, ARTgridConfig, FuzzyART
 
 __all__ = ["main"]
@@ -234,18 +236,18 @@ def _positive(text: str) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark; returns the process exit code."""
-    parser = argparse.ArgumentParser(
-        prog="artgrid bench core",
-        description="Time ARTgrid learn/recognize (two-level, flat) against Fuzzy ART on 200 x 200 inputs.",
+    parser = make_parser(
+        "artgrid bench core", "Time ARTgrid learn/recognize (two-level, flat) against Fuzzy ART on 200 x 200 inputs."
     )
     parser.add_argument("--sizes", type=_sizes, default=[10, 100, 1000],
-                        help="memory sizes in Ga2 categories, comma-separated (default 10,100,1000)")
+                        help=doc("memory sizes in Ga2 categories, comma-separated", default="10,100,1000"))
     parser.add_argument("--repeats", type=_positive, default=30,
-                        help="timed calls per model and operation (default 30)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the synthetic structures (default 0)")
+                        help=doc("timed calls per model and operation"))
+    parser.add_argument("--seed", type=int, default=0, help=doc("seed of the synthetic structures"))
     parser.add_argument("--registration", choices=("align", "centroid", "none"), default="align",
-                        help="the networks' registration (default align, the network's default)")
-    parser.add_argument("--json", metavar="PATH", help="also write the rows as a JSON list to PATH")
+                        help=doc("the networks' registration (the network's default)"))
+    parser.add_argument("--json", metavar="PATH",
+                        help=doc("also write the rows as a JSON list to PATH", default="none"))
     args = parser.parse_args(argv)
     rows = run(args.sizes, args.repeats, args.seed, registration=args.registration)
     _report(rows, print)

@@ -9,7 +9,6 @@ scenes so that a fast but wrong detector is visible.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import platform
@@ -21,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from schemas.cli import doc
+from schemas.cli import parser as make_parser
 from service.perception import detect, encode_image, random_scene, render, render_image
 
 __all__ = ["main", "run"]
@@ -66,9 +67,11 @@ def run(repeats: int, objects: int = 6, scenes: int = 10) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point; returns the process exit code."""
-    parser = argparse.ArgumentParser(prog="artgrid bench perception", description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=5, help="passes over the 10 scenes (default 5)")
-    parser.add_argument("--json", type=Path, default=None, metavar="PATH", help="also write the figures as JSON")
+    parser = make_parser("artgrid bench perception", (__doc__ or "").splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5, help=doc("passes over the 10 scenes"))
+    parser.add_argument("--json", type=Path, default=None, metavar="PATH",
+        help=doc("also write the figures as JSON", default="none")
+    )
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error("--repeats must be at least 1")

@@ -17,7 +17,6 @@ scaling shown is what this machine gives, not what separate hosts would.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import signal
@@ -31,6 +30,8 @@ from typing import Any
 
 import httpx
 
+from schemas.cli import doc, plain_text
+from schemas.cli import parser as make_parser
 from service.bench.zenoh import _free_port, _scenes, _stats
 
 __all__ = ["main"]
@@ -125,13 +126,13 @@ def _forwarding(url: str, probes: int, scene: list[dict[str, Any]]) -> dict[str,
 
 
 def main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="artgrid bench scale", description=__doc__.split("\n\n")[0])
-    p.add_argument("--clients", type=int, default=2, help="REST client threads per instance [2]")
-    p.add_argument("--per-client", type=int, default=60, help="learn observations per client [60]")
-    p.add_argument("--probes", type=int, default=200, help="recognize requests of each kind, local and forwarded [200]")
-    p.add_argument("--max-instances", type=int, default=3, choices=[1, 2, 3])
-    p.add_argument("--seed", type=int, default=7)
-    p.add_argument("--json", type=Path, metavar="PATH", help="also write the figures as JSON")
+    p = make_parser("artgrid bench scale", plain_text((__doc__ or "").split("\n\n")[0]))
+    p.add_argument("--clients", type=int, default=2, help=doc("REST client threads per instance"))
+    p.add_argument("--per-client", type=int, default=60, help=doc("learn observations per client"))
+    p.add_argument("--probes", type=int, default=200, help=doc("recognize requests of each kind, local and forwarded"))
+    p.add_argument("--max-instances", type=int, default=3, choices=[1, 2, 3], help=doc("instances at most"))
+    p.add_argument("--seed", type=int, default=7, help=doc("seed of the scenes"))
+    p.add_argument("--json", type=Path, metavar="PATH", help=doc("also write the figures as JSON", default="none"))
     args = p.parse_args(argv)
     scenes = _scenes(30, args.seed)
     result: dict[str, Any] = {

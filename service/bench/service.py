@@ -13,7 +13,6 @@ Learn figures include the fsync of each commit (SQLite ``synchronous=FULL``), ov
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import json
 import os
@@ -27,6 +26,9 @@ import tempfile
 import time
 from pathlib import Path
 from typing import Any
+
+from schemas.cli import doc, plain_text
+from schemas.cli import parser as make_parser
 
 __all__ = ["main"]
 
@@ -177,12 +179,14 @@ def _start_server(data_dir: Path, port: int, log: Path) -> subprocess.Popen[byte
 
 
 def main(argv: list[str]) -> int:
-    p = argparse.ArgumentParser(prog="artgrid bench service", description=__doc__.split("\n\n")[0])
-    p.add_argument("--categories", type=int, default=100, help="Ga2 categories in the memory (default 100)")
-    p.add_argument("--requests", type=int, default=200, help="recognize requests per concurrency level")
-    p.add_argument("--learn-requests", type=int, default=60, help="learn requests per concurrency level")
-    p.add_argument("--concurrency", default="1,4,16", help="comma-separated client counts (default 1,4,16)")
-    p.add_argument("--json", dest="json_path", type=Path, help="also write the figures to this JSON file")
+    p = make_parser("artgrid bench service", plain_text((__doc__ or "").split("\n\n")[0]))
+    p.add_argument("--categories", type=int, default=100, help=doc("Ga2 categories in the memory"))
+    p.add_argument("--requests", type=int, default=200, help=doc("recognize requests per concurrency level"))
+    p.add_argument("--learn-requests", type=int, default=60, help=doc("learn requests per concurrency level"))
+    p.add_argument("--concurrency", default="1,4,16", help=doc("comma-separated client counts"))
+    p.add_argument("--json", dest="json_path", type=Path,
+        help=doc("also write the figures to this JSON file", default="none")
+    )
     args = p.parse_args(argv)
     levels = [int(x) for x in args.concurrency.split(",") if x.strip()]
     if not levels or min(levels) < 1 or args.requests < 1 or args.learn_requests < 1 or args.categories < 1:

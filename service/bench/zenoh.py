@@ -15,7 +15,6 @@ The aim checked at the end: median Zenoh recognize latency <= 1.5 x (median core
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import json
 import os
@@ -32,6 +31,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from schemas.cli import doc, plain_text
+from schemas.cli import parser as make_parser
 from schemas.keys import Topic, cell_key
 from schemas.parts import PART_TYPES
 
@@ -243,13 +244,15 @@ def _rest_throughput(url: str, probe: list[dict[str, Any]], burst: int, workers:
 
 def main(argv: list[str]) -> int:
     """Run the benchmark and print (and with ``--json``, write) the figures."""
-    p = argparse.ArgumentParser(prog="artgrid bench zenoh", description=__doc__.splitlines()[0] if __doc__ else None)
-    p.add_argument("-n", "--requests", type=int, default=300, help="sequential requests per latency figure [300]")
-    p.add_argument("--burst", type=int, default=1000, help="observations per throughput figure [1000]")
-    p.add_argument("--learn", type=int, default=30, help="scenes learned before measuring [30]")
-    p.add_argument("--workers", type=int, default=4, help="REST client threads for throughput [4]")
-    p.add_argument("--seed", type=int, default=7)
-    p.add_argument("--json", dest="json_path", type=Path, metavar="PATH", help="also write the figures as JSON")
+    p = make_parser("artgrid bench zenoh", plain_text((__doc__ or "").splitlines()[0]))
+    p.add_argument("-n", "--requests", type=int, default=300, help=doc("sequential requests per latency figure"))
+    p.add_argument("--burst", type=int, default=1000, help=doc("observations per throughput figure"))
+    p.add_argument("--learn", type=int, default=30, help=doc("scenes learned before measuring"))
+    p.add_argument("--workers", type=int, default=4, help=doc("REST client threads for throughput"))
+    p.add_argument("--seed", type=int, default=7, help=doc("seed of the scenes"))
+    p.add_argument("--json", dest="json_path", type=Path, metavar="PATH",
+        help=doc("also write the figures as JSON", default="none")
+    )
     args = p.parse_args(argv)
     if min(args.requests, args.burst, args.learn, args.workers) < 1:
         p.error("--requests, --burst, --learn and --workers must be at least 1")

@@ -26,6 +26,8 @@ from typing import Any
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+from schemas.cli import add_subcommand, doc
+from schemas.cli import parser as make_parser
 from service.simulation.experiment import (
     RunOutcome,
     Task,
@@ -133,18 +135,20 @@ def _run(tasks: list[Task], workers: int, label: str) -> list[RunOutcome]:
 
 
 def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--sizes", help="comma-separated set sizes (default 22,45,73,111)")
+    p.add_argument("--sizes", help=doc("comma-separated set sizes", default="22,45,73,111"))
     p.add_argument("--runs", type=int,
-                   help="runs per set size and CCS setting (paper: 10, --quick: 2; sweep: 3, --quick: 2)")
+                   help=doc("runs per set size and CCS setting", default="paper 10, sweep 3; with --quick 2"))
     p.add_argument("--families", type=int,
-                   help="families per set (default 5/5/6/7 for 22/45/73/111, else about size/14)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the structure sets and input orders")
-    p.add_argument("--workers", type=int, default=2, help="worker processes (1 = in this process)")
+                   help=doc("families per set", default="5/5/6/7 for 22/45/73/111, else about size/14"))
+    p.add_argument("--seed", type=int, default=0, help=doc("seed of the structure sets and input orders"))
+    p.add_argument("--workers", type=int, default=2, help=doc("worker processes (1 = in this process)"))
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="network parameter override, e.g. rho2=0.85, ga1.shadow_alpha=0.7 (repeatable)")
+                   help=doc("network parameter override, e.g. rho2=0.85, ga1.shadow_alpha=0.7 (repeatable)",
+                            default="none"))
     p.add_argument("--gen", dest="generator", action="append", default=[], metavar="KEY=VALUE",
-                   help="structure generator parameter, e.g. angle_jitter=6 or p_add=0.05 (repeatable)")
-    p.add_argument("--quick", action="store_true", help=f"sizes {QUICK_SIZES}, {QUICK_RUNS} runs")
+                   help=doc("structure generator parameter, e.g. angle_jitter=6 or p_add=0.05 (repeatable)",
+                            default="none"))
+    p.add_argument("--quick", action="store_true", help=doc(f"sizes {QUICK_SIZES}, {QUICK_RUNS} runs"))
 
 
 def _paper(args: argparse.Namespace, argv: Sequence[str]) -> int:
@@ -314,21 +318,31 @@ def _sweep(args: argparse.Namespace) -> int:
 
 def main(argv: list[str]) -> int:
     """Entry point of ``artgrid experiment``; returns the exit status."""
-    parser = argparse.ArgumentParser(prog="artgrid experiment", description=__doc__.split("\n\n")[0])
+    parser = make_parser(
+        "artgrid experiment",
+        "The paper's Section 5 simulations on our ARTgrid, and a sweep over the parameters it leaves open.\n\n"
+        "  paper  for each set size, runs with a random input order with and without CCS, a single learning\n"
+        "         iteration and a test pass; the CCS-free runs go on for --iterations iterations (Section 5.3).\n"
+        "         Flat mode and a Fuzzy ART baseline run on the same sets. Writes the Markdown report (also\n"
+        "         printed), the JSON document, Figs. 6, 7, 9 and two category galleries.\n"
+        "  sweep  a grid over parameters the paper leaves open; prints one row per combination.\n\n"
+        f"--quick runs sizes {QUICK_SIZES[0]} and {QUICK_SIZES[1]} with {QUICK_RUNS} runs each, for tests and smoke "
+        "checks.",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
-    paper = sub.add_parser("paper", help="reproduce Section 5 (Tables 2-4, Figs. 5-9) beside the paper's figures")
+    paper = add_subcommand(sub, "paper", "reproduce Section 5 (Tables 2-4, Figs. 5-9) beside the paper's figures")
     _common(paper)
-    paper.add_argument("--iterations", type=int, default=6, help="learning iterations of the 5.3 scenario")
-    paper.add_argument("--out", default="experiment-output", help="directory for the report, JSON and PNGs")
-    paper.add_argument("--json", help="path of the JSON document (default OUT/experiment.json)")
-    paper.add_argument("--fuzzy-rho", type=float, default=0.97, help="vigilance of the Fuzzy ART baseline")
-    paper.add_argument("--no-baselines", action="store_true", help="skip flat mode and Fuzzy ART")
-    paper.add_argument("--no-plots", action="store_true", help="write no PNG files")
-    sweep = sub.add_parser("sweep", help="grid over the parameters the paper leaves open")
+    paper.add_argument("--iterations", type=int, default=6, help=doc("learning iterations of the 5.3 scenario"))
+    paper.add_argument("--out", default="experiment-output", help=doc("directory for the report, JSON and PNGs"))
+    paper.add_argument("--json", help=doc("path of the JSON document", default="OUT/experiment.json"))
+    paper.add_argument("--fuzzy-rho", type=float, default=0.97, help=doc("vigilance of the Fuzzy ART baseline"))
+    paper.add_argument("--no-baselines", action="store_true", help=doc("skip flat mode and Fuzzy ART"))
+    paper.add_argument("--no-plots", action="store_true", help=doc("write no PNG files"))
+    sweep = add_subcommand(sub, "sweep", "grid over the parameters the paper leaves open")
     _common(sweep)
     sweep.add_argument("--grid", action="append", metavar="KEY=V1/V2/...",
-                       help="a swept parameter (repeatable); default: Ga1 shadow alpha and l_max, RAS weights")
-    sweep.add_argument("--json", help="also write the rows as JSON")
+                       help=doc("a swept parameter (repeatable)", default="Ga1 shadow alpha and l_max, RAS weights"))
+    sweep.add_argument("--json", help=doc("also write the rows as JSON", default="none"))
     args = parser.parse_args(argv)
     if args.runs is not None and args.runs < 1:
         parser.error("--runs must be >= 1")

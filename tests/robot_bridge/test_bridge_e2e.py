@@ -119,7 +119,7 @@ def test_cli_sim_arm_and_bridge_processes(tmp_path: Path) -> None:
             text=True,
             timeout=60,
         )
-        assert bad.returncode == 2 and "not a valid build order" in bad.stderr
+        assert bad.returncode == 1 and "not a valid build order" in bad.stderr  # an unusable input
     finally:
         arm.terminate()
         code = arm.wait(10)
