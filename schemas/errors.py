@@ -27,6 +27,7 @@ __all__ = [
     "BUILD_NOT_FOUND",
     "CATEGORY_NOT_FOUND",
     "CELL_EXISTS",
+    "CELL_LIMIT",
     "CELL_NOT_FOUND",
     "ERRORS",
     "HOST_REFUSED",
@@ -48,6 +49,7 @@ __all__ = [
     "PARTS_MISSING",
     "PAYLOAD_TOO_LARGE",
     "QUEUE_FULL",
+    "RATE_LIMITED",
     "REQUEST_TIMEOUT",
     "STORE_UNAVAILABLE",
     "UNAUTHORIZED",
@@ -133,6 +135,12 @@ ORIGIN_REFUSED: Final = ErrorSpec(
 REQUEST_TIMEOUT: Final = ErrorSpec(
     "request_timeout", 408, False, "The request body did not arrive in time (see --body-timeout)"
 )
+CELL_LIMIT: Final = ErrorSpec(
+    "cell_limit", 409, False, "The instance holds as many cells as it may (see --max-cells)"
+)
+RATE_LIMITED: Final = ErrorSpec(
+    "rate_limited", 429, True, "Too many new cells from this client in a short time (see --cell-creations-per-minute)"
+)
 HOST_REFUSED: Final = ErrorSpec("host_refused", 421, False, "The Host header names no host this service answers to")
 # Build orders (POST /cells/{cell}/build, artgrid/<cell>/plan and artgrid/<cell>/build/request).
 UNKNOWN_CATEGORY: Final = ErrorSpec(
@@ -169,7 +177,7 @@ ERRORS: Final[Mapping[str, ErrorSpec]] = _table(
         NOT_READY, QUEUE_FULL,
         STORE_UNAVAILABLE, NO_OWNER, OWNER_UNAVAILABLE, BAD_OWNER_REPLY, INTERNAL,
         UNKNOWN_CATEGORY, NO_SEQUENCE, PARTS_MISSING, OUT_OF_WORKSPACE, BUILD_NOT_FOUND, NO_BRIDGE, NO_BRIDGE_LINK,
-        ORIGIN_REFUSED, HOST_REFUSED, REQUEST_TIMEOUT,
+        ORIGIN_REFUSED, HOST_REFUSED, REQUEST_TIMEOUT, CELL_LIMIT, RATE_LIMITED,
     )
 )
 

@@ -55,6 +55,9 @@ class Settings(BaseSettings):
         its log to check it against the memory, costing about as much CPU as learning those events).
     max_grid_side
         The largest grid side (rows or columns) a cell's configuration may have.
+    max_cells, cell_creations_per_minute
+        The most cells this instance holds, and how many new cells one client may create per minute (a burst of
+        that many, refilled evenly); REST clients are told apart by address, Zenoh puts share one allowance.
     header_timeout, body_timeout
         Seconds a client may take to send a request's headers (the connection is closed) and its body (408).
     max_connections, max_client_connections
@@ -97,6 +100,8 @@ class Settings(BaseSettings):
     max_import_events: int = Field(default=10_000, ge=0)
     max_grid_side: int = Field(default=512, ge=8, le=4096)
     allowed_hosts: Annotated[list[str], NoDecode] = Field(default_factory=list)
+    max_cells: int = Field(default=256, ge=1)
+    cell_creations_per_minute: float = Field(default=30.0, gt=0, allow_inf_nan=False)
     header_timeout: float = Field(default=10.0, gt=0, le=3600, allow_inf_nan=False)
     body_timeout: float = Field(default=60.0, gt=0, le=3600, allow_inf_nan=False)
     max_connections: int = Field(default=512, ge=4)
@@ -292,6 +297,8 @@ def build_parser() -> argparse.ArgumentParser:
         "allowed_origins", "web origin whose pages may change memory, repeatable", action="append",
         metavar="ORIGIN", default="none but the service's own",
     )
+    add("max_cells", "most cells this instance holds", type=int, metavar="N")
+    add("cell_creations_per_minute", "new cells one client may create per minute", type=float, metavar="N")
     add("header_timeout", "seconds a client has to send a request's headers", type=float, metavar="SECONDS")
     add("body_timeout", "seconds a client has to send a request's body, else 408", type=float, metavar="SECONDS")
     add("max_connections", "open connections at most", type=int, metavar="N")

@@ -8,8 +8,16 @@ from fastapi import APIRouter, Body, Path, Query, Request, Response
 
 import schemas
 from schemas import CELL_PATTERN
-from schemas.errors import CATEGORY_NOT_FOUND, CELL_EXISTS, CELL_NOT_FOUND, PAYLOAD_TOO_LARGE, UNAUTHORIZED
-from service.api.deps import Hub, ReadAccess, WriteAccess, errors
+from schemas.errors import (
+    CATEGORY_NOT_FOUND,
+    CELL_EXISTS,
+    CELL_LIMIT,
+    CELL_NOT_FOUND,
+    PAYLOAD_TOO_LARGE,
+    RATE_LIMITED,
+    UNAUTHORIZED,
+)
+from service.api.deps import Hub, ReadAccess, WriteAccess, client_of, errors
 
 __all__ = ["router"]
 
@@ -37,14 +45,15 @@ async def list_cells(request: Request, hub: Hub, credentials: ReadAccess) -> lis
     "/{cell}",
     status_code=201,
     response_model=schemas.CellInfo,
-    responses=errors(UNAUTHORIZED, CELL_NOT_FOUND, CELL_EXISTS),
+    responses=errors(UNAUTHORIZED, CELL_NOT_FOUND, CELL_EXISTS, CELL_LIMIT, RATE_LIMITED),
     summary="Create a cell with a configuration",
 )
 async def create_cell(
-    cell: CellPath, hub: Hub, _: WriteAccess, config: Annotated[schemas.CellConfig | None, Body()] = None
+    request: Request, cell: CellPath, hub: Hub, _: WriteAccess,
+    config: Annotated[schemas.CellConfig | None, Body()] = None,
 ) -> schemas.CellInfo:
     """Create an empty cell; omitted configuration fields take the network's defaults. 409 if it exists."""
-    return await hub.create_cell(cell, config or schemas.CellConfig())
+    return await hub.create_cell(cell, config or schemas.CellConfig(), client=client_of(request))
 
 
 @router.get("/{cell}", response_model=schemas.CellInfo, responses=_CELL_ERRORS, summary="One cell")
@@ -121,7 +130,7 @@ async def export(cell: CellPath, hub: Hub, _: ReadAccess) -> Response:
 @router.post(
     "/{cell}/import",
     response_model=schemas.CellInfo,
-    responses=errors(UNAUTHORIZED, CELL_NOT_FOUND, CELL_EXISTS, PAYLOAD_TOO_LARGE),
+    responses=errors(UNAUTHORIZED, CELL_NOT_FOUND, CELL_EXISTS, CELL_LIMIT, RATE_LIMITED, PAYLOAD_TOO_LARGE),
     summary="Import a snapshot into a cell",
     openapi_extra={
         "requestBody": {
@@ -139,4 +148,4 @@ async def import_(
 ) -> schemas.CellInfo:
     """Load a snapshot made by export (raw bytes as the body). It is validated fully before anything changes;
     409 if the cell exists and ``replace`` is false."""
-    return await hub.import_cell(cell, await request.body(), replace=replace)
+    return await hub.import_cell(cell, await request.body(), replace=replace, client=client_of(request))

@@ -12,7 +12,7 @@ from schemas import errors as codes
 from schemas.errors import ErrorSpec
 from service.core import CellHub, Unauthorized
 
-__all__ = ["Hub", "ReadAccess", "WriteAccess", "check_token", "errors"]
+__all__ = ["Hub", "ReadAccess", "WriteAccess", "check_token", "client_of", "errors"]
 
 _bearer = HTTPBearer(auto_error=False, description="The service's API token (required to change memory).")
 
@@ -28,6 +28,11 @@ def errors(*specs: ErrorSpec, forwarded: bool = True) -> dict[int | str, dict[st
     """
     always = (codes.BAD_INPUT, codes.NOT_READY, codes.STORE_UNAVAILABLE)
     return codes.openapi_responses(*specs, *always, *(FORWARDING if forwarded else ()))
+
+
+def client_of(request: Request) -> str:
+    """Who sent the request, for per-client allowances: its address (forwarded requests are the instance's)."""
+    return f"rest:{request.client.host}" if request.client is not None else "rest"
 
 
 def get_hub(request: Request) -> CellHub:

@@ -14,8 +14,8 @@ from starlette.datastructures import UploadFile
 
 import schemas
 from schemas import CELL_PATTERN, MAX_FRAMES
-from schemas.errors import CELL_NOT_FOUND, PAYLOAD_TOO_LARGE, UNAUTHORIZED
-from service.api.deps import Credentials, Hub, check_token, errors
+from schemas.errors import CELL_LIMIT, CELL_NOT_FOUND, PAYLOAD_TOO_LARGE, RATE_LIMITED, UNAUTHORIZED
+from service.api.deps import Credentials, Hub, check_token, client_of, errors
 from service.core import BadInput
 
 _Body = TypeVar("_Body", bound=BaseModel)
@@ -107,7 +107,7 @@ async def _json_body(request: Request, model: type[_Body]) -> _Body:
 @router.post(
     "/observe",
     response_model=schemas.ObserveReply,
-    responses=errors(UNAUTHORIZED, CELL_NOT_FOUND, PAYLOAD_TOO_LARGE),
+    responses=errors(UNAUTHORIZED, CELL_NOT_FOUND, CELL_LIMIT, RATE_LIMITED, PAYLOAD_TOO_LARGE),
     summary="Learn from or recognize one scene (object list or image)",
     openapi_extra=_body_doc("Observation", {"image": {"type": "string", "format": "binary"}}, ["image"]),
 )
@@ -139,13 +139,13 @@ async def observe(request: Request, hub: Hub, credentials: Credentials) -> Respo
         return Response(body, status_code=status, headers=headers)
     if obs.mode == "learn" or request.app.state.protect_reads:
         check_token(request, credentials)
-    return _json(await hub.observe(obs, source="rest"))
+    return _json(await hub.observe(obs, source="rest", client=client_of(request)))
 
 
 @router.post(
     "/demonstrations",
     response_model=schemas.ObserveReply,
-    responses=errors(UNAUTHORIZED, CELL_NOT_FOUND, PAYLOAD_TOO_LARGE),
+    responses=errors(UNAUTHORIZED, CELL_NOT_FOUND, CELL_LIMIT, RATE_LIMITED, PAYLOAD_TOO_LARGE),
     summary="Learn an assembly shown frame by frame (the order of appearance becomes the sequence)",
     openapi_extra=_body_doc(
         "Demonstration",
@@ -179,4 +179,4 @@ async def demonstrate(request: Request, hub: Hub, credentials: Credentials) -> R
         return Response(body, status_code=status, headers=headers)
     if demo.mode == "learn" or request.app.state.protect_reads:
         check_token(request, credentials)
-    return _json(await hub.demonstrate(demo, source="rest"))
+    return _json(await hub.demonstrate(demo, source="rest", client=client_of(request)))

@@ -35,6 +35,7 @@ __all__ = [
     "BuildNotFound",
     "CategoryNotFound",
     "CellExists",
+    "CellLimit",
     "CellNotFound",
     "NoBridge",
     "NoBridgeLink",
@@ -43,6 +44,7 @@ __all__ = [
     "OutOfWorkspace",
     "PartsMissing",
     "PayloadTooLarge",
+    "RateLimited",
     "ServiceError",
     "StoreUnavailable",
     "Unauthorized",
@@ -93,6 +95,18 @@ class CellExists(ServiceError):
     """A cell of that name exists already."""
 
     spec = errors.CELL_EXISTS
+
+
+class CellLimit(ServiceError):
+    """The instance holds ``max_cells`` cells already; a new one is refused."""
+
+    spec = errors.CELL_LIMIT
+
+
+class RateLimited(ServiceError):
+    """This client created too many cells in a short time."""
+
+    spec = errors.RATE_LIMITED
 
 
 class PayloadTooLarge(ServiceError):

@@ -42,15 +42,18 @@ from service.core.errors import (
     BadInput,
     CategoryNotFound,
     CellExists,
+    CellLimit,
     CellNotFound,
     NoBridge,
     NoBridgeLink,
     NotReady,
     PayloadTooLarge,
+    RateLimited,
     ServiceError,
     StoreUnavailable,
     UnknownCategory,
 )
+from service.core.ratelimit import RateLimiter
 from service.core.replay import apply_row, grid_for, net_objects
 from service.perception.catalog import Catalog
 from service.perception.errors import ImageTooLargeError, PerceptionError
@@ -111,6 +114,7 @@ class CellHub:
         #: observations answered, by (cell, mode), for the metrics
         self.observed: Counter[tuple[str, str]] = Counter()
         self._import_slot = asyncio.Semaphore(1)
+        self._creations = RateLimiter(self.settings.cell_creations_per_minute)
         side = max(1, math.isqrt(self.settings.max_image_pixels))
         self._image_limits = ImageLimits(max_width=side, max_height=side, max_bytes=self.settings.max_body_bytes)
 
@@ -228,7 +232,20 @@ class CellHub:
         if cell.deleted:
             raise CellNotFound(f"no cell named {cell.name!r}")
 
-    async def _get_or_create(self, name: str) -> tuple[Cell, bool]:
+    def _may_create(self, name: str, client: str) -> None:
+        """The cap on cells and the client's creation allowance; the caller holds ``_cells_lock``."""
+        if len(self._cells) >= self.settings.max_cells:
+            raise CellLimit(
+                f"cannot create cell {name!r}: this instance holds {len(self._cells)} cells, the most it may "
+                f"(--max-cells); delete one first"
+            )
+        if not self._creations.allow(client):
+            raise RateLimited(
+                f"cannot create cell {name!r}: this client created "
+                f"{self.settings.cell_creations_per_minute:g} cells within a minute (--cell-creations-per-minute)"
+            )
+
+    async def _get_or_create(self, name: str, client: str) -> tuple[Cell, bool]:
         self._check_name(name)
         cell = self._cells.get(name)
         if cell is not None:
@@ -237,6 +254,7 @@ class CellHub:
             cell = self._cells.get(name)
             if cell is not None:
                 return cell, False
+            self._may_create(name, client)
             cfg = ARTgridConfig()
             await _write(self._require_ready().create_cell, name, cfg.to_dict())
             cell = Cell(name, ARTgrid(cfg), 0, 0)
@@ -288,7 +306,9 @@ class CellHub:
 
     # -- observations ---------------------------------------------------------------------------------------------
 
-    async def observe(self, obs: schemas.Observation, *, source: str = "rest") -> schemas.ObserveReply:
+    async def observe(
+        self, obs: schemas.Observation, *, source: str = "rest", client: str = ""
+    ) -> schemas.ObserveReply:
         """Learn from or recognize one observation; learn replies only after the event is committed."""
         self._require_ready()
         self._check_name(obs.cell)
@@ -297,9 +317,11 @@ class CellHub:
         scene = await self._scene(obs.objects, obs.image)
         sequence = None if obs.sequence is None else tuple(obs.sequence)
         seen = convert.seen(scene, self.catalog)
-        return await self._run(obs.cell, obs.mode, scene, seen, sequence, source, [])
+        return await self._run(obs.cell, obs.mode, scene, seen, sequence, source, [], client or source)
 
-    async def demonstrate(self, demo: schemas.Demonstration, *, source: str = "rest") -> schemas.ObserveReply:
+    async def demonstrate(
+        self, demo: schemas.Demonstration, *, source: str = "rest", client: str = ""
+    ) -> schemas.ObserveReply:
         """Turn ordered frames into (final scene, order of appearance) and learn or recognize it."""
         self._require_ready()
         self._check_name(demo.cell)
@@ -333,7 +355,7 @@ class CellHub:
         sequence = tuple(int(i) for i in shown.sequence) if shown.sequence is not None else None
         seen = convert.seen(scene, self.catalog)
         gone = convert.seen([getattr(d, "object", d) for d in shown.disappeared], self.catalog)
-        return await self._run(demo.cell, demo.mode, scene, seen, sequence, source, gone)
+        return await self._run(demo.cell, demo.mode, scene, seen, sequence, source, gone, client or source)
 
     async def _run(
         self,
@@ -344,6 +366,7 @@ class CellHub:
         sequence: tuple[int, ...] | None,
         source: str,
         disappeared: list[schemas.SeenObject],
+        client: str,
     ) -> schemas.ObserveReply:
         objs = net_objects(scene)
         if mode == "recognize":
@@ -362,7 +385,7 @@ class CellHub:
             )
             self._publish(cell, reply)
             return reply
-        return await self._shielded(self._learn(name, scene, objs, seen, sequence, source, disappeared))
+        return await self._shielded(self._learn(name, scene, objs, seen, sequence, source, disappeared, client))
 
     async def _learn(
         self,
@@ -373,11 +396,12 @@ class CellHub:
         sequence: tuple[int, ...] | None,
         source: str,
         disappeared: list[schemas.SeenObject],
+        client: str,
     ) -> schemas.ObserveReply:
         store = self._require_ready()
         logged = convert.logged(scene)
         while True:
-            cell, created = await self._get_or_create(name)
+            cell, created = await self._get_or_create(name, client)
             async with cell.writer:
                 if cell.deleted:
                     continue  # deleted while we queued: a learn observation creates it afresh
@@ -432,7 +456,9 @@ class CellHub:
         self._require_ready()
         return self._info(self._get(name))
 
-    async def create_cell(self, name: str, config: schemas.CellConfig | None = None) -> schemas.CellInfo:
+    async def create_cell(
+        self, name: str, config: schemas.CellConfig | None = None, *, client: str = ""
+    ) -> schemas.CellInfo:
         """Create an empty cell with ``config``; CellExists if it exists, BadInput if the config is refused."""
         store = self._require_ready()
         self._check_name(name)
@@ -440,7 +466,10 @@ class CellHub:
 
         async def create() -> schemas.CellInfo:
             async with self._cells_lock:
-                if name in self._cells or not await _write(store.create_cell, name, cfg.to_dict()):
+                if name in self._cells:
+                    raise CellExists(f"cell {name!r} exists already")
+                self._may_create(name, client)
+                if not await _write(store.create_cell, name, cfg.to_dict()):
                     raise CellExists(f"cell {name!r} exists already")
                 cell = Cell(name, ARTgrid(cfg), 0, 0)
                 self._cells[name] = cell
@@ -727,7 +756,9 @@ class CellHub:
             raise BadInput(f"the snapshot's memory is not what its log learns (they differ in {differs})")
         return net, rows
 
-    async def import_cell(self, name: str, data: bytes, *, replace: bool = False) -> schemas.CellInfo:
+    async def import_cell(
+        self, name: str, data: bytes, *, replace: bool = False, client: str = ""
+    ) -> schemas.CellInfo:
         """Load a snapshot into ``name``; validated fully before anything changes.
 
         CellExists if the cell exists and ``replace`` is False.
@@ -744,6 +775,7 @@ class CellHub:
                 if cell is not None and not replace:
                     raise CellExists(f"cell {name!r} exists already (import with replace=true to overwrite)")
                 if cell is None:
+                    self._may_create(name, client)
                     last = await _write(store.replace_cell, name, net.config.to_dict(), rows, blob)
                     cell = Cell(name, net, len(rows), last)
                     self._cells[name] = cell

@@ -49,6 +49,8 @@ EXPECTED = {
     "origin_refused": (403, False, client.Unauthorized),
     "host_refused": (421, False, client.ServerError),
     "request_timeout": (408, False, client.ServerError),
+    "cell_limit": (409, False, client.Conflict),
+    "rate_limited": (429, True, client.ServerError),
 }
 
 
@@ -66,7 +68,7 @@ def test_core_errors_take_code_and_status_from_the_table() -> None:
         if isinstance(cls, type) and issubclass(cls, core_errors.ServiceError)
     }
     assert found == {c: EXPECTED[c][0] for c in found}
-    assert len(found) == 16
+    assert len(found) == 18
 
 
 @pytest.fixture
