@@ -1,5 +1,6 @@
-"""Core benchmark: time per learn and per recognize of the ARTgrid network against its flat mode
-and a classic Fuzzy ART, for memories of about 10, 100 and 1000 Ga2 categories.
+"""Core benchmark: time per learn and per recognize of the ARTgrid network (align registration, the
+default, and centroid registration) against its flat mode and a classic Fuzzy ART, for memories of
+about 10, 100 and 1000 Ga2 categories.
 
 Run as ``python -m service.bench.core [--sizes 10,100,1000] [--repeats 30] [--registration align|centroid|none]
 [--json PATH]``.
@@ -10,7 +11,10 @@ What it measures, honestly:
   blocks (the catalog's footprints), each presented as jittered variants (object centres moved
   by a few units, Gaussian sigma 4). The two-level and the flat memories are *learned* through
   ``learn()`` with ``ga2.vigilance = 0.97`` (so most variants found their own Ga2 category) until
-  they hold N Ga2 categories; everything else is the default configuration, RAS included.
+  they hold N Ga2 categories; everything else is the default configuration, RAS included. The
+  two-level network is built twice: ``two-level`` with ``--registration`` (default align, the
+  network's default) and ``centroid`` with centroid registration, each learning its own memory
+  from the same stream, so one run compares the two registrations side by side.
 - Fuzzy ART gets N categories through ``FuzzyART.from_weights``: row j is the complement-coded
   flattened grid of variant j, exactly what learning N distinct inputs stores (learning them one
   by one would take O(N^2) full-size comparisons and minutes of set-up for nothing measured).
@@ -51,7 +55,10 @@ SHAPE = (200, 200)
 _FOOTPRINTS = {100: (20, 20), 101: (40, 20), 102: (20, 20), 103: (24, 21)}
 Obj = tuple[int, float, float, float]
 EXHAUSTIVE = "exhaustive"  # the two-level memory searched by the reference search
-MODES = ("two-level", EXHAUSTIVE, "flat", "fuzzy-art")
+CENTROID = "centroid"  # a two-level memory learned and searched with centroid registration
+MODES = ("two-level", CENTROID, EXHAUSTIVE, "flat", "fuzzy-art")
+#: The learned memories: mode -> configuration overrides.
+BUILT: dict[str, dict[str, Any]] = {"two-level": {}, CENTROID: {"registration": "centroid"}, "flat": {"flat": True}}
 
 
 @dataclass(frozen=True)
@@ -105,8 +112,8 @@ class _Stream:
         return render(objs), objs
 
 
-def _build(n: int, flat: bool, seed: int, registration: str = "align") -> ARTgrid:
-    cfg = ARTgridConfig().with_overrides({"ga2.vigilance": 0.97, "flat": flat, "registration": registration})
+def _build(n: int, overrides: dict[str, Any], seed: int, registration: str = "align") -> ARTgrid:
+    cfg = ARTgridConfig().with_overrides({"ga2.vigilance": 0.97, "registration": registration, **overrides})
     net = ARTgrid(cfg)
     stream = _Stream(max(1, round(math.sqrt(n))), seed)
     for _ in range(50 * n):
@@ -147,16 +154,15 @@ def run(sizes: Sequence[int], repeats: int, seed: int = 0, out: Callable[[str], 
         registration: str = "align") -> list[Row]:
     """Build the memories, time them and return one row per (mode, size).
 
-    The three models are timed in turn on each observation (two-level, flat, Fuzzy ART, then
+    The models are timed in turn on each observation (two-level, centroid, ..., Fuzzy ART, then
     the next observation), so that a change of load on a shared machine affects them alike.
     """
     rows: list[Row] = []
     for n in sizes:
         nets: dict[str, ARTgrid] = {}
-        for flat in (False, True):
-            mode = "flat" if flat else "two-level"
+        for mode, overrides in BUILT.items():
             t0 = time.perf_counter()
-            nets[mode] = _build(n, flat, seed, registration)
+            nets[mode] = _build(n, overrides, seed, registration)
             net = nets[mode]
             out(f"built {mode:9s} memory: {net.n_ga1} Ga1, {net.n_ga2} Ga2 categories from "
                 f"{net.n_events} learn events in {time.perf_counter() - t0:.1f} s")
@@ -204,7 +210,14 @@ def _report(rows: Sequence[Row], out: Callable[[str], None]) -> None:
         if two is None:
             continue
         parts = [f"~{size_of.get(group, two.categories)} categories:"]
-        for other in MODES[1:]:
+        centroid = modes.get(CENTROID)
+        if centroid is not None:
+            parts.append(
+                f"two-level (align) / centroid recognize "
+                f"{two.recognize_median_ms / centroid.recognize_median_ms:.2f}x, "
+                f"learn {two.learn_median_ms / centroid.learn_median_ms:.2f}x;"
+            )
+        for other in MODES[2:]:
             o = modes.get(other)
             if o is not None:
                 parts.append(
@@ -245,7 +258,8 @@ def main(argv: list[str] | None = None) -> int:
                         help=doc("timed calls per model and operation"))
     parser.add_argument("--seed", type=int, default=0, help=doc("seed of the synthetic structures"))
     parser.add_argument("--registration", choices=("align", "centroid", "none"), default="align",
-                        help=doc("the networks' registration (the network's default)"))
+                        help=doc("registration of the two-level, exhaustive and flat memories (the centroid row always "
+                                 "uses centroid)"))
     parser.add_argument("--json", metavar="PATH",
                         help=doc("also write the rows as a JSON list to PATH", default="none"))
     args = parser.parse_args(argv)

@@ -4,8 +4,10 @@ Subcommands:
 
 - ``paper``: for each set size, ``--runs`` runs with a random input order with and without CCS, a
   single learning iteration and a test pass; the CCS-free runs go on for ``--iterations``
-  iterations (Section 5.3). Flat mode and a Fuzzy ART baseline run on the same sets. Writes the
-  Markdown report (also printed), the JSON document, Figs. 6, 7, 9 and two category galleries.
+  iterations (Section 5.3). Flat mode and a Fuzzy ART baseline run on the same sets, and the
+  robustness table runs centroid and align registration side by side on the clean sets and on
+  perturbed ones (``p_drop = p_add = 0.2``). Writes the Markdown report (also printed), the JSON
+  document, Figs. 6, 7, 9 and two category galleries.
 - ``sweep``: a grid over parameters the paper leaves open; prints one row per combination.
 
 ``--quick`` runs sizes 22 and 45 with 2 runs each (6 iterations still), for tests and smoke checks.
@@ -34,6 +36,7 @@ from service.simulation.experiment import (
     aggregate,
     iteration_scores,
     make_config,
+    robustness,
     run_tasks,
 )
 from service.simulation.generator import PAPER_FAMILIES, PAPER_SIZES, GeneratorConfig
@@ -44,6 +47,9 @@ __all__ = ["main", "parse_value"]
 
 QUICK_SIZES = (22, 45)
 QUICK_RUNS = 2
+#: The perturbation of the robustness table: one leaf block dropped, or one block added, in a fifth of the members.
+ROBUSTNESS_GEN: tuple[tuple[str, Any], ...] = (("p_drop", 0.2), ("p_add", 0.2))
+REGISTRATIONS = ("centroid", "align")
 
 DEFINITIONS = {
     "score": (
@@ -171,9 +177,21 @@ def _paper(args: argparse.Namespace, argv: Sequence[str]) -> int:
                                   generator=gen))
                 tasks.append(Task("fuzzy", size, fam, args.seed, False, run, args.seed, 1, overrides,
                                   fuzzy_rho=args.fuzzy_rho, generator=gen))
+    if not args.no_robustness:
+        # Both registrations side by side, on the clean sets and on perturbed ones (the --gen settings plus
+        # ROBUSTNESS_GEN), random order, one iteration.
+        perturbed = tuple(dict(gen + ROBUSTNESS_GEN).items())
+        for size in sizes:
+            for generator in (gen, perturbed):
+                for registration in REGISTRATIONS:
+                    for run in range(runs):
+                        tasks.append(Task("artgrid", size, _families(size, args.families), args.seed, False, run,
+                                          args.seed, 1, (*overrides, ("registration", registration)),
+                                          generator=generator, study="robustness", positions=True))
     start = time.perf_counter()
-    outcomes = _run(tasks, args.workers, "runs")
+    everything = _run(tasks, args.workers, "runs")
     elapsed = time.perf_counter() - start
+    outcomes = [o for o in everything if not o.task.study]
     entries = aggregate(outcomes)
     results = [e for e in entries if e["model"] == "artgrid"]
     baselines = [e for e in entries if e["model"] != "artgrid"]
@@ -198,6 +216,7 @@ def _paper(args: argparse.Namespace, argv: Sequence[str]) -> int:
         "iterations": {str(k): v["both"] for k, v in detail.items()},
         "iterations_detail": {str(k): v for k, v in detail.items()},
         "baselines": baselines,
+        "robustness": robustness(everything),
         "paper": {
             "counts": {lv: {str(n): {str(c): r for c, r in d.items()} for n, d in t.items()}
                        for lv, t in PAPER_COUNTS.items()},
@@ -323,8 +342,10 @@ def main(argv: list[str]) -> int:
         "The paper's Section 5 simulations on our ARTgrid, and a sweep over the parameters it leaves open.\n\n"
         "  paper  for each set size, runs with a random input order with and without CCS, a single learning\n"
         "         iteration and a test pass; the CCS-free runs go on for --iterations iterations (Section 5.3).\n"
-        "         Flat mode and a Fuzzy ART baseline run on the same sets. Writes the Markdown report (also\n"
-        "         printed), the JSON document, Figs. 6, 7, 9 and two category galleries.\n"
+        "         Flat mode and a Fuzzy ART baseline run on the same sets, and a robustness table runs centroid\n"
+        "         and align registration side by side on clean and perturbed sets (p_drop = p_add = 0.2).\n"
+        "         Writes the Markdown report (also printed), the JSON document, Figs. 6, 7, 9 and two category\n"
+        "         galleries.\n"
         "  sweep  a grid over parameters the paper leaves open; prints one row per combination.\n\n"
         f"--quick runs sizes {QUICK_SIZES[0]} and {QUICK_SIZES[1]} with {QUICK_RUNS} runs each, for tests and smoke "
         "checks.",
@@ -338,6 +359,9 @@ def main(argv: list[str]) -> int:
     paper.add_argument("--fuzzy-rho", type=float, default=0.97, help=doc("vigilance of the Fuzzy ART baseline"))
     paper.add_argument("--no-baselines", action="store_true", help=doc("skip flat mode and Fuzzy ART"))
     paper.add_argument("--no-plots", action="store_true", help=doc("write no PNG files"))
+    paper.add_argument("--no-robustness", action="store_true",
+                       help=doc("skip the robustness table (centroid and align registration on clean and perturbed "
+                                "sets)"))
     sweep = add_subcommand(sub, "sweep", "grid over the parameters the paper leaves open")
     _common(sweep)
     sweep.add_argument("--grid", action="append", metavar="KEY=V1/V2/...",

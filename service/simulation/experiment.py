@@ -15,6 +15,12 @@ Definitions (where the paper leaves room):
 - *Category counts* are those after the first iteration (Tables 2-4).
 - *Adjusted Rand index and purity* compare the test-pass categories after the first iteration with
   the generating families; an input with no passing category is a cluster of its own.
+- *Step positions* (runs with ``positions=True``): each input is learned with its blocks in list order as
+  its assembly sequence. In the first test pass, for every recognized input whose block count differs from
+  its family's template (a block was dropped or added) and whose Ga2 category stores another input's
+  sequence (not one it founded itself), the reply's stored steps are taken back to the
+  observation's frame (pose minus ``offset``) and paired with the input's blocks of the same type by an
+  optimal assignment; the distance of every pair closer than the Ga2 ``d_max`` (a matched block) is kept.
 
 Runs are independent, so they go to a process pool; every run draws its order from
 ``default_rng((order_seed, inputs, run, ccs))``, so results do not depend on the number of workers.
@@ -32,8 +38,9 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from service.artgrid import ARTgrid, ARTgridConfig, FuzzyART, cluster_centres
+from service.artgrid import ARTgrid, ARTgridConfig, ARTgridResult, FuzzyART, cluster_centres
 from service.artgrid.inputs import as_objects
+from service.artgrid.mto import MTO, assign
 from service.artgrid.registration import register
 from service.simulation.generator import GeneratorConfig, StructureSet, generate_set
 from service.simulation.scores import adjusted_rand_index, choice_scores, purity, summary
@@ -46,6 +53,7 @@ __all__ = [
     "baseline_rows",
     "iteration_scores",
     "make_config",
+    "robustness",
     "run_task",
     "run_tasks",
 ]
@@ -70,6 +78,8 @@ class Task:
     fuzzy_rho: float = 0.97
     gallery: bool = False
     generator: tuple[tuple[str, Any], ...] = ()  # GeneratorConfig overrides
+    study: str = ""  # which table the run belongs to ("" the paper's; e.g. "robustness")
+    positions: bool = False  # measure where the stored steps of perturbed members land
 
 
 @dataclass(frozen=True)
@@ -92,6 +102,7 @@ class RunOutcome:
     ari: dict[str, float]
     purity: dict[str, float]
     gallery: tuple[GalleryRow, ...] = ()
+    positions: tuple[float, ...] = ()  # distances (units) of matched stored steps from their blocks
 
 
 def make_config(overrides: Iterable[tuple[str, Any]] | Mapping[str, Any] = ()) -> ARTgridConfig:
@@ -178,16 +189,23 @@ def run_task(task: Task) -> RunOutcome:
     if task.model == "flat":
         config = config.with_overrides({"flat": True})
     net = ARTgrid(config)
+    positions: list[float] = []
+    founder: dict[int, int] = {}  # Ga2 category -> the input whose sequence it stores
     for k, order in enumerate(orders):
         learned = {}
         for i in order:
             st = s.structures[i]
-            r = net.learn(st.grid, st.mto)
+            r = net.learn(st.grid, st.mto, sequence=list(range(len(st.mto))) if task.positions else None)
             learned[i] = (r.ga1.category, r.ga2.category)
+            if r.ga2.created and r.ga2.category is not None:
+                founder[r.ga2.category] = i
         tested = []
-        for st in s.structures:
+        for i, st in enumerate(s.structures):
             r = net.recognize(st.grid, st.mto)
             tested.append((r.ga1.category, r.ga2.category))
+            if (task.positions and k == 0 and r.recognized and r.ga2.category is not None
+                    and founder.get(r.ga2.category) != i and len(st.objects) != len(s.families[st.family].parts)):
+                positions += _step_distances(r, st.mto, config.ga2.d_max)
         sc = choice_scores([learned[i] for i in range(len(s))], tested)
         if task.model == "flat":
             sc = {"ga1": float("nan"), "ga2": sc["ga2"], "both": sc["ga2"]}
@@ -199,7 +217,22 @@ def run_task(task: Task) -> RunOutcome:
                 gallery = _gallery(net)
     levels = ("", "ga2") if task.model == "flat" else ("ga1", "ga2")
     ari, pur = _clustering(s.labels, first_test, levels)
-    return RunOutcome(task, tuple(scores), tuple(counts), ari, pur, gallery)
+    return RunOutcome(task, tuple(scores), tuple(counts), ari, pur, gallery, tuple(positions))
+
+
+def _step_distances(result: ARTgridResult, objects: Sequence[tuple[int, float, float, float]], d_max: float
+                    ) -> list[float]:
+    """Distances of the reply's stored steps, in the observation's frame, from the blocks they match."""
+    if not result.assembly:
+        return []
+    dx, dy = result.offset
+    steps = MTO(
+        np.array([e.type for e in result.assembly], np.int64),
+        np.array([(e.x - dx, e.y - dy, e.rotation) for e in result.assembly], np.float64),
+        np.ones(len(result.assembly), np.float64),
+    )
+    _, _, dist = assign(as_objects(objects), steps)
+    return [float(d) for d in dist if d < d_max]
 
 
 def run_tasks(
@@ -273,6 +306,47 @@ def aggregate(outcomes: Sequence[RunOutcome]) -> list[dict[str, Any]]:
                 ],
             }
         )
+    return entries
+
+
+def robustness(outcomes: Sequence[RunOutcome]) -> list[dict[str, Any]]:
+    """One entry per (set size, registration, clean or perturbed set) of the runs of study "robustness".
+
+    Entries carry mean Ga1/Ga2 counts, mean ARI of Ga1, mean one-iteration scores and, for perturbed sets,
+    ``ga2_vs_clean`` (mean Ga2 count over that of the clean set with the same registration) and the step
+    positions: how many matched stored steps there were, the share within 2 units, median and 95th percentile.
+    """
+    groups: dict[tuple[int, str, bool], list[RunOutcome]] = {}
+    for o in outcomes:
+        if o.task.study == "robustness":
+            gen = dict(o.task.generator)
+            perturbed = float(gen.get("p_drop", 0.0)) > 0 or float(gen.get("p_add", 0.0)) > 0
+            mode: str = make_config(o.task.overrides).registration
+            groups.setdefault((o.task.inputs, mode, perturbed), []).append(o)
+    entries: list[dict[str, Any]] = []
+    for (inputs, registration, perturbed), runs in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][2],
+                                                                                          kv[0][1] != "centroid")):
+        dist = np.array([d for o in runs for d in o.positions], np.float64)
+        entry: dict[str, Any] = {
+            "inputs": inputs,
+            "families": runs[0].task.families,
+            "registration": registration,
+            "set": "perturbed" if perturbed else "clean",
+            "generator": dict(runs[0].task.generator),
+            "runs": len(runs),
+            "ga1": float(np.mean([o.counts[0][0] for o in runs])),
+            "ga2": float(np.mean([o.counts[0][1] for o in runs])),
+            "ari_ga1": float(np.mean([o.ari["ga1"] for o in runs])),
+            "score": _mean_of([o.scores[0] for o in runs]),
+            "steps": int(dist.size),
+            "steps_within_2": float(np.mean(dist <= 2.0)) if dist.size else None,
+            "step_median": float(np.median(dist)) if dist.size else None,
+            "step_p95": float(np.percentile(dist, 95)) if dist.size else None,
+        }
+        clean = groups.get((inputs, registration, False))
+        if perturbed and clean:
+            entry["ga2_vs_clean"] = entry["ga2"] / float(np.mean([o.counts[0][1] for o in clean]))
+        entries.append(entry)
     return entries
 
 

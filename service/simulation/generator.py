@@ -12,11 +12,11 @@ be scored against it, beyond the paper), every structure here is a member of a *
   ``angle_jitter`` degrees and every scale by up to ``scale_jitter`` (relative), kept within
   +-15 % of the catalog size. Contact therefore holds exactly, and block positions move by a few
   units as a consequence. With probability ``p_drop`` one leaf block is left out, with ``p_add``
-  one random block is attached to a random block. Both default to 0: with the network's
-  centroid registration, adding or dropping a block moves the whole structure by several units,
-  and such a member forms a Ga1 category of its own (with 0.04 each, 13 instead of 7-8 Ga1
-  categories for 111 inputs), far beyond the paper's counts. Block numbers and types still vary
-  across families (3-7 blocks of random types).
+  one random block is attached to a random block. Both default to 0, so that the paper's tables
+  stay comparable: with centroid registration, adding or dropping a block moves the whole
+  structure by several units and such a member forms a Ga1 category of its own; the experiment's
+  robustness table runs ``p_drop = p_add = 0.2`` with centroid and with align registration.
+  Block numbers and types still vary across families (3-7 blocks of random types).
 - The finished structure is moved so that the mean of its block centroids lies within
   ``+-offset`` units of the workspace centre, and kept inside the grid.
 

@@ -7,7 +7,8 @@ from typing import Any
 
 from service.simulation.paper import PAPER_COUNTS, PAPER_SCORES, STATS
 
-__all__ = ["clustering_table", "count_table", "iteration_table", "markdown_report", "score_table"]
+__all__ = ["clustering_table", "count_table", "iteration_table", "markdown_report", "robustness_table",
+           "score_table"]
 
 _TABLE_NO = {"ga1": 2, "ga2": 3, "total": 4}
 _LEVEL_NAME = {"ga1": "Ga1 category number (CG1)", "ga2": "Ga2 category number (CG2)", "total": "total (Ga1+Ga2) (CGT)"}
@@ -105,6 +106,31 @@ def clustering_table(entries: Sequence[Mapping[str, Any]]) -> str:
     )
 
 
+def robustness_table(entries: Sequence[Mapping[str, Any]]) -> str:
+    """Beyond the paper: clean and perturbed sets (blocks dropped or added), centroid against align registration."""
+    header = ["Inputs", "families", "set", "registration", "runs", "Ga1 (mean)", "Ga2 (mean)", "Ga2 / clean",
+              "ARI Ga1", "score both %", "steps within 2 units %", "step distance median / p95"]
+    rows = []
+    for e in entries:
+        ratio = e.get("ga2_vs_clean")
+        where = "-" if e["step_median"] is None else f"{_num(e['step_median'], 2)} / {_num(e['step_p95'], 2)}"
+        rows.append(
+            [str(e["inputs"]), str(e["families"]), e["set"], e["registration"], str(e["runs"]), _num(e["ga1"], 1),
+             _num(e["ga2"], 1), "-" if ratio is None else f"{ratio:.2f}x", _num(e["ari_ga1"], 3),
+             _pct(e["score"]["both"]), _pct(e["steps_within_2"]) if e["steps"] else "-", where]
+        )
+    gen: Mapping[str, Any] = next((e["generator"] for e in entries if e["set"] == "perturbed"), {})
+    extra = ", ".join(f"{k}={v}" for k, v in gen.items()) or "none"
+    return (
+        "### Beyond the paper: robustness: perturbed sets (first iteration, no CCS)\n\n"
+        f"Perturbed sets: generator {extra} (a leaf block left out, or a random block added, in that share of the "
+        "members). Steps: the stored sequence (another member's) of each recognized member whose block count differs "
+        "from its family's, back in the observation's frame, against the blocks it matches (same type, within "
+        "d_max).\n\n"
+        + _table(header, rows)
+    )
+
+
 def markdown_report(doc: Mapping[str, Any]) -> str:
     """The whole report of an experiment document (the JSON written by ``artgrid experiment paper``)."""
     entries = doc["results"] + doc.get("baselines", [])
@@ -117,4 +143,6 @@ def markdown_report(doc: Mapping[str, Any]) -> str:
         parts.append(count_table(doc["results"], level))
     if doc.get("baselines"):
         parts.append(clustering_table(entries))
+    if doc.get("robustness"):
+        parts.append(robustness_table(doc["robustness"]))
     return "\n\n".join(parts) + "\n"

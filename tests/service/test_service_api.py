@@ -103,6 +103,22 @@ def test_demonstration_sequence_is_the_order_of_appearance(server, scenes) -> No
         assert r.json()["recognized"] is True and r.json()["ga2"]["category"] == rep.ga2.category
 
 
+def test_a_structure_missing_a_block_is_recognized_and_its_steps_land_on_the_blocks(server, scenes) -> None:  # type: ignore[no-untyped-def]
+    tower = scenes["tower"]
+    without_top = tower[:3]  # the prism on top is hidden: the centroid drops by about 10 units
+    with server.client() as c:
+        assert c.post("/cells/old-way", json={"registration": "centroid"}).status_code == 201
+        for cell in ("new-way", "old-way"):
+            _observe(c, cell, tower, sequence=[0, 1, 2, 3])
+        assert not _observe(c, "old-way", without_top, mode="recognize").recognized
+        rec = _observe(c, "new-way", without_top, mode="recognize")
+        assert rec.recognized and len(rec.assembly_sequence) == 4
+        for step, block in zip(rec.assembly_sequence, without_top, strict=False):
+            assert abs(step.x_obs - block["x"]) < 1.5 and abs(step.y_obs - block["y"]) < 1.5
+        top = rec.assembly_sequence[3]  # the hidden prism's step: where it stood in the full tower
+        assert abs(top.x_obs - tower[3]["x"]) < 1.5 and abs(top.y_obs - tower[3]["y"]) < 1.5
+
+
 def test_cell_lifecycle_export_import(server, scenes) -> None:  # type: ignore[no-untyped-def]
     with server.client() as c:
         r = c.post("/cells/line-1", json={"ga2": {"vigilance": 0.9}, "registration": True})

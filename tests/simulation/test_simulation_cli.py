@@ -93,3 +93,20 @@ def test_parse_value_and_bad_set(tmp_path: Path) -> None:
         main(["paper", "--quick", "--set", "rho9=1", "--out", str(tmp_path)])
     with pytest.raises(SystemExit):
         main(["paper", "--quick", "--set", "rho1=2.0", "--out", str(tmp_path)])
+
+
+def test_robustness_table_compares_both_registrations_on_clean_and_perturbed_sets(
+    quick: tuple[Path, dict[str, Any], int],
+) -> None:
+    out, doc, _ = quick
+    entries = {(e["inputs"], e["set"], e["registration"]): e for e in doc["robustness"]}
+    assert set(entries) == {(n, s, r) for n in (22, 45) for s in ("clean", "perturbed") for r in ("centroid", "align")}
+    for (_, kind, _), e in entries.items():
+        assert e["runs"] == 2 and e["families"] == 5
+        assert e["generator"] == ({"p_drop": 0.2, "p_add": 0.2} if kind == "perturbed" else {})
+        assert ("ga2_vs_clean" in e) == (kind == "perturbed")
+        assert e["steps_within_2"] is None or 0.0 <= e["steps_within_2"] <= 1.0
+    # A dropped or added block splits families under centroid registration; alignment keeps them together.
+    centroid, align = entries[(45, "perturbed", "centroid")], entries[(45, "perturbed", "align")]
+    assert centroid["ga1"] > 6 and align["ga1"] <= 6 and align["ari_ga1"] > centroid["ari_ga1"]
+    assert "robustness: perturbed sets" in (out / "report.md").read_text()
