@@ -16,9 +16,9 @@ Definitions (where the paper leaves room):
 - *Adjusted Rand index and purity* compare the test-pass categories after the first iteration with
   the generating families; an input with no passing category is a cluster of its own.
 - *Step positions* (runs with ``positions=True``): each input is learned with its blocks in list order as
-  its assembly sequence. In the first test pass, for every recognized input whose block count differs from
-  its family's template (a block was dropped or added) and whose Ga2 category stores another input's
-  sequence (not one it founded itself), the reply's stored steps are taken back to the
+  its assembly sequence. In the first test pass, for every recognized input whose Ga2 category stores
+  another input's sequence (not one it founded itself) and, in a set with dropped or added blocks, whose
+  block count differs from its family's template, the reply's stored steps are taken back to the
   observation's frame (pose minus ``offset``) and paired with the input's blocks of the same type by an
   optimal assignment; the distance of every pair closer than the Ga2 ``d_max`` (a matched block) is kept.
 
@@ -190,6 +190,7 @@ def run_task(task: Task) -> RunOutcome:
         config = config.with_overrides({"flat": True})
     net = ARTgrid(config)
     positions: list[float] = []
+    perturbed = _perturbed(task.generator)
     founder: dict[int, int] = {}  # Ga2 category -> the input whose sequence it stores
     for k, order in enumerate(orders):
         learned = {}
@@ -204,7 +205,8 @@ def run_task(task: Task) -> RunOutcome:
             r = net.recognize(st.grid, st.mto)
             tested.append((r.ga1.category, r.ga2.category))
             if (task.positions and k == 0 and r.recognized and r.ga2.category is not None
-                    and founder.get(r.ga2.category) != i and len(st.objects) != len(s.families[st.family].parts)):
+                    and founder.get(r.ga2.category) != i
+                    and (len(st.objects) != len(s.families[st.family].parts) or not perturbed)):
                 positions += _step_distances(r, st.mto, config.ga2.d_max)
         sc = choice_scores([learned[i] for i in range(len(s))], tested)
         if task.model == "flat":
@@ -218,6 +220,12 @@ def run_task(task: Task) -> RunOutcome:
     levels = ("", "ga2") if task.model == "flat" else ("ga1", "ga2")
     ari, pur = _clustering(s.labels, first_test, levels)
     return RunOutcome(task, tuple(scores), tuple(counts), ari, pur, gallery, tuple(positions))
+
+
+def _perturbed(generator: Overrides) -> bool:
+    """Whether a generator setting drops or adds blocks."""
+    gen = dict(generator)
+    return float(gen.get("p_drop", 0.0)) > 0 or float(gen.get("p_add", 0.0)) > 0
 
 
 def _step_distances(result: ARTgridResult, objects: Sequence[tuple[int, float, float, float]], d_max: float
@@ -319,8 +327,7 @@ def robustness(outcomes: Sequence[RunOutcome]) -> list[dict[str, Any]]:
     groups: dict[tuple[int, str, bool], list[RunOutcome]] = {}
     for o in outcomes:
         if o.task.study == "robustness":
-            gen = dict(o.task.generator)
-            perturbed = float(gen.get("p_drop", 0.0)) > 0 or float(gen.get("p_add", 0.0)) > 0
+            perturbed = _perturbed(o.task.generator)
             mode: str = make_config(o.task.overrides).registration
             groups.setdefault((o.task.inputs, mode, perturbed), []).append(o)
     entries: list[dict[str, Any]] = []

@@ -124,9 +124,9 @@ def robustness_table(entries: Sequence[Mapping[str, Any]]) -> str:
     return (
         "### Beyond the paper: robustness: perturbed sets (first iteration, no CCS)\n\n"
         f"Perturbed sets: generator {extra} (a leaf block left out, or a random block added, in that share of the "
-        "members). Steps: the stored sequence (another member's) of each recognized member whose block count differs "
-        "from its family's, back in the observation's frame, against the blocks it matches (same type, within "
-        "d_max).\n\n"
+        "members). Steps: the stored sequence (another member's) of each recognized member (in perturbed sets, of each "
+        "whose block count differs from its family's), back in the observation's frame, against the blocks it "
+        "matches (same type, within d_max); on clean sets this is what the members' own jitter leaves.\n\n"
         + _table(header, rows)
     )
 
