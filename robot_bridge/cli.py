@@ -14,12 +14,14 @@ import dataclasses
 import json
 import math
 import os
+import re
 import signal
 import sys
 from collections.abc import Coroutine
 from pathlib import Path
 from typing import Any, TypeVar
 
+import zenoh
 from pydantic import ValidationError
 
 from robot_bridge.bridge import DEFAULT_ARM_PORT, Bridge, BridgeConfig, BuildReport
@@ -149,6 +151,11 @@ def _bridge(args: argparse.Namespace) -> int:
                 return int(Exit.OK)
             return int(Exit.UNREACHABLE if report.arm_unreachable else Exit.FAILED)
         return asyncio.run(_with_sim(sim, b, _serve_zenoh(b, args.cell, args.connect, args.dry_run, args.orders)))
+    except zenoh.ZError as exc:
+        reason = re.sub(r"\s+at \S+\.rs:\d+\.?", "", str(exc))
+        raise CommandError(
+            f"no Zenoh router at {args.connect} ({reason}); start it or change --connect", Exit.UNREACHABLE
+        ) from None
     except BrokenPipeError:
         # stdout closed early (e.g. piped into head): stop quietly, as other command-line tools do
         with contextlib.suppress(OSError):

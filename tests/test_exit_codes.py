@@ -177,6 +177,9 @@ def test_3_serve_and_bridge_cannot_reach_their_router_or_arm(inputs: dict[str, P
     assert _call("bridge", ["--order", str(inputs["order.json"]), "--arm-port", str(free_port()), "--quiet"]) == 3
     report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert report["status"] == "failed" and report["arm_unreachable"] is True
+    assert _call("bridge", ["--connect", router]) == 3  # serving orders from Zenoh needs the router
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert router in line and "--connect" in line, line
 
 
 def _busy() -> Callable[[], socket.socket]:
