@@ -18,6 +18,7 @@ from schemas._types import (
 )
 from schemas.arm import MAX_LINE_BYTES, ArmNotice, ArmReply, ArmRequest, ErrorCode, Verb
 from schemas.build import BuildEvent, BuildOrder, BuildRequest, BuildState, BuildStatus, Origin, PlannedStep
+from schemas.camera import CameraInfo, CameraSettings
 from schemas.cells import CategoryInfo, CategoryTree, CellConfig, CellInfo, Ga1Node, LevelParams
 from schemas.errors import ERRORS, ErrorSpec
 from schemas.objects import AssemblyStep, MTOObject, ObjectPose, SeenObject
@@ -54,6 +55,8 @@ __all__ = [
     "BuildRequest",
     "BuildState",
     "BuildStatus",
+    "CameraInfo",
+    "CameraSettings",
     "CandidateOutcome",
     "CategoryInfo",
     "CategoryTree",

@@ -22,6 +22,7 @@ from schemas._types import MAX_MESSAGE
 from schemas.observe import ErrorReply
 
 __all__ = [
+    "AMBIGUOUS_SCENE",
     "BAD_INPUT",
     "BAD_OWNER_REPLY",
     "BUILD_NOT_FOUND",
@@ -142,6 +143,9 @@ RATE_LIMITED: Final = ErrorSpec(
     "rate_limited", 429, True, "Too many new cells from this client in a short time (see --cell-creations-per-minute)"
 )
 HOST_REFUSED: Final = ErrorSpec("host_refused", 421, False, "The Host header names no host this service answers to")
+AMBIGUOUS_SCENE: Final = ErrorSpec(
+    "ambiguous_scene", 422, False, "Some objects of the image are doubtful, so it is not learned (detail names them)"
+)
 # Build orders (POST /cells/{cell}/build, artgrid/<cell>/plan and artgrid/<cell>/build/request).
 UNKNOWN_CATEGORY: Final = ErrorSpec(
     "unknown_category", 422, False, "The structure to build is no Ga2 category of the cell"
@@ -178,6 +182,7 @@ ERRORS: Final[Mapping[str, ErrorSpec]] = _table(
         STORE_UNAVAILABLE, NO_OWNER, OWNER_UNAVAILABLE, BAD_OWNER_REPLY, INTERNAL,
         UNKNOWN_CATEGORY, NO_SEQUENCE, PARTS_MISSING, OUT_OF_WORKSPACE, BUILD_NOT_FOUND, NO_BRIDGE, NO_BRIDGE_LINK,
         ORIGIN_REFUSED, HOST_REFUSED, REQUEST_TIMEOUT, CELL_LIMIT, RATE_LIMITED,
+        AMBIGUOUS_SCENE,
     )
 )
 

@@ -11,6 +11,7 @@ get wants many cells, a chunk with wildcards such as ``*`` or ``line-$*``)::
     artgrid/<cell>/categories     get   CategoryTree JSON; ``?id=N``: the CategoryInfo of category N
     artgrid/<cell>/info           get   CellInfo JSON of the cell (a wildcard: every instance's cells)
     artgrid/<cell>/rest           get   one REST request about the cell, run by its owner
+    artgrid/<cell>/background     get   the cell's empty-table image (PNG/JPEG payload) -> CameraInfo JSON
     artgrid/<cell>/plan           get   BuildRequest JSON -> the BuildOrder the service would send
     artgrid/<cell>/build/request  put   BuildRequest JSON: the service plans it and publishes the order
     artgrid/<cell>/build          put   a BuildOrder for the cell's robot bridge
@@ -90,6 +91,7 @@ class Topic(StrEnum):
     CATEGORIES = "categories"
     INFO = "info"
     REST = "rest"
+    BACKGROUND = "background"
     PLAN = "plan"
     BUILD = "build"
     BUILD_REQUEST = "build/request"

@@ -43,6 +43,8 @@ class SeenObject(BaseModel):
     rotation: Angle = 0.0
     scale: Scale = 1.0
     confidence: Unit = 1.0
+    #: Detected below the cell's confidence threshold (recognize answers; learning refuses the image).
+    doubtful: bool = False
 
 
 class MTOObject(BaseModel):

@@ -26,7 +26,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 import schemas
 from schemas import errors as codes
 from schemas.errors import ErrorSpec
-from service.api import build, cells, observe, ops, page
+from service.api import build, camera, cells, observe, ops, page
 from service.api.forward import Forwarder, ForwardMiddleware, local_handler
 from service.api.guard import OriginGuardMiddleware
 from service.api.limits import BodyLimitMiddleware
@@ -152,6 +152,7 @@ def create_app(settings: Settings | None = None, hub: CellHub | None = None) -> 
 
     app.include_router(observe.router)
     app.include_router(cells.router)
+    app.include_router(camera.router)
     app.include_router(build.router)
     app.include_router(ops.router)
     app.include_router(page.page_router())
@@ -162,7 +163,7 @@ def create_app(settings: Settings | None = None, hub: CellHub | None = None) -> 
         if exc.spec is codes.INTERNAL:
             log.error("service error on %s %s: %s", request.method, request.url.path, exc)
             headers = _CLOSE
-        return _error(exc.spec, str(exc), headers=headers)
+        return _error(exc.spec, str(exc), exc.detail, headers=headers)
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:

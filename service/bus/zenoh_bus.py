@@ -152,8 +152,7 @@ class _InvalidPayload(BadInput):
 def error_reply(exc: BaseException) -> ErrorReply:
     """The :class:`schemas.ErrorReply` sent for ``exc`` (a ServiceError keeps its code, anything else is internal)."""
     if isinstance(exc, ServiceError):
-        detail = exc.detail if isinstance(exc, _InvalidPayload) else None
-        return exc.spec.reply(str(exc), detail)
+        return exc.spec.reply(str(exc), exc.detail)
     return errors.INTERNAL.reply("internal error; see the service log")
 
 

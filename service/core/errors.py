@@ -20,7 +20,8 @@ Tree::
     ├── OutOfWorkspace    out_of_workspace
     ├── BuildNotFound     build_not_found
     ├── NoBridge          no_bridge
-    └── NoBridgeLink      no_bridge_link
+    ├── NoBridgeLink      no_bridge_link
+    └── AmbiguousScene    ambiguous_scene    (doubtful objects in an image to learn; ``detail`` names them)
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from schemas import errors
 from schemas.errors import ErrorSpec
 
 __all__ = [
+    "AmbiguousScene",
     "BadInput",
     "BuildNotFound",
     "CategoryNotFound",
@@ -59,6 +61,8 @@ class ServiceError(Exception):
     #: The ErrorReply code and the HTTP status, both from ``spec``.
     code: ClassVar[str] = errors.INTERNAL.code
     status: ClassVar[int] = errors.INTERNAL.status
+    #: Per-item detail of the ErrorReply (None for most errors).
+    detail: list[dict[str, str]] | None = None
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
         super().__init_subclass__(**kwargs)
@@ -173,3 +177,13 @@ class NoBridgeLink(ServiceError):
     """The Zenoh endpoint is off, so a build order cannot be published for the bridge."""
 
     spec = errors.NO_BRIDGE_LINK
+
+
+class AmbiguousScene(ServiceError):
+    """An image to learn holds objects below the cell's confidence threshold; nothing was learned."""
+
+    spec = errors.AMBIGUOUS_SCENE
+
+    def __init__(self, message: str, detail: list[dict[str, str]]) -> None:
+        super().__init__(message)
+        self.detail = detail

@@ -20,6 +20,7 @@ Decisions where the contract is silent:
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import fnmatch
 import logging
 import math
@@ -37,8 +38,10 @@ from schemas import CELL_PATTERN, MAX_ANGLE, MAX_COORD, MAX_OBJECTS, MAX_SCALE, 
 from service.artgrid import ARTgrid, ARTgridConfig, ARTgridResult
 from service.core import convert
 from service.core.build import BuildBook, Part, plan_order, where_it_stands
+from service.core.camera import CameraSetup
 from service.core.cell import Cell, LearnEvent
 from service.core.errors import (
+    AmbiguousScene,
     BadInput,
     CategoryNotFound,
     CellExists,
@@ -117,6 +120,9 @@ class CellHub:
         self._creations = RateLimiter(self.settings.cell_creations_per_minute)
         side = max(1, math.isqrt(self.settings.max_image_pixels))
         self._image_limits = ImageLimits(max_width=side, max_height=side, max_bytes=self.settings.max_body_bytes)
+        #: each cell's camera setup (cells without one use the default camera)
+        self._cameras: dict[str, CameraSetup] = {}
+        self._camera_lock = asyncio.Lock()
 
     # -- life cycle -----------------------------------------------------------------------------------------------
 
@@ -125,6 +131,12 @@ class CellHub:
         self._store = await asyncio.to_thread(open_store, self.settings.store_address())
         for name, config in await asyncio.to_thread(self._store.cells):
             self._cells[name] = await asyncio.to_thread(self._load, name, config)
+            raw = await asyncio.to_thread(self._store.camera, name)
+            if raw is not None:
+                try:
+                    self._cameras[name] = CameraSetup.from_bytes(raw, self._image_limits)
+                except (ValueError, KeyError, TypeError) as exc:
+                    log.warning("cell %s: stored camera setup unusable (%s); using the default camera", name, exc)
         self.ready = True
         log.info("loaded %d cell(s) from %s", len(self._cells), self._store.location)
 
@@ -277,11 +289,16 @@ class CellHub:
             owner=self.settings.instance_name[:128],
         )
 
-    async def _detect(self, data: bytes) -> list[Any]:
+    async def _detect(self, data: bytes, cell: str) -> list[Any]:
+        """Objects in an image of ``cell``, through the cell's calibration and empty-table image."""
         from service.perception.detection import detect
 
+        camera = self._cameras.get(cell, CameraSetup())
         try:
-            found = await asyncio.to_thread(detect, data, None, self.catalog, limits=self._image_limits)
+            found = await asyncio.to_thread(
+                detect, data, camera.calibration, self.catalog, limits=self._image_limits,
+                background=camera.background_image(),
+            )  # fmt: skip
         except ImageTooLargeError as exc:
             raise PayloadTooLarge(f"image too large: {exc}") from None
         except PerceptionError as exc:
@@ -290,8 +307,41 @@ class CellHub:
             raise BadInput(f"the image shows {len(found)} objects, more than the limit of {MAX_OBJECTS}")
         return list(found)
 
+    def _doubtful(self, cell: str, objects: Sequence[Any]) -> list[int]:
+        """Indices of detected objects below the cell's confidence threshold."""
+        threshold = self._cameras.get(cell, CameraSetup()).min_confidence
+        return [i for i, o in enumerate(objects) if getattr(o, "confidence", 1.0) < threshold]
+
+    def _seen(self, cell: str, scene: Sequence[Any]) -> list[schemas.SeenObject]:
+        seen = convert.seen(scene, self.catalog)
+        for i in self._doubtful(cell, scene[: len(seen)]):
+            seen[i] = seen[i].model_copy(update={"doubtful": True})
+        return seen
+
+    def _refuse_doubtful(self, cell: str, scene: Sequence[Any], where: str = "") -> None:
+        """Raise AmbiguousScene if any detected object of ``scene`` is doubtful (the image is not learned)."""
+        bad = self._doubtful(cell, scene)
+        if not bad:
+            return
+        threshold = self._cameras.get(cell, CameraSetup()).min_confidence
+        detail = [
+            {
+                "object": str(i), "type": self.catalog[int(scene[i].type)].name, "x": f"{scene[i].x:.1f}",
+                "y": f"{scene[i].y:.1f}", "confidence": f"{scene[i].confidence:.3f}",
+            }
+            for i in bad
+        ]  # fmt: skip
+        listed = ", ".join(
+            f"#{d['object']} {d['type']} at ({d['x']}, {d['y']}) confidence {d['confidence']}" for d in detail
+        )
+        raise AmbiguousScene(
+            f"{where}{len(bad)} of {len(scene)} objects are doubtful (below the cell's threshold {threshold:g}): "
+            f"{listed}; nothing was learned",
+            detail,
+        )
+
     async def _scene(
-        self, objects: Sequence[schemas.ObjectPose] | None, image: schemas.ImageData | None
+        self, objects: Sequence[schemas.ObjectPose] | None, image: schemas.ImageData | None, cell: str
     ) -> list[Any]:
         if objects is not None:
             scene: list[Any] = convert.resolve_objects(objects, self.catalog)
@@ -299,7 +349,7 @@ class CellHub:
                 raise BadInput("the observation has no objects: a structure needs at least one")
             return scene
         assert image is not None
-        scene = await self._detect(bytes(image.data))
+        scene = await self._detect(bytes(image.data), cell)
         if not scene:
             raise BadInput("no objects were found in the image")
         return scene
@@ -314,9 +364,11 @@ class CellHub:
         self._check_name(obs.cell)
         if obs.mode == "recognize":
             self._get(obs.cell)
-        scene = await self._scene(obs.objects, obs.image)
+        scene = await self._scene(obs.objects, obs.image, obs.cell)
+        if obs.mode == "learn":
+            self._refuse_doubtful(obs.cell, scene)
         sequence = None if obs.sequence is None else tuple(obs.sequence)
-        seen = convert.seen(scene, self.catalog)
+        seen = self._seen(obs.cell, scene)
         return await self._run(obs.cell, obs.mode, scene, seen, sequence, source, [], client or source)
 
     async def demonstrate(
@@ -337,7 +389,10 @@ class CellHub:
             else:
                 assert frame.image is not None
                 try:
-                    frames.append(await self._detect(bytes(frame.image.data)))
+                    found = await self._detect(bytes(frame.image.data), demo.cell)
+                    if demo.mode == "learn":
+                        self._refuse_doubtful(demo.cell, found)
+                    frames.append(found)
                 except ServiceError as exc:
                     exc.message = f"frames[{i}]: {exc.message}"
                     raise
@@ -353,7 +408,7 @@ class CellHub:
         if len(scene) > MAX_OBJECTS:
             raise BadInput(f"the demonstration shows {len(scene)} objects, more than the limit of {MAX_OBJECTS}")
         sequence = tuple(int(i) for i in shown.sequence) if shown.sequence is not None else None
-        seen = convert.seen(scene, self.catalog)
+        seen = self._seen(demo.cell, scene)
         gone = convert.seen([getattr(d, "object", d) for d in shown.disappeared], self.catalog)
         return await self._run(demo.cell, demo.mode, scene, seen, sequence, source, gone, client or source)
 
@@ -487,6 +542,7 @@ class CellHub:
                 self._check_alive(cell)
                 await _write(store.delete_cell, name)
                 cell.deleted = True
+                self._cameras.pop(name, None)
                 if self._cells.get(name) is cell:
                     del self._cells[name]
 
@@ -507,6 +563,95 @@ class CellHub:
                 return self._info(cell)
 
         return await self._shielded(reset())
+
+    # -- the camera -----------------------------------------------------------------------------------------------
+
+    async def camera(self, name: str) -> schemas.CameraInfo:
+        """The cell's camera setup; CellNotFound if the cell is missing."""
+        self._require_ready()
+        self._get(name)
+        return self._cameras.get(name, CameraSetup()).info(name)
+
+    async def _set_camera(self, name: str, change: Callable[[CameraSetup], CameraSetup]) -> schemas.CameraInfo:
+        """Apply ``change`` to the cell's setup (creating the cell if missing) and store it before it is used."""
+        store = self._require_ready()
+
+        async def run() -> schemas.CameraInfo:
+            await self._get_or_create(name)
+            async with self._camera_lock:
+                new = change(self._cameras.get(name, CameraSetup()))
+                await _write(store.set_camera, name, new.to_bytes())
+                self._cameras[name] = new
+                return new.info(name)
+
+        return await self._shielded(run())
+
+    async def calibrate(
+        self, name: str, image: bytes, layout: dict[int, tuple[float, float]] | None = None,
+        size: float | None = None, *, dry_run: bool = False,
+    ) -> schemas.CameraInfo:  # fmt: skip
+        """Fit the cell's calibration to the markers in ``image`` and store it (``dry_run``: only report it)."""
+        from service.perception.markers import MARKER_SIZE, calibrate_from_markers
+
+        self._require_ready()
+        self._check_name(name)
+        try:
+            fit = await asyncio.to_thread(
+                calibrate_from_markers, image, layout, size=MARKER_SIZE if size is None else size,
+                limits=self._image_limits,
+            )  # fmt: skip
+        except ImageTooLargeError as exc:
+            raise PayloadTooLarge(f"image too large: {exc}") from None
+        except PerceptionError as exc:
+            raise BadInput(f"calibration: {exc}") from None
+
+        def change(old: CameraSetup) -> CameraSetup:
+            return dataclasses.replace(
+                old, calibration=fit.calibration, markers_found=tuple(sorted(fit.found)), residual=fit.residual
+            )
+
+        if dry_run:
+            return change(self._cameras.get(name, CameraSetup())).info(name)
+        return await self._set_camera(name, change)
+
+    async def set_background(self, name: str, image: bytes) -> schemas.CameraInfo:
+        """Store ``image`` as the cell's empty table; refused if it shows objects."""
+        from service.perception.detection import detect
+
+        self._require_ready()
+        self._check_name(name)
+        camera = self._cameras.get(name, CameraSetup())
+        try:
+            candidate = await asyncio.to_thread(camera.with_background, image, self._image_limits)
+            found = await asyncio.to_thread(detect, image, camera.calibration, self.catalog, limits=self._image_limits)
+        except ImageTooLargeError as exc:
+            raise PayloadTooLarge(f"image too large: {exc}") from None
+        except PerceptionError as exc:
+            raise BadInput(f"empty-table image: {exc}") from None
+        if found:
+            where = ", ".join(f"{self.catalog[o.type].name} at ({o.x:.0f}, {o.y:.0f})" for o in found[:5])
+            raise BadInput(
+                f"the empty-table image shows {len(found)} object(s) ({where}); clear the table and take it again"
+            )
+        bg = candidate.background_image()
+        return await self._set_camera(name, lambda old: dataclasses.replace(old, background=image, _image=bg))
+
+    async def set_camera_settings(self, name: str, settings: schemas.CameraSettings) -> schemas.CameraInfo:
+        """Change the threshold, or forget the calibration or the empty-table image; CellNotFound if missing."""
+        self._require_ready()
+        self._get(name)
+
+        def change(old: CameraSetup) -> CameraSetup:
+            new = old
+            if settings.min_confidence is not None:
+                new = dataclasses.replace(new, min_confidence=float(settings.min_confidence))
+            if settings.clear_calibration:
+                new = dataclasses.replace(new, calibration=None, markers_found=(), residual=None)
+            if settings.clear_background:
+                new = dataclasses.replace(new, background=None, _image=None)
+            return new
+
+        return await self._set_camera(name, change)
 
     # -- categories -----------------------------------------------------------------------------------------------
 
@@ -617,7 +762,7 @@ class CellHub:
         else:
             assert req.parts_image is not None
             try:
-                loose = await self._detect(bytes(req.parts_image.data))
+                loose = await self._detect(bytes(req.parts_image.data), name)
             except ServiceError as exc:
                 exc.message = f"parts_image: {exc.message}"
                 raise

@@ -29,7 +29,7 @@ with a distance-transform watershed (for same-colour blocks whose outlines blurr
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -54,6 +54,8 @@ _HUE_TOLERANCE = 15  # OpenCV hue units (0-180), i.e. 30 degrees
 _MIN_SATURATION = 70
 _MIN_AREA_FRACTION = 0.3  # of the smallest candidate type's area at scale 1
 _SPLIT_IOU = 0.8
+_SIZE_OK = (0.8, 1.25)  # scales that are fully plausible; confidence falls to 0 at 0.5 and 1.8
+_HUE_EXACT = 3  # hue units (0-180) of drift (jitter, a colour cast) that cost no confidence
 _RIDGE_RATIO = 0.12  # depth of a line dip, relative to the brightness around it, that marks an outline
 
 
@@ -65,6 +67,16 @@ class _Fit:
     rotation: float
     scale: float
     iou: float
+    colour: float = 1.0
+
+    @property
+    def confidence(self) -> float:
+        """Shape fit x colour match x plausibility of the size."""
+        s = self.scale
+        size = 1.0 if _SIZE_OK[0] <= s <= _SIZE_OK[1] else max(
+            0.0, 1.0 - (_SIZE_OK[0] - s) / 0.3 if s < _SIZE_OK[0] else 1.0 - (s - _SIZE_OK[1]) / 0.55
+        )
+        return min(max(self.iou, 0.0), 1.0) * self.colour * size
 
 
 def _colour_classes(catalog: Catalog) -> list[tuple[int, list[ObjectType]]]:
@@ -90,6 +102,31 @@ def _hue_tables(classes: list[tuple[int, list[ObjectType]]]) -> tuple[np.ndarray
     close = (np.min(dist, axis=0) <= _HUE_TOLERANCE).astype(np.uint8)
     close[180:] = 0
     return nearest, close
+
+
+def _colour_scores(
+    hue: np.ndarray,
+    seeds: np.ndarray,
+    n: int,
+    seed_class: dict[int, int],
+    classes: list[tuple[int, list[ObjectType]]],
+) -> dict[int, float]:
+    """How well each seed's mean hue matches its colour class: 1 on it, 0 halfway to the next class."""
+    angle = hue.astype(np.float32) * np.float32(math.pi / 90.0)
+    index = np.arange(1, n + 1)
+    c = ndimage.sum_labels(np.cos(angle), seeds, index)
+    s = ndimage.sum_labels(np.sin(angle), seeds, index)
+    out: dict[int, float] = {}
+    for lab, ci, si in zip(index, c, s, strict=True):
+        k = seed_class[int(lab)]
+        mean = (math.degrees(math.atan2(float(si), float(ci))) / 2.0) % 180.0
+        hk = classes[k][0]
+        d = abs(mean - hk)
+        d = min(d, 180.0 - d)
+        others = [min(abs(h - hk), 180 - abs(h - hk)) for j, (h, _) in enumerate(classes) if j != k]
+        half = (min(others) if others else 90.0) / 2.0
+        out[int(lab)] = float(min(max(1.0 - max(d - _HUE_EXACT, 0.0) / max(half - _HUE_EXACT, 1.0), 0.0), 1.0))
+    return out
 
 
 def _orientation(t: ObjectType, pts: np.ndarray, cx: float, cy: float, moments: tuple[float, float, float]) -> float:
@@ -256,6 +293,7 @@ def detect(
     px_area = float(cal.pixel_area(np.array([[w / 2.0, h / 2.0]]))[0])
     seeds = np.zeros((h, w), dtype=np.int32)
     seed_types: dict[int, list[ObjectType]] = {}
+    seed_class: dict[int, int] = {}
     kernel = np.ones((3, 3), np.uint8)
     next_label = 1
     for k, (_, members) in enumerate(classes):
@@ -274,12 +312,15 @@ def detect(
                 continue
             relabel[lab] = next_label
             seed_types[next_label] = members
+            seed_class[next_label] = k
             next_label += 1
         if relabel.any():
             mapped = relabel[labels]
             np.copyto(seeds[y0:y1, x0:x1], mapped, where=mapped > 0)
     if next_label == 1:
         return []
+
+    colour = _colour_scores(hue, seeds, next_label - 1, seed_class, classes)
 
     # Nearest seed for every pixel; DIST_LABEL_PIXEL numbers the zero (seed) pixels in scan order.
     src = (seeds == 0).astype(np.uint8)
@@ -306,13 +347,15 @@ def detect(
         if best is not None and best.iou < _SPLIT_IOU and region.area > 1.6 * min(t.area for t in members) * 0.85**2:
             parts = _split(mask)
         fits: list[_Fit] = []
+        if best is not None:
+            best = replace(best, colour=colour[lab])
         for part in parts if len(parts) > 1 else []:
             sub = _Region(part, y0, x0, cal)
             if sub.area < _MIN_AREA_FRACTION * smallest:
                 continue
             f = _fit(sub, members, cal)
             if f is not None:
-                fits.append(f)
+                fits.append(replace(f, colour=colour[lab]))
         # A split stands only if its parts fit clearly better than the whole did.
         if fits and (best is None or min(f.iou for f in fits) > best.iou + 0.05):
             found.extend(fits)
@@ -320,10 +363,10 @@ def detect(
             if best.iou < min_confidence:
                 alt = _fit(region, all_types, cal)
                 if alt is not None and alt.iou > best.iou:
-                    best = alt
+                    best = replace(alt, colour=colour[lab])
             found.append(best)
     out = [
-        DetectedObject(f.type.id, f.x, f.y, f.rotation, f.scale, round(min(max(float(f.iou), 0.0), 1.0), 4))
+        DetectedObject(f.type.id, f.x, f.y, f.rotation, f.scale, round(float(f.confidence), 4))
         for f in found
         if f.iou >= min_confidence
     ]

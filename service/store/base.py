@@ -184,6 +184,17 @@ class Store(ABC):
     def last_id(self, cell: str) -> int:
         """Id of the latest log row of ``cell`` (0 when empty)."""
 
+    # -- the camera -----------------------------------------------------------------------------------------------
+
+    @abstractmethod
+    def camera(self, cell: str) -> bytes | None:
+        """The cell's camera setup (calibration, empty-table image, confidence threshold) as stored, or None."""
+
+    @abstractmethod
+    def set_camera(self, cell: str, setup: bytes) -> None:
+        """Store the cell's camera setup (opaque bytes, written by the hub); it goes with the cell on delete
+        and stays through reset and import (the camera is not memory)."""
+
     # -- ownership ------------------------------------------------------------------------------------------------
 
     def claim(self, instance: str, patterns: Sequence[str], *, wait: float = 0.0) -> None:

@@ -67,6 +67,10 @@ CREATE TABLE IF NOT EXISTS observations (
     sequence TEXT
 );
 CREATE INDEX IF NOT EXISTS observations_cell ON observations (cell, id);
+CREATE TABLE IF NOT EXISTS cameras (
+    cell  TEXT PRIMARY KEY,
+    setup BLOB NOT NULL
+);
 CREATE TABLE IF NOT EXISTS checkpoints (
     cell     TEXT PRIMARY KEY,
     event_id INTEGER NOT NULL,
@@ -81,6 +85,7 @@ _COLUMNS = {
     "cells": {"name", "config", "created"},
     "observations": {"id", "cell", "ts", "source", "mode", "objects", "sequence"},
     "checkpoints": {"cell", "event_id", "events", "ts", "state"},
+    "cameras": {"cell", "setup"},
 }
 
 
@@ -213,6 +218,7 @@ class SQLiteStore(Store):
         with self._tx() as db:
             db.execute("DELETE FROM observations WHERE cell = ?", (name,))
             db.execute("DELETE FROM checkpoints WHERE cell = ?", (name,))
+            db.execute("DELETE FROM cameras WHERE cell = ?", (name,))
             db.execute("DELETE FROM cells WHERE name = ?", (name,))
 
     def reset_cell(self, name: str) -> None:
@@ -300,6 +306,15 @@ class SQLiteStore(Store):
                     (cell, oid, events, time.time(), checkpoint),
                 )
             return oid
+
+    def camera(self, cell: str) -> bytes | None:
+        with self._read() as db:
+            row = db.execute("SELECT setup FROM cameras WHERE cell = ?", (cell,)).fetchone()
+        return None if row is None else bytes(row["setup"])
+
+    def set_camera(self, cell: str, setup: bytes) -> None:
+        with self._tx() as db:
+            db.execute("INSERT OR REPLACE INTO cameras (cell, setup) VALUES (?, ?)", (cell, setup))
 
     def write_checkpoint(self, cell: str, event_id: int, events: int, state: bytes) -> None:
         """Store the state of ``cell`` covering log rows up to ``event_id``."""

@@ -51,6 +51,7 @@ EXPECTED = {
     "request_timeout": (408, False, client.ServerError),
     "cell_limit": (409, False, client.Conflict),
     "rate_limited": (429, True, client.ServerError),
+    "ambiguous_scene": (422, False, client.InvalidInput),
 }
 
 
@@ -68,7 +69,7 @@ def test_core_errors_take_code_and_status_from_the_table() -> None:
         if isinstance(cls, type) and issubclass(cls, core_errors.ServiceError)
     }
     assert found == {c: EXPECTED[c][0] for c in found}
-    assert len(found) == 18
+    assert len(found) == 19
 
 
 @pytest.fixture
