@@ -12,7 +12,7 @@ from fastapi import APIRouter, Body, Query, Request
 import schemas
 from schemas.errors import CELL_NOT_FOUND, PAYLOAD_TOO_LARGE, UNAUTHORIZED
 from service.api.cells import CellPath
-from service.api.deps import Hub, ReadAccess, WriteAccess, errors
+from service.api.deps import Hub, ReadAccess, WriteAccess, client_of, errors
 from service.core.errors import BadInput
 
 __all__ = ["router"]
@@ -95,7 +95,9 @@ async def calibrate(
             layout = parse_layout(markers)
         except CalibrationError as exc:
             raise BadInput(f"markers: {exc}") from None
-    return await hub.calibrate(cell, await _image(request), layout, marker_size, dry_run=dry_run)
+    return await hub.calibrate(
+        cell, await _image(request), layout, marker_size, dry_run=dry_run, client=client_of(request)
+    )
 
 
 @router.post(
@@ -108,4 +110,4 @@ async def calibrate(
 async def background(cell: CellPath, request: Request, hub: Hub, _: WriteAccess) -> schemas.CameraInfo:
     """The table as the camera sees it with no blocks on it; detection then tells blocks from this image (grain,
     mats and fixed shadows are table). Refused if it shows objects. A missing cell is created."""
-    return await hub.set_background(cell, await _image(request))
+    return await hub.set_background(cell, await _image(request), client=client_of(request))

@@ -572,12 +572,14 @@ class CellHub:
         self._get(name)
         return self._cameras.get(name, CameraSetup()).info(name)
 
-    async def _set_camera(self, name: str, change: Callable[[CameraSetup], CameraSetup]) -> schemas.CameraInfo:
+    async def _set_camera(
+        self, name: str, change: Callable[[CameraSetup], CameraSetup], client: str = ""
+    ) -> schemas.CameraInfo:
         """Apply ``change`` to the cell's setup (creating the cell if missing) and store it before it is used."""
         store = self._require_ready()
 
         async def run() -> schemas.CameraInfo:
-            await self._get_or_create(name)
+            await self._get_or_create(name, client)
             async with self._camera_lock:
                 new = change(self._cameras.get(name, CameraSetup()))
                 await _write(store.set_camera, name, new.to_bytes())
@@ -588,7 +590,7 @@ class CellHub:
 
     async def calibrate(
         self, name: str, image: bytes, layout: dict[int, tuple[float, float]] | None = None,
-        size: float | None = None, *, dry_run: bool = False,
+        size: float | None = None, *, dry_run: bool = False, client: str = "",
     ) -> schemas.CameraInfo:  # fmt: skip
         """Fit the cell's calibration to the markers in ``image`` and store it (``dry_run``: only report it)."""
         from service.perception.markers import MARKER_SIZE, calibrate_from_markers
@@ -612,9 +614,9 @@ class CellHub:
 
         if dry_run:
             return change(self._cameras.get(name, CameraSetup())).info(name)
-        return await self._set_camera(name, change)
+        return await self._set_camera(name, change, client)
 
-    async def set_background(self, name: str, image: bytes) -> schemas.CameraInfo:
+    async def set_background(self, name: str, image: bytes, *, client: str = "") -> schemas.CameraInfo:
         """Store ``image`` as the cell's empty table; refused if it shows objects."""
         from service.perception.detection import detect
 
@@ -634,7 +636,7 @@ class CellHub:
                 f"the empty-table image shows {len(found)} object(s) ({where}); clear the table and take it again"
             )
         bg = candidate.background_image()
-        return await self._set_camera(name, lambda old: dataclasses.replace(old, background=image, _image=bg))
+        return await self._set_camera(name, lambda old: dataclasses.replace(old, background=image, _image=bg), client)
 
     async def set_camera_settings(self, name: str, settings: schemas.CameraSettings) -> schemas.CameraInfo:
         """Change the threshold, or forget the calibration or the empty-table image; CellNotFound if missing."""
