@@ -5,6 +5,11 @@ random layouts drawn by the synthetic camera (noise, blur, lighting, JPEG qualit
 to :func:`detect` as JPEG bytes, as a client would send them; decoding is part of the timing.
 Prints the median and 95th percentile in milliseconds, and the detection accuracy on the same
 scenes so that a fast but wrong detector is visible.
+
+It then scores detection on ``--shots`` images of the harder synthetic camera
+(:mod:`service.perception.tablecam`: tinted, textured and shadowed tables, tilted views, JPEG 60-95)
+through their true calibration, and on its tilted shots again through the calibration found from
+their ArUco markers, with the worst workspace-corner error of those calibrations.
 """
 
 from __future__ import annotations
@@ -23,6 +28,9 @@ import numpy as np
 from schemas.cli import doc
 from schemas.cli import parser as make_parser
 from service.perception import detect, encode_image, random_scene, render, render_image
+from service.perception.evaluation import Figures, score_scene
+from service.perception.markers import calibrate_from_markers
+from service.perception.tablecam import table_shot
 
 __all__ = ["main", "run"]
 
@@ -65,21 +73,53 @@ def run(repeats: int, objects: int = 6, scenes: int = 10) -> dict[str, Any]:
     }
 
 
+def tables(shots: int) -> dict[str, Any]:
+    """Acceptance figures over ``shots`` images of the harder camera (see the module docstring)."""
+    true_cal = Figures()
+    markers = Figures()
+    corners = np.array([[0.0, 0.0], [200.0, 0.0], [200.0, 200.0], [0.0, 200.0]])
+    worst = 0.0
+    for seed in range(shots):
+        shot = table_shot(seed)
+        true_cal.add(score_scene(shot.objects, detect(shot.image, shot.calibration)))
+        if shot.markers:
+            fit = calibrate_from_markers(shot.image)
+            err = np.hypot(*(fit.calibration.to_workspace(shot.to_image(corners)) - corners).T)
+            worst = max(worst, float(err.max()))
+            markers.add(score_scene(shot.objects, detect(shot.image, fit.calibration)))
+    return {
+        "true_calibration": true_cal.as_dict(),
+        "marker_calibration": markers.as_dict(),
+        "worst_corner_error": worst,
+        "summary": true_cal.summary(),
+        "marker_summary": markers.summary(),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     """Command-line entry point; returns the process exit code."""
     parser = make_parser("artgrid bench perception", (__doc__ or "").splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5, help=doc("passes over the 10 scenes"))
+    parser.add_argument("--shots", type=int, default=200, help=doc("images of the harder camera to score"))
     parser.add_argument("--json", type=Path, default=None, metavar="PATH",
         help=doc("also write the figures as JSON", default="none")
     )
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error("--repeats must be at least 1")
+    if not 0 <= args.shots <= 10000:
+        parser.error("--shots must be 0-10000")
     result = run(args.repeats)
     d, r = result["detect"], result["render_grid"]
     print(f"detect 640x480, 6 objects: median {d['median_ms']:.2f} ms  p95 {d['p95_ms']:.2f} ms  (n={int(d['n'])})")
     print(f"render grid 200x200:      median {r['median_ms']:.3f} ms  p95 {r['p95_ms']:.3f} ms  (n={int(r['n'])})")
     print(f"scenes with every type right: {result['scenes_with_all_types_right']:.0%}")
+    if args.shots:
+        t = tables(args.shots)
+        result["tables"] = t
+        print(f"harder camera, true calibration: {t['summary']}")
+        print(f"tilted shots, marker calibration: {t['marker_summary']}")
+        print(f"marker calibration, worst workspace-corner error: {t['worst_corner_error']:.2f} units")
     if args.json is not None:
         args.json.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
     return 0

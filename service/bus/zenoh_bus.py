@@ -8,6 +8,7 @@ valid cell name)::
     artgrid/<cell>/error       sub    ErrorReply JSON for a put on ``observe`` that could not be used
     artgrid/<cell>/learn       get    learn from the query's payload, reply ObserveReply JSON
     artgrid/<cell>/recognize   get    recognize the query's payload (memory unchanged), reply ObserveReply JSON
+    artgrid/<cell>/background  get    store the payload (PNG/JPEG) as the cell's empty-table image; reply CameraInfo
     artgrid/<cell>/categories  get    reply CategoryTree JSON; with ``?id=N`` the CategoryInfo of category N.
                                       A wildcard key (``artgrid/*/categories``) gets one reply per matching cell.
     artgrid/<cell>/info        get    reply CellInfo JSON (``owner`` names the instance); a wildcard key gets one
@@ -114,7 +115,7 @@ MAX_PENDING_BYTES: Final = 256 * 1024 * 1024
 #: Seconds :meth:`ZenohBus.close` lets observations the hub is already serving finish before cancelling them.
 _CLOSE_GRACE: Final = 1.0
 
-QueryKind = Literal["learn", "recognize", "categories"]
+QueryKind = Literal["learn", "recognize", "categories", "background"]
 #: Runs a forwarded REST request through this instance's REST app (set by the app, see :meth:`ZenohBus.serve_rest`).
 RestHandler = Callable[[RestRequest], Awaitable[RestResponse]]
 
@@ -449,7 +450,7 @@ class ZenohBus:
                 self._entities.append(
                     session.declare_subscriber(cell_key(chunk, Topic.OBSERVE), self._sample_callback(chunk))
                 )
-                for kind in ("learn", "recognize", "categories"):
+                for kind in ("learn", "recognize", "categories", "background"):
                     self._entities.append(
                         session.declare_queryable(cell_key(chunk, Topic(kind)), self._query_callback(chunk, kind))
                     )
@@ -675,6 +676,18 @@ class ZenohBus:
                 )
             return
         payload = query.payload
+        if kind == "background":
+            self._check_token(params, write=True)
+            image = payload.to_bytes() if payload is not None else b""
+            if len(image) > self.settings.max_body_bytes:
+                raise PayloadTooLarge(
+                    f"payload of {len(image)} bytes is over the limit of {self.settings.max_body_bytes} bytes"
+                )
+            if not image:
+                raise BadInput("the payload must be the empty-table image (PNG or JPEG bytes); it is empty")
+            info = await self.hub.set_background(cell_of_key(key), image, client="zenoh")
+            query.reply(key, info.model_dump_json(), encoding=JSON)
+            return
         obs = decode_observation(
             key,
             payload.to_bytes() if payload is not None else None,

@@ -8,11 +8,12 @@ from service.bench.perception import main
 
 def test_bench_writes_figures(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "perception.json"
-    assert main(["--repeats", "1", "--json", str(out)]) == 0
+    assert main(["--repeats", "1", "--shots", "4", "--json", str(out)]) == 0
     data = json.loads(out.read_text())
     assert data["detect"]["n"] == 10 and data["render_grid"]["n"] == 10
     assert 0 < data["detect"]["median_ms"] <= data["detect"]["p95_ms"]
     assert data["scenes_with_all_types_right"] == 1.0
+    assert data["tables"]["true_calibration"]["scenes"] == 4
     assert "median" in capsys.readouterr().out
 
 
