@@ -33,6 +33,7 @@ __all__ = [
     "ERRORS",
     "HOST_REFUSED",
     "HTTP_ERROR",
+    "IMAGES_BUSY",
     "INTERNAL",
     "INVALID_TOKEN_FILE",
     "INVALID_URL",
@@ -142,6 +143,9 @@ CELL_LIMIT: Final = ErrorSpec(
 RATE_LIMITED: Final = ErrorSpec(
     "rate_limited", 429, True, "Too many new cells from this client in a short time (see --cell-creations-per-minute)"
 )
+IMAGES_BUSY: Final = ErrorSpec(
+    "images_busy", 429, True, "Too many images are waiting to be decoded; try again shortly"
+)
 HOST_REFUSED: Final = ErrorSpec("host_refused", 421, False, "The Host header names no host this service answers to")
 AMBIGUOUS_SCENE: Final = ErrorSpec(
     "ambiguous_scene", 422, False, "Some objects of the image are doubtful, so it is not learned (detail names them)"
@@ -181,7 +185,7 @@ ERRORS: Final[Mapping[str, ErrorSpec]] = _table(
         NOT_READY, QUEUE_FULL,
         STORE_UNAVAILABLE, NO_OWNER, OWNER_UNAVAILABLE, BAD_OWNER_REPLY, INTERNAL,
         UNKNOWN_CATEGORY, NO_SEQUENCE, PARTS_MISSING, OUT_OF_WORKSPACE, BUILD_NOT_FOUND, NO_BRIDGE, NO_BRIDGE_LINK,
-        ORIGIN_REFUSED, HOST_REFUSED, REQUEST_TIMEOUT, CELL_LIMIT, RATE_LIMITED,
+        ORIGIN_REFUSED, HOST_REFUSED, REQUEST_TIMEOUT, CELL_LIMIT, RATE_LIMITED, IMAGES_BUSY,
         AMBIGUOUS_SCENE,
     )
 )

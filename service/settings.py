@@ -50,6 +50,10 @@ class Settings(BaseSettings):
         takes), logging each try.
     max_body_bytes, max_image_pixels
         Request body limit (413 above it) and the largest image (width x height) that is decoded.
+    max_image_frames, image_cpu_seconds, max_decodes, max_decode_waiting
+        Image budgets: images in one demonstration, CPU seconds that decoding the images of one request may take
+        (checked after each image; 413 above), images decoded at once, and requests that may wait for a decoding
+        slot (429 ``images_busy`` beyond).
     max_import_bytes, max_import_events
         The largest inflated size of an imported snapshot and the longest log it may carry (an import replays
         its log to check it against the memory, costing about as much CPU as learning those events).
@@ -95,7 +99,11 @@ class Settings(BaseSettings):
     zenoh_scouting: bool = False
     zenoh_retry_for: float = Field(default=0.0, ge=0, allow_inf_nan=False)
     max_body_bytes: int = Field(default=25 * MiB, ge=1024)
-    max_image_pixels: int = Field(default=4096 * 4096, ge=1)
+    max_image_pixels: int = Field(default=2048 * 2048, ge=1)
+    max_image_frames: int = Field(default=16, ge=1)
+    image_cpu_seconds: float = Field(default=20.0, gt=0, allow_inf_nan=False)
+    max_decodes: int = Field(default=2, ge=1)
+    max_decode_waiting: int = Field(default=8, ge=0)
     max_import_bytes: int = Field(default=256 * MiB, ge=1 * MiB)
     max_import_events: int = Field(default=10_000, ge=0)
     max_grid_side: int = Field(default=512, ge=8, le=4096)
@@ -285,6 +293,10 @@ def build_parser() -> argparse.ArgumentParser:
     add("checkpoint_every", "learning events between two checkpoints of a cell", type=int, metavar="N")
     add("max_body_bytes", "largest request body", type=int, metavar="N")
     add("max_image_pixels", "largest image (width x height) that is decoded", type=int, metavar="N")
+    add("max_image_frames", "most images in one demonstration", type=int, metavar="N")
+    add("image_cpu_seconds", "CPU seconds decoding one request's images may take", type=float, metavar="S")
+    add("max_decodes", "images decoded at once", type=int, metavar="N")
+    add("max_decode_waiting", "requests that may wait for a decoding slot", type=int, metavar="N")
     add("max_import_bytes", "largest inflated size of an imported snapshot", type=int, metavar="N")
     add("max_import_events", "longest log an imported snapshot may carry", type=int, metavar="N")
     add("max_grid_side", "largest grid side of a cell's configuration", type=int, metavar="N")

@@ -39,6 +39,7 @@ __all__ = [
     "CellExists",
     "CellLimit",
     "CellNotFound",
+    "ImagesBusy",
     "NoBridge",
     "NoBridgeLink",
     "NoSequence",
@@ -105,6 +106,12 @@ class CellLimit(ServiceError):
     """The instance holds ``max_cells`` cells already; a new one is refused."""
 
     spec = errors.CELL_LIMIT
+
+
+class ImagesBusy(ServiceError):
+    """Every decoding slot is taken and the queue for them is full."""
+
+    spec = errors.IMAGES_BUSY
 
 
 class RateLimited(ServiceError):

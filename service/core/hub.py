@@ -47,6 +47,7 @@ from service.core.errors import (
     CellExists,
     CellLimit,
     CellNotFound,
+    ImagesBusy,
     NoBridge,
     NoBridgeLink,
     NotReady,
@@ -118,8 +119,12 @@ class CellHub:
         self.observed: Counter[tuple[str, str]] = Counter()
         self._import_slot = asyncio.Semaphore(1)
         self._creations = RateLimiter(self.settings.cell_creations_per_minute)
-        side = max(1, math.isqrt(self.settings.max_image_pixels))
-        self._image_limits = ImageLimits(max_width=side, max_height=side, max_bytes=self.settings.max_body_bytes)
+        self._image_limits = ImageLimits(
+            max_width=8192, max_height=8192, max_pixels=self.settings.max_image_pixels,
+            max_bytes=self.settings.max_body_bytes,
+        )
+        self._decode_slots = asyncio.Semaphore(self.settings.max_decodes)
+        self._decode_waiting = 0
         #: each cell's camera setup (cells without one use the default camera)
         self._cameras: dict[str, CameraSetup] = {}
         self._camera_lock = asyncio.Lock()
@@ -289,23 +294,53 @@ class CellHub:
             owner=self.settings.instance_name[:128],
         )
 
-    async def _detect(self, data: bytes, cell: str) -> list[Any]:
-        """Objects in an image of ``cell``, through the cell's calibration and empty-table image."""
+    async def _detect(self, data: bytes, cell: str, budget: _CpuBudget | None = None) -> list[Any]:
+        """Objects in an image of ``cell``, through the cell's calibration and empty-table image, within the
+        decoding budgets (slots, queue, the request's CPU time)."""
         from service.perception.detection import detect
 
         camera = self._cameras.get(cell, CameraSetup())
-        try:
-            found = await asyncio.to_thread(
-                detect, data, camera.calibration, self.catalog, limits=self._image_limits,
+        budget = budget or _CpuBudget(self.settings.image_cpu_seconds)
+        budget.check()
+        if self._decode_slots.locked() and self._decode_waiting >= self.settings.max_decode_waiting:
+            raise ImagesBusy(
+                f"{self.settings.max_decodes} images are being decoded and {self._decode_waiting} requests wait "
+                "for a slot (--max-decodes, --max-decode-waiting); try again shortly"
+            )
+
+        def timed() -> tuple[list[Any], float]:
+            began = time.thread_time()
+            found = detect(
+                data, camera.calibration, self.catalog, limits=self._image_limits,
                 background=camera.background_image(),
             )  # fmt: skip
+            return list(found), time.thread_time() - began
+
+        waiting = True
+        self._decode_waiting += 1
+        try:
+            async with self._decode_slots:
+                self._decode_waiting -= 1
+                waiting = False
+                work = asyncio.ensure_future(asyncio.to_thread(timed))
+                try:
+                    found, spent = await asyncio.shield(work)
+                except asyncio.CancelledError:
+                    # The thread cannot be stopped: keep its slot until it ends, so no more decode at once
+                    # than --max-decodes even when their clients hang up.
+                    await asyncio.wait([work])
+                    raise
         except ImageTooLargeError as exc:
             raise PayloadTooLarge(f"image too large: {exc}") from None
         except PerceptionError as exc:
             raise BadInput(f"image: {exc}") from None
+        finally:
+            if waiting:
+                self._decode_waiting -= 1
+        budget.spend(spent)
         if len(found) > MAX_OBJECTS:
             raise BadInput(f"the image shows {len(found)} objects, more than the limit of {MAX_OBJECTS}")
-        return list(found)
+        return found
 
     def _doubtful(self, cell: str, objects: Sequence[Any]) -> list[int]:
         """Indices of detected objects below the cell's confidence threshold."""
@@ -379,6 +414,13 @@ class CellHub:
         self._check_name(demo.cell)
         if demo.mode == "recognize":
             self._get(demo.cell)
+        images = sum(1 for frame in demo.frames if frame.objects is None)
+        if images > self.settings.max_image_frames:
+            raise PayloadTooLarge(
+                f"the demonstration has {images} image frames, more than the limit of "
+                f"{self.settings.max_image_frames} (--max-image-frames)"
+            )
+        budget = _CpuBudget(self.settings.image_cpu_seconds)
         frames: list[Any] = []
         for i, frame in enumerate(demo.frames):
             if frame.objects is not None:
@@ -389,7 +431,7 @@ class CellHub:
             else:
                 assert frame.image is not None
                 try:
-                    found = await self._detect(bytes(frame.image.data), demo.cell)
+                    found = await self._detect(bytes(frame.image.data), demo.cell, budget)
                     if demo.mode == "learn":
                         self._refuse_doubtful(demo.cell, found)
                     frames.append(found)
@@ -947,6 +989,25 @@ def _finite(v: Any, where: str) -> float:
     if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(float(v)):
         raise BadInput(f"{where} must be a finite number, got {v!r}")
     return float(v)
+
+
+class _CpuBudget:
+    """The CPU seconds the images of one request may still cost; PayloadTooLarge once they are spent."""
+
+    def __init__(self, seconds: float) -> None:
+        self.limit = seconds
+        self.spent = 0.0
+
+    def check(self) -> None:
+        if self.spent > self.limit:
+            raise PayloadTooLarge(
+                f"decoding this request's images took {self.spent:.1f} s of CPU, more than the budget of "
+                f"{self.limit:g} s (--image-cpu-seconds)"
+            )
+
+    def spend(self, seconds: float) -> None:
+        self.spent += seconds
+        self.check()
 
 
 def _first_difference(a: dict[str, Any], b: dict[str, Any]) -> str | None:

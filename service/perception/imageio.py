@@ -30,11 +30,12 @@ _JPEG_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0
 
 @dataclass(frozen=True)
 class ImageLimits:
-    """Largest accepted image: pixel dimensions and encoded size in bytes."""
+    """Largest accepted image: pixel dimensions, pixel count (None: only the dimensions) and encoded size."""
 
     max_width: int = 4096
     max_height: int = 4096
     max_bytes: int = 20 * 1024 * 1024
+    max_pixels: int | None = None
 
 
 DEFAULT_LIMITS = ImageLimits()
@@ -46,6 +47,10 @@ def _check_dims(width: int, height: int, limits: ImageLimits) -> None:
     if width > limits.max_width or height > limits.max_height:
         raise ImageTooLargeError(
             f"image is {width} x {height} pixels, over the limit of {limits.max_width} x {limits.max_height}"
+        )
+    if limits.max_pixels is not None and width * height > limits.max_pixels:
+        raise ImageTooLargeError(
+            f"image is {width} x {height} = {width * height} pixels, over the limit of {limits.max_pixels}"
         )
 
 

@@ -52,6 +52,7 @@ EXPECTED = {
     "cell_limit": (409, False, client.Conflict),
     "rate_limited": (429, True, client.ServerError),
     "ambiguous_scene": (422, False, client.InvalidInput),
+    "images_busy": (429, True, client.ServerError),
 }
 
 
