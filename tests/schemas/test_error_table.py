@@ -70,7 +70,7 @@ def test_core_errors_take_code_and_status_from_the_table() -> None:
         if isinstance(cls, type) and issubclass(cls, core_errors.ServiceError)
     }
     assert found == {c: EXPECTED[c][0] for c in found}
-    assert len(found) == 19
+    assert len(found) == 20
 
 
 @pytest.fixture
