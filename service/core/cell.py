@@ -16,6 +16,11 @@ development machine: a copy takes about 21 ms, one more learn about 14 ms, and t
 reply instead of before it; copies also grow with the memory while a learn's cost is dominated by the search.
 The price of double buffering is twice the memory.
 
+Group commit: learning events that queue up behind the writer are taken together (:meth:`Cell.learn_batch`):
+applied to the back copy in arrival order, committed in one transaction, then published at once; each is
+answered only after that commit, so durability is as with one event per transaction. An event the network
+refuses changes nothing and is answered alone; the others of its batch go on.
+
 Readers only count themselves in and out on the event-loop thread (no locks); the network calls run in worker
 threads.
 """
@@ -25,7 +30,7 @@ from __future__ import annotations
 import asyncio
 import logging
 from collections import deque
-from collections.abc import Awaitable, Callable
+from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
@@ -80,10 +85,12 @@ class Cell:
         self.events_since_checkpoint = 0
         self.writer = asyncio.Lock()
         self._left = asyncio.Condition()
-        self._pending: tuple[LearnEvent, int] | None = None
+        self._pending: list[tuple[LearnEvent, int]] = []
         self._tasks: set[asyncio.Task[None]] = set()
         self.deleted = False
         self.recent: deque[schemas.ObserveReply] = deque(maxlen=100)
+        #: learning events waiting for the writer (the hub's queued items; see ``CellHub._learn``)
+        self.queue: list[Any] = []
 
     # -- readers --------------------------------------------------------------------------------------------------
 
@@ -140,17 +147,52 @@ class Cell:
             raise
         back.last_id = oid
         self._front, self._back = back, self._front
-        self._pending = (event, oid)
+        self._pending = [(event, oid)]
         self.events += 1
         self._schedule_catch_up()
         return result, oid
+
+    async def learn_batch(
+        self, events: Sequence[LearnEvent], commit: Callable[[ARTgrid, list[int]], Awaitable[list[int]]]
+    ) -> list[tuple[ARTgridResult, int] | ValueError]:
+        """Apply ``events`` in order to the back copy, commit the accepted ones at once, then publish them.
+
+        ``commit(back, accepted)`` gets the positions of the events the network accepted and returns their log
+        ids, after the commit; each accepted event's place holds (result, log id). A refused event
+        (ValueError, the memory unchanged) is returned in its place. If
+        the commit fails, the back copy is rebuilt from the front and the error raised: nothing was applied.
+        The caller holds :attr:`writer`.
+        """
+        await self.catch_up()
+        back = self._back
+        try:
+            outcomes = await asyncio.to_thread(_learn_all, back.net, events)
+            accepted = [i for i, o in enumerate(outcomes) if not isinstance(o, ValueError)]
+            ids = await commit(back.net, accepted) if accepted else []
+        except BaseException:
+            back.net = await asyncio.to_thread(self._front.net.copy)
+            raise
+        answers: list[tuple[ARTgridResult, int] | ValueError] = []
+        for o in outcomes:
+            answers.append(o if isinstance(o, ValueError) else (o, 0))
+        for i, oid in zip(accepted, ids, strict=True):
+            result = outcomes[i]
+            assert not isinstance(result, ValueError)
+            answers[i] = (result, oid)
+        if accepted:
+            back.last_id = ids[-1]
+            self._front, self._back = back, self._front
+            self._pending = [(events[i], oid) for i, oid in zip(accepted, ids, strict=True)]
+            self.events += len(accepted)
+            self._schedule_catch_up()
+        return answers
 
     def replace(self, net: ARTgrid, events: int, last_id: int) -> None:
         """Swap in a new memory (reset, import); the caller holds :attr:`writer`.
 
         Readers of the old copies keep them (they are never mutated again).
         """
-        self._pending = None
+        self._pending = []
         self._front = _Buffer(net, last_id)
         self._back = _Buffer(net.copy(), last_id)
         self.events = events
@@ -166,18 +208,19 @@ class Cell:
         task.add_done_callback(self._tasks.discard)
 
     async def catch_up(self) -> None:
-        """Bring the back copy level with the front: wait for its readers, then apply the pending event.
+        """Bring the back copy level with the front: wait for its readers, then apply the pending events.
 
         The caller holds :attr:`writer`.
         """
-        if self._pending is None:
+        if not self._pending:
             return
-        event, oid = self._pending
+        pending = self._pending
+        oid = pending[-1][1]
         back = self._back
         async with self._left:
             await self._left.wait_for(lambda: back.readers == 0)
         try:
-            await asyncio.to_thread(back.net.learn, event.grid, event.objects, event.sequence)
+            await asyncio.to_thread(_replay, back.net, [event for event, _ in pending])
         except BaseException:
             # The same event already succeeded on the front copy, so only a resource failure (memory, a
             # cancelled task) gets here, and it may leave the back copy half-changed. The front copy holds the
@@ -186,9 +229,24 @@ class Cell:
             raise
         finally:
             back.last_id = oid
-            self._pending = None
+            self._pending = []
 
     async def settle(self) -> None:
         """Finish any background catch-up (used before checkpoints and shutdown)."""
         async with self.writer:
             await self.catch_up()
+
+
+def _learn_all(net: ARTgrid, events: Sequence[LearnEvent]) -> list[ARTgridResult | ValueError]:
+    out: list[ARTgridResult | ValueError] = []
+    for event in events:
+        try:
+            out.append(net.learn(event.grid, event.objects, event.sequence))
+        except ValueError as exc:  # refused: the network is unchanged
+            out.append(exc)
+    return out
+
+
+def _replay(net: ARTgrid, events: Sequence[LearnEvent]) -> None:
+    for event in events:
+        net.learn(event.grid, event.objects, event.sequence)

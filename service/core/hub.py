@@ -29,6 +29,7 @@ import time
 import uuid
 from collections import Counter
 from collections.abc import Awaitable, Callable, Sequence
+from dataclasses import dataclass
 from typing import Any, TypeVar
 
 import numpy as np
@@ -57,13 +58,14 @@ from service.core.errors import (
     StoreUnavailable,
     UnknownCategory,
 )
+from service.core.group import GroupCommit
 from service.core.ratelimit import RateLimiter
 from service.core.replay import apply_row, grid_for, net_objects
 from service.perception.catalog import Catalog
 from service.perception.errors import ImageTooLargeError, PerceptionError
 from service.perception.imageio import ImageLimits
 from service.settings import Settings
-from service.store import LogRow, Store, StoreUnavailableError, decode, encode, open_store
+from service.store import Append, LogRow, Store, StoreUnavailableError, decode, encode, open_store
 from service.store.snapshot import SnapshotError
 
 __all__ = ["CellHub", "Listener"]
@@ -73,6 +75,27 @@ T = TypeVar("T")
 Listener = Callable[[schemas.ObserveReply], None]
 _CELL_RE = re.compile(CELL_PATTERN)
 EXPORT_KIND = "artgrid-cell-export"
+#: Learning events of one cell learned and committed together at most (the rest waits for the next batch).
+MAX_BATCH = 64
+
+
+class _Retry(Exception):
+    """The cell was deleted while the event queued: the request starts over (and creates the cell afresh)."""
+
+
+@dataclass
+class _Queued:
+    """A learning event waiting for its cell's writer, and the future of its reply."""
+
+    scene: list[Any]
+    objs: tuple[tuple[int, float, float, float], ...]
+    sequence: tuple[int, ...] | None
+    source: str
+    logged: Any
+    seen: list[schemas.SeenObject]
+    disappeared: list[schemas.SeenObject]
+    created: bool
+    reply: asyncio.Future[schemas.ObserveReply]
 
 
 async def _write(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
@@ -107,6 +130,7 @@ class CellHub:
         self._store: Store | None = None
         self._cells: dict[str, Cell] = {}
         self._cells_lock = asyncio.Lock()
+        self._group: GroupCommit | None = None
         self._listeners: list[Listener] = []
         #: Build orders planned here and their progress; publish_order sends an order to the bridge (the Zenoh
         #: endpoint sets it), build listeners hear every change of a tracked order.
@@ -495,39 +519,104 @@ class CellHub:
         disappeared: list[schemas.SeenObject],
         client: str,
     ) -> schemas.ObserveReply:
-        store = self._require_ready()
+        """Queue the event on its cell; whoever holds the cell's writer next learns everything queued (in order)
+        and commits it in one transaction (see :class:`~service.core.group.GroupCommit`)."""
+        self._require_ready()
         logged = convert.logged(scene)
         while True:
             cell, created = await self._get_or_create(name, client)
+            item = _Queued(scene, objs, sequence, source, logged, seen, disappeared, created,
+                           asyncio.get_running_loop().create_future())
+            cell.queue.append(item)
             async with cell.writer:
-                if cell.deleted:
-                    continue  # deleted while we queued: a learn observation creates it afresh
-                shape = cell.front.config.shape
-                grid = await asyncio.to_thread(grid_for, scene, shape, self.catalog)
-                event = LearnEvent(grid, objs, sequence)
+                if not item.reply.done():
+                    await self._learn_queued(cell)
+            try:
+                return item.reply.result()
+            except _Retry:
+                continue  # deleted while we queued: a learn observation creates it afresh
 
-                async def commit(net: ARTgrid, cell: Cell = cell, every: int = self.settings.checkpoint_every) -> int:
-                    due = cell.events_since_checkpoint + 1 >= every
-                    blob = await asyncio.to_thread(_state_bytes, net) if due else None
-                    oid = await _write(
-                        store.append, cell.name, logged, sequence, source=source, events=cell.events + 1,
-                        checkpoint=blob,
-                    )
-                    cell.events_since_checkpoint = 0 if due else cell.events_since_checkpoint + 1
-                    return oid
+    async def _learn_queued(self, cell: Cell) -> None:
+        """Learn the events queued on ``cell`` (the caller holds its writer) and answer each of them."""
+        batch = cell.queue[:MAX_BATCH]
+        del cell.queue[:MAX_BATCH]
+        if cell.deleted:
+            for it in batch:
+                it.reply.set_exception(_Retry())
+            return
+        store = self._require_ready()
+        every = self.settings.checkpoint_every
+        shape = cell.front.config.shape
 
+        def grids() -> list[Any]:
+            out: list[Any] = []
+            for it in batch:
                 try:
-                    result, oid = await cell.learn(event, commit)
-                except ValueError as exc:
-                    if created:
-                        await self._drop_unused(cell)
-                    raise BadInput(f"the observation cannot be learned: {exc}") from None
-                reply = convert.reply_from_result(
-                    result, cell=name, mode="learn", observation_id=oid, cell_created=created, objects=seen,
-                    served_by=self.settings.instance_name, disappeared=disappeared,
-                )
-                self._publish(cell, reply)
-                return reply
+                    out.append(grid_for(it.scene, shape, self.catalog))
+                except Exception as exc:  # this event's own failure, answered alone
+                    out.append(exc)
+            return out
+
+        rendered = await asyncio.to_thread(grids)
+        for it, g in zip(batch, rendered, strict=True):
+            if isinstance(g, Exception):
+                it.reply.set_exception(g)
+        batch = [it for it, g in zip(batch, rendered, strict=True) if not isinstance(g, Exception)]
+        if not batch:
+            return
+
+        async def commit(net: ARTgrid, accepted: list[int]) -> list[int]:
+            k = len(accepted)
+            due = cell.events_since_checkpoint + k >= every
+            blob = await asyncio.to_thread(_state_bytes, net) if due else None
+            entries = [
+                Append(cell.name, batch[i].logged, batch[i].sequence, batch[i].source, cell.events + j + 1,
+                       blob if due and j == k - 1 else None)
+                for j, i in enumerate(accepted)
+            ]
+            try:
+                ids = await self._group_commit(store).commit(entries)
+            except StoreUnavailableError as exc:
+                log.error("the memory store refused a write: %s", exc)
+                raise StoreUnavailable(
+                    f"the memory store could not commit the change ({exc}); nothing was changed") from None
+            cell.events_since_checkpoint = 0 if due else cell.events_since_checkpoint + k
+            return ids
+
+        try:
+            events = [LearnEvent(g, it.objs, it.sequence) for g, it in
+                      zip([g for g in rendered if not isinstance(g, Exception)], batch, strict=True)]
+            outcomes = await cell.learn_batch(events, commit)
+        except BaseException as exc:
+            for it in batch:
+                if not it.reply.done():
+                    it.reply.set_exception(exc)
+            if not isinstance(exc, Exception):
+                raise
+            return
+        for it, outcome in zip(batch, outcomes, strict=True):
+            if isinstance(outcome, ValueError):
+                it.reply.set_exception(BadInput(f"the observation cannot be learned: {outcome}"))
+                continue
+            result, oid = outcome
+            reply = convert.reply_from_result(
+                result, cell=cell.name, mode="learn", observation_id=oid, cell_created=it.created,
+                objects=it.seen, served_by=self.settings.instance_name, disappeared=it.disappeared,
+            )
+            self._publish(cell, reply)
+            it.reply.set_result(reply)
+        if any(it.created for it in batch) and not cell.events:
+            await self._drop_unused(cell)
+
+    @property
+    def commits(self) -> tuple[int, int]:
+        """Learning transactions committed so far and the events they held (group commit: events >= transactions)."""
+        return (0, 0) if self._group is None else (self._group.transactions, self._group.rows)
+
+    def _group_commit(self, store: Store) -> GroupCommit:
+        if self._group is None or self._group.store is not store:
+            self._group = GroupCommit(store)
+        return self._group
 
     async def _drop_unused(self, cell: Cell) -> None:
         """Remove a cell this request created when its first observation was refused (bad input changes nothing).

@@ -11,6 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from service.store.base import (
+    Append,
     Checkpoint,
     LeaseConflict,
     LeaseLost,
@@ -26,6 +27,7 @@ from service.store.sqlite import DB_NAME, SQLiteStore
 
 __all__ = [
     "DB_NAME",
+    "Append",
     "Checkpoint",
     "DataDirInUse",
     "DataDirLock",

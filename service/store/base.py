@@ -8,6 +8,8 @@ checkpoint of its whole network (see :mod:`service.store.sqlite` for the design)
 Contract of every implementation:
 
 - each learning event (:meth:`Store.append`) is one transaction; the method returns only after the commit;
+  :meth:`Store.append_many` commits several events (of one cell or many, in order) in one transaction, so
+  one fsync serves them all (group commit); it too returns only after the commit;
 - a failure of the database while reading or writing raises :class:`StoreUnavailableError` (the change was not
   made, or its outcome is unknown when the connection broke during the commit: see :meth:`Store.last_id`);
 - a database that cannot be used at all (not ours, a newer schema) raises :class:`StoreError` when opened;
@@ -26,6 +28,7 @@ from dataclasses import dataclass
 from typing import Any
 
 __all__ = [
+    "Append",
     "Checkpoint",
     "LeaseConflict",
     "LeaseLost",
@@ -90,6 +93,19 @@ class Checkpoint:
     event_id: int
     events: int
     state: bytes
+
+
+@dataclass(frozen=True)
+class Append:
+    """One learning event to commit with :meth:`Store.append_many` (the arguments of :meth:`Store.append`)."""
+
+    cell: str
+    objects: Sequence[LoggedObject]
+    sequence: Sequence[int] | None
+    source: str
+    events: int
+    checkpoint: bytes | None = None
+    ts: float | None = None
 
 
 def dump_objects(objects: Sequence[LoggedObject]) -> str:
@@ -163,6 +179,19 @@ class Store(ABC):
         covers are committed in the same transaction. ``events`` is the cell's number of events including this
         one.
         """
+
+    def append_many(self, entries: Sequence[Append]) -> list[int]:
+        """Commit several learning events in one transaction, in order; returns their log ids.
+
+        All or nothing: if any row fails, none is committed. Rows of one cell must come in the order of its
+        events (``events`` counting up). This default commits them one by one (correct, without the saving);
+        a store overrides it with one transaction.
+        """
+        return [
+            self.append(e.cell, e.objects, e.sequence, source=e.source, events=e.events, checkpoint=e.checkpoint,
+                        ts=e.ts)
+            for e in entries
+        ]
 
     @abstractmethod
     def write_checkpoint(self, cell: str, event_id: int, events: int, state: bytes) -> None:

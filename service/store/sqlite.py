@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from service.store.base import (
+    Append,
     Checkpoint,
     LoggedObject,
     LogRow,
@@ -315,6 +316,21 @@ class SQLiteStore(Store):
     def set_camera(self, cell: str, setup: bytes) -> None:
         with self._tx() as db:
             db.execute("INSERT OR REPLACE INTO cameras (cell, setup) VALUES (?, ?)", (cell, setup))
+
+    def append_many(self, entries: Sequence[Append]) -> list[int]:
+        """Commit several learning events in one transaction (one fsync), in order; returns their log ids."""
+        ids: list[int] = []
+        with self._tx() as db:
+            for e in entries:
+                oid = self._insert(db, e.cell, e.objects, e.sequence, e.source,
+                                   time.time() if e.ts is None else e.ts, "learn")
+                if e.checkpoint is not None:
+                    db.execute(
+                        "INSERT OR REPLACE INTO checkpoints (cell, event_id, events, ts, state) VALUES (?, ?, ?, ?, ?)",
+                        (e.cell, oid, e.events, time.time(), e.checkpoint),
+                    )
+                ids.append(oid)
+        return ids
 
     def write_checkpoint(self, cell: str, event_id: int, events: int, state: bytes) -> None:
         """Store the state of ``cell`` covering log rows up to ``event_id``."""
