@@ -77,6 +77,10 @@ class Settings(BaseSettings):
         fnmatch patterns of the cell names this instance owns; other names are refused with 404.
     checkpoint_every
         Learning events between two checkpoints of a cell's whole network in the store.
+    learn_batch
+        Learning events of one cell learned and committed together at most (group commit: events queued behind
+        a cell's writer share one transaction, and so do the batches of all cells waiting for the store); 1
+        commits every event in a transaction of its own.
     build_area
         ``X,Y[,ROT]`` (workspace units, degrees): where a build order for a category id puts the structure when
         the request gives no origin (default the grid centre, ``100,100,0``).
@@ -119,6 +123,7 @@ class Settings(BaseSettings):
     instance_name: str = Field(default="", pattern=r"^$|^[A-Za-z0-9][A-Za-z0-9_.:@-]{0,127}$")
     cells: Annotated[list[str], NoDecode] = Field(default_factory=lambda: ["*"])
     checkpoint_every: int = Field(default=100, ge=1)
+    learn_batch: int = Field(default=64, ge=1, le=4096)
     build_area: str = "100,100,0"
     log_level: Literal["critical", "error", "warning", "info", "debug"] = "info"
 
@@ -291,6 +296,8 @@ def build_parser() -> argparse.ArgumentParser:
     add("cells", "fnmatch pattern of the cells this instance owns, repeatable", action="append", metavar="PATTERN")
     add("instance_name", "name reported as served_by and owner", metavar="NAME", default="<hostname>:<port>")
     add("checkpoint_every", "learning events between two checkpoints of a cell", type=int, metavar="N")
+    add("learn_batch", "learning events of a cell committed in one transaction at most (1: each alone)", type=int,
+        metavar="N")
     add("max_body_bytes", "largest request body", type=int, metavar="N")
     add("max_image_pixels", "largest image (width x height) that is decoded", type=int, metavar="N")
     add("max_image_frames", "most images in one demonstration", type=int, metavar="N")

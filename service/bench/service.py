@@ -9,6 +9,9 @@
    (``render`` + ``ARTgrid.recognize`` / ``learn``), so the HTTP cost shows as a ratio.
 
 Learn figures include the fsync of each commit (SQLite ``synchronous=FULL``), over HTTP and in process alike.
+Learning is measured twice, each on a server of its own started from the same memory: with group commit (the
+default) and with ``--learn-batch 1`` (one transaction per event, the previous design); each at 1, 4 and 16
+clients on one cell, and with as many clients as cells on ``--learn-cells`` cells (default 16).
 """
 
 from __future__ import annotations
@@ -155,13 +158,13 @@ async def _in_process(data_dir: Path, recognize: list[dict[str, Any]], learn: li
     return out
 
 
-def _start_server(data_dir: Path, port: int, log: Path) -> subprocess.Popen[bytes]:
+def _start_server(data_dir: Path, port: int, log: Path, extra: tuple[str, ...] = ()) -> subprocess.Popen[bytes]:
     import httpx
 
     env = {k: v for k, v in os.environ.items() if not k.startswith("ARTGRID_")}
     env["ARTGRID_ZENOH_ENABLED"] = "false"
     cmd = [sys.executable, "-m", "client.cli", "serve", "--port", str(port), "--data-dir", str(data_dir),
-           "--log-level", "warning"]
+           "--log-level", "warning", *extra]
     with open(log, "ab") as fh:
         proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=fh)
     deadline = time.monotonic() + 120
@@ -184,6 +187,8 @@ def main(argv: list[str]) -> int:
     p.add_argument("--requests", type=int, default=200, help=doc("recognize requests per concurrency level"))
     p.add_argument("--learn-requests", type=int, default=60, help=doc("learn requests per concurrency level"))
     p.add_argument("--concurrency", default="1,4,16", help=doc("comma-separated client counts"))
+    p.add_argument("--learn-cells", type=int, default=16,
+                   help=doc("cells (and clients, one per cell) of the many-cell learn run"))
     p.add_argument("--json", dest="json_path", type=Path,
         help=doc("also write the figures to this JSON file", default="none")
     )
@@ -201,6 +206,8 @@ def main(argv: list[str]) -> int:
         print(f"building a memory of {args.categories} Ga2 categories ...", flush=True)
         n1, n2, seeds = asyncio.run(_build_memory(served, cell, args.categories))
         shutil.copytree(served, local)
+        single = work / "single"
+        shutil.copytree(served, single)
         print(f"memory: {n1} Ga1 / {n2} Ga2 categories from {seeds} scenes")
 
         recognize = [
@@ -217,9 +224,21 @@ def main(argv: list[str]) -> int:
         http: dict[str, Any] = {}
         for c in levels:
             http[f"recognize_c{c}"] = asyncio.run(_http_run(url, recognize, c))
-        for i, c in enumerate(levels):
-            chunk = learn_all[i * args.learn_requests : (i + 1) * args.learn_requests]
-            http[f"learn_c{c}"] = asyncio.run(_http_run(url, chunk, c))
+        many = max(1, args.learn_cells)
+        spread = [{**body, "cell": f"{cell}-{k % many}"} for k, body in enumerate(learn_all[: args.learn_requests])]
+        warm = [{**body, "cell": f"{cell}-{k}"} for k, body in enumerate(learn_all[:many])]  # create the cells
+        for design, data, extra in (("", served, ()), ("_single", single, ("--learn-batch", "1"))):
+            if extra:
+                proc.send_signal(signal.SIGTERM)
+                proc.wait(timeout=60)
+                port = _free_port()
+                proc = _start_server(data, port, work / "server-single.log", extra)
+                url = f"http://127.0.0.1:{port}"
+            for i, c in enumerate(levels):
+                chunk = learn_all[i * args.learn_requests : (i + 1) * args.learn_requests]
+                http[f"learn{design}_c{c}"] = asyncio.run(_http_run(url, chunk, c))
+            asyncio.run(_http_run(url, warm, many))
+            http[f"learn{design}_{many}cells_c{many}"] = asyncio.run(_http_run(url, spread, many))
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=60)
         proc = None
@@ -256,6 +275,11 @@ def main(argv: list[str]) -> int:
     print()
     print(f"single-client recognize, HTTP / in-process hub median: {figures['ratio_recognize_c1_http_vs_hub']:.2f}x")
     print(f"single-client recognize, HTTP / bare network median:   {figures['ratio_recognize_c1_http_vs_core']:.2f}x")
+    for key in [k for k in http if k.startswith("learn_") and not k.startswith("learn_single")]:
+        before = http.get(key.replace("learn_", "learn_single_", 1))
+        if before:
+            print(f"{key.replace('learn_', 'learn, ').replace('_c', ', clients ')}: group commit / one transaction "
+                  f"per event {http[key]['rps'] / before['rps']:.1f}x req/s")
     if args.json_path is not None:
         args.json_path.write_text(json.dumps(figures, indent=2))
         print(f"figures written to {args.json_path}")

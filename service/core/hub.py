@@ -75,10 +75,6 @@ T = TypeVar("T")
 Listener = Callable[[schemas.ObserveReply], None]
 _CELL_RE = re.compile(CELL_PATTERN)
 EXPORT_KIND = "artgrid-cell-export"
-#: Learning events of one cell learned and committed together at most (the rest waits for the next batch).
-MAX_BATCH = 64
-
-
 class _Retry(Exception):
     """The cell was deleted while the event queued: the request starts over (and creates the cell afresh)."""
 
@@ -538,8 +534,9 @@ class CellHub:
 
     async def _learn_queued(self, cell: Cell) -> None:
         """Learn the events queued on ``cell`` (the caller holds its writer) and answer each of them."""
-        batch = cell.queue[:MAX_BATCH]
-        del cell.queue[:MAX_BATCH]
+        size = self.settings.learn_batch
+        batch = cell.queue[:size]
+        del cell.queue[:size]
         if cell.deleted:
             for it in batch:
                 it.reply.set_exception(_Retry())
@@ -575,7 +572,10 @@ class CellHub:
                 for j, i in enumerate(accepted)
             ]
             try:
-                ids = await self._group_commit(store).commit(entries)
+                if self.settings.learn_batch == 1:  # a transaction per event, nothing shared
+                    ids = await asyncio.to_thread(store.append_many, entries)
+                else:
+                    ids = await self._group_commit(store).commit(entries)
             except StoreUnavailableError as exc:
                 log.error("the memory store refused a write: %s", exc)
                 raise StoreUnavailable(
