@@ -16,6 +16,7 @@ from schemas import (
     BuildOrder,
     BuildRequest,
     BuildStatus,
+    CameraInfo,
     CategoryInfo,
     CategoryTree,
     CellConfig,
@@ -300,6 +301,36 @@ class AsyncARTgridClient(BaseClient):
         >>> Path("cell-1.snapshot").write_bytes(await art.export_cell("cell-1"))  # doctest: +SKIP
         """
         return await self._send(self._export_call(cell))
+
+    async def calibrate(
+        self, image: ImageLike, cell: str = "default", *, markers: str | None = None,
+        marker_size: float | None = None, dry_run: bool = False,
+    ) -> CameraInfo:  # fmt: skip
+        """Calibrate the cell's camera from an image of its four ArUco markers; later images go through it.
+
+        ``markers`` is the layout ``"ID:X,Y ..."`` (marker centres in workspace units; default: 24-unit markers
+        0-3 just outside the workspace corners); ``dry_run`` reports the fit without storing it.
+
+        Examples
+        --------
+        >>> (await art.calibrate("markers.jpg", "cell-1")).markers_found  # doctest: +SKIP
+        [0, 1, 2, 3]
+        """
+        return await self._send(self._calibrate_call(cell, image, markers, marker_size, dry_run))
+
+    async def set_background(self, image: ImageLike, cell: str = "default") -> CameraInfo:
+        """Store the cell's empty-table image (refused if it shows objects); detection then tells blocks from it.
+
+        Examples
+        --------
+        >>> (await art.set_background("empty.png", "cell-1")).background  # doctest: +SKIP
+        True
+        """
+        return await self._send(self._background_call(cell, image))
+
+    async def camera(self, cell: str = "default") -> CameraInfo:
+        """The cell's camera setup: calibration, empty-table image, confidence threshold."""
+        return await self._send(self._camera_call(cell))
 
     async def import_cell(self, cell: str, data: bytes | str | os.PathLike[str], *, replace: bool = False) -> CellInfo:
         """Load a snapshot into ``cell`` (bytes or a file path); ``replace=True`` overwrites an existing cell.

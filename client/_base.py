@@ -37,6 +37,7 @@ from client._inputs import (
     coerce_frame,
     first_error,
     frame_with_image,
+    image_bytes,
     observation_parts,
 )
 from client._retry import RetryPolicy
@@ -45,6 +46,7 @@ from schemas import (
     BuildOrder,
     BuildRequest,
     BuildStatus,
+    CameraInfo,
     CategoryInfo,
     CategoryTree,
     CellConfig,
@@ -403,6 +405,34 @@ class BaseClient:
     @staticmethod
     def _export_call(cell: str) -> Call[bytes]:
         return Call("GET", f"/cells/{check_cell(cell)}/export", _raw, True, headers={"Accept": "*/*"})
+
+    @staticmethod
+    def _calibrate_call(
+        cell: str, image: ImageLike, markers: str | None, marker_size: float | None,
+        dry_run: bool,
+    ) -> Call[CameraInfo]:  # fmt: skip
+        body, kind, _ = image_bytes(image)
+        params = {"dry_run": "true" if dry_run else "false"}
+        if markers is not None:
+            params["markers"] = markers
+        if marker_size is not None:
+            params["marker_size"] = repr(float(marker_size))
+        return Call(
+            "POST", f"/cells/{check_cell(cell)}/calibration", _model(CameraInfo), False, content=body,
+            params=params, headers={"Content-Type": kind},
+        )  # fmt: skip
+
+    @staticmethod
+    def _background_call(cell: str, image: ImageLike) -> Call[CameraInfo]:
+        body, kind, _ = image_bytes(image)
+        return Call(
+            "POST", f"/cells/{check_cell(cell)}/background", _model(CameraInfo), False, content=body,
+            headers={"Content-Type": kind},
+        )  # fmt: skip
+
+    @staticmethod
+    def _camera_call(cell: str) -> Call[CameraInfo]:
+        return Call("GET", f"/cells/{check_cell(cell)}/camera", _model(CameraInfo), True)
 
     @staticmethod
     def _import_call(cell: str, data: bytes | str | os.PathLike[str], replace: bool) -> Call[CellInfo]:

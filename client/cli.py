@@ -24,6 +24,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "delete-cell": ("client.commands:delete_cell", "delete a cell"),
     "export": ("client.commands:export", "export a cell's memory to a file"),
     "import": ("client.commands:import_", "import a cell's memory from a file"),
+    "calibrate": ("client.commands:calibrate", "calibrate a cell's camera from four ArUco markers"),
+    "background": ("client.commands:background", "store a cell's empty-table image"),
     "experiment": ("service.simulation.cli:main", "reproduce the paper's Section 5 experiments"),
     "bench": ("service.bench.cli:main", "benchmarks: core | perception | service | zenoh | scale"),
     "bridge": ("robot_bridge.cli:bridge", "run the robot bridge (build orders -> arm commands)"),

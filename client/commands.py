@@ -39,6 +39,7 @@ from client._exceptions import ARTgridError, Conflict, ConnectionFailed, Invalid
 from client._inputs import FrameLike, ObjectLike, check_cell, coerce_objects, image_type
 from client._sync import ARTgridClient
 from schemas import (
+    CameraInfo,
     CategoryInfo,
     CategoryTree,
     CellConfig,
@@ -701,3 +702,81 @@ def import_(argv: list[str]) -> int:
         return EXIT_OK
 
     return _run("import", p, argv, body)
+
+
+def _camera_lines(info: CameraInfo) -> list[str]:
+    lines = [f"cell {info.cell}: threshold {info.min_confidence:g}"]
+    if info.calibrated and info.workspace_corners is not None:
+        corners = ", ".join(f"({u:.1f}, {v:.1f})" for u, v in info.workspace_corners)
+        found = ", ".join(str(m) for m in info.markers_found or [])
+        lines.append(f"calibrated from markers {found} (misfit {info.residual or 0.0:.2f} units)")
+        lines.append(f"workspace corners in the image (pixels): {corners}")
+    else:
+        lines.append("not calibrated: the whole image is the workspace")
+    if info.background and info.background_size is not None:
+        lines.append(f"empty-table image: {info.background_size[0]} x {info.background_size[1]} pixels")
+    return lines
+
+
+def _image_arg(path_text: str) -> Path:
+    path = Path(path_text)
+    _check_image(path)
+    return path
+
+
+def calibrate(argv: list[str]) -> int:
+    """``artgrid calibrate IMAGE [--markers ...] [--cell C]``: calibrate the cell's camera from its ArUco markers."""
+    p = _parser(
+        "calibrate",
+        "Calibrate a cell's camera from an image of four ArUco markers (OpenCV 4x4 dictionary) at known workspace "
+        "positions; every later image of the cell goes through the fit.",
+    )
+    add_cell(p)
+    p.add_argument("image", metavar="IMAGE", help="PNG or JPEG image showing the markers")
+    p.add_argument(
+        "--markers",
+        metavar="LAYOUT",
+        help=doc(
+            "marker centres 'ID:X,Y ID:X,Y ...' in workspace units", default="0:-18,-18 1:218,-18 2:218,218 3:-18,218"
+        ),
+    )
+    p.add_argument("--marker-size", type=float, metavar="UNITS", help=doc("side of a marker", default="24"))
+    p.add_argument("--dry-run", action="store_true", help=doc("report the fit without storing it"))
+
+    def body(args: argparse.Namespace) -> int:
+        image = _image_arg(args.image)
+        with _client(args) as art:
+            info = art.calibrate(
+                image, cell_of(p, args), markers=args.markers, marker_size=args.marker_size, dry_run=args.dry_run
+            )
+        if args.json:
+            _print_json(_dump(info))
+        else:
+            for line in _camera_lines(info):
+                _stdout().print(line)
+        return EXIT_OK
+
+    return _run("calibrate", p, argv, body)
+
+
+def background(argv: list[str]) -> int:
+    """``artgrid background --cell C EMPTY``: store the cell's empty-table image."""
+    p = _parser(
+        "background",
+        "Store an image of the cell's empty table (same camera, no blocks); detection then tells blocks from it.",
+    )
+    add_cell(p)
+    p.add_argument("image", metavar="EMPTY", help="PNG or JPEG image of the empty table")
+
+    def body(args: argparse.Namespace) -> int:
+        image = _image_arg(args.image)
+        with _client(args) as art:
+            info = art.set_background(image, cell_of(p, args))
+        if args.json:
+            _print_json(_dump(info))
+        else:
+            for line in _camera_lines(info):
+                _stdout().print(line)
+        return EXIT_OK
+
+    return _run("background", p, argv, body)

@@ -113,3 +113,34 @@ def test_a_doubtful_object_is_refused_for_learning_and_marked_in_recognition(ser
         assert c.put("/cells/amb/camera", json={"min_confidence": 0.01}).json()["min_confidence"] == 0.01
         assert _observe(c, "amb", "learn", _jpeg(ambiguous.image)).status_code == 200
         assert c.put("/cells/amb/camera", json={"min_confidence": 2}).status_code == 422
+
+
+def test_the_cli_calibrates_and_stores_the_empty_table(server: Server, tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    shot = table_shot(7, tilted=True, count=4)
+    empty = table_shot(7, tilted=True, count=4, empty=True)
+    marks, table = tmp_path / "markers.jpg", tmp_path / "empty.png"
+    marks.write_bytes(_jpeg(shot.image))
+    table.write_bytes(encode_image(empty.image, "png"))
+
+    def run(*args: str) -> subprocess.CompletedProcess[str]:
+        cmd = [sys.executable, "-m", "client.cli", *args, "--url", server.url]
+        return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+
+    r = run("calibrate", str(marks), "--cell", "cli-cam", "--dry-run")
+    assert r.returncode == 0, r.stderr
+    assert "calibrated from markers 0, 1, 2, 3" in r.stdout
+    with server.client() as c:
+        assert c.get("/cells/cli-cam/camera").status_code == 404  # a dry run stores (and creates) nothing
+    r = run("calibrate", str(marks), "--cell", "cli-cam")
+    assert r.returncode == 0 and "workspace corners in the image" in r.stdout, r.stderr
+    r = run("background", str(table), "--cell", "cli-cam", "--json")
+    assert r.returncode == 0, r.stderr
+    assert '"background": true' in r.stdout
+    r = run("calibrate", str(marks), "--cell", "cli-cam", "--markers", "0:1,1 1:2,2")
+    assert r.returncode != 0 and "4 to" in r.stderr
+    with server.client() as c:
+        info = c.get("/cells/cli-cam/camera").json()
+    assert info["calibrated"] and info["background"]
