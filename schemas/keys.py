@@ -10,7 +10,7 @@ get wants many cells, a chunk with wildcards such as ``*`` or ``line-$*``)::
     artgrid/<cell>/recognize      get   recognize the query's payload, reply ObserveReply JSON
     artgrid/<cell>/categories     get   CategoryTree JSON; ``?id=N``: the CategoryInfo of category N
     artgrid/<cell>/info           get   CellInfo JSON of the cell (a wildcard: every instance's cells)
-    artgrid/<cell>/rest           get   one REST request about the cell, run by its owner
+    artgrid/<cell>/call           get   one operation on the cell's hub, asked by another instance
     artgrid/<cell>/background     get   the cell's empty-table image (PNG/JPEG payload) -> CameraInfo JSON
     artgrid/<cell>/plan           get   BuildRequest JSON -> the BuildOrder the service would send
     artgrid/<cell>/build/request  put   BuildRequest JSON: the service plans it and publishes the order
@@ -90,7 +90,7 @@ class Topic(StrEnum):
     RECOGNIZE = "recognize"
     CATEGORIES = "categories"
     INFO = "info"
-    REST = "rest"
+    CALL = "call"
     BACKGROUND = "background"
     PLAN = "plan"
     BUILD = "build"

@@ -27,7 +27,7 @@ import schemas
 from schemas import errors as codes
 from schemas.errors import ErrorSpec
 from service.api import build, camera, cells, observe, ops, page
-from service.api.forward import Forwarder, ForwardMiddleware, local_handler
+from service.api.forward import SERVED_BY, Forwarder, RemoteError, ServedByMiddleware
 from service.api.guard import OriginGuardMiddleware
 from service.api.limits import BodyLimitMiddleware
 from service.api.metrics import Metrics
@@ -112,18 +112,12 @@ def create_app(settings: Settings | None = None, hub: CellHub | None = None) -> 
                     await hub.close()
                 raise
         app.state.bus = bus
-        # Requests about cells of other instances go to them; theirs about ours come in through the bus.
+        # Requests about cells of other instances go to their owners' hubs; theirs about ours come in as hub calls
+        # the bus runs on our hub (service.bus.calls).
         app.state.forwarder = Forwarder(settings, bus)
-        handler, forwarded_client = local_handler(app, settings.instance_name)
-        if bus is not None:
-            bus.serve_rest(handler)
         try:
             yield
         finally:
-            app.state.forwarder = None
-            if bus is not None:
-                bus.serve_rest(None)
-            await forwarded_client.aclose()
             if bus is not None:
                 try:
                     await bus.close()
@@ -165,6 +159,14 @@ def create_app(settings: Settings | None = None, hub: CellHub | None = None) -> 
             headers = _CLOSE
         return _error(exc.spec, str(exc), exc.detail, headers=headers)
 
+    @app.exception_handler(RemoteError)
+    async def remote_error(request: Request, exc: RemoteError) -> JSONResponse:
+        # A foreign cell's request failed on its way or at its owner: answered like a local error of that code.
+        headers = {SERVED_BY: exc.served_by}
+        if exc.spec.code == codes.UNAUTHORIZED.code:
+            headers["WWW-Authenticate"] = "Bearer"
+        return _error(exc.spec, exc.message, exc.detail, headers=headers)
+
     @app.exception_handler(RequestValidationError)
     async def validation_error(request: Request, exc: RequestValidationError) -> JSONResponse:
         detail = []
@@ -190,7 +192,7 @@ def create_app(settings: Settings | None = None, hub: CellHub | None = None) -> 
 
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
     app.state.forwarder = None
-    app.add_middleware(ForwardMiddleware, state=app.state, instance=settings.instance_name)
+    app.add_middleware(ServedByMiddleware, instance=settings.instance_name)
     app.add_middleware(BodyLimitMiddleware, max_bytes=settings.max_body_bytes, body_timeout=settings.body_timeout)
     app.add_middleware(_MetricsMiddleware, metrics=metrics)
     app.add_middleware(_DocsPolicyMiddleware)

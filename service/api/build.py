@@ -16,7 +16,8 @@ from fastapi import APIRouter, Body, Path, Request
 import schemas
 from schemas import CELL_PATTERN
 from schemas import errors as codes
-from service.api.deps import Credentials, Hub, ReadAccess, check_token, errors
+from service.api.deps import CellHubFor, Credentials, ReadAccess, check_token, errors, forwarded
+from service.api.forward import resolved
 
 __all__ = ["router"]
 
@@ -42,7 +43,11 @@ OrderPath = Annotated[str, Path(pattern=schemas.build.ORDER_ID_PATTERN, descript
     summary="Plan a build order and send it to the robot bridge",
 )
 async def build(
-    cell: CellPath, request: Request, hub: Hub, credentials: Credentials, body: Annotated[schemas.BuildRequest, Body()]
+    cell: CellPath,
+    request: Request,
+    hub: CellHubFor,
+    credentials: Credentials,
+    body: Annotated[schemas.BuildRequest, Body()],
 ) -> schemas.BuildOrder:
     """Plan how to build a learned structure from loose parts, publish the order on ``artgrid/<cell>/build`` for
     the bridge (unless ``publish`` is false) and return it; follow it at ``GET /cells/{cell}/builds/{order_id}``.
@@ -51,7 +56,7 @@ async def build(
     list or an image of the supply area. Refused, with memory unchanged: ``unknown_category``, ``no_sequence``,
     ``parts_missing`` (the message names the short types), ``out_of_workspace``.
     """
-    if body.publish or request.app.state.protect_reads:
+    if (body.publish or request.app.state.protect_reads) and not forwarded(request, cell):
         check_token(request, credentials)
     return await hub.plan_build(cell, body)
 
@@ -62,7 +67,9 @@ async def build(
     responses=errors(codes.UNAUTHORIZED, codes.CELL_NOT_FOUND, codes.BUILD_NOT_FOUND),
     summary="How far a build order got",
 )
-async def build_status(cell: CellPath, order_id: OrderPath, hub: Hub, _: ReadAccess) -> schemas.BuildStatus:
+async def build_status(
+    cell: CellPath, order_id: OrderPath, hub: CellHubFor, _: ReadAccess
+) -> schemas.BuildStatus:
     """State (``sent``, ``accepted``, ``running``, ``done``, ``failed``, ``aborted``), steps done, the error and
     the bridge's latest events for an order planned by this service."""
-    return hub.build_status(cell, order_id)
+    return await resolved(hub.build_status(cell, order_id))

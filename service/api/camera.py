@@ -12,7 +12,7 @@ from fastapi import APIRouter, Body, Query, Request
 import schemas
 from schemas.errors import CELL_NOT_FOUND, PAYLOAD_TOO_LARGE, UNAUTHORIZED
 from service.api.cells import CellPath
-from service.api.deps import Hub, ReadAccess, WriteAccess, client_of, errors
+from service.api.deps import CellHubFor, ReadAccess, WriteAccess, client_of, errors
 from service.core.errors import BadInput
 
 __all__ = ["router"]
@@ -44,7 +44,7 @@ async def _image(request: Request) -> bytes:
     responses=errors(UNAUTHORIZED, CELL_NOT_FOUND),
     summary="The cell's camera setup",
 )
-async def camera(cell: CellPath, hub: Hub, _: ReadAccess) -> schemas.CameraInfo:
+async def camera(cell: CellPath, hub: CellHubFor, _: ReadAccess) -> schemas.CameraInfo:
     """Calibration (homography, where the workspace corners are in the image), empty-table image, threshold."""
     return await hub.camera(cell)
 
@@ -56,7 +56,7 @@ async def camera(cell: CellPath, hub: Hub, _: ReadAccess) -> schemas.CameraInfo:
     summary="Change the confidence threshold, or forget the calibration or the empty-table image",
 )
 async def set_camera(
-    cell: CellPath, hub: Hub, _: WriteAccess, settings: Annotated[schemas.CameraSettings, Body()]
+    cell: CellPath, hub: CellHubFor, _: WriteAccess, settings: Annotated[schemas.CameraSettings, Body()]
 ) -> schemas.CameraInfo:
     """Objects detected below ``min_confidence`` are doubtful: an image to learn that holds one is refused."""
     return await hub.set_camera_settings(cell, settings)
@@ -72,7 +72,7 @@ async def set_camera(
 async def calibrate(
     cell: CellPath,
     request: Request,
-    hub: Hub,
+    hub: CellHubFor,
     _: WriteAccess,
     markers: Annotated[
         str | None,
@@ -107,7 +107,7 @@ async def calibrate(
     summary="Store the cell's empty-table image",
     openapi_extra=_IMAGE_BODY,
 )
-async def background(cell: CellPath, request: Request, hub: Hub, _: WriteAccess) -> schemas.CameraInfo:
+async def background(cell: CellPath, request: Request, hub: CellHubFor, _: WriteAccess) -> schemas.CameraInfo:
     """The table as the camera sees it with no blocks on it; detection then tells blocks from this image (grain,
     mats and fixed shadows are table). Refused if it shows objects. A missing cell is created."""
     return await hub.set_background(cell, await _image(request), client=client_of(request))

@@ -17,7 +17,7 @@ from schemas.errors import (
     RATE_LIMITED,
     UNAUTHORIZED,
 )
-from service.api.deps import Hub, ReadAccess, WriteAccess, client_of, errors
+from service.api.deps import CellHubFor, Hub, ReadAccess, WriteAccess, client_of, errors
 
 __all__ = ["router"]
 
@@ -49,7 +49,7 @@ async def list_cells(request: Request, hub: Hub, credentials: ReadAccess) -> lis
     summary="Create a cell with a configuration",
 )
 async def create_cell(
-    request: Request, cell: CellPath, hub: Hub, _: WriteAccess,
+    request: Request, cell: CellPath, hub: CellHubFor, _: WriteAccess,
     config: Annotated[schemas.CellConfig | None, Body()] = None,
 ) -> schemas.CellInfo:
     """Create an empty cell; omitted configuration fields take the network's defaults. 409 if it exists."""
@@ -57,7 +57,7 @@ async def create_cell(
 
 
 @router.get("/{cell}", response_model=schemas.CellInfo, responses=_CELL_ERRORS, summary="One cell")
-async def get_cell(cell: CellPath, hub: Hub, _: ReadAccess) -> schemas.CellInfo:
+async def get_cell(cell: CellPath, hub: CellHubFor, _: ReadAccess) -> schemas.CellInfo:
     """The cell's category counts, number of learning events and configuration."""
     return await hub.cell(cell)
 
@@ -65,7 +65,7 @@ async def get_cell(cell: CellPath, hub: Hub, _: ReadAccess) -> schemas.CellInfo:
 @router.delete(
     "/{cell}", status_code=204, response_class=Response, responses=_CELL_ERRORS, summary="Delete a cell"
 )
-async def delete_cell(cell: CellPath, hub: Hub, _: WriteAccess) -> Response:
+async def delete_cell(cell: CellPath, hub: CellHubFor, _: WriteAccess) -> Response:
     """Delete the cell, its memory and its observation log."""
     await hub.delete_cell(cell)
     return Response(status_code=204)
@@ -74,7 +74,7 @@ async def delete_cell(cell: CellPath, hub: Hub, _: WriteAccess) -> Response:
 @router.post(
     "/{cell}/reset", response_model=schemas.CellInfo, responses=_CELL_ERRORS, summary="Forget a cell's memory"
 )
-async def reset_cell(cell: CellPath, hub: Hub, _: WriteAccess) -> schemas.CellInfo:
+async def reset_cell(cell: CellPath, hub: CellHubFor, _: WriteAccess) -> schemas.CellInfo:
     """Empty the memory and the log; the configuration stays."""
     return await hub.reset_cell(cell)
 
@@ -85,7 +85,7 @@ async def reset_cell(cell: CellPath, hub: Hub, _: WriteAccess) -> schemas.CellIn
     responses=_CELL_ERRORS,
     summary="The Ga1 -> Ga2 category tree",
 )
-async def categories(cell: CellPath, hub: Hub, _: ReadAccess) -> schemas.CategoryTree:
+async def categories(cell: CellPath, hub: CellHubFor, _: ReadAccess) -> schemas.CategoryTree:
     """Every category with its count, MTO and (Ga2) stored assembly sequence, as a Ga1 -> Ga2 tree."""
     return await hub.categories(cell)
 
@@ -96,7 +96,9 @@ async def categories(cell: CellPath, hub: Hub, _: ReadAccess) -> schemas.Categor
     responses=_CATEGORY_ERRORS,
     summary="One category",
 )
-async def category(cell: CellPath, id: CategoryPath, hub: Hub, _: ReadAccess) -> schemas.CategoryInfo:
+async def category(
+    cell: CellPath, id: CategoryPath, hub: CellHubFor, _: ReadAccess
+) -> schemas.CategoryInfo:
     """One category of the cell."""
     return await hub.category(cell, id)
 
@@ -107,7 +109,7 @@ async def category(cell: CellPath, id: CategoryPath, hub: Hub, _: ReadAccess) ->
     responses={200: {"content": {"image/png": {}}, "description": "Grey PNG, white = activity 1"}, **_CATEGORY_ERRORS},
     summary="A category's prototype as a picture",
 )
-async def prototype(cell: CellPath, id: CategoryPath, hub: Hub, _: ReadAccess) -> Response:
+async def prototype(cell: CellPath, id: CategoryPath, hub: CellHubFor, _: ReadAccess) -> Response:
     """The category's weights as an 8-bit grey PNG of the grid's size."""
     return Response(await hub.prototype_png(cell, id), media_type="image/png")
 
@@ -118,7 +120,7 @@ async def prototype(cell: CellPath, id: CategoryPath, hub: Hub, _: ReadAccess) -
     responses={200: {"content": {SNAPSHOT_MEDIA: {}}, "description": "The snapshot"}, **_CELL_ERRORS},
     summary="Export a cell as a portable snapshot",
 )
-async def export(cell: CellPath, hub: Hub, _: ReadAccess) -> Response:
+async def export(cell: CellPath, hub: CellHubFor, _: ReadAccess) -> Response:
     """A numpy ``.npz`` (no pickle) with the network arrays and a JSON member: format version, configuration,
     category metadata and the observation log."""
     data = await hub.export_cell(cell)
@@ -142,7 +144,7 @@ async def export(cell: CellPath, hub: Hub, _: ReadAccess) -> Response:
 async def import_(
     cell: CellPath,
     request: Request,
-    hub: Hub,
+    hub: CellHubFor,
     _: WriteAccess,
     replace: Annotated[bool, Query(description="Overwrite an existing cell")] = False,
 ) -> schemas.CellInfo:

@@ -1,4 +1,9 @@
-"""Dependencies shared by the routers: the hub, and bearer-token checks."""
+"""Dependencies shared by the routers: the hub, the hub of a cell's owner, and bearer-token checks.
+
+A route about one cell takes :data:`CellHubFor` (the cell from its path) or calls :func:`hub_for` (the cell from
+its body): this instance's hub for its own cells, a :class:`~service.api.forward.RemoteHub` for the others. The
+token checks leave a forwarded request to the owner, which checks the token itself.
+"""
 
 from __future__ import annotations
 
@@ -10,9 +15,12 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from schemas import errors as codes
 from schemas.errors import ErrorSpec
+from service.api.forward import CellOps, Forwarder
 from service.core import CellHub, Unauthorized
 
-__all__ = ["Hub", "ReadAccess", "WriteAccess", "check_token", "client_of", "errors"]
+__all__ = [
+    "CellHubFor", "Hub", "ReadAccess", "WriteAccess", "check_token", "client_of", "errors", "forwarded", "hub_for"
+]
 
 _bearer = HTTPBearer(auto_error=False, description="The service's API token (required to change memory).")
 
@@ -43,6 +51,39 @@ def get_hub(request: Request) -> CellHub:
 Hub = Annotated[CellHub, Depends(get_hub)]
 
 
+def _forwarder(request: Request, cell: str | None) -> Forwarder | None:
+    forwarder: Forwarder | None = request.app.state.forwarder
+    return forwarder if forwarder is not None and cell is not None and forwarder.forwards(cell) else None
+
+
+def hub_for(request: Request, cell: str, credentials: HTTPAuthorizationCredentials | None) -> CellOps:
+    """The hub that serves ``cell``: this instance's, or the owner's over the bus (carrying the token)."""
+    forwarder = _forwarder(request, cell)
+    if forwarder is None:
+        hub: CellHub = request.app.state.hub
+        return hub
+
+    def served(owner: str) -> None:
+        request.state.served_by = owner
+
+    return forwarder.remote(credentials.credentials if credentials is not None else None, served)
+
+
+def forwarded(request: Request, cell: str | None) -> bool:
+    """Whether requests about ``cell`` go to its owner (who then checks the token)."""
+    return _forwarder(request, cell) is not None
+
+
+def _cell_hub(
+    request: Request, credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
+) -> CellOps:
+    return hub_for(request, request.path_params["cell"], credentials)
+
+
+#: The hub of the path's ``{cell}``: this instance's or a proxy of the owner's.
+CellHubFor = Annotated[CellOps, Depends(_cell_hub)]
+
+
 def check_token(request: Request, credentials: HTTPAuthorizationCredentials | None) -> None:
     """Raise Unauthorized unless no token is configured or the request carries it."""
     token: str | None = request.app.state.token
@@ -57,14 +98,15 @@ def check_token(request: Request, credentials: HTTPAuthorizationCredentials | No
 def _write(
     request: Request, credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
 ) -> HTTPAuthorizationCredentials | None:
-    check_token(request, credentials)
+    if not forwarded(request, request.path_params.get("cell")):
+        check_token(request, credentials)
     return credentials
 
 
 def _read(
     request: Request, credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
 ) -> HTTPAuthorizationCredentials | None:
-    if request.app.state.protect_reads:
+    if request.app.state.protect_reads and not forwarded(request, request.path_params.get("cell")):
         check_token(request, credentials)
     return credentials
 

@@ -1,19 +1,22 @@
-"""Any instance serves any cell: REST requests about a cell owned by another instance go to it over Zenoh.
+"""Any instance serves any cell: a request about a cell another instance owns is carried to the owner's hub.
 
-A cell matching this instance's ``cells`` patterns is always served here. Any other cell is looked up in the
-table of live owners (:mod:`service.bus.ownership`):
+A cell matching this instance's ``cells`` patterns is served by this instance's hub. For any other cell the
+routes are handed a :class:`RemoteHub` instead (``service.api.deps``): the hub's methods, each one hub call
+(:mod:`service.bus.calls`) to the owner found in the table of live owners (:mod:`service.bus.ownership`). Every
+route about a cell goes this one way, whatever its body (JSON or multipart observations and demonstrations,
+snapshots, build requests):
 
-- ``POST /observe`` goes to the owner's ``artgrid/<cell>/learn`` or ``.../recognize`` queryable, the ones every
-  Zenoh client uses; the owner's ObserveReply (its ``served_by`` names the owner) comes back as it is;
-- ``/cells/<cell>/...`` (any method) and ``POST /demonstrations`` go to the owner's generic
-  ``artgrid/<cell>/rest`` queryable, which runs the request through the owner's own REST app: status, body and
-  content type come back unchanged;
-- no live owner: ``no_owner``; an owner that went away mid-request: ``owner_unavailable``; an error reply of
-  the owner keeps its code and gets that code's status from :mod:`schemas.errors` (every code, no 500s).
+- the owner's result comes back as it is (an ObserveReply's ``served_by`` names the owner);
+- the owner's refusal keeps its code and is answered, like a local one, with that code's status from
+  :mod:`schemas.errors` (:class:`RemoteError`; every code, no 500s);
+- no live owner: ``no_owner``; an owner that went away mid-request: ``owner_unavailable``; a reply that is
+  neither the result nor an ErrorReply: ``bad_owner_reply``.
 
-The caller's bearer token travels with the request and the owner checks it, as its own REST API would. Every
-response carries ``X-ARTgrid-Served-By``: the instance whose hub answered. A request that arrived forwarded is
-never forwarded again. Without the Zenoh endpoint nothing is forwarded (a foreign cell is 404, as before).
+The caller's bearer token travels with the call and the owner checks it, as its own REST API would; this
+instance does not check it for a forwarded request. The owner runs the call on its hub, not through its REST
+app, so a forwarded request is never forwarded again. Every response carries ``X-ARTgrid-Served-By``: the
+instance whose hub answered (:class:`ServedByMiddleware`). Without the Zenoh endpoint nothing is forwarded (a
+foreign cell is 404, as before).
 
 ``GET /cells`` lists the cells of the whole deployment: this instance's own, plus one ``artgrid/*/info`` get
 answered by every other instance for its cells (``CellInfo.owner`` says whose).
@@ -22,47 +25,99 @@ answered by every other instance for its cells (``CellInfo.owner`` says whose).
 from __future__ import annotations
 
 import fnmatch
+import json
 import logging
-import re
-from typing import Any, Final
+from collections.abc import Awaitable, Callable
+from typing import Any, Final, Protocol, TypeVar
 
-import httpx
 import pydantic
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 import schemas
-from schemas import CELL_PATTERN, errors
+from schemas import errors
 from schemas.errors import ErrorSpec
 from schemas.keys import Topic, cell_key
-from service.api.guard import FORWARDED_HOST
-from service.bus.remote import (
-    FORWARDED_HEADERS,
-    RETURNED_HEADERS,
-    NoReply,
-    Remote,
-    RestRequest,
-    RestResponse,
-)
+from service.bus.calls import HubCall
+from service.bus.remote import NoReply, Remote
 from service.settings import Settings
 
-__all__ = ["SERVED_BY", "ForwardMiddleware", "Forwarder", "local_handler"]
+__all__ = ["SERVED_BY", "CellOps", "Forwarder", "RemoteError", "RemoteHub", "ServedByMiddleware"]
 
 log = logging.getLogger(__name__)
 
 SERVED_BY: Final = "x-artgrid-served-by"
-#: Set on a request that another instance forwarded here: serve it locally, whatever its cell.
-FORWARDED: Final = "x-artgrid-forwarded"
-_JSON: Final = "application/json"
-_CELL_PATH: Final = re.compile(r"^/cells/([^/]+)(?:/.*)?$")
-_CELL_RE: Final = re.compile(CELL_PATTERN)
+M = TypeVar("M", bound=pydantic.BaseModel)
+T = TypeVar("T")
 
 
-def _error(spec: ErrorSpec, message: str, served_by: str) -> tuple[int, dict[str, str], bytes]:
-    return spec.status, {"content-type": _JSON, SERVED_BY: served_by}, spec.body(message)
+class CellOps(Protocol):
+    """What the routes ask of the hub of a cell's owner: :class:`~service.core.CellHub` here, or :class:`RemoteHub`.
+
+    ``build_status`` and ``recent`` are plain methods on the local hub and calls on a remote one: await
+    :func:`resolved` of their result.
+    """
+
+    async def observe(
+        self, obs: schemas.Observation, *, source: str = ..., client: str = ...
+    ) -> schemas.ObserveReply: ...
+    async def demonstrate(
+        self, demo: schemas.Demonstration, *, source: str = ..., client: str = ...
+    ) -> schemas.ObserveReply: ...
+    async def cell(self, name: str) -> schemas.CellInfo: ...
+    async def create_cell(
+        self, name: str, config: schemas.CellConfig | None = ..., *, client: str = ...
+    ) -> schemas.CellInfo: ...
+    async def delete_cell(self, name: str) -> None: ...
+    async def reset_cell(self, name: str) -> schemas.CellInfo: ...
+    async def categories(self, name: str) -> schemas.CategoryTree: ...
+    async def category(self, name: str, id: int) -> schemas.CategoryInfo: ...
+    async def prototype_png(self, name: str, id: int) -> bytes: ...
+    async def export_cell(self, name: str) -> bytes: ...
+    async def import_cell(
+        self, name: str, data: bytes, *, replace: bool = ..., client: str = ...
+    ) -> schemas.CellInfo: ...
+    async def plan_build(self, name: str, req: schemas.BuildRequest) -> schemas.BuildOrder: ...
+    async def camera(self, name: str) -> schemas.CameraInfo: ...
+    async def set_camera_settings(self, name: str, settings: schemas.CameraSettings) -> schemas.CameraInfo: ...
+    async def calibrate(
+        self, name: str, image: bytes, layout: dict[int, tuple[float, float]] | None = ...,
+        size: float | None = ..., *, dry_run: bool = ..., client: str = ...,
+    ) -> schemas.CameraInfo: ...
+    async def set_background(self, name: str, image: bytes, *, client: str = ...) -> schemas.CameraInfo: ...
+    def build_status(
+        self, name: str, order_id: str
+    ) -> schemas.BuildStatus | Awaitable[schemas.BuildStatus]: ...
+    def recent(
+        self, name: str, limit: int = ...
+    ) -> list[schemas.ObserveReply] | Awaitable[list[schemas.ObserveReply]]: ...
+
+
+async def resolved(value: T | Awaitable[T]) -> T:
+    """``value``, awaited when it is awaitable (see :class:`CellOps`)."""
+    if isinstance(value, Awaitable):
+        return await value
+    return value
+
+
+class RemoteError(Exception):
+    """A request about a foreign cell failed: its code's table entry, the message, and who said so.
+
+    The app answers it as it answers a local ServiceError: the code's status, an ErrorReply, ``served_by`` in
+    ``X-ARTgrid-Served-By``.
+    """
+
+    def __init__(
+        self, spec: ErrorSpec, message: str, served_by: str, detail: list[dict[str, str]] | None = None
+    ) -> None:
+        super().__init__(message)
+        self.spec = spec
+        self.message = message
+        self.served_by = served_by
+        self.detail = detail
 
 
 class Forwarder:
-    """Decides where a cell's requests are served and carries the foreign ones to their owner.
+    """Decides where a cell's requests are served and carries the foreign ones to their owner's hub.
 
     Parameters
     ----------
@@ -89,75 +144,44 @@ class Forwarder:
         """Whether requests about ``cell`` go to another instance."""
         return self.active and not self.owns(cell)
 
-    def _remote(self) -> Remote:
-        remote: Remote = self._bus.remote
-        return remote
-
     def owner_of(self, cell: str) -> str | None:
         owner = self._bus.ownership.owner_of(cell) if self.active else None
         return None if owner is None else str(owner.instance)
 
-    def _no_owner(self, cell: str) -> tuple[int, dict[str, str], bytes]:
-        return _error(
-            errors.NO_OWNER,
-            f"no live instance owns cell {cell!r}; instance {self.instance!r} owns {list(self.settings.cells)}",
-            self.instance,
-        )
+    def remote(self, token: str | None, on_served: Callable[[str], None] | None = None) -> RemoteHub:
+        """The hub methods for foreign cells, carrying ``token``; ``on_served(owner)`` after each answer."""
+        return RemoteHub(self, token, on_served)
 
-    async def rest(self, cell: str, request: RestRequest) -> tuple[int, dict[str, str], bytes]:
-        """(status, headers, body) of ``request`` as the owner of ``cell`` answered it."""
+    async def call(self, cell: str, call: HubCall) -> tuple[bytes, str]:
+        """Run ``call`` on the hub of ``cell``'s owner: (result bytes, instance that answered).
+
+        Raises
+        ------
+        RemoteError
+            No owner, the owner did not answer, or it refused (with its code).
+        """
         owner = self.owner_of(cell)
         if owner is None:
-            return self._no_owner(cell)
-        try:
-            response = await self._remote().rest(cell, request)
-        except NoReply:
-            return self._unavailable(cell, owner)
-        except ValueError as exc:  # an error reply: the owner refused the envelope itself
-            return self._from_error(str(exc).encode(), owner)
-        headers = {k: v for k, v in response.headers.items() if k in RETURNED_HEADERS}
-        headers[SERVED_BY] = response.served_by or owner
-        return response.status, headers, response.body
-
-    def _unavailable(self, cell: str, owner: str) -> tuple[int, dict[str, str], bytes]:
-        return _error(
-            errors.OWNER_UNAVAILABLE, f"instance {owner!r}, the owner of cell {cell!r}, did not answer", self.instance
-        )
-
-    def _from_error(self, payload: bytes, owner: str) -> tuple[int, dict[str, str], bytes]:
-        try:
-            err = schemas.ErrorReply.model_validate_json(payload)
-        except pydantic.ValidationError:
-            return _error(errors.BAD_OWNER_REPLY, f"instance {owner!r} sent an unreadable error", self.instance)
-        return errors.status_of(err.error), {"content-type": _JSON, SERVED_BY: owner}, payload
-
-    async def observe(self, obs: schemas.Observation, token: str | None) -> tuple[int, dict[str, str], bytes]:
-        """Carry an observation to its owner's ``learn`` or ``recognize`` queryable."""
-        owner = self.owner_of(obs.cell)
-        if owner is None:
-            return self._no_owner(obs.cell)
-        attachment = f"token={token}".encode() if token else None
-        try:
-            reply = await self._remote().call(
-                cell_key(obs.cell, Topic(obs.mode)), obs.model_dump_json(exclude_none=True).encode(),
-                encoding=_JSON, attachment=attachment,
+            raise RemoteError(
+                errors.NO_OWNER,
+                f"no live instance owns cell {cell!r}; instance {self.instance!r} owns {list(self.settings.cells)}",
+                self.instance,
             )
+        remote: Remote = self._bus.remote
+        try:
+            reply = await remote.call(cell_key(cell, Topic.CALL), call.body or None, attachment=call.attachment())
         except NoReply:
-            return self._unavailable(obs.cell, owner)
+            raise RemoteError(
+                errors.OWNER_UNAVAILABLE, f"instance {owner!r}, the owner of cell {cell!r}, did not answer",
+                self.instance,
+            ) from None
         if not reply.ok:
-            return self._from_error(reply.payload, owner)
-        return 200, {"content-type": _JSON, SERVED_BY: owner}, reply.payload
-
-    async def demonstrate(self, demo: schemas.Demonstration, headers: dict[str, str]) -> tuple[
-        int, dict[str, str], bytes
-    ]:
-        """Carry a demonstration (as JSON) to its owner's REST app."""
-        kept = {k: v for k, v in headers.items() if k == "authorization"}
-        kept["content-type"] = _JSON
-        request = RestRequest(
-            "POST", "/demonstrations", "", kept, demo.model_dump_json(exclude_none=True).encode(), self.instance
-        )
-        return await self.rest(demo.cell, request)
+            raise error_from_reply(reply.payload, owner, self.instance)
+        try:
+            served = str(json.loads(reply.attachment or b"{}").get("served_by") or owner)
+        except (ValueError, AttributeError):
+            served = owner
+        return reply.payload, served
 
     async def cells(self, local: list[schemas.CellInfo], token: str | None) -> list[schemas.CellInfo]:
         """This instance's own cells of ``local`` plus every other instance's cells, by name."""
@@ -165,7 +189,8 @@ class Forwarder:
             return local
         found = {c.name: c for c in local if self.owns(c.name)}
         attachment = f"token={token}".encode() if token else None
-        for reply in await self._remote().gather(cell_key("*", Topic.INFO), attachment):
+        remote: Remote = self._bus.remote
+        for reply in await remote.gather(cell_key("*", Topic.INFO), attachment):
             if not reply.ok:
                 continue
             try:
@@ -178,70 +203,148 @@ class Forwarder:
         return [found[n] for n in sorted(found)]
 
 
-def local_handler(app: ASGIApp, instance: str) -> tuple[Any, httpx.AsyncClient]:
-    """The handler of forwarded requests (runs them through ``app``) and the client to close at shutdown."""
-    client = httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url=f"http://{FORWARDED_HOST}")
+def error_from_reply(payload: bytes, owner: str, instance: str) -> RemoteError:
+    """The RemoteError for an owner's error reply: its code (any code of the table keeps its status)."""
+    try:
+        err = schemas.ErrorReply.model_validate_json(payload)
+    except pydantic.ValidationError:
+        return RemoteError(errors.BAD_OWNER_REPLY, f"instance {owner!r} sent an unreadable error", instance)
+    spec = errors.ERRORS.get(err.error)
+    if spec is None:  # a code of a newer owner: keep it, answer as an unexpected error
+        spec = errors.ErrorSpec(err.error, errors.INTERNAL.status, False, errors.INTERNAL.summary)
+    return RemoteError(spec, err.message, owner, err.detail)
 
-    async def handle(request: RestRequest) -> RestResponse:
-        headers = {k: v for k, v in request.headers.items() if k in FORWARDED_HEADERS}
-        headers[FORWARDED] = request.sender or "1"
-        response = await client.request(
-            request.method, request.path, params=request.query or None, headers=headers, content=request.body
+
+class RemoteHub:
+    """The hub methods for cells owned by other instances: each is one hub call (:mod:`service.bus.calls`)."""
+
+    def __init__(self, forwarder: Forwarder, token: str | None, on_served: Callable[[str], None] | None) -> None:
+        self._forwarder = forwarder
+        self._token = token
+        self._on_served = on_served
+
+    async def _call(self, cell: str, op: str, body: bytes = b"", **args: Any) -> bytes:
+        call = HubCall(op, args, body, self._token, self._forwarder.instance)
+        data, served = await self._forwarder.call(cell, call)
+        if self._on_served is not None:
+            self._on_served(served)
+        return data
+
+    async def _model(self, model: type[M], cell: str, op: str, body: bytes = b"", **args: Any) -> M:
+        data = await self._call(cell, op, body, **args)
+        try:
+            return model.model_validate_json(data)
+        except pydantic.ValidationError:
+            raise RemoteError(
+                errors.BAD_OWNER_REPLY, f"the owner of cell {cell!r} sent an unreadable {model.__name__}",
+                self._forwarder.instance,
+            ) from None
+
+    @staticmethod
+    def _body(model: pydantic.BaseModel) -> bytes:
+        return model.model_dump_json().encode()
+
+    # ``client`` is who sent the request here; the owner counts a forwarded request as this instance's.
+    async def observe(
+        self, obs: schemas.Observation, *, source: str = "rest", client: str = ""
+    ) -> schemas.ObserveReply:
+        return await self._model(schemas.ObserveReply, obs.cell, "observe", self._body(obs))
+
+    async def demonstrate(
+        self, demo: schemas.Demonstration, *, source: str = "rest", client: str = ""
+    ) -> schemas.ObserveReply:
+        return await self._model(schemas.ObserveReply, demo.cell, "demonstrate", self._body(demo))
+
+    async def cell(self, name: str) -> schemas.CellInfo:
+        return await self._model(schemas.CellInfo, name, "cell")
+
+    async def create_cell(
+        self, name: str, config: schemas.CellConfig | None = None, *, client: str = ""
+    ) -> schemas.CellInfo:
+        body = self._body(config) if config is not None else b""
+        return await self._model(schemas.CellInfo, name, "create_cell", body)
+
+    async def delete_cell(self, name: str) -> None:
+        await self._call(name, "delete_cell")
+
+    async def reset_cell(self, name: str) -> schemas.CellInfo:
+        return await self._model(schemas.CellInfo, name, "reset_cell")
+
+    async def categories(self, name: str) -> schemas.CategoryTree:
+        return await self._model(schemas.CategoryTree, name, "categories")
+
+    async def category(self, name: str, id: int) -> schemas.CategoryInfo:
+        return await self._model(schemas.CategoryInfo, name, "category", id=id)
+
+    async def prototype_png(self, name: str, id: int) -> bytes:
+        return await self._call(name, "prototype_png", id=id)
+
+    async def export_cell(self, name: str) -> bytes:
+        return await self._call(name, "export_cell")
+
+    async def import_cell(
+        self, name: str, data: bytes, *, replace: bool = False, client: str = ""
+    ) -> schemas.CellInfo:
+        return await self._model(schemas.CellInfo, name, "import_cell", data, replace=replace)
+
+    async def plan_build(self, name: str, req: schemas.BuildRequest) -> schemas.BuildOrder:
+        return await self._model(schemas.BuildOrder, name, "plan_build", self._body(req))
+
+    async def build_status(self, name: str, order_id: str) -> schemas.BuildStatus:
+        return await self._model(schemas.BuildStatus, name, "build_status", order_id=order_id)
+
+    async def camera(self, name: str) -> schemas.CameraInfo:
+        return await self._model(schemas.CameraInfo, name, "camera")
+
+    async def set_camera_settings(self, name: str, settings: schemas.CameraSettings) -> schemas.CameraInfo:
+        return await self._model(schemas.CameraInfo, name, "set_camera_settings", self._body(settings))
+
+    async def calibrate(
+        self, name: str, image: bytes, layout: dict[int, tuple[float, float]] | None = None,
+        size: float | None = None, *, dry_run: bool = False, client: str = "",
+    ) -> schemas.CameraInfo:
+        shown = None if layout is None else {str(k): list(v) for k, v in layout.items()}
+        return await self._model(
+            schemas.CameraInfo, name, "calibrate", image, layout=shown, size=size, dry_run=dry_run
         )
-        kept = {k: v for k, v in response.headers.items() if k in RETURNED_HEADERS}
-        return RestResponse(response.status_code, kept, response.content, instance)
 
-    return handle, client
+    async def set_background(self, name: str, image: bytes, *, client: str = "") -> schemas.CameraInfo:
+        return await self._model(schemas.CameraInfo, name, "set_background", image)
+
+    async def recent(self, name: str, limit: int = 20) -> list[schemas.ObserveReply]:
+        data = await self._call(name, "recent", limit=limit)
+        try:
+            return pydantic.TypeAdapter(list[schemas.ObserveReply]).validate_json(data)
+        except pydantic.ValidationError:
+            raise RemoteError(
+                errors.BAD_OWNER_REPLY, f"the owner of cell {name!r} sent unreadable replies", self._forwarder.instance
+            ) from None
 
 
-async def _send(send: Send, status: int, headers: dict[str, str], body: bytes) -> None:
-    raw = [(k.encode("latin-1"), v.encode("latin-1")) for k, v in headers.items()]
-    raw.append((b"content-length", str(len(body)).encode()))
-    await send({"type": "http.response.start", "status": status, "headers": raw})
-    await send({"type": "http.response.body", "body": body})
+class ServedByMiddleware:
+    """Marks every response with ``X-ARTgrid-Served-By``: this instance, or the owner a request went to.
 
-
-class ForwardMiddleware:
-    """Forwards ``/cells/<cell>...`` requests about foreign cells; marks every response with the serving instance.
-
-    ``state`` is the app's state; its ``forwarder`` is set by the lifespan (absent before: nothing is forwarded).
+    A forwarded route records the owner in the request's state (``served_by``); an error response names its
+    own (see ``create_app``).
     """
 
-    def __init__(self, app: ASGIApp, state: Any, instance: str) -> None:
+    def __init__(self, app: ASGIApp, instance: str) -> None:
         self.app = app
-        self.state = state
-        self.mark = (SERVED_BY.encode(), instance.encode("latin-1", errors="replace"))
+        self.instance = instance
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
-        forwarder: Forwarder | None = getattr(self.state, "forwarder", None)
-        match = _CELL_PATH.match(scope["path"])
-        if forwarder is not None and match is not None and _CELL_RE.fullmatch(match.group(1)):
-            headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in scope["headers"]}
-            cell = match.group(1)
-            if FORWARDED not in headers and forwarder.forwards(cell):
-                body = bytearray()
-                while True:
-                    message = await receive()
-                    if message["type"] != "http.request":
-                        return  # the client went away
-                    body += message.get("body", b"")
-                    if not message.get("more_body", False):
-                        break
-                request = RestRequest(
-                    scope["method"], scope["path"], scope.get("query_string", b"").decode("latin-1"),
-                    {k: v for k, v in headers.items() if k in FORWARDED_HEADERS}, bytes(body), forwarder.instance,
-                )
-                await _send(send, *await forwarder.rest(cell, request))
-                return
+        state = scope.setdefault("state", {})
 
         async def marked(message: Message) -> None:
             if message["type"] == "http.response.start":
-                names = {k.lower() for k, _ in message.get("headers", [])}
-                if self.mark[0] not in names:
-                    message = {**message, "headers": [*message.get("headers", []), self.mark]}
+                headers = list(message.get("headers", []))
+                if not any(k.lower() == SERVED_BY.encode() for k, _ in headers):
+                    who = str(state.get("served_by") or self.instance)
+                    headers.append((SERVED_BY.encode(), who.encode("latin-1", errors="replace")))
+                    message = {**message, "headers": headers}
             await send(message)
 
         await self.app(scope, receive, marked)

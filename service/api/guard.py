@@ -23,8 +23,8 @@ So:
   Programs (curl, the Python client, the bridge) send neither header and are not affected; ``Origin: null``
   (sandboxed frames, local files) is refused.
 
-Requests forwarded from another instance arrive in-process under :data:`FORWARDED_HOST`: their Host and Origin
-were checked where they entered.
+Requests about a cell of another instance are checked here, where they enter, and reach the owner as hub calls
+over Zenoh (``service.bus.calls``), not as HTTP requests.
 """
 
 from __future__ import annotations
@@ -38,10 +38,8 @@ from starlette.types import ASGIApp, Receive, Scope, Send
 from schemas.errors import BAD_INPUT, HOST_REFUSED, ORIGIN_REFUSED, ErrorSpec
 from schemas.paths import canonical_path
 
-__all__ = ["FORWARDED_HOST", "OriginGuardMiddleware"]
+__all__ = ["OriginGuardMiddleware"]
 
-#: The Host of requests another instance forwarded here (they run through the app in-process).
-FORWARDED_HOST = "artgrid.forwarded"
 _SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})
 _OPEN_FETCH_SITES = frozenset({b"same-origin", b"none"})
 
@@ -92,7 +90,7 @@ class OriginGuardMiddleware:
 
     def _host_ok(self, host: str) -> bool:
         name = _split_host(host)
-        if name in (FORWARDED_HOST, self.bind) or name in self.allowed_hosts or _is_loopback_name(name):
+        if name == self.bind or name in self.allowed_hosts or _is_loopback_name(name):
             return True
         return not self.loopback_only and not self.allowed_hosts
 
@@ -127,7 +125,7 @@ class OriginGuardMiddleware:
         if host is not None and not self._host_ok(host):
             await _refuse(send, HOST_REFUSED, f"this service does not answer to the host name {host[:100]!r}")
             return
-        if scope.get("method", "GET") not in _SAFE_METHODS and _split_host(host or "") != FORWARDED_HOST:
+        if scope.get("method", "GET") not in _SAFE_METHODS:
             from_page = origin is not None or (fetch_site is not None and fetch_site not in _OPEN_FETCH_SITES)
             if from_page and not self._origin_ok(origin, host or "", scope.get("scheme", "http")):
                 shown = origin if origin is not None else f"a {fetch_site.decode('latin-1')} page"  # type: ignore[union-attr]

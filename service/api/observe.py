@@ -15,7 +15,7 @@ from starlette.datastructures import UploadFile
 import schemas
 from schemas import CELL_PATTERN, MAX_FRAMES
 from schemas.errors import CELL_LIMIT, CELL_NOT_FOUND, PAYLOAD_TOO_LARGE, RATE_LIMITED, UNAUTHORIZED
-from service.api.deps import Credentials, Hub, check_token, client_of, errors
+from service.api.deps import Credentials, check_token, client_of, errors, forwarded, hub_for
 from service.core import BadInput
 
 _Body = TypeVar("_Body", bound=BaseModel)
@@ -111,7 +111,7 @@ async def _json_body(request: Request, model: type[_Body]) -> _Body:
     summary="Learn from or recognize one scene (object list or image)",
     openapi_extra=_body_doc("Observation", {"image": {"type": "string", "format": "binary"}}, ["image"]),
 )
-async def observe(request: Request, hub: Hub, credentials: Credentials) -> Response:
+async def observe(request: Request, credentials: Credentials) -> Response:
     """One observation of a cell.
 
     JSON: a ``schemas.Observation``. Multipart: fields ``cell`` and ``mode`` and a file ``image`` (PNG or JPEG).
@@ -132,14 +132,9 @@ async def observe(request: Request, hub: Hub, credentials: Credentials) -> Respo
             raise _bad(exc) from None
     else:
         obs = await _json_body(request, schemas.Observation)
-    forwarder = request.app.state.forwarder
-    if forwarder is not None and forwarder.forwards(obs.cell) and "x-artgrid-forwarded" not in request.headers:
-        # The owner checks the token, as its own REST API would.
-        status, headers, body = await forwarder.observe(obs, credentials.credentials if credentials else None)
-        return Response(body, status_code=status, headers=headers)
-    if obs.mode == "learn" or request.app.state.protect_reads:
-        check_token(request, credentials)
-    return _json(await hub.observe(obs, source="rest", client=client_of(request)))
+    if (obs.mode == "learn" or request.app.state.protect_reads) and not forwarded(request, obs.cell):
+        check_token(request, credentials)  # a forwarded one: the owner checks it, as its own REST API would
+    return _json(await hub_for(request, obs.cell, credentials).observe(obs, source="rest", client=client_of(request)))
 
 
 @router.post(
@@ -153,7 +148,7 @@ async def observe(request: Request, hub: Hub, credentials: Credentials) -> Respo
         ["frames"],
     ),
 )
-async def demonstrate(request: Request, hub: Hub, credentials: Credentials) -> Response:
+async def demonstrate(request: Request, credentials: Credentials) -> Response:
     """A demonstration: JSON ``schemas.Demonstration``, or multipart ``cell``, ``mode`` and files ``frames``."""
     if _is_multipart(request):
         form = await _form(request)
@@ -173,10 +168,8 @@ async def demonstrate(request: Request, hub: Hub, credentials: Credentials) -> R
             raise _bad(exc) from None
     else:
         demo = await _json_body(request, schemas.Demonstration)
-    forwarder = request.app.state.forwarder
-    if forwarder is not None and forwarder.forwards(demo.cell) and "x-artgrid-forwarded" not in request.headers:
-        status, headers, body = await forwarder.demonstrate(demo, dict(request.headers))
-        return Response(body, status_code=status, headers=headers)
-    if demo.mode == "learn" or request.app.state.protect_reads:
+    if (demo.mode == "learn" or request.app.state.protect_reads) and not forwarded(request, demo.cell):
         check_token(request, credentials)
-    return _json(await hub.demonstrate(demo, source="rest", client=client_of(request)))
+    return _json(
+        await hub_for(request, demo.cell, credentials).demonstrate(demo, source="rest", client=client_of(request))
+    )

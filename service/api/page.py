@@ -45,7 +45,8 @@ from starlette.types import Message, Receive, Scope, Send
 import schemas
 from schemas import CELL_PATTERN
 from schemas.errors import CELL_NOT_FOUND, NOT_FOUND, UNAUTHORIZED
-from service.api.deps import Hub, ReadAccess, errors
+from service.api.deps import CellHubFor, Hub, ReadAccess, errors
+from service.api.forward import resolved
 from service.core import CellHub
 from service.perception.catalog import Catalog
 
@@ -235,9 +236,9 @@ def page_router() -> APIRouter:
         responses=errors(UNAUTHORIZED, CELL_NOT_FOUND),
     )
     async def recent(
-        cell: CellPath, hub: Hub, _: ReadAccess, limit: Annotated[int, Query(ge=1, le=100)] = 20
+        cell: CellPath, hub: CellHubFor, _: ReadAccess, limit: Annotated[int, Query(ge=1, le=100)] = 20
     ) -> Sequence[schemas.ObserveReply]:
-        return hub.recent(cell, limit=limit)
+        return await resolved(hub.recent(cell, limit=limit))
 
     @router.get(
         "/events",

@@ -13,8 +13,8 @@ valid cell name)::
                                       A wildcard key (``artgrid/*/categories``) gets one reply per matching cell.
     artgrid/<cell>/info        get    reply CellInfo JSON (``owner`` names the instance); a wildcard key gets one
                                       reply per matching cell of every instance: the deployment's cells.
-    artgrid/<cell>/rest        get    one REST request about the cell, run by its owner's REST app
-                                      (envelope in :mod:`service.bus.remote`); how instances forward requests.
+    artgrid/<cell>/call        get    one operation on the cell's hub, asked by another instance for a request it
+                                      got about this cell (envelope and operations in :mod:`service.bus.calls`).
     artgrid/<cell>/plan, artgrid/<cell>/build/request, artgrid/<cell>/build, artgrid/<cell>/arm/events
                                       build orders: see :mod:`service.bus.builds`.
 
@@ -64,7 +64,7 @@ import logging
 import queue
 import re
 import threading
-from collections.abc import Awaitable, Callable, Coroutine, Iterable
+from collections.abc import Callable, Coroutine, Iterable
 from dataclasses import dataclass, field
 from typing import Any, Final, Literal, cast
 
@@ -84,8 +84,9 @@ from schemas import (
 )
 from schemas.keys import CellKey, Topic, cell_key, parse_key
 from service.bus.builds import BuildLink
+from service.bus.calls import OPS, HubCall
 from service.bus.ownership import Ownership
-from service.bus.remote import Remote, RestRequest, RestResponse
+from service.bus.remote import Remote
 from service.core.errors import BadInput, NotReady, PayloadTooLarge, ServiceError, Unauthorized
 from service.core.hub import CellHub
 from service.settings import Settings
@@ -116,8 +117,6 @@ MAX_PENDING_BYTES: Final = 256 * 1024 * 1024
 _CLOSE_GRACE: Final = 1.0
 
 QueryKind = Literal["learn", "recognize", "categories", "background"]
-#: Runs a forwarded REST request through this instance's REST app (set by the app, see :meth:`ZenohBus.serve_rest`).
-RestHandler = Callable[[RestRequest], Awaitable[RestResponse]]
 
 
 @dataclass(frozen=True)
@@ -190,18 +189,6 @@ def cell_of_key(key: str) -> str:
             "A-Z a-z 0-9 _ - starting with a letter or digit"
         )
     return parsed.cell
-
-
-def _json_cell(body: bytes) -> str | None:
-    """The ``cell`` of a JSON request body (its default is ``default``), or None if the body is not a JSON object."""
-    try:
-        data = json.loads(body)
-    except (ValueError, UnicodeDecodeError):
-        return None
-    if not isinstance(data, dict):
-        return None
-    cell = data.get("cell", "default")
-    return cell if isinstance(cell, str) else None
 
 
 def _base_encoding(encoding: str | None) -> str:
@@ -393,7 +380,6 @@ class ZenohBus:
         self._unlisten: Callable[[], None] | None = None
         self._token: str | None = None
         self._closing = False
-        self._rest_handler: RestHandler | None = None
         #: The live owners of the network and this instance's tokens (set by :meth:`start`).
         self.ownership: Ownership | None = None
         #: Gets to other instances' queryables (set by :meth:`start`).
@@ -458,7 +444,7 @@ class ZenohBus:
                     session.declare_queryable(cell_key(chunk, Topic.INFO), self._info_callback(chunk))
                 )
                 self._entities.append(
-                    session.declare_queryable(cell_key(chunk, Topic.REST), self._rest_callback(chunk))
+                    session.declare_queryable(cell_key(chunk, Topic.CALL), self._call_callback(chunk))
                 )
                 self._entities += self._builds.declare(session, chunk)
         except BaseException:
@@ -718,11 +704,7 @@ class ZenohBus:
             if wanted.intersects(key) and self._owns(chunk, key, "categories"):
                 query.reply(key, (await self.hub.categories(info.name)).model_dump_json(), encoding=JSON)
 
-    # --- cell info and forwarded REST requests ----------------------------------------------------------------
-
-    def serve_rest(self, handler: RestHandler | None) -> None:
-        """Answer ``artgrid/<cell>/rest`` queries with ``handler`` (None: refuse them as not ready)."""
-        self._rest_handler = handler
+    # --- cell info and forwarded hub calls -------------------------------------------------------------------
 
     def _submit(self, query: zenoh.Query, coro: Coroutine[Any, Any, None], what: str) -> None:
         """Hand ``coro`` (which answers ``query``) to the loop, from Zenoh's thread; refuse if stopping."""
@@ -776,10 +758,10 @@ class ZenohBus:
             if wanted.intersects(key) and self._owns(chunk, key, "info"):
                 query.reply(key, info.model_dump_json(), encoding=JSON)
 
-    def _rest_callback(self, chunk: str) -> Callable[[zenoh.Query], None]:
+    def _call_callback(self, chunk: str) -> Callable[[zenoh.Query], None]:
         def on_query(query: zenoh.Query) -> None:
             key = str(query.key_expr)
-            if not self._owns(chunk, key, "rest"):
+            if not self._owns(chunk, key, "call"):
                 _drop(query)
                 return
             payload, attachment = query.payload, query.attachment
@@ -788,30 +770,19 @@ class ZenohBus:
             if len(body) > self.settings.max_body_bytes:
                 self._reply_error(query, PayloadTooLarge(f"request body of {len(body)} bytes is over the limit"))
                 return
-            self._submit(query, self._answer_rest(key, query, raw, body), "zenoh rest query")
+            self._submit(query, self._answer_call(key, query, raw, body), "zenoh call")
 
         return on_query
 
-    async def _answer_rest(self, key: str, query: zenoh.Query, attachment: bytes | None, body: bytes) -> None:
+    async def _answer_call(self, key: str, query: zenoh.Query, attachment: bytes | None, body: bytes) -> None:
+        """Run a forwarded operation on this instance's hub (:mod:`service.bus.calls`)."""
         cell = cell_of_key(key)
-        try:
-            request = RestRequest.parse(attachment, body)
-        except ValueError as exc:
-            raise BadInput(str(exc)) from None
-        path = request.path
-        # The key decides which cell's owner answers, so the path may only be about that cell.
-        if not (path == f"/cells/{cell}" or path.startswith(f"/cells/{cell}/") or path == "/demonstrations"):
-            raise BadInput(f"path {path!r} is not about cell {cell!r}")
-        if path == "/demonstrations" and _json_cell(body) != cell:
-            raise BadInput(f"the demonstration must be JSON naming cell {cell!r}, the key's cell")
-        handler = self._rest_handler
-        if handler is None:
-            raise NotReady("this instance does not serve forwarded requests yet")
-        response = await handler(request)
-        query.reply(
-            key, response.body, encoding=response.headers.get("content-type") or "application/octet-stream",
-            attachment=response.attachment(),
-        )
+        call = HubCall.parse(attachment, body)
+        op = OPS[call.op]
+        self._check_token({} if call.token is None else {"token": call.token}, write=op.write(call))
+        data, encoding = await op.run(self.hub, cell, call)
+        served = json.dumps({"served_by": self.settings.instance_name}).encode()
+        query.reply(key, data, encoding=encoding, attachment=served)
 
     @staticmethod
     def _reply_error(query: zenoh.Query, exc: BaseException) -> None:

@@ -17,6 +17,7 @@ import pytest
 import zenoh
 
 from service.bus.ownership import patterns_overlap
+from service.perception import encode_image, render_image
 
 SCENE = [
     {"type": "beam", "x": 100.0, "y": 110.0, "rotation": 0.0},
@@ -170,8 +171,54 @@ def test_routing_forwarding_listing_and_watching(fleet: Fleet, kit: Any) -> None
         results = [json.loads(p)["served_by"] for k, p in seen if k.endswith("/result")]
         assert {"inst-a", "inst-b"} <= set(results) and results.count("inst-b") == 2
         assert not any("@owners" in k for k, _ in seen)
+
+        # Image uploads, demonstrations (JSON and multipart frames) and snapshots take the same one way.
+        _forward_uploads(a.url, b.url)
     finally:
         watcher.close()
+
+
+def _png(objects: list[dict[str, Any]]) -> bytes:
+    return encode_image(render_image([(o["type"], o["x"], o["y"], o["rotation"]) for o in objects]))
+
+
+def _forward_uploads(front: str, owner: str) -> None:
+    served = "x-artgrid-served-by"
+    up = httpx.post(
+        f"{front}/observe", data={"cell": "line2-y", "mode": "recognize"},
+        files={"image": ("scene.png", _png(SCENE), "image/png")}, timeout=60,
+    )
+    assert up.status_code == 200, up.text
+    assert up.headers[served] == "inst-b" and up.json()["served_by"] == "inst-b" and up.json()["recognized"]
+    frames = [{"objects": SCENE[: i + 1]} for i in range(len(SCENE))]
+    demo = httpx.post(f"{front}/demonstrations", json={"cell": "line2-demo", "frames": frames}, timeout=60)
+    assert demo.status_code == 200, demo.text
+    assert demo.headers[served] == "inst-b" and demo.json()["cell_created"]
+    assert [s["step"] for s in demo.json()["assembly_sequence"]] == [1, 2, 3]
+    files = [("frames", (f"f{i}.png", _png(SCENE[: i + 1]), "image/png")) for i in range(len(SCENE))]
+    multi = httpx.post(f"{front}/demonstrations", data={"cell": "line2-demo"}, files=files, timeout=60)
+    assert multi.status_code == 200, multi.text
+    assert multi.headers[served] == "inst-b" and multi.json()["ga2"]["category"] == demo.json()["ga2"]["category"]
+    broken = [("frames", ("x.png", b"no", "image/png"))]
+    bad = httpx.post(f"{front}/demonstrations", data={"cell": "line2-demo"}, files=broken, timeout=60)
+    assert bad.status_code == 422 and bad.json()["error"] == "bad_input", bad.text
+    nobody = httpx.post(f"{front}/demonstrations", json={"cell": "line9-x", "frames": frames}, timeout=60)
+    assert nobody.status_code == 503 and nobody.json()["error"] == "no_owner"
+    # A snapshot exported through the front instance imports into another cell of the owner.
+    snapshot = httpx.get(f"{front}/cells/line2-demo/export", timeout=60)
+    assert snapshot.status_code == 200 and snapshot.headers["x-artgrid-served-by"] == "inst-b"
+    assert snapshot.headers["content-type"] == "application/vnd.artgrid.cell+npz"
+    copied = httpx.post(f"{front}/cells/line2-copy/import", content=snapshot.content, timeout=60)
+    assert copied.status_code == 200 and copied.headers[served] == "inst-b", copied.text
+    again = httpx.post(f"{front}/cells/line2-copy/import", content=snapshot.content, timeout=60)
+    assert again.status_code == 409 and again.json()["error"] == "cell_exists"
+    def shape(cell: str) -> list[tuple[int, list[int]]]:
+        tree = httpx.get(f"{owner}/cells/{cell}/categories").json()["tree"]
+        return [(n["category"]["id"], [c["id"] for c in n["children"]]) for n in tree]
+
+    assert shape("line2-copy") == shape("line2-demo") != []
+    assert httpx.delete(f"{front}/cells/line2-copy", timeout=60).status_code == 204
+    assert httpx.get(f"{owner}/cells/line2-copy").status_code == 404
 
 
 def test_second_owner_is_refused(fleet: Fleet, kit: Any) -> None:

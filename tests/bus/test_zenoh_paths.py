@@ -1,4 +1,5 @@
-"""``artgrid/<cell>/rest`` cannot be steered to another cell by dot-segments, written out or percent-encoded."""
+"""A hub call (``artgrid/<cell>/call``) is about the key's cell only: it names an operation, never a path, and a
+body naming another cell is refused; REST paths with dot-segments are refused before routing or forwarding."""
 
 from __future__ import annotations
 
@@ -9,10 +10,13 @@ import httpx
 import zenoh
 
 
-def _rest(session: zenoh.Session, cell: str, method: str, path: str) -> tuple[bool, str]:
-    """(was an error, payload) of one rest query, as a third-party tool on the network would send it."""
-    meta = {"method": method, "path": path, "query": "", "headers": {}}
-    replies = list(session.get(f"artgrid/{cell}/rest", attachment=json.dumps(meta).encode(), timeout=30))
+def _call(session: zenoh.Session, cell: str, op: str, body: bytes | None = None, **args: Any) -> tuple[bool, str]:
+    """(was an error, payload) of one hub call, as a third-party tool on the network would send it."""
+    meta = {"op": op, "args": args, "token": None, "from": "tool"}
+    kwargs: dict[str, Any] = {"attachment": json.dumps(meta).encode(), "timeout": 30}
+    if body is not None:
+        kwargs["payload"] = body
+    replies = list(session.get(f"artgrid/{cell}/call", **kwargs))
     assert replies, "no reply"
     reply = replies[0]
     if reply.ok is not None:
@@ -21,30 +25,28 @@ def _rest(session: zenoh.Session, cell: str, method: str, path: str) -> tuple[bo
     return True, reply.err.payload.to_string()
 
 
-def test_dot_segments_cannot_leave_the_keys_cell(service: Any, raw: zenoh.Session, kit: Any) -> None:
+def test_a_call_cannot_leave_the_keys_cell(service: Any, raw: zenoh.Session, kit: Any) -> None:
     with httpx.Client(base_url=service.url, timeout=30) as http:
         for cell in ("pa", "pb"):
             assert http.post("/observe", json={"cell": cell, "objects": kit.SCENE}).status_code == 200
         before = http.get("/cells/pb").json()
         cells_before = [c["name"] for c in http.get("/cells").json()]
-        for path in (
-            "/cells/pa/../pb/reset",
-            "/cells/pa/%2e%2e/pb/reset",
-            "/cells/pa/%2E%2E/pb/reset",
-            "/cells/pa/%252e%252e/pb/reset",
-            "/cells/pa/..%2fpb/reset",
-            "/cells/pa/./../pb/reset",
-            "/cells/pa/../../observe",
+        steering = json.dumps({"cell": "pb", "mode": "learn", "objects": kit.SCENE}).encode()
+        for op, body, args, words in (
+            ("observe", steering, {}, "names cell 'pb'"),
+            ("demonstrate", json.dumps({"cell": "pb", "frames": [{"objects": kit.SCENE}]}).encode(), {}, "'pb'"),
+            ("../pb/reset", None, {}, "unknown operation"),
+            ("category", None, {"id": "../pb"}, "argument 'id'"),
         ):
-            error, payload = _rest(raw, "pa", "POST", path)
-            assert error and json.loads(payload)["error"] == "bad_input", (path, payload)
-            assert "dot-segment" in json.loads(payload)["message"], (path, payload)
+            error, payload = _call(raw, "pa", op, body, **args)
+            assert error and json.loads(payload)["error"] == "bad_input", (op, payload)
+            assert words in json.loads(payload)["message"], (op, payload)
         assert http.get("/cells/pb").json() == before
         assert [c["name"] for c in http.get("/cells").json()] == cells_before
-        # The same paths straight over REST: refused before routing or forwarding.
+        # Dot-segments straight over REST: refused before routing or forwarding.
         for raw_path in ("/cells/pa/%2e%2e/pb", "/cells/pa/..%2Fpb"):
             r = http.get(raw_path)
             assert r.status_code == 422 and "dot-segment" in r.json()["message"], (raw_path, r.text)
-        # A canonical path about the key's cell still works.
-        error, payload = _rest(raw, "pa", "GET", "/cells/pa")
+        # A call about the key's cell works.
+        error, payload = _call(raw, "pa", "cell")
         assert not error and json.loads(payload)["name"] == "pa"

@@ -5,17 +5,19 @@ The expected statuses are written out here by hand, so a change to the table sho
 
 from __future__ import annotations
 
+import asyncio
 from pathlib import Path
 
 import httpx
 import pytest
+from fastapi import FastAPI, Request
 
 import client
 from client._base import BaseClient, Call, server_error
 from client._zenoh_client import _service_error
 from schemas import ErrorReply, errors
 from service.api.app import create_app
-from service.api.forward import Forwarder
+from service.api.forward import error_from_reply
 from service.core import errors as core_errors
 from service.settings import Settings
 
@@ -73,23 +75,40 @@ def test_core_errors_take_code_and_status_from_the_table() -> None:
     assert len(found) == 20
 
 
-@pytest.fixture
-def forwarder(tmp_path: Path) -> Forwarder:
-    return Forwarder(Settings(data_dir=tmp_path, zenoh_enabled=False, instance_name="here"), None)
+@pytest.fixture(scope="module")
+def app_answering(tmp_path_factory: pytest.TempPathFactory) -> FastAPI:
+    """The REST app with one extra route that fails as a forwarded request does when its owner refuses it."""
+    settings = Settings(data_dir=tmp_path_factory.mktemp("data"), zenoh_enabled=False, instance_name="here")
+    app = create_app(settings)
+
+    @app.post("/owner-says")
+    async def owner_says(request: Request) -> None:
+        raise error_from_reply(await request.body(), "owner-1", "here")
+
+    return app  # served without its lifespan: the route needs no hub
+
+
+def _post(app: FastAPI, body: bytes) -> httpx.Response:
+    async def go() -> httpx.Response:
+        async with httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url="http://here") as http:
+            return await http.post("/owner-says", content=body)
+
+    return asyncio.run(go())
 
 
 @pytest.mark.parametrize("code", sorted(EXPECTED))
-def test_a_forwarded_error_reply_keeps_its_code_and_gets_its_status(forwarder: Forwarder, code: str) -> None:
+def test_a_forwarded_error_reply_keeps_its_code_and_gets_its_status(app_answering: FastAPI, code: str) -> None:
     payload = ErrorReply(error=code, message="from the owner").model_dump_json().encode()
-    status, headers, body = forwarder._from_error(payload, "owner-1")
-    assert status == EXPECTED[code][0]
-    assert ErrorReply.model_validate_json(body).error == code
-    assert headers["x-artgrid-served-by"] == "owner-1"
+    r = _post(app_answering, payload)
+    assert r.status_code == EXPECTED[code][0]
+    assert r.json() == {"error": code, "message": "from the owner"}
+    assert r.headers["x-artgrid-served-by"] == "owner-1"
 
 
-def test_an_unreadable_owner_error_is_a_bad_gateway(forwarder: Forwarder) -> None:
-    status, _, body = forwarder._from_error(b"\xff not json", "owner-1")
-    assert (status, ErrorReply.model_validate_json(body).error) == (502, "bad_owner_reply")
+def test_an_unreadable_owner_error_is_a_bad_gateway(app_answering: FastAPI) -> None:
+    r = _post(app_answering, b"\xff not json")
+    assert (r.status_code, r.json()["error"]) == (502, "bad_owner_reply")
+    assert r.headers["x-artgrid-served-by"] == "here"
 
 
 @pytest.mark.parametrize("code", sorted(EXPECTED))
