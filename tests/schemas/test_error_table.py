@@ -90,7 +90,7 @@ def app_answering(tmp_path_factory: pytest.TempPathFactory) -> FastAPI:
 
 def _post(app: FastAPI, body: bytes) -> httpx.Response:
     async def go() -> httpx.Response:
-        async with httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url="http://here") as http:
+        async with httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url="http://127.0.0.1") as http:
             return await http.post("/owner-says", content=body)
 
     return asyncio.run(go())
