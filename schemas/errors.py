@@ -30,6 +30,7 @@ __all__ = [
     "CELL_EXISTS",
     "CELL_LIMIT",
     "CELL_NOT_FOUND",
+    "CELL_QUARANTINED",
     "ERRORS",
     "HOST_REFUSED",
     "HTTP_ERROR",
@@ -143,6 +144,9 @@ CELL_LIMIT: Final = ErrorSpec(
 RATE_LIMITED: Final = ErrorSpec(
     "rate_limited", 429, True, "Too many new cells from this client in a short time (see --cell-creations-per-minute)"
 )
+CELL_QUARANTINED: Final = ErrorSpec(
+    "cell_quarantined", 503, False, "The cell's stored memory could not be loaded (the message names the row)"
+)
 IMAGES_BUSY: Final = ErrorSpec(
     "images_busy", 429, True, "Too many images are waiting to be decoded; try again shortly"
 )
@@ -185,7 +189,7 @@ ERRORS: Final[Mapping[str, ErrorSpec]] = _table(
         NOT_READY, QUEUE_FULL,
         STORE_UNAVAILABLE, NO_OWNER, OWNER_UNAVAILABLE, BAD_OWNER_REPLY, INTERNAL,
         UNKNOWN_CATEGORY, NO_SEQUENCE, PARTS_MISSING, OUT_OF_WORKSPACE, BUILD_NOT_FOUND, NO_BRIDGE, NO_BRIDGE_LINK,
-        ORIGIN_REFUSED, HOST_REFUSED, REQUEST_TIMEOUT, CELL_LIMIT, RATE_LIMITED, IMAGES_BUSY,
+        ORIGIN_REFUSED, HOST_REFUSED, REQUEST_TIMEOUT, CELL_LIMIT, RATE_LIMITED, IMAGES_BUSY, CELL_QUARANTINED,
         AMBIGUOUS_SCENE,
     )
 )

@@ -403,3 +403,64 @@ def _replay(cell: str, override_args: list[str], into: str | None, data_dir: Pat
     finally:
         store.close()
     return int(Exit.OK)
+
+
+def store(argv: list[str]) -> int:
+    """``artgrid store check``: load every cell of a data folder as the server would and list what fails.
+
+    A cell that fails is what the server quarantines at start (it answers 503 ``cell_quarantined`` and every other
+    cell serves). Exit 0 when every cell loads, 1 when one does not; refused (exit 4) while a server holds the
+    folder.
+    """
+    p = parser(
+        "artgrid store",
+        "Tools for a data folder. 'check' loads every cell as the server would (configuration, checkpoint,\n"
+        "every log row) and lists the cells that fail, naming the row. The data folder must not be in use by a\n"
+        "running server.",
+    )
+    p.add_argument("action", choices=["check"], help="what to do")
+    p.add_argument(
+        "--data-dir", type=Path, metavar="DIR", help=doc("data folder", env="ARTGRID_DATA_DIR", default="artgrid-data")
+    )
+    p.add_argument(
+        "--max-grid-side", type=int, metavar="N",
+        help=doc("largest grid side accepted", env="ARTGRID_MAX_GRID_SIDE", default="512"),
+    )
+
+    def body() -> int:
+        args = p.parse_args(argv)
+        return _store_check(args.data_dir, args.max_grid_side)
+
+    return run("artgrid store", body)
+
+
+def _store_check(data_dir: Path | None, max_grid_side: int | None) -> int:
+    from service.core.hub import Unloadable, load_cell
+    from service.perception.catalog import Catalog
+    from service.store import SQLiteStore
+
+    if data_dir is None:
+        data_dir = Path(os.environ.get("ARTGRID_DATA_DIR") or "artgrid-data")
+    side = max_grid_side or int(os.environ.get("ARTGRID_MAX_GRID_SIDE") or 512)
+    if not (data_dir / "artgrid.sqlite3").exists():
+        raise CommandError(f"no memory file in {data_dir}; give the data folder with --data-dir (ARTGRID_DATA_DIR)")
+    try:
+        folder = SQLiteStore(data_dir)
+    except (RuntimeError, OSError) as exc:
+        raise CommandError(str(exc), Exit.CANNOT_START) from None
+    problems = 0
+    catalog = Catalog.default()
+    try:
+        cells = folder.cells()
+        for name, config in cells:
+            try:
+                _, events, _ = load_cell(folder, name, config, catalog, side)
+            except Unloadable as exc:
+                problems += 1
+                print(f"{name}: QUARANTINED: {exc}")
+            else:
+                print(f"{name}: ok ({events} learning events)")
+    finally:
+        folder.close()
+    print(f"{len(cells)} cell(s), {problems} with problems")
+    return int(Exit.FAILED if problems else Exit.OK)

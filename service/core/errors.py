@@ -39,6 +39,7 @@ __all__ = [
     "CellExists",
     "CellLimit",
     "CellNotFound",
+    "CellQuarantined",
     "ImagesBusy",
     "NoBridge",
     "NoBridgeLink",
@@ -106,6 +107,12 @@ class CellLimit(ServiceError):
     """The instance holds ``max_cells`` cells already; a new one is refused."""
 
     spec = errors.CELL_LIMIT
+
+
+class CellQuarantined(ServiceError):
+    """The cell's stored memory could not be loaded at start; the message names the row or setting."""
+
+    spec = errors.CELL_QUARANTINED
 
 
 class ImagesBusy(ServiceError):

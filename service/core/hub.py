@@ -48,6 +48,7 @@ from service.core.errors import (
     CellExists,
     CellLimit,
     CellNotFound,
+    CellQuarantined,
     ImagesBusy,
     NoBridge,
     NoBridgeLink,
@@ -138,6 +139,8 @@ class CellHub:
         #: observations answered, by (cell, mode), for the metrics
         self.observed: Counter[tuple[str, str]] = Counter()
         self._import_slot = asyncio.Semaphore(1)
+        #: cells whose stored memory could not be loaded, with the reason (see load_cell)
+        self._quarantined: dict[str, str] = {}
         self._creations = RateLimiter(self.settings.cell_creations_per_minute)
         self._image_limits = ImageLimits(
             max_width=8192, max_height=8192, max_pixels=self.settings.max_image_pixels,
@@ -155,7 +158,13 @@ class CellHub:
         """Open the store and load every cell (latest checkpoint + the log after it)."""
         self._store = await asyncio.to_thread(open_store, self.settings.store_address())
         for name, config in await asyncio.to_thread(self._store.cells):
-            self._cells[name] = await asyncio.to_thread(self._load, name, config)
+            try:
+                self._cells[name] = await asyncio.to_thread(self._load, name, config)
+            except Unloadable as exc:
+                # One bad row stops one cell, not the service: every other cell serves.
+                self._quarantined[name] = str(exc)
+                log.error("cell %s is quarantined: %s", name, exc)
+                continue
             raw = await asyncio.to_thread(self._store.camera, name)
             if raw is not None:
                 try:
@@ -166,23 +175,7 @@ class CellHub:
         log.info("loaded %d cell(s) from %s", len(self._cells), self._store.location)
 
     def _load(self, name: str, config: dict[str, Any]) -> Cell:
-        store = self._require_store()
-        cp = store.checkpoint(name)
-        net: ARTgrid | None = None
-        after, events = 0, 0
-        if cp is not None:
-            try:
-                net = ARTgrid.from_state(decode(cp.state).state)
-                after, events = cp.event_id, cp.events
-            except ValueError as exc:
-                log.warning("cell %s: checkpoint unusable (%s); rebuilding from the whole log", name, exc)
-        if net is None:
-            net = ARTgrid(ARTgridConfig.from_dict(config))
-        last = after
-        for row in store.log(name, after=after):
-            apply_row(net, row, self.catalog)
-            events += 1
-            last = row.id
+        net, events, last = load_cell(self._require_store(), name, config, self.catalog, self.settings.max_grid_side)
         return Cell(name, net, events, last)
 
     async def close(self) -> None:
@@ -256,8 +249,17 @@ class CellHub:
         if not any(fnmatch.fnmatchcase(name, p) for p in self.settings.cells):
             raise CellNotFound(f"cell {name!r} is not served by instance {self.settings.instance_name!r}")
 
+    def _check_quarantine(self, name: str) -> None:
+        reason = self._quarantined.get(name)
+        if reason is not None:
+            raise CellQuarantined(
+                f"cell {name!r} is quarantined: {reason}; check it with `artgrid store check`, then import a "
+                "good snapshot over it (replace=true) or delete it"
+            )
+
     def _get(self, name: str) -> Cell:
         self._check_name(name)
+        self._check_quarantine(name)
         cell = self._cells.get(name)
         if cell is None:
             raise CellNotFound(f"no cell named {name!r}")
@@ -284,6 +286,7 @@ class CellHub:
 
     async def _get_or_create(self, name: str, client: str) -> tuple[Cell, bool]:
         self._check_name(name)
+        self._check_quarantine(name)
         cell = self._cells.get(name)
         if cell is not None:
             return cell, False
@@ -648,6 +651,7 @@ class CellHub:
         """Create an empty cell with ``config``; CellExists if it exists, BadInput if the config is refused."""
         store = self._require_ready()
         self._check_name(name)
+        self._check_quarantine(name)
         cfg = convert.config_from_schema(config)
 
         async def create() -> schemas.CellInfo:
@@ -664,8 +668,14 @@ class CellHub:
         return await self._shielded(create())
 
     async def delete_cell(self, name: str) -> None:
-        """Delete a cell with its log; CellNotFound if missing."""
+        """Delete a cell with its log; CellNotFound if missing. A quarantined cell can be deleted."""
         store = self._require_ready()
+        self._check_name(name)
+        if name in self._quarantined:
+            async with self._cells_lock:
+                await _write(store.delete_cell, name)
+                self._quarantined.pop(name, None)
+            return
         cell = self._get(name)
 
         async def delete() -> None:
@@ -1043,6 +1053,8 @@ class CellHub:
         """
         store = self._require_ready()
         self._check_name(name)
+        if not replace:
+            self._check_quarantine(name)  # replace=true over a quarantined cell is its remedy
         async with self._import_slot:  # one snapshot is inflated and checked at a time: memory stays bounded
             net, rows = await asyncio.to_thread(self._validate_import, data)
             blob = await asyncio.to_thread(_state_bytes, net)
@@ -1053,8 +1065,10 @@ class CellHub:
                 if cell is not None and not replace:
                     raise CellExists(f"cell {name!r} exists already (import with replace=true to overwrite)")
                 if cell is None:
-                    self._may_create(name, client)
+                    if name not in self._quarantined:
+                        self._may_create(name, client)
                     last = await _write(store.replace_cell, name, net.config.to_dict(), rows, blob)
+                    self._quarantined.pop(name, None)
                     cell = Cell(name, net, len(rows), last)
                     self._cells[name] = cell
                     return self._info(cell)
@@ -1078,6 +1092,74 @@ def _finite(v: Any, where: str) -> float:
     if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(float(v)):
         raise BadInput(f"{where} must be a finite number, got {v!r}")
     return float(v)
+
+
+class Unloadable(ValueError):
+    """A cell's stored memory cannot be loaded; the message names the row or the setting."""
+
+
+def _check_row(row: LogRow, catalog: Catalog) -> None:
+    """A stored log row within the bounds of an observation (what an import also checks)."""
+    if not row.objects or len(row.objects) > MAX_OBJECTS:
+        raise Unloadable(f"log row {row.id} has {len(row.objects)} objects (1..{MAX_OBJECTS} allowed)")
+    try:
+        _log_row(0, {"objects": [list(o) for o in row.objects],
+                     "sequence": None if row.sequence is None else list(row.sequence)}, catalog)
+    except BadInput as exc:
+        raise Unloadable(f"log row {row.id}: {exc.message.removeprefix('snapshot log[0]').lstrip('.: ')}") from None
+
+
+def load_cell(
+    store: Store, name: str, config: dict[str, Any], catalog: Catalog, max_grid_side: int
+) -> tuple[ARTgrid, int, int]:
+    """A cell's network from its latest checkpoint and the log after it: (network, events, id of the last row).
+
+    Raises
+    ------
+    Unloadable
+        The configuration is refused or over ``max_grid_side``, the checkpoint includes rows the log does not
+        have, or a log row is malformed, out of bounds or cannot be learned; the message names the row.
+    """
+    try:
+        cfg = ARTgridConfig.from_dict(config)
+    except (ValueError, TypeError, KeyError, AttributeError) as exc:
+        raise Unloadable(f"its stored configuration is refused ({exc})") from None
+    if max(cfg.shape) > max_grid_side:
+        raise Unloadable(f"its grid {cfg.shape[0]} x {cfg.shape[1]} exceeds --max-grid-side {max_grid_side}")
+    cp = store.checkpoint(name)
+    net: ARTgrid | None = None
+    after, events = 0, 0
+    if cp is not None:
+        last_logged = store.last_id(name)
+        if cp.event_id > last_logged:
+            raise Unloadable(
+                f"its checkpoint includes log row {cp.event_id} but the log ends at row {last_logged}: "
+                "events would be skipped"
+            )
+        try:
+            net = ARTgrid.from_state(decode(cp.state).state)
+            after, events = cp.event_id, cp.events
+        except (ValueError, TypeError) as exc:
+            log.warning("cell %s: checkpoint unusable (%s); rebuilding from the whole log", name, exc)
+    if net is None:
+        net = ARTgrid(cfg)
+    last = after
+    rows = store.log(name, after=after)
+    while True:
+        try:
+            row = next(rows)
+        except StopIteration:
+            break
+        except ValueError as exc:  # a row the store cannot even read: the message names its id
+            raise Unloadable(str(exc)) from None
+        _check_row(row, catalog)
+        try:
+            apply_row(net, row, catalog)
+        except (ValueError, KeyError) as exc:
+            raise Unloadable(f"log row {row.id} cannot be learned ({exc})") from None
+        events += 1
+        last = row.id
+    return net, events, last
 
 
 class _CpuBudget:

@@ -91,8 +91,11 @@ _COLUMNS = {
 
 
 def _row(r: sqlite3.Row) -> LogRow:
-    seq = None if r["sequence"] is None else tuple(int(i) for i in json.loads(r["sequence"]))
-    return LogRow(r["id"], r["cell"], r["ts"], r["source"], r["mode"], load_objects(r["objects"]), seq)
+    try:
+        seq = None if r["sequence"] is None else tuple(int(i) for i in json.loads(r["sequence"]))
+        return LogRow(r["id"], r["cell"], r["ts"], r["source"], r["mode"], load_objects(r["objects"]), seq)
+    except (ValueError, TypeError, IndexError, KeyError) as exc:  # json.JSONDecodeError is a ValueError
+        raise ValueError(f"log row {r['id']} is malformed ({exc})") from None
 
 
 class SQLiteStore(Store):

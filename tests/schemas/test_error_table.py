@@ -55,6 +55,7 @@ EXPECTED = {
     "rate_limited": (429, True, client.ServerError),
     "ambiguous_scene": (422, False, client.InvalidInput),
     "images_busy": (429, True, client.ServerError),
+    "cell_quarantined": (503, False, client.Unavailable),
 }
 
 
@@ -72,7 +73,7 @@ def test_core_errors_take_code_and_status_from_the_table() -> None:
         if isinstance(cls, type) and issubclass(cls, core_errors.ServiceError)
     }
     assert found == {c: EXPECTED[c][0] for c in found}
-    assert len(found) == 20
+    assert len(found) == 21
 
 
 @pytest.fixture(scope="module")
