@@ -97,3 +97,30 @@ class ServiceProcess:
             yield self.wait_ready()
         finally:
             self.stop()
+
+
+@dataclass
+class Processes:
+    """The helper processes of a test (router, simulated arm, bridge, ...): each logs to ``<root>/<name>.log``;
+    :meth:`stop` ends them newest first and waits (SIGKILL for one that hangs)."""
+
+    root: Path
+    procs: list[subprocess.Popen[bytes]] = field(default_factory=list)
+
+    def spawn(self, name: str, cmd: list[str], stdout: Path | None = None) -> subprocess.Popen[bytes]:
+        """Start ``cmd``; its stderr (and its stdout, unless ``stdout`` names another file) goes to the log."""
+        log_path = self.root / f"{name}.log"
+        with log_path.open("ab") as log, (stdout or log_path).open("ab") as out:
+            proc = subprocess.Popen(cmd, stdout=out, stderr=log)
+        self.procs.append(proc)
+        return proc
+
+    def stop(self) -> None:
+        for proc in reversed(self.procs):
+            proc.terminate()
+        for proc in self.procs:
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()

@@ -23,7 +23,7 @@ from typing import Any
 import httpx
 import pytest
 import zenoh
-from servers import ARTGRID, ServiceProcess, free_port
+from servers import ARTGRID, Processes, ServiceProcess, free_port
 
 from robot_bridge.calibration import Calibration
 from service.perception.camera import render_image
@@ -49,7 +49,7 @@ class Stack:
         self.router = f"tcp/127.0.0.1:{free_port()}"
         self.arm_port = free_port()
         self.world = root / "world.json"
-        self.procs: list[subprocess.Popen[bytes]] = []
+        self.procs = Processes(root)
         parts = [{"type": t, "x": x, "y": y, "rz": r} for t, x, y, r in SUPPLY_A + SUPPLY_B]
         (root / "parts.json").write_text(json.dumps(parts))
         self._spawn("router", [sys.executable, "-m", "service.bus.router", "--listen", self.router])
@@ -70,8 +70,7 @@ class Stack:
         )
 
     def _spawn(self, name: str, cmd: list[str], stdout: Path | None = None) -> None:
-        with (self.root / f"{name}.log").open("ab") as log, (stdout or self.root / f"{name}.log").open("ab") as out:
-            self.procs.append(subprocess.Popen(cmd, stdout=out, stderr=log))
+        self.procs.spawn(name, cmd, stdout)
 
     def watched(self) -> list[dict[str, Any]]:
         return [json.loads(line) for line in self.watch_out.read_text().splitlines() if line.strip()]
@@ -88,13 +87,7 @@ class Stack:
 
     def stop(self) -> None:
         self.service.stop()
-        for proc in reversed(self.procs):
-            proc.terminate()
-        for proc in self.procs:
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+        self.procs.stop()
 
 
 @pytest.fixture

@@ -6,7 +6,6 @@ sees the whole conversation: the observation, the results, the build order and t
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 import threading
 from collections.abc import Iterator
@@ -14,7 +13,7 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from servers import ARTGRID, ServiceProcess, free_port
+from servers import ARTGRID, Processes, ServiceProcess, free_port
 
 from client import ARTgridClient
 from schemas import BuildEvent, BuildOrder
@@ -30,8 +29,7 @@ class Stack:
         self.router = f"tcp/127.0.0.1:{free_port()}"
         self.arm_port = free_port()
         self.world = root / "world.json"
-        self.procs: list[subprocess.Popen[bytes]] = []
-        self.logs = root
+        self.procs = Processes(root)
         parts = [{"type": TYPE_IDS[t], "x": x, "y": y, "rz": r} for t, x, y, r in PARTS]
         (root / "parts.json").write_text(json.dumps(parts))
         self._spawn("router", [sys.executable, "-m", "service.bus.router", "--listen", self.router])
@@ -43,18 +41,11 @@ class Stack:
                                "--cell", "*", "--log", str(root / "bridge.jsonl")])
 
     def _spawn(self, name: str, cmd: list[str]) -> None:
-        with (self.logs / f"{name}.log").open("ab") as log:
-            self.procs.append(subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT))
+        self.procs.spawn(name, cmd)
 
     def stop(self) -> None:
         self.service.stop()
-        for proc in reversed(self.procs):
-            proc.terminate()
-        for proc in self.procs:
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+        self.procs.stop()
 
 
 @pytest.fixture
