@@ -1,4 +1,4 @@
-"""The asyncio client, :class:`AsyncAsyncARTgridClient`: :class:`AsyncARTgridClient` method for method, awaited."""
+"""The asyncio client, :class:`AsyncARTgridClient`: :class:`ARTgridClient` method for method, awaited."""
 
 from __future__ import annotations
 

@@ -58,6 +58,7 @@ from schemas import (
     Observation,
     ObserveReply,
     errors,
+    files,
 )
 from schemas.build import ORDER_ID_PATTERN
 
@@ -101,16 +102,12 @@ def resolve_token(token: str | None = None) -> str | None:
 
 
 def read_token_file(path: str | os.PathLike[str]) -> str:
-    """First line of a token file, stripped; :class:`InvalidInput` if unreadable or empty."""
+    """First line of a token file, stripped (:func:`schemas.files.read_token_file`, as the service reads it);
+    :class:`InvalidInput` if unreadable or empty."""
     try:
-        lines = Path(path).read_text(encoding="utf-8").strip().splitlines()
-    except OSError as exc:
-        raise InvalidInput.before_sending(
-            f"cannot read token file {path}: {exc.strerror}", spec=errors.INVALID_TOKEN_FILE
-        ) from None
-    if not lines or not lines[0].strip():
-        raise InvalidInput.before_sending(f"token file {path} is empty", spec=errors.INVALID_TOKEN_FILE)
-    return lines[0].strip()
+        return files.read_token_file(path)
+    except ValueError as exc:
+        raise InvalidInput.before_sending(str(exc), spec=errors.INVALID_TOKEN_FILE) from None
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,6 @@ import argparse
 import json
 import os
 import sys
-import tempfile
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -51,6 +50,7 @@ from schemas import (
     ObserveReply,
 )
 from schemas.cli import DEFAULT_CELL, CommandError, Exit, add_cell, cell_of, doc, parser, run
+from schemas.files import write_atomically
 
 __all__ = [
     "categories",
@@ -633,17 +633,7 @@ def delete_cell(argv: list[str]) -> int:
 
 def _write_atomically(path: Path, data: bytes) -> None:
     # A crash mid-write must not leave a truncated snapshot under the name the user asked for.
-    directory = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=directory)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_atomically(path, data)
 
 
 def export(argv: list[str]) -> int:

@@ -20,7 +20,6 @@ homography, taken at the part's position, so perspective and mirrored mounts are
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,7 +27,8 @@ from typing import Any
 
 import cv2
 import numpy as np
-import yaml
+
+from schemas.files import load_structured
 
 __all__ = ["DEFAULT_MATRIX", "Calibration", "CalibrationError"]
 
@@ -125,13 +125,9 @@ class Calibration:
         """Read a calibration from a ``.json``, ``.yaml`` or ``.yml`` file."""
         p = Path(path)
         try:
-            text = p.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise CalibrationError(f"cannot read calibration {p}: {exc.strerror}") from None
-        try:
-            data = json.loads(text) if p.suffix.lower() == ".json" else yaml.safe_load(text)
-        except (json.JSONDecodeError, yaml.YAMLError) as exc:
-            raise CalibrationError(f"calibration {p} is not valid {p.suffix or 'YAML'}: {exc}") from None
+            data = load_structured(p, "calibration")
+        except ValueError as exc:
+            raise CalibrationError(str(exc)) from None
         try:
             return cls.from_dict(data)
         except CalibrationError as exc:

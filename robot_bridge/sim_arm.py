@@ -34,9 +34,7 @@ import asyncio
 import contextlib
 import json
 import math
-import os
 import random
-import tempfile
 from collections.abc import Awaitable, Callable, Iterable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -57,6 +55,7 @@ from robot_bridge.protocol import (
     format_number,
 )
 from schemas.arm import VERBS, ErrorCode, Verb
+from schemas.files import write_atomically
 
 __all__ = ["ArmFault", "Faults", "Pose", "SimArm", "SimArmServer", "SimPart", "load_parts"]
 
@@ -286,18 +285,7 @@ class SimArm:
     def _save_world(self) -> None:
         if self.world_path is None:
             return
-        data = json.dumps(self.world(), indent=1).encode()
-        fd, tmp = tempfile.mkstemp(dir=self.world_path.parent, prefix=".world-", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as f:
-                f.write(data)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, self.world_path)
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-            raise
+        write_atomically(self.world_path, json.dumps(self.world(), indent=1).encode())
 
     # -- notices
     def subscribe(self) -> asyncio.Queue[Notice]:

@@ -19,6 +19,7 @@ from pydantic import Field, ValidationError, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from schemas.cli import doc, parser
+from schemas.files import read_token_file
 
 __all__ = ["SettingError", "Settings", "build_parser", "env_name", "split_list"]
 
@@ -154,14 +155,7 @@ class Settings(BaseSettings):
             return self.api_token
         if self.token_file is None:
             return None
-        try:
-            text = self.token_file.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise ValueError(f"cannot read token file {self.token_file}: {exc.strerror}") from None
-        lines = text.strip().splitlines()
-        if not lines or not lines[0].strip():
-            raise ValueError(f"token file {self.token_file} is empty")
-        return lines[0].strip()
+        return read_token_file(self.token_file)
 
     @field_validator("build_area")
     @classmethod

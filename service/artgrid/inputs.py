@@ -16,7 +16,10 @@ import numpy.typing as npt
 from .mto import Objects
 from .quantize import quantize
 
-__all__ = ["as_grid", "as_objects", "as_sequence"]
+__all__ = ["ObjectTuple", "as_grid", "as_objects", "as_sequence"]
+
+#: One object as the network takes it: (type id, x, y, rotation in degrees), workspace units.
+ObjectTuple = tuple[int, float, float, float]
 
 
 def as_grid(grid: Any, shape: tuple[int, int]) -> npt.NDArray[np.float32]:

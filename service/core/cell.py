@@ -34,8 +34,12 @@ from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
+import numpy as np
+import numpy.typing as npt
+
 import schemas
 from service.artgrid import ARTgrid, ARTgridResult
+from service.artgrid.inputs import ObjectTuple
 
 __all__ = ["Cell", "LearnEvent"]
 
@@ -47,8 +51,8 @@ T = TypeVar("T")
 class LearnEvent:
     """A learning event as the network takes it."""
 
-    grid: Any
-    objects: tuple[tuple[int, float, float, float], ...]
+    grid: npt.NDArray[np.float32]
+    objects: tuple[ObjectTuple, ...]
     sequence: tuple[int, ...] | None
 
 

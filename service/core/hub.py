@@ -37,6 +37,7 @@ import numpy as np
 import schemas
 from schemas import CELL_PATTERN, MAX_ANGLE, MAX_COORD, MAX_OBJECTS, MAX_SCALE, MIN_SCALE
 from service.artgrid import ARTgrid, ARTgridConfig, ARTgridResult
+from service.artgrid.inputs import ObjectTuple
 from service.core import convert
 from service.core.build import BuildBook, Part, plan_order, where_it_stands
 from service.core.camera import CameraSetup
@@ -65,6 +66,7 @@ from service.core.replay import apply_row, grid_for, net_objects
 from service.perception.catalog import Catalog
 from service.perception.errors import ImageTooLargeError, PerceptionError
 from service.perception.imageio import ImageLimits
+from service.perception.objects import Scene
 from service.settings import Settings
 from service.store import Append, LogRow, Store, StoreUnavailableError, decode, encode, open_store
 from service.store.snapshot import SnapshotError
@@ -84,8 +86,8 @@ class _Retry(Exception):
 class _Queued:
     """A learning event waiting for its cell's writer, and the future of its reply."""
 
-    scene: list[Any]
-    objs: tuple[tuple[int, float, float, float], ...]
+    scene: Scene
+    objs: tuple[ObjectTuple, ...]
     sequence: tuple[int, ...] | None
     source: str
     logged: Any
@@ -317,7 +319,7 @@ class CellHub:
             owner=self.settings.instance_name[:128],
         )
 
-    async def _detect(self, data: bytes, cell: str, budget: _CpuBudget | None = None) -> list[Any]:
+    async def _detect(self, data: bytes, cell: str, budget: _CpuBudget | None = None) -> Scene:
         """Objects in an image of ``cell``, through the cell's calibration and empty-table image, within the
         decoding budgets (slots, queue, the request's CPU time)."""
         from service.perception.detection import detect
@@ -331,7 +333,7 @@ class CellHub:
                 "for a slot (--max-decodes, --max-decode-waiting); try again shortly"
             )
 
-        def timed() -> tuple[list[Any], float]:
+        def timed() -> tuple[Scene, float]:
             began = time.thread_time()
             found = detect(
                 data, camera.calibration, self.catalog, limits=self._image_limits,
@@ -400,9 +402,9 @@ class CellHub:
 
     async def _scene(
         self, objects: Sequence[schemas.ObjectPose] | None, image: schemas.ImageData | None, cell: str
-    ) -> list[Any]:
+    ) -> Scene:
         if objects is not None:
-            scene: list[Any] = convert.resolve_objects(objects, self.catalog)
+            scene: Scene = convert.resolve_objects(objects, self.catalog)
             if not scene:
                 raise BadInput("the observation has no objects: a structure needs at least one")
             return scene
@@ -481,7 +483,7 @@ class CellHub:
         self,
         name: str,
         mode: schemas.Mode,
-        scene: list[Any],
+        scene: Scene,
         seen: list[schemas.SeenObject],
         sequence: tuple[int, ...] | None,
         source: str,
@@ -510,8 +512,8 @@ class CellHub:
     async def _learn(
         self,
         name: str,
-        scene: list[Any],
-        objs: tuple[tuple[int, float, float, float], ...],
+        scene: Scene,
+        objs: tuple[ObjectTuple, ...],
         seen: list[schemas.SeenObject],
         sequence: tuple[int, ...] | None,
         source: str,
@@ -899,7 +901,7 @@ class CellHub:
             default = where_it_stands(steps) if steps else schemas.Origin(x=0.0, y=0.0)
         if req.parts is not None:
             try:
-                loose: list[Any] = convert.resolve_objects(req.parts, self.catalog)
+                loose: Scene = convert.resolve_objects(req.parts, self.catalog)
             except BadInput as exc:
                 raise BadInput(f"parts{exc.message.removeprefix('objects')}") from None
         else:

@@ -1,30 +1,32 @@
 """Rebuilding a memory from the observation log: a fresh (or checkpointed) network plus the log in order.
 
-Used when a cell is loaded at start (checkpoint + the rows after it) and by ``artgrid replay`` (a fresh network,
-possibly with other parameters, + the whole log).
+Used when a cell is loaded at start (checkpoint + the rows after it, each row checked first: ``hub.load_cell``) and
+by ``artgrid replay`` (a fresh network, possibly with other parameters, + the whole log); the live path learns
+each event with the same helpers (:func:`grid_for`, :func:`net_objects`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 
 import numpy as np
 
 from service.artgrid import ARTgrid, ARTgridResult
+from service.artgrid.inputs import ObjectTuple
 from service.perception.catalog import Catalog
 from service.perception.grid import render
-from service.perception.objects import SceneObject
+from service.perception.objects import Scene, SceneObject
 from service.store import LogRow
 
 __all__ = ["apply_row", "grid_for", "replay"]
 
 
-def grid_for(objects: Sequence[SceneObject], shape: tuple[int, int], catalog: Catalog) -> np.ndarray:
+def grid_for(objects: Scene, shape: tuple[int, int], catalog: Catalog) -> np.ndarray:
     """The input grid of a scene: the objects rendered on the network's grid."""
     return render(objects, size=shape, catalog=catalog)
 
 
-def net_objects(objects: Iterable[SceneObject]) -> tuple[tuple[int, float, float, float], ...]:
+def net_objects(objects: Scene) -> tuple[ObjectTuple, ...]:
     """Objects in the form the network takes: (type id, x, y, rotation)."""
     return tuple((int(o.type), float(o.x), float(o.y), float(o.rotation)) for o in objects)
 

@@ -29,7 +29,6 @@ may be given; it defaults to the shape's own symmetry.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
@@ -37,8 +36,8 @@ from pathlib import Path
 from typing import Any, cast, get_args
 
 import numpy as np
-import yaml
 
+from schemas.files import load_structured
 from schemas.parts import PART_TYPES, Shape
 from service.perception.errors import CatalogError, UnknownObjectType
 
@@ -189,15 +188,10 @@ class Catalog:
     @classmethod
     def from_file(cls, path: str | Path) -> Catalog:
         """Load a catalog from a ``.json``, ``.yaml`` or ``.yml`` file (see the module docstring)."""
-        p = Path(path)
         try:
-            text = p.read_text(encoding="utf-8")
-        except OSError as exc:
-            raise CatalogError(f"cannot read catalog file {str(p)!r}: {exc.strerror or exc}") from exc
-        try:
-            data = json.loads(text) if p.suffix.lower() == ".json" else yaml.safe_load(text)
-        except (json.JSONDecodeError, yaml.YAMLError) as exc:
-            raise CatalogError(f"catalog file {str(p)!r} is not valid {p.suffix.lstrip('.') or 'YAML'}: {exc}") from exc
+            data = load_structured(path, "catalog file")
+        except ValueError as exc:
+            raise CatalogError(str(exc)) from None
         return cls.from_mapping(data)
 
     @classmethod

@@ -8,7 +8,7 @@ be an id or a name and is resolved through the catalog.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, TypeAlias, runtime_checkable
 
@@ -17,7 +17,7 @@ import numpy as np
 from service.perception.catalog import Catalog
 from service.perception.errors import InvalidObjectError, UnknownObjectType
 
-__all__ = ["DetectedObject", "ObjectLike", "PoseLike", "SceneObject", "to_scene_objects"]
+__all__ = ["DetectedObject", "ObjectLike", "PoseLike", "Scene", "SceneObject", "to_scene_objects"]
 
 # Generous bounds: far beyond the paper's +-15 %, tight enough to stop a unit mix-up drawing a
 # block the size of the workspace.
@@ -63,6 +63,11 @@ class DetectedObject:
     rotation: float
     scale: float
     confidence: float
+
+
+#: The objects of one observation as the service carries them from input to network: resolved from an object
+#: list or detected in an image.
+Scene = Sequence[SceneObject | DetectedObject]
 
 
 @runtime_checkable

@@ -206,10 +206,6 @@ class Store(ABC):
         """The learning events of ``cell`` with id > ``after``, in order (read in pages)."""
 
     @abstractmethod
-    def count(self, cell: str) -> int:
-        """Number of learning events in the log of ``cell``."""
-
-    @abstractmethod
     def last_id(self, cell: str) -> int:
         """Id of the latest log row of ``cell`` (0 when empty)."""
 

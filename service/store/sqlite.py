@@ -365,11 +365,6 @@ class SQLiteStore(Store):
                 yield _row(r)
             last = int(rows[-1]["id"])
 
-    def count(self, cell: str) -> int:
-        """Number of learning events in the log of ``cell``."""
-        with self._read() as db:
-            return int(db.execute("SELECT COUNT(*) FROM observations WHERE cell = ?", (cell,)).fetchone()[0])
-
     def last_id(self, cell: str) -> int:
         """Id of the latest log row of ``cell`` (0 when empty)."""
         with self._read() as db:

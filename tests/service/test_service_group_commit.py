@@ -139,4 +139,4 @@ def test_append_many_is_one_transaction_all_or_nothing(tmp_path: Path) -> None:
         with pytest.raises((StoreUnavailableError, ValueError)):
             store.append_many([Append("a", obj, None, "t", 3), Append("b", ((100, float("nan"), 0.0, 0.0, 1.0),),
                                                                        None, "t", 2)])
-        assert store.count("a") == 2 and store.count("b") == 1
+        assert len(list(store.log("a"))) == 2 and len(list(store.log("b"))) == 1

@@ -35,7 +35,7 @@ def test_store_is_wal_with_full_sync_and_keeps_the_log(tmp_path: Path) -> None:
         assert store.create_cell("a", {"x": 1}) and not store.create_cell("a", {"x": 2})
         net = _fill(store, "a", 5, checkpoint_every=2)
         rows = list(store.log("a"))
-        assert [r.sequence for r in rows] == [(2, 0, 1)] * 5 and store.count("a") == 5
+        assert [r.sequence for r in rows] == [(2, 0, 1)] * 5 and len(list(store.log("a"))) == 5
         cp = store.checkpoint("a")
         assert cp is not None and cp.events == 4 and cp.event_id == rows[3].id
         # Checkpoint + the tail of the log == the live network.
@@ -43,7 +43,7 @@ def test_store_is_wal_with_full_sync_and_keeps_the_log(tmp_path: Path) -> None:
         replay(again, store.log("a", after=cp.event_id), Catalog.default())
         assert np.array_equal(again.state_dict()["ga2.weights"], net.state_dict()["ga2.weights"])
         store.reset_cell("a")
-        assert store.count("a") == 0 and store.checkpoint("a") is None and dict(store.cells()) == {"a": {"x": 1}}
+        assert list(store.log("a")) == [] and store.checkpoint("a") is None and dict(store.cells()) == {"a": {"x": 1}}
     finally:
         store.close()
     db = sqlite3.connect(tmp_path / "artgrid.sqlite3")
@@ -95,7 +95,7 @@ def test_replay_command_rebuilds_with_other_parameters(tmp_path: Path) -> None:
     try:
         copy = ARTgrid.from_state(decode(store.checkpoint("copy").state).state)  # type: ignore[union-attr]
         loose = ARTgrid.from_state(decode(store.checkpoint("loose").state).state)  # type: ignore[union-attr]
-        assert store.count("loose") == 12
+        assert len(list(store.log("loose"))) == 12
         configs = dict(store.cells())
     finally:
         store.close()
@@ -122,7 +122,7 @@ def test_disk_full_reports_the_real_error_and_changes_nothing(tmp_path: Path) ->
             store.append("a", [(1, 1.0, 2.0, 0.0, 1.0)], None, source="test", events=1, checkpoint=b"x" * 100_000)
         assert isinstance(refused.value.__cause__, sqlite3.OperationalError)
         store._db.execute("PRAGMA max_page_count=1073741823")
-        assert store.count("a") == 0 and store.checkpoint("a") is None
+        assert len(list(store.log("a"))) == 0 and store.checkpoint("a") is None
         assert store.append("a", [(1, 1.0, 2.0, 0.0, 1.0)], None, source="test", events=1) > 0
     finally:
         store.close()
@@ -142,9 +142,9 @@ def test_a_failed_commit_is_rolled_back_and_the_store_stays_usable(tmp_path: Pat
         with pytest.raises(StoreUnavailableError) as refused:
             store.append("ghost", [(1, 1.0, 2.0, 0.0, 1.0)], None, source="test", events=1)
         assert isinstance(refused.value.__cause__, sqlite3.IntegrityError)
-        assert store.count("ghost") == 0  # the refused row is not visible
+        assert len(list(store.log("ghost"))) == 0  # the refused row is not visible
         assert store.append("a", [(1, 1.0, 2.0, 0.0, 1.0)], None, source="test", events=1) > 0
-        assert store.count("a") == 1
+        assert len(list(store.log("a"))) == 1
     finally:
         store.close()
 
