@@ -20,6 +20,7 @@ Decisions where the contract is silent:
 from __future__ import annotations
 
 import asyncio
+import contextvars
 import dataclasses
 import fnmatch
 import logging
@@ -95,6 +96,7 @@ class _Queued:
     disappeared: list[schemas.SeenObject]
     created: bool
     reply: asyncio.Future[schemas.ObserveReply]
+    context: contextvars.Context
 
 
 async def _write(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
@@ -527,7 +529,7 @@ class CellHub:
         while True:
             cell, created = await self._get_or_create(name, client)
             item = _Queued(scene, objs, sequence, source, logged, seen, disappeared, created,
-                           asyncio.get_running_loop().create_future())
+                           asyncio.get_running_loop().create_future(), contextvars.copy_context())
             cell.queue.append(item)
             async with cell.writer:
                 if not item.reply.done():
@@ -608,7 +610,8 @@ class CellHub:
                 result, cell=cell.name, mode="learn", observation_id=oid, cell_created=it.created,
                 objects=it.seen, served_by=self.settings.instance_name, disappeared=it.disappeared,
             )
-            self._publish(cell, reply)
+            # Published in commit order, each in its own request's context (listeners may read it).
+            it.context.run(self._publish, cell, reply)
             it.reply.set_result(reply)
         if any(it.created for it in batch) and not cell.events:
             await self._drop_unused(cell)
