@@ -37,6 +37,10 @@ class ArmLimits:
     rz_max: float = 180.0
     v_max: float = 1000.0
     a_max: float = 5000.0
+    #: The slowest speed and acceleration a motion may ask for: below them a move would take longer than any
+    #: real one (v=1e-300 would keep the arm "moving" for ever).
+    v_min: float = 1.0
+    a_min: float = 1.0
 
     def to_params(self) -> dict[str, str]:
         return {k.replace("_", ""): f"{v:g}" for k, v in asdict(self).items()}
@@ -63,6 +67,8 @@ class ArmLimits:
             rz_max=min(self.rz_max, other.rz_max),
             v_max=min(self.v_max, other.v_max),
             a_max=min(self.a_max, other.a_max),
+            v_min=max(self.v_min, other.v_min),
+            a_min=max(self.a_min, other.a_min),
         )
 
     def check_point(self, x: float, y: float, z: float, rz: float) -> LimitViolation | None:
@@ -79,10 +85,14 @@ class ArmLimits:
         return None
 
     def check_speed(self, v: float | None, a: float | None) -> LimitViolation | None:
-        if v is not None and not 0 < v <= self.v_max:
-            return LimitViolation(ErrorCode.E_LIMIT, f"speed v={v:g} outside (0, {self.v_max:g}] mm/s")
-        if a is not None and not 0 < a <= self.a_max:
-            return LimitViolation(ErrorCode.E_LIMIT, f"acceleration a={a:g} outside (0, {self.a_max:g}] mm/s^2")
+        if v is not None and not self.v_min <= v <= self.v_max:
+            return LimitViolation(
+                ErrorCode.E_LIMIT, f"speed v={v:g} outside [{self.v_min:g}, {self.v_max:g}] mm/s"
+            )
+        if a is not None and not self.a_min <= a <= self.a_max:
+            return LimitViolation(
+                ErrorCode.E_LIMIT, f"acceleration a={a:g} outside [{self.a_min:g}, {self.a_max:g}] mm/s^2"
+            )
         return None
 
     def check_line(self, start: tuple[float, float], end: tuple[float, float]) -> LimitViolation | None:

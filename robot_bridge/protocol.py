@@ -19,6 +19,11 @@ Decisions the design leaves open:
   ``ACK`` is a protocol violation.
 - Before ``HELLO`` succeeds only ``HELLO``, ``PING``, ``STATUS`` and ``BYE`` are accepted; the arm answers any other
   verb with ``ERR E_PARSE``.
+- One connection at a time controls the arm: the first to send a command that acts (``HOME``, ``MOVEJ``,
+  ``MOVEL``, ``GRIP``, ``ABORT``, ``RESET``) holds control until it sends ``BYE`` or disconnects; any other
+  connection may read (``PING``, ``STATUS``, the notices) and is answered ``ERR E_BUSY`` for those verbs.
+  Take-over: ``HELLO proto=1 take=1`` makes the sender the controller at once and stops any motion of the
+  previous one (as an ``ABORT`` would); the previous controller is then answered ``E_BUSY``.
 - Parameters are checked per verb (:data:`VERB_PARAMS`): a missing or malformed parameter is ``E_PARSE``, an
   unknown verb ``E_UNKNOWN``. Whether a target can be reached is the arm's business (``E_REACH``/``E_LIMIT``).
 
@@ -110,7 +115,7 @@ _SPEED: dict[str, Check] = {"v": _number, "a": _number}
 
 #: Per verb: (required parameters, optional parameters), each a name -> value check.
 VERB_PARAMS: dict[Verb, tuple[dict[str, Check], dict[str, Check]]] = {
-    Verb.HELLO: ({"proto": _digits}, {}),
+    Verb.HELLO: ({"proto": _digits}, {"take": _choice("1")}),
     Verb.PING: ({}, {}),
     Verb.STATUS: ({}, {}),
     Verb.HOME: ({}, dict(_SPEED)),

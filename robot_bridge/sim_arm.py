@@ -451,6 +451,8 @@ class SimArmServer:
         self._writers: set[asyncio.StreamWriter] = set()
         self._jobs: set[asyncio.Task[None]] = set()
         self.connections = 0  # accepted so far
+        #: the connection that controls the arm (see the protocol's take-over rule), None while nobody does
+        self.controller: asyncio.StreamWriter | None = None
         #: How each verb is served; a verb without a handler (or without traits in the verb table) is answered
         #: ``ERR E_UNKNOWN``, so a verb added to the protocol but not here fails fast instead of timing out.
         self.handlers: dict[Verb, Handler] = {
@@ -544,6 +546,8 @@ class SimArmServer:
             pump.cancel()
             self.arm.unsubscribe(notices)
             self._writers.discard(writer)
+            if self.controller is writer:
+                self.controller = None
             # Actions already started finish on the arm even though nobody will read their DONE.
             writer.close()
             with contextlib.suppress(ConnectionError):
@@ -557,11 +561,25 @@ class SimArmServer:
             traits = VERBS.get(req.verb)
             if handler is None or traits is None:
                 raise ArmFault(ErrorCode.E_UNKNOWN, f"this arm does not serve {req.verb}")
+            if traits.action or req.verb in (Verb.ABORT, Verb.RESET):
+                self._claim(writer)
             if traits.action:
                 await self._count_action()
             await handler(req, reply, writer)
         except ArmFault as fault:
             reply(Reply(seq, "ERR", fault.code, fault.text[:200]))
+
+    def _claim(self, writer: asyncio.StreamWriter) -> None:
+        """Make ``writer`` the controller if nobody is; E_BUSY if another connection is."""
+        holder = self.controller
+        if holder is None or holder is writer or holder.is_closing():
+            self.controller = writer
+            return
+        raise ArmFault(
+            ErrorCode.E_BUSY,
+            "another connection controls the arm (it keeps control until BYE or disconnect; "
+            "HELLO proto=1 take=1 takes over)",
+        )
 
     async def _count_action(self) -> None:
         arm, faults = self.arm, self.arm.faults
@@ -580,9 +598,13 @@ class SimArmServer:
                 raise ArmFault(ErrorCode.E_BUSY, f"action {n} aborted before it was acknowledged")
 
     async def _hello(self, req: Request, reply: Callable[[Reply], None], writer: asyncio.StreamWriter) -> None:
-        proto = dict(req.params)["proto"]
+        params = dict(req.params)
+        proto = params["proto"]
         if proto != "1":
             raise ArmFault(ErrorCode.E_PARSE, f"unsupported proto {proto}; this arm speaks proto=1")
+        if params.get("take") == "1" and self.controller is not writer:
+            self.controller = writer
+            self.arm.abort()  # the previous controller's motion stops: only the new one commands now
         reply(Reply(req.seq, "ACK"))
         reply(Reply(req.seq, "DONE", params={"proto": "1", **self.arm.limits.to_params()}))
 
