@@ -15,7 +15,6 @@ Imports only :mod:`schemas` (and the rest of :mod:`client`): the client reaches 
 from __future__ import annotations
 
 import contextlib
-import json
 import logging
 from collections.abc import Callable, Iterable, Sequence
 from types import TracebackType
@@ -35,6 +34,7 @@ from client._exceptions import (
 from client._inputs import ImageLike, ObjectLike, check_cell, observation_parts
 from schemas import CategoryInfo, CategoryTree, ErrorReply, Mode, Observation, ObserveReply, errors
 from schemas.keys import Topic, cell_key, selector
+from schemas.session import zenoh_config
 
 __all__ = ["DEFAULT_ENDPOINT", "Subscription", "ZenohClient"]
 
@@ -112,10 +112,7 @@ class ZenohClient:
         mode: str = "client",
     ) -> None:
         endpoints = [connect] if isinstance(connect, str) else list(connect)
-        config = zenoh.Config()
-        config.insert_json5("mode", json.dumps(mode))
-        config.insert_json5("connect/endpoints", json.dumps(endpoints))
-        config.insert_json5("scouting/multicast/enabled", "false")
+        config = zenoh_config(mode, endpoints)
         zenoh.init_log_from_env_or("error")
         try:
             self._session: zenoh.Session | None = zenoh.open(config)

@@ -31,6 +31,7 @@ import zenoh
 from client._zenoh_client import DEFAULT_ENDPOINT
 from schemas import keys
 from schemas.cli import CommandError, Exit, doc, parser, run
+from schemas.session import zenoh_config
 
 __all__ = ["Seen", "main", "summarise"]
 
@@ -141,10 +142,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _open(endpoints: list[str], mode: str) -> zenoh.Session:
-    config = zenoh.Config()
-    config.insert_json5("mode", json.dumps(mode))
-    config.insert_json5("connect/endpoints", json.dumps(endpoints))
-    config.insert_json5("scouting/multicast/enabled", "false")
+    config = zenoh_config(mode, endpoints)
     zenoh.init_log_from_env_or("error")
     return zenoh.open(config)
 

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import uuid
 from collections.abc import Callable, Iterator
 
@@ -26,6 +25,7 @@ from pydantic import ValidationError
 from robot_bridge.bridge import Bridge, BuildReport
 from schemas.build import BuildEvent, BuildOrder
 from schemas.keys import CellKey, Topic, bridge_token, cell_key, parse_key
+from schemas.session import zenoh_config
 
 __all__ = ["DEFAULT_CONNECT", "ZenohBridge", "open_session"]
 
@@ -34,11 +34,7 @@ DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 
 def open_session(connect: str = DEFAULT_CONNECT, mode: str = "client") -> zenoh.Session:
     """A Zenoh session connecting to ``connect`` (client mode by default), multicast scouting off."""
-    config = zenoh.Config()
-    config.insert_json5("mode", json.dumps(mode))
-    config.insert_json5("connect/endpoints", json.dumps([connect]))
-    config.insert_json5("scouting/multicast/enabled", "false")
-    return zenoh.open(config)
+    return zenoh.open(zenoh_config(mode, [connect]))
 
 
 @contextlib.contextmanager

@@ -246,10 +246,9 @@ def _connect_zenoh(settings: Settings) -> Any:
     """
     import zenoh
 
-    config = zenoh.Config()
-    config.insert_json5("mode", '"client"')
-    config.insert_json5("connect/endpoints", json.dumps(settings.zenoh_connect))
-    config.insert_json5("scouting/multicast/enabled", "false")
+    from schemas.session import zenoh_config
+
+    config = zenoh_config("client", settings.zenoh_connect)
     where = ", ".join(settings.zenoh_connect)
     started, delay, tries = time.monotonic(), 0.5, 0
     while True:

@@ -35,6 +35,7 @@ from schemas.cli import doc, plain_text
 from schemas.cli import parser as make_parser
 from schemas.keys import Topic, cell_key
 from schemas.parts import PART_TYPES
+from schemas.session import zenoh_config
 
 __all__ = ["main"]
 
@@ -153,14 +154,8 @@ def _bare_zenoh(n: int) -> list[float]:
     import zenoh
 
     endpoint = f"tcp/127.0.0.1:{_free_port()}"
-    server_cfg = zenoh.Config()
-    server_cfg.insert_json5("mode", '"peer"')
-    server_cfg.insert_json5("listen/endpoints", json.dumps([endpoint]))
-    server_cfg.insert_json5("scouting/multicast/enabled", "false")
-    client_cfg = zenoh.Config()
-    client_cfg.insert_json5("mode", '"client"')
-    client_cfg.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    client_cfg.insert_json5("scouting/multicast/enabled", "false")
+    server_cfg = zenoh_config("peer", listen=[endpoint])
+    client_cfg = zenoh_config("client", [endpoint])
 
     def echo(query: zenoh.Query) -> None:
         payload = query.payload

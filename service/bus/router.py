@@ -8,12 +8,13 @@ It prints ``ready`` once listening and runs until SIGINT or SIGTERM.
 from __future__ import annotations
 
 import argparse
-import json
 import signal
 import sys
 import threading
 
 import zenoh
+
+from schemas.session import zenoh_config
 
 __all__ = ["main"]
 
@@ -23,11 +24,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--listen", action="append", required=True, metavar="LOCATOR", help="e.g. tcp/127.0.0.1:7447")
     p.add_argument("--connect", action="append", default=[], metavar="LOCATOR", help="another router of the mesh")
     args = p.parse_args(argv)
-    config = zenoh.Config()
-    config.insert_json5("mode", '"router"')
-    config.insert_json5("listen/endpoints", json.dumps(args.listen))
-    config.insert_json5("connect/endpoints", json.dumps(args.connect))
-    config.insert_json5("scouting/multicast/enabled", "false")
+    config = zenoh_config("router", args.connect, args.listen)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

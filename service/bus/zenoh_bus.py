@@ -83,6 +83,7 @@ from schemas import (
     keys,
 )
 from schemas.keys import CellKey, Topic, cell_key, parse_key
+from schemas.session import zenoh_config as session_config
 from service.bus.builds import BuildLink
 from service.bus.calls import OPS, HubCall
 from service.bus.ownership import Ownership
@@ -291,13 +292,9 @@ def key_chunks_for(patterns: list[str]) -> list[str]:
 
 def zenoh_config(settings: Settings) -> zenoh.Config:
     """The Zenoh configuration of the service's session from its settings."""
-    config = zenoh.Config()
-    config.insert_json5("mode", json.dumps(settings.zenoh_mode))
-    if settings.zenoh_mode != "client":
-        config.insert_json5("listen/endpoints", json.dumps(settings.zenoh_listen))
-    config.insert_json5("connect/endpoints", json.dumps(settings.zenoh_connect))
-    config.insert_json5("scouting/multicast/enabled", json.dumps(settings.zenoh_scouting))
-    return config
+    return session_config(
+        settings.zenoh_mode, settings.zenoh_connect, settings.zenoh_listen, scouting=settings.zenoh_scouting
+    )
 
 
 @dataclass(frozen=True)
