@@ -1,8 +1,11 @@
 """Everything that crosses a process boundary of the ARTgrid service: the pydantic models and the contract tables.
 
-The tables: error codes with their HTTP status and retryability (:mod:`schemas.errors`); the conventions every
-`artgrid` command keeps (:mod:`schemas.cli`: exit codes, one-line errors, option help). Imports nothing of the
-project; holds no logic beyond validation and the tables' look-ups.
+The tables, each the only place its contract is spelled: error codes with their HTTP status and retryability
+(:mod:`schemas.errors`), the Zenoh keys with their builders and the one parser (:mod:`schemas.keys`), the arm
+verbs and their traits (:mod:`schemas.arm`), the part types (:mod:`schemas.parts`), the build event kinds
+(:mod:`schemas.build`), the conventions every `artgrid` command keeps (:mod:`schemas.cli`: exit codes, one-line
+errors, option help). Shared file and session helpers: :mod:`schemas.files`, :mod:`schemas.session`. Imports
+nothing of the project; holds no logic beyond validation, the tables' look-ups and those helpers.
 """
 
 from schemas._types import (
