@@ -28,6 +28,7 @@ import numpy as np
 from schemas.cli import doc
 from schemas.cli import parser as make_parser
 from service.perception import detect, encode_image, random_scene, render, render_image
+from service.perception.errors import CalibrationError
 from service.perception.evaluation import Figures, score_scene
 from service.perception.markers import calibrate_from_markers
 from service.perception.tablecam import table_shot
@@ -79,11 +80,16 @@ def tables(shots: int) -> dict[str, Any]:
     markers = Figures()
     corners = np.array([[0.0, 0.0], [200.0, 0.0], [200.0, 200.0], [0.0, 200.0]])
     worst = 0.0
+    failed = 0
     for seed in range(shots):
         shot = table_shot(seed)
         true_cal.add(score_scene(shot.objects, detect(shot.image, shot.calibration)))
         if shot.markers:
-            fit = calibrate_from_markers(shot.image)
+            try:
+                fit = calibrate_from_markers(shot.image)
+            except CalibrationError:
+                failed += 1
+                continue
             err = np.hypot(*(fit.calibration.to_workspace(shot.to_image(corners)) - corners).T)
             worst = max(worst, float(err.max()))
             markers.add(score_scene(shot.objects, detect(shot.image, fit.calibration)))
@@ -91,6 +97,7 @@ def tables(shots: int) -> dict[str, Any]:
         "true_calibration": true_cal.as_dict(),
         "marker_calibration": markers.as_dict(),
         "worst_corner_error": worst,
+        "calibrations_failed": failed,
         "summary": true_cal.summary(),
         "marker_summary": markers.summary(),
     }
@@ -119,7 +126,10 @@ def main(argv: list[str] | None = None) -> int:
         result["tables"] = t
         print(f"harder camera, true calibration: {t['summary']}")
         print(f"tilted shots, marker calibration: {t['marker_summary']}")
-        print(f"marker calibration, worst workspace-corner error: {t['worst_corner_error']:.2f} units")
+        print(
+            f"marker calibration, worst workspace-corner error: {t['worst_corner_error']:.2f} units "
+            f"({t['calibrations_failed']} of the tilted shots not calibrated)"
+        )
     if args.json is not None:
         args.json.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
     return 0

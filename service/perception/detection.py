@@ -112,10 +112,13 @@ def _colour_scores(
     classes: list[tuple[int, list[ObjectType]]],
 ) -> dict[int, float]:
     """How well each seed's mean hue matches its colour class: 1 on it, 0 halfway to the next class."""
-    angle = hue.astype(np.float32) * np.float32(math.pi / 90.0)
+    # Only the seed pixels: a circular mean of their hue per seed.
+    at = np.flatnonzero(seeds)
+    labels = seeds.ravel()[at]
+    angle = hue.ravel()[at].astype(np.float64) * (math.pi / 90.0)
+    c = np.bincount(labels, weights=np.cos(angle), minlength=n + 1)[1:]
+    s = np.bincount(labels, weights=np.sin(angle), minlength=n + 1)[1:]
     index = np.arange(1, n + 1)
-    c = ndimage.sum_labels(np.cos(angle), seeds, index)
-    s = ndimage.sum_labels(np.sin(angle), seeds, index)
     out: dict[int, float] = {}
     for lab, ci, si in zip(index, c, s, strict=True):
         k = seed_class[int(lab)]
@@ -273,22 +276,26 @@ def detect(
     # Dark: every channel below _DARK_RATIO of the table's (on the ratio's offset scale).
     thr = cv2.convertScaleAbs(table, alpha=_DARK_RATIO, beta=-_OFFSET * (1.0 - _DARK_RATIO))
     d_b, d_g, d_r = cv2.split(cv2.compare(img, thr, cv2.CMP_LT))
-    dark = cv2.bitwise_and(cv2.bitwise_and(d_b, d_g), d_r) > 0
+    dark = cv2.bitwise_and(cv2.bitwise_and(d_b, d_g), d_r)  # 0 / 255
     # Coloured: saturated, of a catalog hue, not dark, and tinted against the table (computed
-    # only where the cheaper tests pass).
-    cand = (sat >= _MIN_SATURATION) & (cv2.LUT(hue, close_lut) > 0) & ~dark
+    # only where the cheaper tests pass). Masks are 0 / 255 bytes, combined by OpenCV.
+    _, cand = cv2.threshold(sat, _MIN_SATURATION - 1, 255, cv2.THRESH_BINARY)
+    cand = cv2.bitwise_and(cv2.bitwise_and(cand, cv2.LUT(hue, close_lut)), cv2.bitwise_not(dark))
     idx = np.flatnonzero(cand)
     tinted = tint_of(img.reshape(-1, 3)[idx], table.reshape(-1, 3)[idx]) > _MIN_TINT
-    saturated = np.zeros(h * w, dtype=bool)
-    saturated[idx[tinted]] = True
+    saturated = np.zeros(h * w, dtype=np.uint8)
+    saturated[idx[tinted]] = 255
     saturated = saturated.reshape(h, w)
-    foreground = dark | saturated
+    foreground = cv2.bitwise_or(dark, saturated)
     # Thin dark lines (the outlines) dip below their surroundings even where blur has lifted
     # them above the dark threshold; keeping them out of the seeds keeps touching blocks apart.
     ridge = cv2.morphologyEx(val, cv2.MORPH_BLACKHAT, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7)))
     # The dip is measured against the closed brightness (pixel + dip), i.e. the block's own, so a
     # dark table does not make every small dip on a bright block look like an outline.
-    seedable = saturated & (ridge.astype(np.float32) * (1.0 - _RIDGE_RATIO) < _RIDGE_RATIO * val.astype(np.float32))
+    shallow = cv2.compare(ridge, cv2.convertScaleAbs(val, alpha=_RIDGE_RATIO / (1.0 - _RIDGE_RATIO)), cv2.CMP_LT)
+    seedable = cv2.bitwise_and(saturated, shallow)
+    # One byte per pixel: 1 + the colour class of a seedable pixel, 0 elsewhere.
+    classed = cv2.bitwise_and(cv2.add(nearest, 1), seedable)
 
     px_area = float(cal.pixel_area(np.array([[w / 2.0, h / 2.0]]))[0])
     seeds = np.zeros((h, w), dtype=np.int32)
@@ -297,7 +304,7 @@ def detect(
     kernel = np.ones((3, 3), np.uint8)
     next_label = 1
     for k, (_, members) in enumerate(classes):
-        mask = (seedable & (nearest == k)).astype(np.uint8)
+        mask = (classed == k + 1).view(np.uint8)
         bx, by, bw, bh = cv2.boundingRect(mask)
         if bw < 3 or bh < 3:
             continue
@@ -322,13 +329,20 @@ def detect(
 
     colour = _colour_scores(hue, seeds, next_label - 1, seed_class, classes)
 
-    # Nearest seed for every pixel; DIST_LABEL_PIXEL numbers the zero (seed) pixels in scan order.
-    src = (seeds == 0).astype(np.uint8)
+    # Nearest seed for every pixel near one, inside the box of all seeds grown by the reach;
+    # DIST_LABEL_PIXEL numbers the zero (seed) pixels in scan order.
+    reach = math.ceil(SEED_REACH_PX) + 1
+    sx, sy, sw, sh = cv2.boundingRect((seeds > 0).astype(np.uint8))
+    ry0, ry1, rx0, rx1 = max(sy - reach, 0), min(sy + sh + reach, h), max(sx - reach, 0), min(sx + sw + reach, w)
+    crop = seeds[ry0:ry1, rx0:rx1]
+    src = (crop == 0).astype(np.uint8)
     dist, pix_label = cv2.distanceTransformWithLabels(src, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
-    lookup = np.concatenate([[0], seeds[seeds > 0]]).astype(np.int32)
-    region_labels = lookup[pix_label]
-    region_labels[~(foreground & (dist <= SEED_REACH_PX))] = 0
-    region_labels[seeds > 0] = seeds[seeds > 0]
+    lookup = np.concatenate([[0], crop[crop > 0]]).astype(np.int32)
+    near = lookup[pix_label]
+    near[(foreground[ry0:ry1, rx0:rx1] == 0) | (dist > SEED_REACH_PX)] = 0
+    np.copyto(near, crop, where=crop > 0)
+    region_labels = np.zeros((h, w), dtype=np.int32)
+    region_labels[ry0:ry1, rx0:rx1] = near
 
     all_types = list(cat)
     smallest = min(t.area for t in all_types)

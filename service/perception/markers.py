@@ -130,12 +130,20 @@ def calibrate_from_markers(
         raise CalibrationError(f"marker size must be a positive number of units, got {size!r}")
     img = load_image(image, limits)
     grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-    corners, ids, _ = _detector(MARKER_DICTIONARY).detectMarkers(grey)
+    detector = _detector(MARKER_DICTIONARY)
     found: dict[int, np.ndarray] = {}
-    for c, i in zip(corners, [] if ids is None else ids.ravel(), strict=False):
-        mid = int(i)
-        if mid in markers and mid not in found:
-            found[mid] = np.asarray(c, dtype=np.float64).reshape(4, 2)
+    # Small markers (a few pixels per cell, blurred by JPEG) are often found only in an enlarged copy.
+    for scale in (1, 2):
+        view = grey if scale == 1 else cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_CUBIC)
+        corners, ids, _ = detector.detectMarkers(view)
+        for c, i in zip(corners, [] if ids is None else ids.ravel(), strict=False):
+            mid = int(i)
+            if mid in markers and mid not in found:
+                # Corner positions are pixel-centre based: map them back through the scale accordingly.
+                pts = (np.asarray(c, dtype=np.float64).reshape(4, 2) + 0.5) / scale - 0.5
+                found[mid] = pts
+        if len(found) == len(markers):
+            break
     missing = sorted(set(markers) - set(found))
     if len(found) < 4:
         raise CalibrationError(

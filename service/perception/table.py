@@ -77,7 +77,8 @@ def _robust_fit(samples: np.ndarray) -> np.ndarray:
         coef = np.linalg.solve(ak.T @ ak + 1e-9 * np.eye(6), ak.T @ y[keep])
         fit = a @ coef
         # Residual relative to the fitted colour, worst channel.
-        r = np.max(np.abs(y - fit) / (np.abs(fit) + OFFSET), axis=1)
+        rel = np.abs(y - fit) / (np.abs(fit) + OFFSET)
+        r = np.maximum(np.maximum(rel[:, 0], rel[:, 1]), rel[:, 2])  # column-wise: far faster than axis=1
         med = float(np.median(r[keep]))
         new = r <= max(3.0 * 1.4826 * med, 0.04)
         if new.sum() < 12 or np.array_equal(new, keep):
@@ -146,6 +147,7 @@ def compare(image: np.ndarray, table: np.ndarray) -> TableView:
 def tint_of(pixels: np.ndarray, table: np.ndarray) -> np.ndarray:
     """:attr:`TableView.tint` for ``(N, 3)`` pixels and their ``(N, 3)`` table colours."""
     ratio = (pixels.astype(np.float32) + OFFSET) / (np.maximum(table, 0.0) + OFFSET)
-    hi = ratio.max(axis=1)
-    out: np.ndarray = (hi - ratio.min(axis=1)) / np.maximum(hi, 1e-3)
+    b, g, r = ratio[:, 0], ratio[:, 1], ratio[:, 2]
+    hi = np.maximum(np.maximum(b, g), r)
+    out: np.ndarray = (hi - np.minimum(np.minimum(b, g), r)) / np.maximum(hi, 1e-3)
     return out
