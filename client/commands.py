@@ -708,6 +708,15 @@ def _camera_lines(info: CameraInfo) -> list[str]:
     return lines
 
 
+def _show_camera(args: argparse.Namespace, info: CameraInfo) -> int:
+    if args.json:
+        _print_json(_dump(info))
+    else:
+        for line in _camera_lines(info):
+            _stdout().print(line)
+    return EXIT_OK
+
+
 def _image_arg(path_text: str) -> Path:
     path = Path(path_text)
     _check_image(path)
@@ -739,12 +748,7 @@ def calibrate(argv: list[str]) -> int:
             info = art.calibrate(
                 image, cell_of(p, args), markers=args.markers, marker_size=args.marker_size, dry_run=args.dry_run
             )
-        if args.json:
-            _print_json(_dump(info))
-        else:
-            for line in _camera_lines(info):
-                _stdout().print(line)
-        return EXIT_OK
+        return _show_camera(args, info)
 
     return _run("calibrate", p, argv, body)
 
@@ -762,11 +766,6 @@ def background(argv: list[str]) -> int:
         image = _image_arg(args.image)
         with _client(args) as art:
             info = art.set_background(image, cell_of(p, args))
-        if args.json:
-            _print_json(_dump(info))
-        else:
-            for line in _camera_lines(info):
-                _stdout().print(line)
-        return EXIT_OK
+        return _show_camera(args, info)
 
     return _run("background", p, argv, body)

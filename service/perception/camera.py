@@ -20,10 +20,10 @@ from service.perception.calibration import DEFAULT_WORKSPACE, Calibration
 from service.perception.catalog import Catalog
 from service.perception.errors import InvalidObjectError
 from service.perception.imageio import DEFAULT_LIMITS, encode_image, load_image
-from service.perception.objects import to_scene_objects
+from service.perception.objects import SceneObject, to_scene_objects
 from service.perception.raster import coverage, coverage_patch, inset
 
-__all__ = ["TABLE_BGR", "render_image"]
+__all__ = ["TABLE_BGR", "draw_blocks", "render_image"]
 
 TABLE_BGR: tuple[int, int, int] = (182, 190, 194)
 """Base colour of the synthetic table top (BGR)."""
@@ -34,6 +34,32 @@ def _check_param(name: str, value: float, low: float, high: float) -> float:
     if not math.isfinite(v) or not low <= v <= high:
         raise InvalidObjectError(f"{name} must be in [{low}, {high}], got {value!r}")
     return v
+
+
+def draw_blocks(
+    img: np.ndarray,
+    scene: list[SceneObject],
+    catalog: Catalog,
+    cal: Calibration,
+    rng: np.random.Generator,
+    line: float,
+    colour_jitter: float,
+) -> None:
+    """Draw each block in place: its type colour (jittered per block) inside a dark outline ``line`` px wide."""
+    height, width = img.shape[:2]
+    for o in scene:
+        t = catalog[o.type]
+        poly = cal.to_image(t.footprint(o.x, o.y, o.rotation, o.scale))
+        jitter = rng.normal(0.0, colour_jitter, 3)
+        fill = np.clip(np.array(t.colour_bgr, dtype=np.float32) + jitter, 0, 255).astype(np.float32)
+        dark = np.float32(rng.uniform(20.0, 45.0))
+        outer, (y0, x0) = coverage_patch([poly], (height, width))
+        if outer.size == 0:
+            continue
+        inner = coverage([inset(poly, line)], (height, width))[y0 : y0 + outer.shape[0], x0 : x0 + outer.shape[1]]
+        view = img[y0 : y0 + outer.shape[0], x0 : x0 + outer.shape[1]]
+        view += (dark - view) * outer[:, :, None]
+        view += (fill - view) * inner[:, :, None]
 
 
 def render_image(
@@ -106,19 +132,7 @@ def render_image(
     coarse = rng.normal(0.0, 4.0, size=(max(height // 40, 2), max(width // 40, 2), 1)).astype(np.float32)
     img += cv2.resize(coarse, (width, height), interpolation=cv2.INTER_CUBIC)[:, :, None]
 
-    for o in scene:
-        t = cat[o.type]
-        poly = cal.to_image(t.footprint(o.x, o.y, o.rotation, o.scale))
-        jitter = rng.normal(0.0, colour_jitter, 3)
-        fill = np.clip(np.array(t.colour_bgr, dtype=np.float32) + jitter, 0, 255).astype(np.float32)
-        dark = np.float32(rng.uniform(20.0, 45.0))
-        outer, (y0, x0) = coverage_patch([poly], (height, width))
-        if outer.size == 0:
-            continue
-        inner = coverage([inset(poly, line)], (height, width))[y0 : y0 + outer.shape[0], x0 : x0 + outer.shape[1]]
-        view = img[y0 : y0 + outer.shape[0], x0 : x0 + outer.shape[1]]
-        view += (dark - view) * outer[:, :, None]
-        view += (fill - view) * inner[:, :, None]
+    draw_blocks(img, scene, cat, cal, rng, line, colour_jitter)
 
     if lighting > 0:
         a = rng.uniform(0.0, 2.0 * math.pi)

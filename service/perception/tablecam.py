@@ -28,12 +28,13 @@ import cv2
 import numpy as np
 
 from service.perception.calibration import DEFAULT_WORKSPACE, Calibration
+from service.perception.camera import draw_blocks
 from service.perception.catalog import Catalog
 from service.perception.errors import InvalidObjectError
 from service.perception.imageio import encode_image, load_image
 from service.perception.markers import DEFAULT_MARKERS, MARKER_DICTIONARY, MARKER_SIZE
 from service.perception.objects import SceneObject
-from service.perception.raster import coverage, coverage_patch, inset
+from service.perception.raster import coverage
 from service.perception.scenes import random_scene
 
 __all__ = [
@@ -301,19 +302,7 @@ def table_shot(
         shade = cv2.GaussianBlur(coverage(polys, (height, width), factor=2), (0, 0), softness)
         img *= (1.0 - strength * shade)[:, :, None]
         line = float(r_blocks.uniform(1.0, 2.0))
-        for o in scene:
-            t = cat[o.type]
-            poly = cal.to_image(t.footprint(o.x, o.y, o.rotation, o.scale))
-            jitter = r_blocks.normal(0.0, 8.0, 3)
-            fill = np.clip(np.array(t.colour_bgr, np.float32) + jitter, 0, 255).astype(np.float32)
-            dark = np.float32(r_blocks.uniform(20.0, 45.0))
-            outer, (y0, x0) = coverage_patch([poly], (height, width))
-            if outer.size == 0:
-                continue
-            inner = coverage([inset(poly, line)], (height, width))[y0 : y0 + outer.shape[0], x0 : x0 + outer.shape[1]]
-            view = img[y0 : y0 + outer.shape[0], x0 : x0 + outer.shape[1]]
-            view += (dark - view) * outer[:, :, None]
-            view += (fill - view) * inner[:, :, None]
+        draw_blocks(img, scene, cat, cal, r_blocks, line, 8.0)
     # Lighting gradient and colour cast.
     a = r_light.uniform(0.0, 2.0 * math.pi)
     u = (np.arange(width, dtype=np.float32) / max(width - 1, 1)) - 0.5

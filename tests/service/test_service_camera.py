@@ -144,3 +144,21 @@ def test_the_cli_calibrates_and_stores_the_empty_table(server: Server, tmp_path:
     with server.client() as c:
         info = c.get("/cells/cli-cam/camera").json()
     assert info["calibrated"] and info["background"]
+
+
+def test_demonstration_frames_go_through_the_calibration(server: Server) -> None:
+    truth = table_shot(21, tilted=True, count=3).objects
+    frames = [table_shot(21, tilted=True, objects=truth[: k + 1]) for k in range(len(truth))]
+    assert all(np.allclose(f.calibration.homography, frames[0].calibration.homography) for f in frames)
+    with server.client() as c:
+        r = c.post("/cells/demo-cam/calibration", content=_jpeg(frames[-1].image))
+        assert r.status_code == 200, r.text
+        files = [("frames", (f"{i}.jpg", _jpeg(f.image), "image/jpeg")) for i, f in enumerate(frames)]
+        r = c.post("/demonstrations", data={"cell": "demo-cam", "mode": "learn"}, files=files)
+        assert r.status_code == 200, r.text
+        seen = r.json()["objects"]
+        assert len(seen) == 3 and _near(truth, seen) < 1.5
+        # The assembly sequence is the order in which the frames added the blocks.
+        steps = r.json()["assembly_sequence"]
+        assert [st["type"] for st in steps] == [t.type for t in truth]
+        assert max(np.hypot(st["x_obs"] - t.x, st["y_obs"] - t.y) for st, t in zip(steps, truth, strict=True)) < 2.0
