@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from pydantic import Field, StringConstraints
+from pydantic import Field, Strict, StringConstraints
 
 #: Largest workspace coordinate accepted, in workspace units (the workspace is 200 x 200; this leaves room for
 #: supply areas and calibrated images while still rejecting absurd values).
@@ -46,8 +46,14 @@ Signed = Annotated[float, Field(allow_inf_nan=False, ge=-1.0, le=1.0)]
 Scale = Annotated[float, Field(allow_inf_nan=False, ge=MIN_SCALE, le=MAX_SCALE)]
 TypeId = Annotated[int, Field(ge=0, le=65_535)]
 TypeName = Annotated[str, StringConstraints(pattern=TYPE_NAME_PATTERN)]
+#: Inputs take numbers as numbers: no "100" for 100 and no true for 1 (pydantic's lax mode would coerce both).
+StrictTypeId = Annotated[TypeId, Strict()]
+StrictCoordinate = Annotated[Coordinate, Strict()]
+StrictAngle = Annotated[Angle, Strict()]
+StrictScale = Annotated[Scale, Strict()]
+StrictIndex = Annotated[int, Strict(), Field(ge=0)]
 TypeRef = Annotated[
-    TypeId | TypeName,
+    StrictTypeId | TypeName,
     Field(description="Object type, by catalog id (e.g. 100) or name (e.g. 'cube')."),
 ]
 CategoryId = Annotated[int, Field(ge=0, le=2**31 - 1)]

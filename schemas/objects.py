@@ -4,7 +4,17 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from schemas._types import Angle, Coordinate, Scale, TypeId, TypeRef, Unit
+from schemas._types import (
+    Angle,
+    Coordinate,
+    Scale,
+    StrictAngle,
+    StrictCoordinate,
+    StrictScale,
+    TypeId,
+    TypeRef,
+    Unit,
+)
 
 
 class ObjectPose(BaseModel):
@@ -17,10 +27,10 @@ class ObjectPose(BaseModel):
     )
 
     type: TypeRef
-    x: Coordinate
-    y: Coordinate
-    rotation: Angle = 0.0
-    scale: Scale = 1.0
+    x: StrictCoordinate
+    y: StrictCoordinate
+    rotation: StrictAngle = 0.0
+    scale: StrictScale = 1.0
 
 
 class SeenObject(BaseModel):

@@ -6,7 +6,17 @@ from typing import Any, Literal
 
 from pydantic import Base64Bytes, BaseModel, ConfigDict, Field, model_validator
 
-from schemas._types import MAX_FRAMES, MAX_IMAGE_BYTES, MAX_MESSAGE, MAX_OBJECTS, CategoryId, CellName, Coordinate, Unit
+from schemas._types import (
+    MAX_FRAMES,
+    MAX_IMAGE_BYTES,
+    MAX_MESSAGE,
+    MAX_OBJECTS,
+    CategoryId,
+    CellName,
+    Coordinate,
+    StrictIndex,
+    Unit,
+)
 from schemas.objects import AssemblyStep, MTOObject, ObjectPose, SeenObject
 
 Mode = Literal["learn", "recognize"]
@@ -59,7 +69,7 @@ class Observation(BaseModel):
     mode: Mode = "learn"
     objects: list[ObjectPose] | None = Field(default=None, max_length=MAX_OBJECTS)
     image: ImageData | None = None
-    sequence: list[int] | None = Field(default=None, max_length=MAX_OBJECTS)
+    sequence: list[StrictIndex] | None = Field(default=None, max_length=MAX_OBJECTS)
 
     @model_validator(mode="after")
     def _one_source(self) -> Observation:

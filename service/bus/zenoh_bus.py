@@ -690,7 +690,7 @@ class ZenohBus:
     async def _categories(self, cell: str, category_id: str | None) -> str:
         if category_id is None:
             return (await self.hub.categories(cell)).model_dump_json()
-        if not category_id.isdigit() or len(category_id) > 10:
+        if not (category_id.isascii() and category_id.isdigit()) or len(category_id) > 10:
             raise BadInput(f"parameter id={category_id!r}: expected a category id (a non-negative integer)")
         return (await self.hub.category(cell, int(category_id))).model_dump_json()
 

@@ -50,3 +50,13 @@ def test_a_call_cannot_leave_the_keys_cell(service: Any, raw: zenoh.Session, kit
         # A call about the key's cell works.
         error, payload = _call(raw, "pa", "cell")
         assert not error and json.loads(payload)["name"] == "pa"
+
+
+def test_category_ids_are_ascii_digits(service: Any, raw: zenoh.Session, kit: Any) -> None:
+    with httpx.Client(base_url=service.url, timeout=30) as http:
+        assert http.post("/observe", json={"cell": "ids", "objects": kit.SCENE}).status_code == 200
+    for bad in ("²", "٣", "1²"):
+        replies = list(raw.get(f"artgrid/ids/categories?id={bad}", timeout=30))
+        assert replies and replies[0].err is not None, bad
+        error = json.loads(replies[0].err.payload.to_string())
+        assert error["error"] == "bad_input" and "category id" in error["message"], (bad, error)
