@@ -7,17 +7,22 @@ the centroid guess, see ``Level.search``), the shift ``(dx, dy)`` within a windo
 around that guess that maximises the resonance m = |I ^ W| / (|I| + |W| - |I ^ W|), and scores, learns and
 reports that candidate at its shift.
 
-The search is a coarse-to-fine pattern search on the exact resonance: from the start shift, move to the best
-of the eight neighbours at distance 4 as long as that improves m, then the same at distance 1. Every value
+The search is a coarse-to-fine compass search on the exact resonance: from the start shift, move to the best
+of the four axis neighbours at distance 4 as long as that improves m, then the same at distance 1. Every value
 it compares is the exact |I ^ W| (a sum of multiples of 2**-24, see ``quantize``), so the chosen shift is
 the same on every machine and a log replay gives the same memory array for array; ties keep the current
-shift, neighbours are tried in a fixed order (row by row), so the first of equal maxima wins.
+shift, neighbours are tried in a fixed order (up, left, right, down), so the first of equal maxima wins.
 
 Measured on 244 same-family pairs of a perturbed set (45 inputs, 5 families, ``p_drop = p_add = 0.2``, Ga1
 and Ga2 shadows, window +-12), against the exhaustive search over all 625 shifts (41 ms per pair):
 
-- pattern search 4 -> 1: the exhaustive optimum in 100 % of the pairs, 23.5 evaluations (~0.18 ms);
-  steps 4 -> 2 -> 1 the same optimum with 29.5 evaluations, 6 -> 3 -> 1 missed 1 pair;
+- compass search 4 -> 1 (chosen): the exhaustive optimum in 95 % of the pairs, m short of it by 0.0002 on
+  average (0.008 at worst), about a third less time than the same search over all eight neighbours;
+- eight neighbours 4 -> 1: the optimum in 100 % of the pairs, 23.5 evaluations (~0.18 ms); steps 4 -> 2 -> 1
+  the same optimum with 29.5 evaluations, 6 -> 3 -> 1 missed 1 pair. It was the first choice, but at 1000 Ga2
+  categories (`artgrid bench core`) the search then made align recognize cost 2-3x centroid;
+- a coarse stage on 4 x 4 block sums (exact in float64) before the exact climb: the same shifts, but slower
+  than the compiled exact sums it meant to save;
 - cross-correlation of the shadowed grids by ``cv2.matchTemplate`` (0.27 ms; 0.12 ms at half resolution) to
   propose a shift, then the exact climb: 99.6 % of the optima with 10 more evaluations, slower in total, and
   its float32 products could rank near-ties differently on another machine, so it was rejected;
@@ -42,17 +47,22 @@ __all__ = ["Shift", "Window", "best_shift", "window_around"]
 Shift = tuple[int, int]  # (dx, dy) in whole cells
 # Step lengths of the pattern search, coarse to fine (see the module docstring for the measurements).
 STEPS = (4, 1)
-_NEIGHBOURS = tuple((a, b) for b in (-1, 0, 1) for a in (-1, 0, 1) if a or b)
+# The four axis neighbours (a compass search): half the evaluations of all eight, see the module docstring.
+_NEIGHBOURS = ((0, -1), (-1, 0), (1, 0), (0, 1))
 
 
 @dataclass(frozen=True)
 class Window:
-    """Allowed shifts relative to the frame searched: ``x0 <= dx <= x1`` and ``y0 <= dy <= y1``."""
+    """Allowed shifts relative to the frame searched: ``x0 <= dx <= x1`` and ``y0 <= dy <= y1``.
+
+    ``candidates`` is how many of a level's candidates are aligned (the best by the cheap bound).
+    """
 
     x0: int
     x1: int
     y0: int
     y1: int
+    candidates: int = 3
 
     def __contains__(self, shift: object) -> bool:
         if not isinstance(shift, tuple) or len(shift) != 2:
@@ -61,15 +71,15 @@ class Window:
         return bool(self.x0 <= dx <= self.x1 and self.y0 <= dy <= self.y1)
 
 
-def window_around(radius: int, start: Shift = (0, 0)) -> Window:
+def window_around(radius: int, start: Shift = (0, 0), candidates: int = 3) -> Window:
     """The window of total shifts ``[-radius, radius]`` per axis, relative to a frame already moved by ``start``.
 
     Examples
     --------
     >>> window_around(12, (3, -2))
-    Window(x0=-15, x1=9, y0=-10, y1=14)
+    Window(x0=-15, x1=9, y0=-10, y1=14, candidates=3)
     """
-    return Window(-radius - start[0], radius - start[0], -radius - start[1], radius - start[1])
+    return Window(-radius - start[0], radius - start[0], -radius - start[1], radius - start[1], candidates)
 
 
 def best_shift(

@@ -36,10 +36,11 @@ __all__ = ["Level", "Scored", "Search"]
 N_REPORTED = 3
 # MTO entries whose activity decays below this are dropped unless a stored sequence uses them.
 PRUNE_ACTIVITY = 0.01
-# Candidates per level whose best translation the alignment search looks for: the best by the cheap bound
-# at the first guess. At 1000 Ga2 categories each costs ~0.2 ms per level (`artgrid bench core`); the right
-# category of a perturbed input was among the top three in every run of `artgrid experiment paper`.
+# Candidates of the first level searched (Ga1; Ga2 in flat mode) whose best translation is looked for: the
+# best by the cheap bound at the first guess, as many as are reported. Each costs one alignment search; Ga2
+# aligns only its best child, from the Ga1 winner's shift (see ``network``). ``Window.candidates`` carries it.
 N_ALIGNED = 3
+N_ALIGNED_CHILDREN = 1
 
 
 @dataclass(frozen=True)
@@ -207,7 +208,7 @@ class Level:
         last-bit differences), so every skipped candidate is one the exhaustive search ranks below
         the reported ones; ties are broken by row as there.
 
-        With a ``window``, the :data:`N_ALIGNED` candidates to align are found the same way, by the
+        With a ``window``, the ``window.candidates`` candidates to align are found the same way, by the
         bound of the exhaustive search's selection key, and are aligned and scored exactly.
         """
         if self.exhaustive:
@@ -228,7 +229,7 @@ class Level:
         checks taken at their best) bounds m', and candidates whose bound cannot change the
         outcome or the reported ranking are never assigned.
 
-        With a ``window``, the :data:`N_ALIGNED` best candidates by that bound (by the choice value
+        With a ``window``, the ``window.candidates`` best candidates by that bound (by the choice value
         with ``choice == "fuzzy"``) are moved to the shift within it that maximises their
         resonance, and scored there (objects shifted alike); the others stay at shift (0, 0).
         """
@@ -254,7 +255,7 @@ class Level:
         if window is not None:
             m0 = kernel(inter, norm, norms)
             first = inter / (choice_alpha + norms) if choice == "fuzzy" else m0 + limit * r_bound * (1.0 - m0)
-            for k in np.lexsort((idx, -first))[:N_ALIGNED].tolist():
+            for k in np.lexsort((idx, -first))[:window.candidates].tolist():
                 shift, inter[k], in_norm[k] = best_shift(
                     self.weights[int(idx[k])], float(norms[k]), grid, box, norm, window)
                 if shift != (0, 0):
@@ -385,7 +386,7 @@ class _Bounded:
         return Scored(self.row_list[k], mk, gain, score, score >= cfg.vigilance, shift)
 
     def align(self, window: Window) -> None:
-        """Align the candidates the exhaustive search aligns: its N_ALIGNED best by its key ``first``.
+        """Align the candidates the exhaustive search aligns: its ``window.candidates`` best by its key ``first``.
 
         ``first`` is the choice value (fuzzy) or m' bounded by type counts, both at shift (0, 0);
         they are made exact in the order of their block-sum bounds until no further one can enter.
@@ -407,7 +408,7 @@ class _Bounded:
             r_list: list[float] = r_type.tolist()
         chosen: list[tuple[float, int, int]] = []  # (-first, row, k), best first
         for k in np.lexsort((idx, -first_top)).tolist():
-            if len(chosen) == N_ALIGNED and first_top[k] < -chosen[-1][0]:
+            if len(chosen) == window.candidates and first_top[k] < -chosen[-1][0]:
                 break
             inter, m0, _ = self.resonance(k)
             if self.choice == "fuzzy":
@@ -416,7 +417,7 @@ class _Bounded:
                 first = m0 + limit * r_list[k] * (1.0 - m0)
             chosen.append((-first, self.row_list[k], k))
             chosen.sort()
-            del chosen[N_ALIGNED:]
+            del chosen[window.candidates:]
         for _, row, k in chosen:
             shift, inter, kept = best_shift(lv.weights[row], self.norm_list[k], self.grid, self.box, self.norm,
                                             window)

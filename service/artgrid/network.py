@@ -20,13 +20,15 @@ Decisions where the paper and design are silent:
 - Ga1 categories keep an MTO too (the paper gives both levels a RAS); assembly sequences are kept
   by Ga2 categories only.
 - An empty ``sequence`` counts as none offered.
-- Alignment (``registration="align"``, see ``alignment``): each level's best few candidates are scored
-  at their own shift within ``align_window`` of the centroid guess. Ga2 starts from the Ga1 winner's
-  shift (its children were learned in that frame) and keeps the total within the window. A winner
-  learns at its shift; a new Ga1 category copies the input at the centroid guess, a new Ga2 child at
-  its parent's shift. The result's ``offset`` is the centroid offset plus the shift of the reported Ga2
-  category (the Ga1 winner's when no Ga2 category won), so ``mto``, ``assembly`` and their poses minus
-  ``offset`` land on the observed objects.
+- Alignment (``registration="align"``, see ``alignment``): Ga1's best three candidates are scored at
+  their own shift within ``align_window`` of the centroid guess (in flat mode, Ga2's). Ga2 starts at
+  the Ga1 winner's shift, the frame its children were learned in, and aligns its best child only,
+  keeping the total within the window; the other children are scored at that start. A winner learns
+  at its shift; a new Ga1 category copies the input at the centroid guess, a new Ga2 child at its
+  parent's shift. The
+  result's ``offset`` is the centroid offset plus the shift of the reported Ga2 category (the Ga1
+  winner's when no Ga2 category won), so ``mto``, ``assembly`` and their poses minus ``offset`` land
+  on the observed objects.
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ import numpy.typing as npt
 from .alignment import Shift, Window, window_around
 from .config import ARTgridConfig, LevelConfig
 from .inputs import as_grid, as_objects, as_sequence
-from .level import Level, Scored, Search
+from .level import N_ALIGNED, N_ALIGNED_CHILDREN, Level, Scored, Search
 from .mto import MTO, MTOEntry, Objects
 from .quantize import quantize
 from .registration import register, shift_grid
@@ -104,9 +106,9 @@ class _Prepared:
             self._moved[key] = got
         return got
 
-    def search_window(self, start: Shift) -> Window | None:
+    def search_window(self, start: Shift, candidates: int = N_ALIGNED) -> Window | None:
         """Shifts the alignment may add to ``start``, keeping the total within the window; None: no search."""
-        return window_around(self.window, start) if self.window > 0 else None
+        return window_around(self.window, start, candidates) if self.window > 0 else None
 
     def total_offset(self, shift: Shift) -> tuple[float, float]:
         return (self.offset[0] + shift[0], self.offset[1] + shift[1])
@@ -263,8 +265,8 @@ class ARTgrid:
     def _search(self, prep: _Prepared) -> tuple[Search | None, Search, _Frame]:
         """Search Ga1 (None in flat mode), then Ga2; also the frame Ga2 was searched in.
 
-        Ga2 is searched among the Ga1 winner's children, starting at the Ga1 winner's shift (flat: all
-        categories from the centroid guess); without a Ga1 winner it is not searched.
+        Ga2 is searched among the Ga1 winner's children from the Ga1 winner's shift (flat: all categories
+        from the centroid guess); without a Ga1 winner it is not searched.
         """
         cfg = self._config
         if cfg.flat:
@@ -279,8 +281,10 @@ class ARTgrid:
             return s1, Search(None, ()), prep.frame(2)
         f2 = prep.frame(2, s1.winner.shift)
         rows = np.asarray(self._ga1.children[s1.winner.row], dtype=np.intp)
+        # Ga2 starts where Ga1 resonated (its children were learned in that frame) and aligns its best child
+        # only: Ga1's finer-grained neighbour may sit a few units off (its wider halo favours a compromise).
         s2 = self._ga2.search(rows, f2.grid, f2.box, f2.norm, f2.objects, cfg.ga2, cfg.choice, cfg.choice_alpha,
-                              prep.search_window(f2.shift))
+                              prep.search_window(f2.shift, N_ALIGNED_CHILDREN))
         return s1, s2, f2
 
     @property
