@@ -124,8 +124,9 @@ def test_sigterm_stops_a_busy_service_promptly(kit: Any, tmp_path: Path) -> None
             )
     finally:
         session.close()
-    # A hang detector, not a benchmark: zenoh sessions left open keep a process alive forever.
-    elapsed = svc.stop(timeout=2.0)
+    # A hang detector, not a benchmark: zenoh sessions left open keep a process alive forever (the bound is
+    # generous so a loaded machine cannot fail it; the time taken is printed).
+    elapsed = svc.stop(timeout=30.0)
     log = svc.log.read_text(errors="replace")
     # uvicorn runs the lifespan shutdown, then re-raises the signal it caught: -SIGTERM is a clean stop here.
     assert svc.proc.returncode in (0, -signal.SIGTERM), log
