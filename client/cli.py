@@ -14,7 +14,7 @@ from collections.abc import Callable, Sequence
 COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("service.cli:serve", "run the ARTgrid service (REST + Zenoh)"),
     "replay": ("service.cli:replay", "rebuild a cell's memory from its log, optionally with other parameters"),
-    "store": ("service.cli:store", "check a data folder: load every cell as the server would, list failures"),
+    "store": ("service.cli:store", "memory stores: check a folder, migrate, copy SQLite <-> PostgreSQL, leases"),
     "observe": ("client.commands:observe", "send images or JSON object lists to the service"),
     "learn": ("client.commands:learn", "send observations in learn mode"),
     "recognize": ("client.commands:recognize", "send observations in recognize mode (memory unchanged)"),

@@ -78,40 +78,80 @@ services:
       sim-arm:
         condition: service_started
 
-  # Sharded: two instances own different cells behind the one router. Start them by name, without the default
-  # "artgrid" service (it owns every cell, so the shards would refuse to start beside it):
-  #   docker compose -f docker/compose.yaml --profile sharded up --build zenoh artgrid-line1 artgrid-line2
+  # Sharded: two instances own different cells behind the one router, their memories in one PostgreSQL
+  # database (no shared folder). Start them by name, without the default "artgrid" service (it owns every cell,
+  # so the shards would refuse to start beside it):
+  #   openssl rand -hex 16 > docker/artgrid-db-password   # the database password, a file the host keeps
+  #   docker compose -f docker/compose.yaml --profile sharded up --build zenoh postgres artgrid-line1 artgrid-line2
   # Each REST API serves every cell; requests for the other instance's cells are forwarded to it over Zenoh.
-  # One volume, a folder each (a data folder admits one process at a time): a replacement started with the same
-  # --cells and folder takes over that memory.
+  # Each instance holds a lease on its cells in the database: a replacement started with the same --cells, on
+  # any host that reaches the database, takes them over once a dead owner's lease expires (at once after a clean
+  # stop); with --standby it waits for that instead of refusing to start.
+  postgres:
+    image: postgres:16
+    profiles: [sharded]
+    restart: unless-stopped
+    secrets:
+      - artgrid_db_password
+    environment:
+      POSTGRES_USER: artgrid
+      POSTGRES_DB: artgrid
+      POSTGRES_PASSWORD_FILE: /run/secrets/artgrid_db_password
+    expose:
+      - "5432"
+    volumes:
+      - artgrid-db:/var/lib/postgresql/data
+    healthcheck:
+      test: ["CMD-SHELL", "pg_isready -U artgrid -d artgrid"]
+      interval: 5s
+      timeout: 5s
+      retries: 10
+      start_period: 10s
+
   artgrid-line1:
     <<: *artgrid-service
     profiles: [sharded]
-    command: [serve, --host, 0.0.0.0, --port, "8000", --data-dir, /data/line1, --token-file,
-              /run/secrets/artgrid_token, --zenoh-mode, client, --zenoh-connect, tcp/zenoh:7447, --cells, "line1-*",
-              --instance-name, artgrid-line1]
+    command: [serve, --host, 0.0.0.0, --port, "8000", --store, "postgresql://artgrid@postgres:5432/artgrid",
+              --store-password-file, /run/secrets/artgrid_db_password, --token-file, /run/secrets/artgrid_token,
+              --zenoh-mode, client, --zenoh-connect, tcp/zenoh:7447, --cells, "line1-*", --instance-name,
+              artgrid-line1]
+    secrets:
+      - artgrid_token
+      - artgrid_db_password
+    depends_on:
+      zenoh:
+        condition: service_healthy
+      postgres:
+        condition: service_healthy
     ports:
       - "127.0.0.1:8001:8000"
-    volumes:
-      - artgrid-shards:/data
 
   artgrid-line2:
     <<: *artgrid-service
     profiles: [sharded]
-    command: [serve, --host, 0.0.0.0, --port, "8000", --data-dir, /data/line2, --token-file,
-              /run/secrets/artgrid_token, --zenoh-mode, client, --zenoh-connect, tcp/zenoh:7447, --cells, "line2-*",
-              --instance-name, artgrid-line2]
+    command: [serve, --host, 0.0.0.0, --port, "8000", --store, "postgresql://artgrid@postgres:5432/artgrid",
+              --store-password-file, /run/secrets/artgrid_db_password, --token-file, /run/secrets/artgrid_token,
+              --zenoh-mode, client, --zenoh-connect, tcp/zenoh:7447, --cells, "line2-*", --instance-name,
+              artgrid-line2]
+    secrets:
+      - artgrid_token
+      - artgrid_db_password
+    depends_on:
+      zenoh:
+        condition: service_healthy
+      postgres:
+        condition: service_healthy
     ports:
       - "127.0.0.1:8002:8000"
-    volumes:
-      - artgrid-shards:/data
 
 secrets:
   artgrid_token:
     file: ./artgrid-token
+  artgrid_db_password:
+    file: ./artgrid-db-password
 
 volumes:
   artgrid-data:
   arm-data:
   bridge-data:
-  artgrid-shards:
+  artgrid-db:

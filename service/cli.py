@@ -1,4 +1,4 @@
-"""``artgrid serve`` and ``artgrid replay``.
+"""``artgrid serve``, ``artgrid replay`` and ``artgrid store``.
 
 ``serve`` refuses to reach beyond the host without a token unless ``--insecure`` is given: a non-loopback REST
 address, and with Zenoh on a non-loopback listen or connect locator, a peer listening on every interface or
@@ -28,7 +28,7 @@ from schemas.cli import CommandError, Exit, add_cell, cell_of, doc, one_line, pa
 if TYPE_CHECKING:
     from service.settings import Settings
 
-__all__ = ["replay", "serve"]
+__all__ = ["replay", "serve", "store"]
 
 
 def _is_loopback(host: str) -> bool:
@@ -145,15 +145,23 @@ def _data_folder(settings: Settings) -> Iterator[None]:
 
 
 def _check_store(settings: Settings) -> None:
+    """A store that cannot be used is one line, not a traceback; so is a live database lease of another instance
+    on overlapping cells (unless this one is a ``--standby``, which waits for it)."""
     from service.store import open_store
 
     try:
-        open_store(settings.store_address()).close()  # a store that cannot be used is one line, not a traceback
+        opened = open_store(settings.store_address(), **settings.store_options())
+        try:
+            leased = None if settings.standby else opened.conflict(settings.cells)
+        finally:
+            opened.close()
     except (RuntimeError, OSError) as exc:  # StoreError and the folder's refusals are RuntimeErrors
         where = "--store (ARTGRID_STORE)" if settings.store else "--data-dir (ARTGRID_DATA_DIR)"
         text = f"{exc.strerror}: {exc.filename}" if isinstance(exc, OSError) and exc.strerror else str(exc)
         raise CommandError(f"cannot use the memory at {settings.store_address()}: {text}; change {where}",
                            Exit.CANNOT_START) from None
+    if leased is not None:
+        raise CommandError(f"refusing to start: {leased}", Exit.CANNOT_START)
 
 
 def _bind_rest(settings: Settings) -> socket.socket:
@@ -222,7 +230,8 @@ def _zenoh_preflight(settings: Settings) -> None:
         return
     for locator, host, port, kind in _zenoh_listeners(settings):
         _bind(host, port, f"--zenoh-listen (ARTGRID_ZENOH_LISTEN, now {locator}) or pass --no-zenoh", kind).close()
-    if not settings.zenoh_connect:
+    if not settings.zenoh_connect or settings.standby:
+        # A standby waits for the database lease first; the owner it replaces has left the network by then.
         return
     session = _connect_zenoh(settings)
     if session is None:
@@ -405,32 +414,161 @@ def _replay(cell: str, override_args: list[str], into: str | None, data_dir: Pat
 
 
 def store(argv: list[str]) -> int:
-    """``artgrid store check``: load every cell of a data folder as the server would and list what fails.
+    """``artgrid store migrate|copy|leases``: administer a memory store (SQLite folder or PostgreSQL database).
 
-    A cell that fails is what the server quarantines at start (it answers 503 ``cell_quarantined`` and every other
-    cell serves). Exit 0 when every cell loads, 1 when one does not; refused (exit 4) while a server holds the
-    folder.
+    A store that cannot be used or a copy that is refused exits 1; a database that fails mid-way exits 3.
     """
+    return run("artgrid store", lambda: _store(argv))
+
+
+def _store(argv: list[str]) -> int:
+    from service.settings import Settings
+
     p = parser(
         "artgrid store",
-        "Tools for a data folder. 'check' loads every cell as the server would (configuration, checkpoint,\n"
-        "every log row) and lists the cells that fail, naming the row. The data folder must not be in use by a\n"
-        "running server.",
+        "Administer a memory store: an SQLite data folder (sqlite:<folder>) or a PostgreSQL database "
+        "(postgresql://user@host/db; password from --password-file, PGPASSWORD or ~/.pgpass).",
     )
-    p.add_argument("action", choices=["check"], help="what to do")
-    p.add_argument(
+    sub = p.add_subparsers(dest="action", required=True)
+    ck = sub.add_parser(
+        "check", help="load every cell of a data folder as the server would and list the cells that fail "
+        "(the folder must not be in use by a running server)",
+    )
+    ck.add_argument(
         "--data-dir", type=Path, metavar="DIR", help=doc("data folder", env="ARTGRID_DATA_DIR", default="artgrid-data")
     )
-    p.add_argument(
+    ck.add_argument(
         "--max-grid-side", type=int, metavar="N",
         help=doc("largest grid side accepted", env="ARTGRID_MAX_GRID_SIDE", default="512"),
     )
-
-    def body() -> int:
-        args = p.parse_args(argv)
+    store_help = doc("store address", env="ARTGRID_STORE", default="sqlite:<ARTGRID_DATA_DIR>")
+    secret_help = doc("file whose first line is the PostgreSQL password", env="ARTGRID_STORE_PASSWORD_FILE",
+                      default="PGPASSWORD or ~/.pgpass")  # fmt: skip
+    m = sub.add_parser("migrate", help="upgrade a store of an older schema version to this ARTgrid's")
+    m.add_argument("--store", metavar="ADDRESS", help=store_help)
+    m.add_argument("--password-file", type=Path, metavar="FILE", help=secret_help)
+    c = sub.add_parser(
+        "copy", help="copy every cell (configuration, log, checkpoint) into another store, verified by replay"
+    )
+    c.add_argument("--from", dest="source", required=True, metavar="ADDRESS", help="store to read (required)")
+    c.add_argument("--to", dest="target", required=True, metavar="ADDRESS",
+                   help="store to write; its cells must be new (required)")  # fmt: skip
+    c.add_argument("--password-file", type=Path, metavar="FILE", help=secret_help)
+    ls = sub.add_parser("leases", help="list the live cell leases of a PostgreSQL store")
+    ls.add_argument("--store", metavar="ADDRESS", help=store_help)
+    ls.add_argument("--password-file", type=Path, metavar="FILE", help=secret_help)
+    args = p.parse_args(argv)
+    if args.action == "check":
         return _store_check(args.data_dir, args.max_grid_side)
+    settings = Settings()
+    password = args.password_file or settings.store_password_file
+    if args.action == "copy":
+        return _store_copy(args.source, args.target, password)
+    address = args.store or settings.store_address()
+    if args.action == "migrate":
+        return _store_migrate(address, password)
+    return _store_leases(address, password)
 
-    return run("artgrid store", body)
+
+def _open(address: str, password_file: Path | None, **options: Any) -> Any:
+    """Open a store for ``artgrid store``; one that cannot be used is a CommandError (exit 1)."""
+    from service.store import StoreError, is_postgres, open_store
+
+    try:
+        if is_postgres(address):
+            return open_store(address, password_file=password_file, **options)
+        return open_store(address)
+    except StoreError as exc:
+        raise CommandError(str(exc), Exit.FAILED) from None
+
+
+def _store_migrate(address: str, password_file: Path | None) -> int:
+    from service.store import is_postgres
+
+    opened = _open(address, password_file, migrate=True) if is_postgres(address) else _open(address, None)
+    try:
+        before, after = getattr(opened, "migrated", (None, None))
+        if before is not None and 0 < before < after:
+            print(f"migrated {opened.location} from version {before} to {after}")
+        else:
+            print(f"{opened.location} is up to date")
+    finally:
+        opened.close()
+    return 0
+
+
+def _store_leases(address: str, password_file: Path | None) -> int:
+    from service.store import StoreUnavailableError, is_postgres
+
+    if not is_postgres(address):
+        print(f"{address} is an SQLite store: it has no leases (one file, one host)")
+        return 0
+    opened = _open(address, password_file)
+    try:
+        for pattern, instance, left in opened.holders():
+            print(f"{pattern}\t{instance}\t{left:.1f} s")
+    except StoreUnavailableError as exc:
+        raise CommandError(str(exc), Exit.UNREACHABLE) from None
+    finally:
+        opened.close()
+    return 0
+
+
+def _store_copy(source: str, target: str, password_file: Path | None) -> int:
+    """Copy every cell of ``source`` into ``target``; each copied memory must equal a replay of its log."""
+    from service.store import StoreUnavailableError
+
+    src = _open(source, password_file)
+    try:
+        dst = _open(target, password_file)
+        try:
+            _copy_cells(src, dst)
+        except StoreUnavailableError as exc:
+            raise CommandError(str(exc), Exit.UNREACHABLE) from None
+        finally:
+            dst.close()
+    finally:
+        src.close()
+    return 0
+
+
+def _copy_cells(src: Any, dst: Any) -> None:
+    from service.artgrid import ARTgrid, ARTgridConfig
+    from service.core.replay import load, replay, same_state
+    from service.perception.catalog import Catalog
+    from service.store import encode
+
+    catalog = Catalog.default()
+    cells = src.cells()
+    clash = sorted({name for name, _ in dst.cells()} & {name for name, _ in cells})
+    if clash:
+        raise CommandError(f"{dst.location} has the cells {clash} already; nothing was copied")
+    leased = dst.conflict([name for name, _ in cells])
+    if leased is not None:
+        raise CommandError(f"{leased}; stop the instances first")
+    events = 0
+    for name, config in cells:
+        rows = list(src.log(name))
+        replayed = ARTgrid(ARTgridConfig.from_dict(config))
+        replay(replayed, rows, catalog)
+        stored, _, _ = load(src, name, config, catalog)
+        if not same_state(stored.state_dict(), replayed.state_dict()):
+            raise CommandError(f"cell {name!r} of {src.location} differs from a replay of its log; nothing more "
+                               "was copied (run 'artgrid replay' on it first)")  # fmt: skip
+        dst.replace_cell(name, config, rows, encode(replayed.state_dict()))
+        copied, count, _ = load(dst, name, config, catalog)
+        moved = list(dst.log(name))
+        if (
+            count != len(rows)
+            or [(r.ts, r.source, r.mode, r.objects, r.sequence) for r in moved]
+            != [(r.ts, r.source, r.mode, r.objects, r.sequence) for r in rows]
+            or not same_state(copied.state_dict(), replayed.state_dict())
+        ):
+            raise CommandError(f"cell {name!r} does not read back equal in {dst.location}")
+        events += len(rows)
+        print(f"{name}: {len(rows)} learning events, {replayed.n_ga1} Ga1 / {replayed.n_ga2} Ga2 categories")
+    print(f"copied {len(cells)} cells ({events} learning events) from {src.location} to {dst.location}; "
+          "each equals a replay of its log")  # fmt: skip
 
 
 def _store_check(data_dir: Path | None, max_grid_side: int | None) -> int:

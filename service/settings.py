@@ -38,6 +38,14 @@ class Settings(BaseSettings):
     store
         Where the memory lives when not in ``data_dir``: ``sqlite:<folder>`` or ``postgresql://user@host/db``
         (see :func:`service.store.open_store`). Unset: the SQLite file in ``data_dir``.
+    store_password_file
+        File whose first line is the PostgreSQL password (else the address, ``PGPASSWORD`` or ``~/.pgpass``).
+    lease_seconds
+        PostgreSQL store: how long this instance's lease on its cells lives without renewal (renewed every third
+        of it); a standby takes the cells of a dead owner over at most this long after its last renewal.
+    standby
+        PostgreSQL store: when a live instance holds a lease on overlapping cells, wait for it to end (then take
+        the cells over) instead of refusing to start.
     api_token, token_file
         Bearer token required for every request that changes memory; ``token_file`` holds it on its first
         line (a file keeps it out of ``ps`` and shell history). ``api_token`` wins when both are given.
@@ -93,6 +101,9 @@ class Settings(BaseSettings):
     port: int = Field(default=8000, ge=0, le=65535)
     data_dir: Path = Path("artgrid-data")
     store: str | None = None
+    store_password_file: Path | None = None
+    lease_seconds: float = Field(default=10.0, gt=0, le=3600)
+    standby: bool = False
     api_token: str | None = None
     token_file: Path | None = None
     insecure: bool = False
@@ -142,6 +153,14 @@ class Settings(BaseSettings):
     def store_address(self) -> str:
         """The store to open: ``store`` when set, else the SQLite file in ``data_dir``."""
         return self.store or f"sqlite:{self.data_dir}"
+
+    def store_options(self) -> dict[str, Any]:
+        """The keyword options of :func:`service.store.open_store` for this instance's store."""
+        from service.store import is_postgres
+
+        if not is_postgres(self.store_address()):
+            return {}
+        return {"password_file": self.store_password_file, "lease_seconds": self.lease_seconds}
 
     def token(self) -> str | None:
         """The configured bearer token: ``api_token``, else the first line of ``token_file``, else None.
@@ -267,6 +286,16 @@ def build_parser() -> argparse.ArgumentParser:
     add(
         "store", "sqlite:<folder> or postgresql://user@host/db", metavar="ADDRESS",
         default="the SQLite file in --data-dir",
+    )
+    add(
+        "store_password_file", "file whose first line is the PostgreSQL password", type=Path, metavar="FILE",
+        default="PGPASSWORD or ~/.pgpass",
+    )
+    add("lease_seconds", "PostgreSQL store: lifetime of this instance's lease on its cells", type=float,
+        metavar="S")
+    add(
+        "standby", "PostgreSQL store: wait for a live owner's lease on overlapping cells to end, then take them over",
+        action="store_true", default="off",
     )
     add(
         "token_file", "file whose first line is the bearer token (ARTGRID_API_TOKEN gives the token itself)",

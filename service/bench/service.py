@@ -12,6 +12,9 @@ Learn figures include the fsync of each commit (SQLite ``synchronous=FULL``), ov
 Learning is measured twice, each on a server of its own started from the same memory: with group commit (the
 default) and with ``--learn-batch 1`` (one transaction per event, the previous design); each at 1, 4 and 16
 clients on one cell, and with as many clients as cells on ``--learn-cells`` cells (default 16).
+
+With ``--store ADDRESS`` (e.g. ``postgresql://user@host/db``) the run adds learn figures on that store beside
+SQLite, and for PostgreSQL the hand-over time after SIGKILL (:mod:`service.bench.store`).
 """
 
 from __future__ import annotations
@@ -192,6 +195,10 @@ def main(argv: list[str]) -> int:
     p.add_argument("--json", dest="json_path", type=Path,
         help=doc("also write the figures to this JSON file", default="none")
     )
+    p.add_argument("--store", metavar="ADDRESS",
+                   help=doc("also learn on this store beside SQLite, e.g. postgresql://... (a scratch database)",
+                            default="none"))  # fmt: skip
+    p.add_argument("--lease-seconds", type=float, default=2.0, help=doc("lease time of the hand-over run"))
     args = p.parse_args(argv)
     levels = [int(x) for x in args.concurrency.split(",") if x.strip()]
     if not levels or min(levels) < 1 or args.requests < 1 or args.learn_requests < 1 or args.categories < 1:
@@ -280,6 +287,10 @@ def main(argv: list[str]) -> int:
         if before:
             print(f"{key.replace('learn_', 'learn, ').replace('_c', ', clients ')}: group commit / one transaction "
                   f"per event {http[key]['rps'] / before['rps']:.1f}x req/s")
+    if args.store:
+        from service.bench.store import store_figures
+
+        figures["store"] = store_figures(args.store, args.learn_requests, levels, args.lease_seconds)
     if args.json_path is not None:
         args.json_path.write_text(json.dumps(figures, indent=2))
         print(f"figures written to {args.json_path}")

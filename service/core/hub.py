@@ -63,13 +63,13 @@ from service.core.errors import (
 )
 from service.core.group import GroupCommit
 from service.core.ratelimit import RateLimiter
-from service.core.replay import apply_row, grid_for, net_objects
+from service.core.replay import Loaded, apply_row, follow, grid_for, load, net_objects
 from service.perception.catalog import Catalog
 from service.perception.errors import ImageTooLargeError, PerceptionError
 from service.perception.imageio import ImageLimits
 from service.perception.objects import Scene
 from service.settings import Settings
-from service.store import Append, LogRow, Store, StoreUnavailableError, decode, encode, open_store
+from service.store import Append, LeaseConflict, LogRow, Store, StoreUnavailableError, decode, encode, open_store
 from service.store.snapshot import SnapshotError
 
 __all__ = ["CellHub", "Listener"]
@@ -140,6 +140,8 @@ class CellHub:
         #: Whether a bridge serves a cell (the Zenoh endpoint asks the bridges' liveliness tokens).
         self.bridge_present: Callable[[str], Awaitable[bool]] | None = None
         self._build_listeners: list[Callable[[schemas.BuildStatus], None]] = []
+        #: cells whose last commit failed on a shared store: it may have landed anyway, so reload before writing
+        self._unsure: set[str] = set()
         #: observations answered, by (cell, mode), for the metrics
         self.observed: Counter[tuple[str, str]] = Counter()
         self._import_slot = asyncio.Semaphore(1)
@@ -159,28 +161,93 @@ class CellHub:
     # -- life cycle -----------------------------------------------------------------------------------------------
 
     async def start(self) -> None:
-        """Open the store and load every cell (latest checkpoint + the log after it)."""
-        self._store = await asyncio.to_thread(open_store, self.settings.store_address())
-        for name, config in await asyncio.to_thread(self._store.cells):
-            try:
-                self._cells[name] = await asyncio.to_thread(self._load, name, config)
-            except Unloadable as exc:
-                # One bad row stops one cell, not the service: every other cell serves.
-                self._quarantined[name] = str(exc)
-                log.error("cell %s is quarantined: %s", name, exc)
-                continue
-            raw = await asyncio.to_thread(self._store.camera, name)
-            if raw is not None:
-                try:
-                    self._cameras[name] = CameraSetup.from_bytes(raw, self._image_limits)
-                except (ValueError, KeyError, TypeError) as exc:
-                    log.warning("cell %s: stored camera setup unusable (%s); using the default camera", name, exc)
-        self.ready = True
-        log.info("loaded %d cell(s) from %s", len(self._cells), self._store.location)
+        """Open the store, lease this instance's cells when it is shared, and load every cell.
 
-    def _load(self, name: str, config: dict[str, Any]) -> Cell:
-        net, events, last = load_cell(self._require_store(), name, config, self.catalog, self.settings.max_grid_side)
-        return Cell(name, net, events, last)
+        A cell is its latest checkpoint + the log after it; one that cannot be loaded is quarantined. From a shared
+        store (PostgreSQL) only the cells this instance's patterns match are loaded, after the lease is taken; a
+        standby waits for the lease here, following the cells' logs meanwhile.
+        """
+        store = await asyncio.to_thread(open_store, self.settings.store_address(), **self.settings.store_options())
+        self._store = store
+        warm: dict[str, Loaded] = {}
+        try:
+            if store.shared:
+                await self._claim(store, warm)
+            for name, config in await asyncio.to_thread(store.cells):
+                if store.shared and not self._serves(name):
+                    continue
+                try:
+                    got = await asyncio.to_thread(self._follow_one, store, name, config, warm.pop(name, None))
+                except Unloadable as exc:
+                    # One bad row stops one cell, not the service: every other cell serves.
+                    self._quarantined[name] = str(exc)
+                    log.error("cell %s is quarantined: %s", name, exc)
+                    continue
+                self._cells[name] = Cell(name, got.net, got.events, got.last)
+                raw = await asyncio.to_thread(store.camera, name)
+                if raw is not None:
+                    try:
+                        self._cameras[name] = CameraSetup.from_bytes(raw, self._image_limits)
+                    except (ValueError, KeyError, TypeError) as exc:
+                        log.warning("cell %s: stored camera setup unusable (%s); using the default camera", name, exc)
+        except BaseException:
+            self._store = None
+            await asyncio.to_thread(store.close)
+            raise
+        self.ready = True
+        log.info("loaded %d cell(s) from %s", len(self._cells), store.location)
+
+    def _follow_one(self, store: Store, name: str, config: dict[str, Any], known: Loaded | None) -> Loaded:
+        def fresh() -> tuple[ARTgrid, int, int]:
+            return load_cell(store, name, config, self.catalog, self.settings.max_grid_side)
+
+        return follow(store, name, config, self.catalog, known, fresh)
+
+    async def _claim(self, store: Store, warm: dict[str, Loaded]) -> None:
+        """Take the lease; a standby waits for it, keeping ``warm`` copies of the cells it is to take over."""
+        loop = asyncio.get_running_loop()
+
+        def lost(message: str) -> None:
+            loop.call_soon_threadsafe(self._lease_lost, message)
+
+        store.on_lost = lost
+        patterns = list(self.settings.cells)
+        waiting = False
+        while True:
+            try:
+                # A standby's claim retries inside for a second, right when the blocking lease expires.
+                await asyncio.to_thread(
+                    store.claim, self.settings.instance_name, patterns, wait=1.0 if self.settings.standby else 0.0
+                )
+                return
+            except LeaseConflict as exc:
+                if not self.settings.standby:
+                    raise
+                if not waiting:
+                    log.warning("standby: %s; taking the cells over when that lease ends", exc)
+                    waiting = True
+            await self._follow(store, warm)
+
+    async def _follow(self, store: Store, warm: dict[str, Loaded]) -> None:
+        """Bring the standby's copies up to date with the store (a failure only costs a fresh load later)."""
+        try:
+            stored = [(n, c) for n, c in await asyncio.to_thread(store.cells) if self._serves(n)]
+            for name in set(warm) - {n for n, _ in stored}:
+                del warm[name]
+            for name, config in stored:
+                known = warm.pop(name, None)
+                warm[name] = await asyncio.to_thread(self._follow_one, store, name, config, known)
+        except (StoreUnavailableError, ValueError) as exc:
+            log.warning("standby: cannot follow the cells' logs (%s); loading them when taking over", exc)
+            warm.clear()
+
+    def _lease_lost(self, message: str) -> None:
+        # Another instance owns the cells now: this one's memory may fall behind, and its writes are fenced off.
+        log.error("%s; this instance stops serving (restart it, with --standby to wait for the cells)", message)
+        self.ready = False
+
+    def _serves(self, name: str) -> bool:
+        return any(fnmatch.fnmatchcase(name, p) for p in self.settings.cells)
 
     async def close(self) -> None:
         """Checkpoint every cell that changed since its last checkpoint, then close the store."""
@@ -549,6 +616,8 @@ class CellHub:
                 it.reply.set_exception(_Retry())
             return
         store = self._require_ready()
+        if cell.name in self._unsure:
+            await self._reload(store, cell)
         every = self.settings.checkpoint_every
         shape = cell.front.config.shape
 
@@ -585,6 +654,8 @@ class CellHub:
                     ids = await self._group_commit(store).commit(entries)
             except StoreUnavailableError as exc:
                 log.error("the memory store refused a write: %s", exc)
+                if store.shared:  # the commit may have landed although its answer was lost: reload first
+                    self._unsure.add(cell.name)
                 raise StoreUnavailable(
                     f"the memory store could not commit the change ({exc}); nothing was changed") from None
             cell.events_since_checkpoint = 0 if due else cell.events_since_checkpoint + k
@@ -625,6 +696,20 @@ class CellHub:
         if self._group is None or self._group.store is not store:
             self._group = GroupCommit(store)
         return self._group
+
+    async def _reload(self, store: Store, cell: Cell) -> None:
+        """Read ``cell`` back from the store (the caller holds its writer lock).
+
+        A connection to a database server can break after the server committed but before it said so: the event
+        is then in the log although the client was told 503. Reloading makes the memory the log again.
+        """
+        await cell.catch_up()
+        config = cell.front.config.to_dict()
+        net, events, last = await _write(load, store, cell.name, config, self.catalog)
+        if last != cell.front_last_id:
+            log.warning("cell %s: reloaded from the store after an unanswered commit (%d events)", cell.name, events)
+            cell.replace(net, events, last)
+        self._unsure.discard(cell.name)
 
     async def _drop_unused(self, cell: Cell) -> None:
         """Remove a cell this request created when its first observation was refused (bad input changes nothing).

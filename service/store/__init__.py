@@ -4,11 +4,14 @@
 
 - ``sqlite:<folder>`` or a plain folder path: the embedded SQLite file ``<folder>/artgrid.sqlite3`` (the default,
   with the folder of ``--data-dir``);
+- ``postgresql://user@host:port/dbname`` (or ``postgres://``): a PostgreSQL database several hosts share, with
+  leases for cell ownership; see :mod:`service.store.postgres` for where the password comes from.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from service.store.base import (
     Append,
@@ -69,7 +72,7 @@ def sqlite_folder(spec: str | Path) -> Path:
     return Path(text)
 
 
-def open_store(spec: str | Path, **options: float) -> Store:
+def open_store(spec: str | Path, **options: Any) -> Store:
     """Open the store at ``spec`` (see the module docstring); ``options`` go to the PostgreSQL store.
 
     Raises
@@ -77,6 +80,10 @@ def open_store(spec: str | Path, **options: float) -> Store:
     StoreError
         The address or the database cannot be used; the message is one line naming the problem.
     """
+    if isinstance(spec, str) and is_postgres(spec):
+        from service.store.postgres import PostgresStore
+
+        return PostgresStore(spec, **options)
     if isinstance(spec, str) and "://" in spec and not spec.startswith("sqlite://"):
         raise StoreError(f"unknown store address {spec!r}: use sqlite:<folder> or postgresql://user@host/db")
     return SQLiteStore(sqlite_folder(spec))

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import json
 from abc import ABC, abstractmethod
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -124,6 +124,8 @@ class Store(ABC):
     #: Several instances (possibly on several hosts) use this store: cells are leased (:meth:`claim`) and each
     #: instance loads only the cells its patterns match.
     shared: bool = False
+    #: Called (from a background thread) with a message when a shared store finds this instance's lease gone.
+    on_lost: Callable[[str], None] | None = None
 
     @property
     @abstractmethod
@@ -228,6 +230,10 @@ class Store(ABC):
         Raises :class:`LeaseConflict` naming the holder when another live instance's patterns overlap. The
         embedded store has no leases (nothing to do).
         """
+        return None
+
+    def conflict(self, patterns: Sequence[str]) -> str | None:
+        """Why another live instance's lease forbids ``patterns`` (one line), or None; takes nothing."""
         return None
 
     def release(self) -> None:

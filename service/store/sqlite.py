@@ -48,9 +48,11 @@ from service.store.base import (
 )
 from service.store.lock import DataDirInUse, DataDirLock, DataDirUnusable
 
-__all__ = ["DB_NAME", "SQLiteStore"]
+__all__ = ["DB_NAME", "SCHEMA_VERSION", "SQLiteStore"]
 
 DB_NAME = "artgrid.sqlite3"
+#: The schema version, kept in SQLite's ``user_version``; a file of a newer version is refused.
+SCHEMA_VERSION = 1
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS cells (
@@ -139,6 +141,12 @@ class SQLiteStore(Store):
                 raise StoreError(f"SQLite refused WAL mode for {self.path} (got {mode})")
             db.execute("PRAGMA synchronous=FULL")
             db.execute("PRAGMA busy_timeout=30000")
+            version = int(db.execute("PRAGMA user_version").fetchone()[0])
+            if version > SCHEMA_VERSION:
+                raise StoreError(
+                    f"{self.path} has schema version {version}, newer than this ARTgrid's {SCHEMA_VERSION}: "
+                    "upgrade ARTgrid to use it"
+                )
             db.executescript(_SCHEMA)
             for table, wanted in _COLUMNS.items():
                 have = {r["name"] for r in db.execute(f"PRAGMA table_info({table})")}
@@ -147,6 +155,9 @@ class SQLiteStore(Store):
                         f"{self.path} is not an ARTgrid memory file: its table {table!r} lacks the columns "
                         f"{sorted(wanted - have)} (move it away or choose another data folder)"
                     )
+            if version < SCHEMA_VERSION:
+                # Files from before versioning (0) have exactly the tables of version 1: stamp them.
+                db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
         except sqlite3.DatabaseError as exc:
             raise StoreError(
                 f"{self.path} is not an ARTgrid memory file ({exc}); move it away or choose another data folder"

@@ -15,6 +15,7 @@ from typing import Any
 import httpx
 import pytest
 import zenoh
+from servers import Router
 
 from service.bus.ownership import patterns_overlap
 from service.perception import encode_image, render_image
@@ -26,32 +27,9 @@ SCENE = [
 ]
 
 
-class Router:
-    def __init__(self, kit: Any) -> None:
-        self.endpoint = f"tcp/127.0.0.1:{kit.free_port()}"
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "service.bus.router", "--listen", self.endpoint],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-        )
-        assert self.proc.stdout is not None
-        line = self.proc.stdout.readline()
-        assert line.strip() == b"ready", line
-
-    def stop(self) -> None:
-        self.proc.send_signal(signal.SIGTERM)
-        try:
-            self.proc.wait(15)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
-        finally:
-            if self.proc.stdout is not None:
-                self.proc.stdout.close()
-
-
 @pytest.fixture(scope="module")
-def router(kit: Any) -> Iterator[Router]:
-    r = Router(kit)
+def router() -> Iterator[Router]:
+    r = Router()
     try:
         yield r
     finally:

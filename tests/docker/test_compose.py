@@ -38,7 +38,7 @@ def test_zenoh_router_image_and_port(compose: dict[str, Any]) -> None:
 
 
 def _serving(compose: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    return {n: svc for n, svc in compose["services"].items() if n != "zenoh" and svc["command"][0] == "serve"}
+    return {n: svc for n, svc in compose["services"].items() if (svc.get("command") or [""])[0] == "serve"}
 
 
 def test_service_has_volume_port_healthcheck_and_router(compose: dict[str, Any]) -> None:
@@ -105,17 +105,29 @@ def test_router_image_has_the_python_packages_minor_version(compose: dict[str, A
     assert version("eclipse-zenoh").split(".")[:2] == [major, minor]
 
 
-def test_shards_keep_separate_data_folders(compose: dict[str, Any]) -> None:
-    """One process at a time may hold a data folder: shards sharing a volume each have a folder of their own."""
-    shards = [svc for svc in _serving(compose).values() if "sharded" in svc.get("profiles", [])]
-    folders = {svc["command"][svc["command"].index("--data-dir") + 1] for svc in shards}
-    assert len(shards) == 2 and len(folders) == 2
+def test_the_sharded_profile_keeps_its_memory_in_postgres(compose: dict[str, Any]) -> None:
+    """The shards share a PostgreSQL database, not a folder; its password is a secret file, as the token is."""
+    services = compose["services"]
+    db = services["postgres"]
+    assert db["image"].startswith("postgres:") and "sharded" in db["profiles"]
+    assert "pg_isready" in " ".join(db["healthcheck"]["test"])
+    assert any(str(v).endswith(":/var/lib/postgresql/data") and str(v).split(":")[0] in compose["volumes"]
+               for v in db["volumes"])  # fmt: skip
+    assert db["environment"]["POSTGRES_PASSWORD_FILE"] == "/run/secrets/artgrid_db_password"
+    shards = {name: svc for name, svc in _serving(compose).items() if "sharded" in svc.get("profiles", [])}
+    assert len(shards) == 2
+    for svc in shards.values():
+        cmd = svc["command"]
+        assert cmd[cmd.index("--store") + 1].startswith("postgresql://artgrid@postgres:5432/")
+        assert cmd[cmd.index("--store-password-file") + 1] == "/run/secrets/artgrid_db_password"
+        assert "artgrid_db_password" in svc["secrets"] and "volumes" not in svc
+        assert svc["depends_on"]["postgres"]["condition"] == "service_healthy"
 
 
 def _artgrid_commands(compose: dict[str, Any]) -> list[list[str]]:
     out = []
     for name, svc in compose["services"].items():
-        if name == "zenoh":
+        if name in ("zenoh", "postgres"):
             continue
         cmd = svc["command"]
         out.append(cmd if isinstance(cmd, list) else cmd.split())

@@ -11,11 +11,12 @@ from typing import Any
 
 import httpx
 import numpy as np
+import pytest
 
 from service.artgrid import ARTgrid, ARTgridConfig
 from service.core.replay import replay
 from service.perception import Catalog, random_scene
-from service.store import SQLiteStore, decode
+from service.store import SQLiteStore, decode, open_store
 
 
 def _scene(seed: int) -> list[dict[str, Any]]:
@@ -26,8 +27,8 @@ def _scene(seed: int) -> list[dict[str, Any]]:
     ]
 
 
-def _replayed_state(data_dir: Path, cell: str) -> dict[str, Any]:
-    store = SQLiteStore(data_dir)
+def _replayed_state(data_dir: Path | str, cell: str) -> dict[str, Any]:
+    store = open_store(data_dir)
     try:
         config = ARTgridConfig.from_dict(dict(store.cells())[cell])
         net = ARTgrid(config)
@@ -83,8 +84,15 @@ def test_memory_survives_a_clean_restart(spawn, tmp_path: Path) -> None:  # type
     _assert_same_state(_served_state(s2.url, "p"), state)
 
 
-def test_sigkill_loses_nothing_acknowledged(spawn, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+@pytest.mark.parametrize("kind", ["sqlite", "postgresql"])
+def test_sigkill_loses_nothing_acknowledged(spawn, tmp_path: Path, kind: str, request: pytest.FixtureRequest) -> None:  # type: ignore[no-untyped-def]
     data = tmp_path / "data"
+    # The same test on the shared store: a restart after SIGKILL is a standby that waits for the dead lease.
+    address: Path | str = data
+    extra: tuple[str, ...] = ()
+    if kind == "postgresql":
+        address = request.getfixturevalue("pg_url")
+        extra = ("--store", str(address), "--standby", "--lease-seconds", "1")
     rng = random.Random(20240601)
     acked: dict[int, list[dict[str, Any]]] = {}
     lock = threading.Lock()
@@ -109,7 +117,7 @@ def test_sigkill_loses_nothing_acknowledged(spawn, tmp_path: Path) -> None:  # t
                     acked[r.json()["observation_id"]] = objects
 
     for _ in range(4):
-        s = spawn("--checkpoint-every", "4", data_dir=data)
+        s = spawn("--checkpoint-every", "4", *extra, data_dir=data)
         stop = threading.Event()
         threads = [threading.Thread(target=sender, args=(s.url, stop)) for _ in range(3)]
         for t in threads:
@@ -127,7 +135,7 @@ def test_sigkill_loses_nothing_acknowledged(spawn, tmp_path: Path) -> None:  # t
 
     assert not errors, errors
     assert len(acked) >= 12, "too few observations were acknowledged to test anything"
-    store = SQLiteStore(data)
+    store = open_store(address)
     try:
         logged = {row.id: row for row in store.log("k")}
         checkpoint = store.checkpoint("k")
@@ -141,11 +149,11 @@ def test_sigkill_loses_nothing_acknowledged(spawn, tmp_path: Path) -> None:  # t
     assert checkpoint is not None and checkpoint.event_id <= max(logged)
 
     # The memory the restarted server loads (checkpoint + tail of the log) equals a replay of the whole log.
-    s = spawn(data_dir=data)
+    s = spawn(*extra, data_dir=data)
     served = _served_state(s.url, "k")
     assert served["n_events"] == len(logged)
     s.stop()
-    _assert_same_state(served, _replayed_state(data, "k"))
+    _assert_same_state(served, _replayed_state(address, "k"))
 
 
 def test_export_archive_has_no_pickle(spawn, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
