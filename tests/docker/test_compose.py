@@ -83,7 +83,7 @@ def test_router_has_a_health_check_and_everyone_waits_for_it(compose: dict[str, 
     probe = " ".join(zenoh["healthcheck"]["test"])
     assert "127.0.0.1:8000" in probe and "--rest-http-port" in zenoh["command"]
     for name, svc in compose["services"].items():
-        if name != "zenoh" and any("tcp/zenoh:7447" in str(a) for a in svc["command"]):
+        if name != "zenoh" and any("tcp/zenoh:7447" in str(a) for a in svc.get("command", [])):
             assert svc["depends_on"]["zenoh"]["condition"] == "service_healthy", name
 
 
