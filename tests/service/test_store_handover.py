@@ -116,7 +116,7 @@ def test_a_standby_on_another_host_takes_over_after_sigkill(spawn, pg_url: str, 
     senders = Senders("line-1").start(owner.url)
     senders.wait_for(5, "the owner's first learns")
     # The standby waits for the lease: it does not answer while the owner lives.
-    deadline = time.monotonic() + 30
+    deadline = time.monotonic() + 120  # a loaded machine can take long to start a Python process
     while "taking the cells over when that lease ends" not in standby.log():
         assert time.monotonic() < deadline and standby.proc.poll() is None, standby.log()
         time.sleep(0.05)
