@@ -64,7 +64,8 @@ def test_build_order_over_zenoh_runs_and_publishes_events() -> None:
                 await asyncio.sleep(0.3)  # let the subscription reach the peer
                 peer.put("artgrid/zc/build", b"{not json")
                 peer.put("artgrid/zc/build", json.dumps(ORDER).encode())
-                for _ in range(200):
+                # A generous bound (a loaded machine is slow, a lost order never finishes); the asserts below say why.
+                for _ in range(1200):
                     if finished.is_set():
                         break
                     await asyncio.sleep(0.05)
