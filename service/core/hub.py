@@ -108,6 +108,15 @@ async def _write(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
         raise StoreUnavailable(f"the memory store could not commit the change ({exc}); nothing was changed") from None
 
 
+async def _read(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
+    """Run a store read in a worker thread; a database that cannot answer (down, I/O) is a clear 503, not a 500."""
+    try:
+        return await asyncio.to_thread(fn, *args, **kwargs)
+    except StoreUnavailableError as exc:
+        log.error("the memory store could not be read: %s", exc)
+        raise StoreUnavailable(f"the memory store could not be read ({exc}); try again") from None
+
+
 def _state_bytes(net: ARTgrid, extra: dict[str, Any] | None = None, *, compress: bool = False) -> bytes:
     return encode(net.state_dict(), extra, compress=compress)
 
@@ -599,7 +608,8 @@ class CellHub:
                            asyncio.get_running_loop().create_future(), contextvars.copy_context())
             cell.queue.append(item)
             async with cell.writer:
-                if not item.reply.done():
+                # A batch holds at most --learn-batch events: learn batches until this event has its answer.
+                while not item.reply.done():
                     await self._learn_queued(cell)
             try:
                 return item.reply.result()
@@ -607,10 +617,23 @@ class CellHub:
                 continue  # deleted while we queued: a learn observation creates it afresh
 
     async def _learn_queued(self, cell: Cell) -> None:
-        """Learn the events queued on ``cell`` (the caller holds its writer) and answer each of them."""
-        size = self.settings.learn_batch
-        batch = cell.queue[:size]
-        del cell.queue[:size]
+        """Learn the next batch of events queued on ``cell`` (the caller holds its writer) and answer each of them.
+
+        Every event taken off the queue is answered, whatever fails on the way (a store that cannot reload the
+        cell, a refused commit): its sender waits on that answer and nothing else would give it one.
+        """
+        batch = cell.queue[: self.settings.learn_batch]
+        del cell.queue[: len(batch)]
+        try:
+            await self._learn_batch(cell, batch)
+        except BaseException as exc:
+            for it in batch:
+                if not it.reply.done():
+                    it.reply.set_exception(exc)
+            if not isinstance(exc, Exception):
+                raise
+
+    async def _learn_batch(self, cell: Cell, batch: list[_Queued]) -> None:
         if cell.deleted:
             for it in batch:
                 it.reply.set_exception(_Retry())
@@ -1050,7 +1073,7 @@ class CellHub:
             state, last = await cell.read_with_id(lambda net: (net.state_dict(), net.config.to_dict(), [
                 convert.category_info(name, v).model_dump(mode="json") for v in net.categories()
             ]))
-            log = await asyncio.to_thread(lambda: list(store.log(name)))
+            log = await _read(lambda: list(store.log(name)))
         state_dict, config, categories = state
 
         def build() -> bytes:

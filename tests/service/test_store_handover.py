@@ -154,6 +154,9 @@ def test_a_database_restart_during_learning(spawn, pg_url: str, postgres: Postgr
         while "store_unavailable" not in senders.codes:
             assert time.monotonic() < deadline, "no learn was refused while the database was down"
             time.sleep(0.02)
+        # A read that needs the database is refused the same way, not answered 500.
+        exported = httpx.get(f"{s.url}/cells/k/export", timeout=30)
+        assert exported.status_code == 503 and exported.json()["error"] == "store_unavailable", exported.text
         before = len(senders.acked)
         postgres.start()
         senders.wait_for(before + 6, "learns after the database came back")
