@@ -99,22 +99,22 @@ class _Queued:
     context: contextvars.Context
 
 
-async def _write(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
-    """Run a store write in a worker thread; a refusal of the database (full disk, I/O, lock) is a clear 503."""
+async def _in_store(fn: Callable[..., T], *args: Any, failed: str, **kwargs: Any) -> T:
+    """Run a store call in a worker thread; a database that refuses or cannot answer (full disk, I/O, lock, down)
+    is a clear 503 (``failed`` names what happened, with ``{exc}`` for the store's reason), never a 500."""
     try:
         return await asyncio.to_thread(fn, *args, **kwargs)
     except StoreUnavailableError as exc:
-        log.error("the memory store refused a write: %s", exc)
-        raise StoreUnavailable(f"the memory store could not commit the change ({exc}); nothing was changed") from None
+        log.error("the memory store failed: %s", exc)
+        raise StoreUnavailable("the memory store " + failed.format(exc=exc)) from None
+
+
+async def _write(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
+    return await _in_store(fn, *args, failed="could not commit the change ({exc}); nothing was changed", **kwargs)
 
 
 async def _read(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
-    """Run a store read in a worker thread; a database that cannot answer (down, I/O) is a clear 503, not a 500."""
-    try:
-        return await asyncio.to_thread(fn, *args, **kwargs)
-    except StoreUnavailableError as exc:
-        log.error("the memory store could not be read: %s", exc)
-        raise StoreUnavailable(f"the memory store could not be read ({exc}); try again") from None
+    return await _in_store(fn, *args, failed="could not be read ({exc}); try again", **kwargs)
 
 
 def _state_bytes(net: ARTgrid, extra: dict[str, Any] | None = None, *, compress: bool = False) -> bytes:
