@@ -121,7 +121,8 @@ QUEUE_FULL: Final = ErrorSpec(
     "queue_full", 503, True, "Too many observations of the cell are waiting"
 )
 STORE_UNAVAILABLE: Final = ErrorSpec(
-    "store_unavailable", 503, True, "The store refused a write (disk full); nothing changed"
+    "store_unavailable", 503, True,
+    "The store refused a write (disk full) or could not answer (database down); nothing changed",
 )
 NO_OWNER: Final = ErrorSpec("no_owner", 503, True, "No live instance owns the cell")
 OWNER_UNAVAILABLE: Final = ErrorSpec(
