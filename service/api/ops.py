@@ -1,4 +1,9 @@
-"""Operations endpoints: liveness, readiness and Prometheus metrics (always open, no token)."""
+"""Operations endpoints: liveness and readiness (always open, no token) and Prometheus metrics.
+
+The metrics name the cells (their observations and categories), so under ``--protect-reads`` they are a read like
+any other and need the token (a Prometheus scrape job sends it with ``authorization: credentials_file``); without
+``--protect-reads`` they are open.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +11,8 @@ from fastapi import APIRouter, Request, Response
 from fastapi.responses import JSONResponse
 from prometheus_client import CONTENT_TYPE_LATEST, generate_latest
 
-from schemas.errors import NOT_READY, openapi_responses
+from schemas.errors import NOT_READY, UNAUTHORIZED, openapi_responses
+from service.api.deps import ReadAccess
 
 __all__ = ["router"]
 
@@ -35,9 +41,10 @@ async def readyz(request: Request) -> Response:
 @router.get(
     "/metrics",
     response_class=Response,
-    responses={200: {"content": {"text/plain": {}}, "description": "Prometheus text format"}},
+    responses={200: {"content": {"text/plain": {}}, "description": "Prometheus text format"},
+               **openapi_responses(UNAUTHORIZED)},
     summary="Prometheus metrics",
 )
-async def metrics(request: Request) -> Response:
+async def metrics(request: Request, _: ReadAccess) -> Response:
     """Request counts and latencies by route template, observations by cell and mode, categories per level."""
     return Response(generate_latest(request.app.state.metrics.registry), media_type=CONTENT_TYPE_LATEST)
