@@ -23,6 +23,9 @@ So:
   Programs (curl, the Python client, the bridge) send neither header and are not affected; ``Origin: null``
   (sandboxed frames, local files) is refused.
 
+A request carrying more than one ``Authorization`` header is refused (401 ``unauthorized``, naming the problem)
+rather than served with whichever of them a layer happens to read.
+
 Requests about a cell of another instance are checked here, where they enter, and reach the owner as hub calls
 over Zenoh (``service.bus.calls``), not as HTTP requests.
 """
@@ -35,7 +38,7 @@ from urllib.parse import urlsplit
 
 from starlette.types import ASGIApp, Receive, Scope, Send
 
-from schemas.errors import BAD_INPUT, HOST_REFUSED, ORIGIN_REFUSED, ErrorSpec
+from schemas.errors import BAD_INPUT, HOST_REFUSED, ORIGIN_REFUSED, UNAUTHORIZED, ErrorSpec
 from schemas.paths import canonical_path
 
 __all__ = ["OriginGuardMiddleware"]
@@ -109,8 +112,11 @@ class OriginGuardMiddleware:
         host: str | None = None
         origin: str | None = None
         fetch_site: bytes | None = None
+        authorizations = 0
         for name, value in scope.get("headers", []):
-            if name == b"host":
+            if name == b"authorization":
+                authorizations += 1
+            elif name == b"host":
                 host = value.decode("latin-1")
             elif name == b"origin":
                 origin = value.decode("latin-1")
@@ -125,6 +131,12 @@ class OriginGuardMiddleware:
         if host is not None and not self._host_ok(host):
             await _refuse(send, HOST_REFUSED, f"this service does not answer to the host name {host[:100]!r}")
             return
+        if authorizations > 1:
+            await _refuse(
+                send, UNAUTHORIZED,
+                f"the request carries {authorizations} Authorization headers; send exactly one", bearer=True,
+            )
+            return
         if scope.get("method", "GET") not in _SAFE_METHODS:
             from_page = origin is not None or (fetch_site is not None and fetch_site not in _OPEN_FETCH_SITES)
             if from_page and not self._origin_ok(origin, host or "", scope.get("scheme", "http")):
@@ -137,13 +149,12 @@ class OriginGuardMiddleware:
         await self.app(scope, receive, send)
 
 
-async def _refuse(send: Send, spec: ErrorSpec, message: str) -> None:
+async def _refuse(send: Send, spec: ErrorSpec, message: str, bearer: bool = False) -> None:
     body = spec.body(message)
-    await send({
-        "type": "http.response.start",
-        "status": spec.status,
-        # The body of the refused request is never read: the connection closes rather than carry it over.
-        "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()),
-                    (b"connection", b"close")],
-    })
+    # The body of the refused request is never read: the connection closes rather than carry it over.
+    headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()),
+               (b"connection", b"close")]
+    if bearer:
+        headers.append((b"www-authenticate", b"Bearer"))
+    await send({"type": "http.response.start", "status": spec.status, "headers": headers})
     await send({"type": "http.response.body", "body": body})

@@ -45,10 +45,33 @@ def test_protect_reads(spawn) -> None:  # type: ignore[no-untyped-def]
         assert anon.get("/cells/a/categories").status_code == 401
         assert anon.post("/observe", json={"cell": "a", "mode": "recognize", "objects": ARCH}).status_code == 401
         assert ok.get("/cells").status_code == 200
-        # Operations endpoints stay open for probes and scrapers.
+        # Probes stay open; the metrics name the cells, so they are a read like any other.
         assert anon.get("/healthz").status_code == 200
         assert anon.get("/readyz").status_code == 200
+        r = anon.get("/metrics")
+        assert r.status_code == 401 and r.json()["error"] == "unauthorized", r.text
+        assert 'cell="a"' not in r.text
+        r = ok.get("/metrics")
+        assert r.status_code == 200 and 'artgrid_categories{cell="a"' in r.text, r.text[:500]
+
+
+def test_metrics_stay_open_without_protect_reads(spawn) -> None:  # type: ignore[no-untyped-def]
+    s = spawn(env={"ARTGRID_API_TOKEN": "t0ken"})
+    with s.client() as anon:
         assert anon.get("/metrics").status_code == 200
+
+
+def test_two_authorization_headers_are_refused(spawn) -> None:  # type: ignore[no-untyped-def]
+    s = spawn(env={"ARTGRID_API_TOKEN": "t0ken"})
+    with s.client() as c:
+        for pair in (("Bearer t0ken", "Bearer wrong"), ("Bearer wrong", "Bearer t0ken"), ("Bearer t0ken",) * 2):
+            headers = [("authorization", value) for value in pair]
+            for method, path in (("POST", "/cells/two"), ("GET", "/cells")):
+                r = c.request(method, path, headers=headers)
+                assert r.status_code == 401, (pair, method, r.text)
+                assert r.json()["error"] == "unauthorized" and "Authorization headers" in r.json()["message"]
+        assert c.get("/cells").json() == []  # nothing was created
+        assert c.post("/cells/two", headers={"authorization": "Bearer t0ken"}).status_code == 201
 
 
 def test_no_token_means_open(server) -> None:  # type: ignore[no-untyped-def]
