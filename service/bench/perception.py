@@ -3,8 +3,10 @@
 Run as ``python -m service.bench.perception [--repeats N] [--json PATH]``. Scenes are seeded
 random layouts drawn by the synthetic camera (noise, blur, lighting, JPEG quality 85) and handed
 to :func:`detect` as JPEG bytes, as a client would send them; decoding is part of the timing.
-Prints the median and 95th percentile in milliseconds, and the detection accuracy on the same
-scenes so that a fast but wrong detector is visible.
+Each image is also detected by the earlier full-resolution detector
+(:mod:`service.bench.perception_reference`), interleaved with the current one, so the two
+medians come from the same run. Prints the median and 95th percentile in milliseconds, and the
+detection accuracy on the same scenes so that a fast but wrong detector is visible.
 
 It then scores detection on ``--shots`` images of the harder synthetic camera
 (:mod:`service.perception.tablecam`: tinted, textured and shadowed tables, tilted views, JPEG 60-95)
@@ -27,6 +29,7 @@ import numpy as np
 
 from schemas.cli import doc
 from schemas.cli import parser as make_parser
+from service.bench.perception_reference import detect_reference
 from service.perception import detect, encode_image, random_scene, render, render_image
 from service.perception.errors import CalibrationError
 from service.perception.evaluation import Figures, score_scene
@@ -47,16 +50,24 @@ def run(repeats: int, objects: int = 6, scenes: int = 10) -> dict[str, Any]:
     layouts = [random_scene(s, objects, touching=0.4) for s in range(scenes)]
     images = [encode_image(render_image(sc, seed=i, jpeg_quality=85), "jpeg", 90) for i, sc in enumerate(layouts)]
     detect(images[0])  # warm-up: first OpenCV calls allocate internal buffers
+    detect_reference(images[0])
     render(layouts[0])
     det_t: list[float] = []
+    ref_t: list[float] = []
     ren_t: list[float] = []
     found_ok = 0
+    ref_ok = 0
     for _ in range(repeats):
         for sc, img in zip(layouts, images, strict=True):
+            truth = sorted(o.type for o in sc)
             t0 = time.perf_counter()
             found = detect(img)
             det_t.append(time.perf_counter() - t0)
-            found_ok += int(sorted(f.type for f in found) == sorted(o.type for o in sc))
+            found_ok += int(sorted(f.type for f in found) == truth)
+            t0 = time.perf_counter()
+            earlier = detect_reference(img)
+            ref_t.append(time.perf_counter() - t0)
+            ref_ok += int(sorted(f.type for f in earlier) == truth)
             t0 = time.perf_counter()
             render(sc)
             ren_t.append(time.perf_counter() - t0)
@@ -67,8 +78,10 @@ def run(repeats: int, objects: int = 6, scenes: int = 10) -> dict[str, Any]:
         "scenes": scenes,
         "repeats": repeats,
         "detect": _summary(det_t),
+        "detect_reference": _summary(ref_t),
         "render_grid": _summary(ren_t),
         "scenes_with_all_types_right": found_ok / len(det_t),
+        "reference_scenes_with_all_types_right": ref_ok / len(ref_t),
         "python": platform.python_version(),
         "numpy": np.__version__,
     }
@@ -117,8 +130,13 @@ def main(argv: list[str] | None = None) -> int:
     if not 0 <= args.shots <= 10000:
         parser.error("--shots must be 0-10000")
     result = run(args.repeats)
-    d, r = result["detect"], result["render_grid"]
+    d, e, r = result["detect"], result["detect_reference"], result["render_grid"]
     print(f"detect 640x480, 6 objects: median {d['median_ms']:.2f} ms  p95 {d['p95_ms']:.2f} ms  (n={int(d['n'])})")
+    print(
+        f"earlier detector, same run: median {e['median_ms']:.2f} ms  p95 {e['p95_ms']:.2f} ms  "
+        f"({e['median_ms'] / d['median_ms']:.2f}x the current median; every type right in "
+        f"{result['reference_scenes_with_all_types_right']:.0%})"
+    )
     print(f"render grid 200x200:      median {r['median_ms']:.3f} ms  p95 {r['p95_ms']:.3f} ms  (n={int(r['n'])})")
     print(f"scenes with every type right: {result['scenes_with_all_types_right']:.0%}")
     if args.shots:

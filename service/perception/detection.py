@@ -322,7 +322,7 @@ def detect(
             seed_class[next_label] = k
             next_label += 1
         if relabel.any():
-            mapped = relabel[labels]
+            mapped = relabel[np.asarray(labels, dtype=np.int32)]
             np.copyto(seeds[y0:y1, x0:x1], mapped, where=mapped > 0)
     if next_label == 1:
         return []

@@ -48,7 +48,8 @@ def _fixed(poly: np.ndarray, factor: int, origin: tuple[int, int]) -> np.ndarray
     ox, oy = origin
     p = (poly - np.array([ox, oy], dtype=np.float64)) * factor - 0.5
     p = inset(p, 0.5)
-    return np.round(p * (1 << _SHIFT)).astype(np.int32).reshape(-1, 1, 2)
+    out: np.ndarray = np.round(p * (1 << _SHIFT)).astype(np.int32).reshape(-1, 1, 2)
+    return out
 
 
 def coverage(

@@ -12,6 +12,7 @@ def test_bench_writes_figures(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     data = json.loads(out.read_text())
     assert data["detect"]["n"] == 10 and data["render_grid"]["n"] == 10
     assert 0 < data["detect"]["median_ms"] <= data["detect"]["p95_ms"]
+    assert data["detect_reference"]["n"] == 10 and data["reference_scenes_with_all_types_right"] == 1.0
     assert data["scenes_with_all_types_right"] == 1.0
     assert data["tables"]["true_calibration"]["scenes"] == 4
     assert "median" in capsys.readouterr().out
