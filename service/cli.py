@@ -572,7 +572,7 @@ def _copy_cells(src: Any, dst: Any) -> None:
 
 
 def _store_check(data_dir: Path | None, max_grid_side: int | None) -> int:
-    from service.core.hub import Unloadable, load_cell
+    from service.core.replay import Unloadable, load
     from service.perception.catalog import Catalog
     from service.store import SQLiteStore
 
@@ -591,7 +591,7 @@ def _store_check(data_dir: Path | None, max_grid_side: int | None) -> int:
         cells = folder.cells()
         for name, config in cells:
             try:
-                _, events, _ = load_cell(folder, name, config, catalog, side)
+                _, events, _ = load(folder, name, config, catalog, max_grid_side=side)
             except Unloadable as exc:
                 problems += 1
                 print(f"{name}: QUARANTINED: {exc}")

@@ -24,7 +24,6 @@ import contextvars
 import dataclasses
 import fnmatch
 import logging
-import math
 import re
 import time
 import uuid
@@ -33,10 +32,8 @@ from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
-import numpy as np
-
 import schemas
-from schemas import CELL_PATTERN, MAX_ANGLE, MAX_COORD, MAX_OBJECTS, MAX_SCALE, MIN_SCALE
+from schemas import CELL_PATTERN, MAX_OBJECTS
 from service.artgrid import ARTgrid, ARTgridConfig, ARTgridResult
 from service.artgrid.inputs import ObjectTuple
 from service.core import convert
@@ -63,14 +60,14 @@ from service.core.errors import (
 )
 from service.core.group import GroupCommit
 from service.core.ratelimit import RateLimiter
-from service.core.replay import Loaded, apply_row, follow, grid_for, load, net_objects
+from service.core.replay import Loaded, Unloadable, apply_row, follow, grid_for, load, net_objects
 from service.perception.catalog import Catalog
 from service.perception.errors import ImageTooLargeError, PerceptionError
 from service.perception.imageio import ImageLimits
 from service.perception.objects import Scene
 from service.settings import Settings
-from service.store import Append, LeaseConflict, LogRow, Store, StoreUnavailableError, decode, encode, open_store
-from service.store.snapshot import SnapshotError
+from service.store import Append, LeaseConflict, LogRow, Store, StoreUnavailableError, encode, open_store
+from service.store.snapshot import ImportLimits, ImportRefused, ImportTooLarge, read_cell_snapshot
 
 __all__ = ["CellHub", "Listener"]
 
@@ -154,7 +151,7 @@ class CellHub:
         #: observations answered, by (cell, mode), for the metrics
         self.observed: Counter[tuple[str, str]] = Counter()
         self._import_slot = asyncio.Semaphore(1)
-        #: cells whose stored memory could not be loaded, with the reason (see load_cell)
+        #: cells whose stored memory could not be loaded, with the reason (``replay.Unloadable``)
         self._quarantined: dict[str, str] = {}
         self._creations = RateLimiter(self.settings.cell_creations_per_minute)
         self._image_limits = ImageLimits(
@@ -207,10 +204,7 @@ class CellHub:
         log.info("loaded %d cell(s) from %s", len(self._cells), store.location)
 
     def _follow_one(self, store: Store, name: str, config: dict[str, Any], known: Loaded | None) -> Loaded:
-        def fresh() -> tuple[ARTgrid, int, int]:
-            return load_cell(store, name, config, self.catalog, self.settings.max_grid_side)
-
-        return follow(store, name, config, self.catalog, known, fresh)
+        return follow(store, name, config, self.catalog, known, max_grid_side=self.settings.max_grid_side)
 
     async def _claim(self, store: Store, warm: dict[str, Loaded]) -> None:
         """Take the lease; a standby waits for it, keeping ``warm`` copies of the cells it is to take over."""
@@ -1091,71 +1085,20 @@ class CellHub:
 
         return await asyncio.to_thread(build)
 
-    def _check_grid(self, shape: tuple[int, int], where: str) -> None:
-        limit = self.settings.max_grid_side
-        if max(shape) > limit:
-            raise BadInput(
-                f"{where}: grid shape {shape[0]} x {shape[1]} exceeds the largest side of {limit} (--max-grid-side)"
-            )
+    def _read_import(self, data: bytes) -> tuple[ARTgrid, list[LogRow]]:
+        """A snapshot's network and log, checked completely (:func:`service.store.snapshot.read_cell_snapshot`)."""
+        limits = ImportLimits(
+            self.settings.max_import_bytes, self.settings.max_import_events, self.settings.max_grid_side
+        )
+        try:
+            return read_cell_snapshot(data, limits, frozenset(self.catalog.ids), self._apply_row)
+        except ImportTooLarge as exc:
+            raise PayloadTooLarge(str(exc)) from None
+        except ImportRefused as exc:
+            raise BadInput(str(exc)) from None
 
-    def _inspect_import(
-        self, rest: dict[str, Any], declared: dict[str, tuple[tuple[int, ...], Any]]
-    ) -> None:
-        """The snapshot's configuration and declared array shapes against this instance's limits (nothing
-        inflated yet)."""
-        try:
-            config = ARTgridConfig.from_dict(rest.get("config"))  # type: ignore[arg-type]
-        except (ValueError, TypeError, AttributeError, KeyError) as exc:
-            raise BadInput(f"the snapshot's configuration is refused: {exc}") from None
-        self._check_grid(config.shape, "the snapshot's configuration")
-        for level in ("ga1", "ga2"):
-            shape: tuple[int, ...] = declared[f"{level}.weights"][0] if f"{level}.weights" in declared else ()
-            if len(shape) != 3 or shape[1:] != config.shape:
-                raise BadInput(
-                    f"the snapshot's {level}.weights have shape {shape}, not (K, {config.shape[0]}, "
-                    f"{config.shape[1]}) as its configuration says"
-                )
-
-    def _validate_import(self, data: bytes) -> tuple[ARTgrid, list[LogRow]]:
-        try:
-            snap = decode(data, max_bytes=self.settings.max_import_bytes, inspect=self._inspect_import)
-        except SnapshotError as exc:
-            raise BadInput(f"not a cell snapshot: {exc}") from None
-        known = np.array(self.catalog.ids, np.int64)
-        for level in ("ga1", "ga2"):
-            types = snap.state.get(f"{level}.mto_types")
-            if isinstance(types, np.ndarray) and types.size and not np.isin(types, known).all():
-                bad = int(types[~np.isin(types, known)][0])
-                raise BadInput(f"the snapshot's {level} object matrix has an unknown object type {bad!r}")
-        try:
-            net = ARTgrid.from_state(snap.state)
-        except (ValueError, TypeError) as exc:
-            raise BadInput(f"the snapshot's network state is inconsistent: {exc}") from None
-        raw_log = snap.extra.get("log", [])
-        if not isinstance(raw_log, list):
-            raise BadInput("the snapshot's 'log' member must be a list")
-        if len(raw_log) > self.settings.max_import_events:
-            raise PayloadTooLarge(
-                f"the snapshot's log has {len(raw_log)} events, more than the limit of "
-                f"{self.settings.max_import_events} (--max-import-events)"
-            )
-        rows = [_log_row(i, r, self.catalog) for i, r in enumerate(raw_log)]
-        del snap, raw_log
-        if len(rows) != net.n_events:
-            raise BadInput(
-                f"the snapshot's log has {len(rows)} events but its network learned {net.n_events}"
-            )
-        # The memory must be what its log learns (the store's promise: memory = replay of the log).
-        fresh = ARTgrid(net.config)
-        for i, row in enumerate(rows):
-            try:
-                apply_row(fresh, row, self.catalog)
-            except ValueError as exc:
-                raise BadInput(f"snapshot log[{i}] cannot be learned: {exc}") from None
-        differs = _first_difference(fresh.state_dict(), net.state_dict())
-        if differs is not None:
-            raise BadInput(f"the snapshot's memory is not what its log learns (they differ in {differs})")
-        return net, rows
+    def _apply_row(self, net: ARTgrid, row: LogRow) -> ARTgridResult:
+        return apply_row(net, row, self.catalog)
 
     async def import_cell(
         self, name: str, data: bytes, *, replace: bool = False, client: str = ""
@@ -1169,7 +1112,7 @@ class CellHub:
         if not replace:
             self._check_quarantine(name)  # replace=true over a quarantined cell is its remedy
         async with self._import_slot:  # one snapshot is inflated and checked at a time: memory stays bounded
-            net, rows = await asyncio.to_thread(self._validate_import, data)
+            net, rows = await asyncio.to_thread(self._read_import, data)
             blob = await asyncio.to_thread(_state_bytes, net)
 
         async def install() -> schemas.CellInfo:
@@ -1201,80 +1144,6 @@ class CellHub:
         return [(n, c.front.n_ga1, c.front.n_ga2) for n, c in sorted(self._cells.items())]
 
 
-def _finite(v: Any, where: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(float(v)):
-        raise BadInput(f"{where} must be a finite number, got {v!r}")
-    return float(v)
-
-
-class Unloadable(ValueError):
-    """A cell's stored memory cannot be loaded; the message names the row or the setting."""
-
-
-def _check_row(row: LogRow, catalog: Catalog) -> None:
-    """A stored log row within the bounds of an observation (what an import also checks)."""
-    if not row.objects or len(row.objects) > MAX_OBJECTS:
-        raise Unloadable(f"log row {row.id} has {len(row.objects)} objects (1..{MAX_OBJECTS} allowed)")
-    try:
-        _log_row(0, {"objects": [list(o) for o in row.objects],
-                     "sequence": None if row.sequence is None else list(row.sequence)}, catalog)
-    except BadInput as exc:
-        raise Unloadable(f"log row {row.id}: {exc.message.removeprefix('snapshot log[0]').lstrip('.: ')}") from None
-
-
-def load_cell(
-    store: Store, name: str, config: dict[str, Any], catalog: Catalog, max_grid_side: int
-) -> tuple[ARTgrid, int, int]:
-    """A cell's network from its latest checkpoint and the log after it: (network, events, id of the last row).
-
-    Raises
-    ------
-    Unloadable
-        The configuration is refused or over ``max_grid_side``, the checkpoint includes rows the log does not
-        have, or a log row is malformed, out of bounds or cannot be learned; the message names the row.
-    """
-    try:
-        cfg = ARTgridConfig.from_dict(config)
-    except (ValueError, TypeError, KeyError, AttributeError) as exc:
-        raise Unloadable(f"its stored configuration is refused ({exc})") from None
-    if max(cfg.shape) > max_grid_side:
-        raise Unloadable(f"its grid {cfg.shape[0]} x {cfg.shape[1]} exceeds --max-grid-side {max_grid_side}")
-    cp = store.checkpoint(name)
-    net: ARTgrid | None = None
-    after, events = 0, 0
-    if cp is not None:
-        last_logged = store.last_id(name)
-        if cp.event_id > last_logged:
-            raise Unloadable(
-                f"its checkpoint includes log row {cp.event_id} but the log ends at row {last_logged}: "
-                "events would be skipped"
-            )
-        try:
-            net = ARTgrid.from_state(decode(cp.state).state)
-            after, events = cp.event_id, cp.events
-        except (ValueError, TypeError) as exc:
-            log.warning("cell %s: checkpoint unusable (%s); rebuilding from the whole log", name, exc)
-    if net is None:
-        net = ARTgrid(cfg)
-    last = after
-    rows = store.log(name, after=after)
-    while True:
-        try:
-            row = next(rows)
-        except StopIteration:
-            break
-        except ValueError as exc:  # a row the store cannot even read: the message names its id
-            raise Unloadable(str(exc)) from None
-        _check_row(row, catalog)
-        try:
-            apply_row(net, row, catalog)
-        except (ValueError, KeyError) as exc:
-            raise Unloadable(f"log row {row.id} cannot be learned ({exc})") from None
-        events += 1
-        last = row.id
-    return net, events, last
-
-
 class _CpuBudget:
     """The CPU seconds the images of one request may still cost; PayloadTooLarge once they are spent."""
 
@@ -1292,65 +1161,3 @@ class _CpuBudget:
     def spend(self, seconds: float) -> None:
         self.spent += seconds
         self.check()
-
-
-def _first_difference(a: dict[str, Any], b: dict[str, Any]) -> str | None:
-    """The first key whose values differ between two state dicts, or None."""
-    for key in sorted(set(a) | set(b)):
-        x, y = a.get(key), b.get(key)
-        if isinstance(x, np.ndarray) and isinstance(y, np.ndarray):
-            if x.shape != y.shape or not np.allclose(x, y, rtol=0.0, atol=1e-6):
-                return key
-        elif x != y:
-            return key
-    return None
-
-
-def _bounded(v: Any, where: str, lo: float, hi: float) -> float:
-    out = _finite(v, where)
-    if not lo <= out <= hi:
-        raise BadInput(f"{where} must lie in [{lo:g}, {hi:g}], got {v!r}")
-    return out
-
-
-def _log_row(i: int, r: Any, catalog: Catalog) -> LogRow:
-    where = f"snapshot log[{i}]"
-    if not isinstance(r, dict):
-        raise BadInput(f"{where} must be an object")
-    objects = r.get("objects")
-    if not isinstance(objects, list) or not objects or len(objects) > MAX_OBJECTS:
-        raise BadInput(f"{where}.objects must be a list of 1..{MAX_OBJECTS} objects")
-    objs = []
-    for j, o in enumerate(objects):
-        if not isinstance(o, list) or len(o) != 5:
-            raise BadInput(f"{where}.objects[{j}] must be [type, x, y, rotation, scale]")
-        t = o[0]
-        if isinstance(t, bool) or not isinstance(t, int) or t not in catalog:
-            raise BadInput(f"{where}.objects[{j}]: unknown object type {t!r}")
-        at = f"{where}.objects[{j}]"
-        x, y = (_bounded(v, at, -MAX_COORD, MAX_COORD) for v in o[1:3])
-        rot = _bounded(o[3], f"{at} rotation", -MAX_ANGLE, MAX_ANGLE)
-        scale = _bounded(o[4], f"{at} scale", MIN_SCALE, MAX_SCALE)
-        objs.append((int(t), x, y, rot, scale))
-    seq = r.get("sequence")
-    sequence: tuple[int, ...] | None = None
-    if seq is not None:
-        if (
-            not isinstance(seq, list)
-            or any(isinstance(k, bool) or not isinstance(k, int) or not 0 <= k < len(objs) for k in seq)
-            or len(set(seq)) != len(seq)
-        ):
-            raise BadInput(f"{where}.sequence must list distinct indices into its objects")
-        sequence = tuple(seq)
-    ts = r.get("ts", 0.0)
-    source = r.get("source", "import")
-    return LogRow(
-        id=i + 1,
-        cell="",
-        ts=_finite(ts, f"{where}.ts"),
-        source=str(source)[:64] if isinstance(source, str) else "import",
-        mode="learn",
-        objects=tuple(objs),
-        sequence=sequence,
-    )
-

@@ -12,6 +12,11 @@ so the imported cell can itself be replayed) to the JSON member. Reading uses ``
 declared uncompressed sizes and every member's ``.npy`` header against the bytes it holds, and lets the caller
 check the declared shapes against its limits, all before inflating any array, so a crafted archive can neither
 run code nor exhaust memory.
+
+Importing a cell's snapshot is checked here too (:func:`read_cell_snapshot`): the archive, the configuration and
+declared shapes against the instance's :class:`ImportLimits`, the network state, every log row
+(:func:`log_row`, the bounds of an observation; a stored row is checked the same way when a cell is loaded), the
+log's length, and finally that the log learns exactly the memory in the snapshot.
 """
 
 from __future__ import annotations
@@ -20,15 +25,21 @@ import io
 import json
 import math
 import zipfile
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from schemas import MAX_ANGLE, MAX_COORD, MAX_OBJECTS, MAX_SCALE, MIN_SCALE
+from service.store.base import LogRow
+
+if TYPE_CHECKING:
+    from service.artgrid import ARTgrid
+
 __all__ = [
-    "FORMAT", "MAX_MEMBERS", "MAX_META_BYTES", "MAX_STATE_BYTES", "VERSION", "Inspect", "Snapshot", "SnapshotError",
-    "decode", "encode",
+    "FORMAT", "MAX_MEMBERS", "MAX_META_BYTES", "MAX_STATE_BYTES", "VERSION", "ImportLimits", "ImportRefused",
+    "ImportTooLarge", "Inspect", "Snapshot", "SnapshotError", "decode", "encode", "log_row", "read_cell_snapshot",
 ]
 
 FORMAT = "artgrid-state"
@@ -199,3 +210,185 @@ def _decode(zf: zipfile.ZipFile, max_bytes: int, inspect: Inspect | None) -> Sna
     meta.pop("format")
     meta.pop("version")
     return Snapshot(state=state, extra=meta)
+
+
+# -- importing a cell's snapshot ---------------------------------------------------------------------------------
+
+
+class ImportRefused(SnapshotError):
+    """A cell snapshot that must not be imported; the message names the problem (the service answers 422)."""
+
+
+class ImportTooLarge(ImportRefused):
+    """A cell snapshot over a size limit of the instance (the service answers 413)."""
+
+
+@dataclass(frozen=True)
+class ImportLimits:
+    """What one imported snapshot may cost: its inflated bytes, its log's length, its grid's largest side."""
+
+    max_bytes: int
+    max_events: int
+    max_grid_side: int
+
+
+#: Applies one log row to a network exactly as the live service learns it (``service.core.replay.apply_row``).
+ApplyRow = Callable[["ARTgrid", LogRow], object]
+
+
+def read_cell_snapshot(
+    data: bytes, limits: ImportLimits, types: Collection[int], apply_row: ApplyRow
+) -> tuple[ARTgrid, list[LogRow]]:
+    """The network and log of an exported cell, checked completely before anything is changed.
+
+    In order, and before anything large is allocated: the archive (:func:`decode`, at most ``limits.max_bytes``
+    inflated), the configuration (one the network accepts, sides at most ``limits.max_grid_side``) and the
+    declared weight shapes; then the network state (its object types among ``types``), every log row
+    (:func:`log_row`), the log's length (at most ``limits.max_events``, and the number of events the network
+    learned), and last that a fresh network learns exactly this memory from the log (``apply_row`` row by row).
+
+    Raises
+    ------
+    ImportTooLarge
+        The log is longer than ``limits.max_events``.
+    ImportRefused
+        Anything else; the message names the problem.
+    """
+    # The network is imported here, not with the module: the store's other users (migrate, leases) do without it.
+    from service.artgrid import ARTgrid, ARTgridConfig
+
+    def inspect(rest: dict[str, Any], declared: dict[str, tuple[tuple[int, ...], np.dtype[Any]]]) -> None:
+        try:
+            config = ARTgridConfig.from_dict(rest.get("config"))  # type: ignore[arg-type]
+        except (ValueError, TypeError, AttributeError, KeyError) as exc:
+            raise ImportRefused(f"the snapshot's configuration is refused: {exc}") from None
+        if max(config.shape) > limits.max_grid_side:
+            raise ImportRefused(
+                f"the snapshot's configuration: grid shape {config.shape[0]} x {config.shape[1]} exceeds the "
+                f"largest side of {limits.max_grid_side} (--max-grid-side)"
+            )
+        for level in ("ga1", "ga2"):
+            shape: tuple[int, ...] = declared[f"{level}.weights"][0] if f"{level}.weights" in declared else ()
+            if len(shape) != 3 or shape[1:] != config.shape:
+                raise ImportRefused(
+                    f"the snapshot's {level}.weights have shape {shape}, not (K, {config.shape[0]}, "
+                    f"{config.shape[1]}) as its configuration says"
+                )
+
+    try:
+        snap = decode(data, max_bytes=limits.max_bytes, inspect=inspect)
+    except ImportRefused:
+        raise
+    except SnapshotError as exc:
+        raise ImportRefused(f"not a cell snapshot: {exc}") from None
+    known = np.array(sorted(types), np.int64)
+    for level in ("ga1", "ga2"):
+        found = snap.state.get(f"{level}.mto_types")
+        if isinstance(found, np.ndarray) and found.size and not np.isin(found, known).all():
+            bad = int(found[~np.isin(found, known)][0])
+            raise ImportRefused(f"the snapshot's {level} object matrix has an unknown object type {bad!r}")
+    try:
+        net = ARTgrid.from_state(snap.state)
+    except (ValueError, TypeError) as exc:
+        raise ImportRefused(f"the snapshot's network state is inconsistent: {exc}") from None
+    raw_log = snap.extra.get("log", [])
+    if not isinstance(raw_log, list):
+        raise ImportRefused("the snapshot's 'log' member must be a list")
+    if len(raw_log) > limits.max_events:
+        raise ImportTooLarge(
+            f"the snapshot's log has {len(raw_log)} events, more than the limit of {limits.max_events} "
+            "(--max-import-events)"
+        )
+    rows = [log_row(i, r, types) for i, r in enumerate(raw_log)]
+    del snap, raw_log
+    if len(rows) != net.n_events:
+        raise ImportRefused(f"the snapshot's log has {len(rows)} events but its network learned {net.n_events}")
+    # The memory must be what its log learns (the store's promise: memory = replay of the log).
+    fresh = ARTgrid(net.config)
+    for i, row in enumerate(rows):
+        try:
+            apply_row(fresh, row)
+        except ValueError as exc:
+            raise ImportRefused(f"snapshot log[{i}] cannot be learned: {exc}") from None
+    differs = _first_difference(fresh.state_dict(), net.state_dict())
+    if differs is not None:
+        raise ImportRefused(f"the snapshot's memory is not what its log learns (they differ in {differs})")
+    return net, rows
+
+
+def _first_difference(a: dict[str, Any], b: dict[str, Any]) -> str | None:
+    """The first key whose values differ between two state dicts, or None."""
+    for key in sorted(set(a) | set(b)):
+        x, y = a.get(key), b.get(key)
+        if isinstance(x, np.ndarray) and isinstance(y, np.ndarray):
+            if x.shape != y.shape or not np.allclose(x, y, rtol=0.0, atol=1e-6):
+                return key
+        elif x != y:
+            return key
+    return None
+
+
+def _finite(v: Any, where: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(float(v)):
+        raise ImportRefused(f"{where} must be a finite number, got {v!r}")
+    return float(v)
+
+
+def _bounded(v: Any, where: str, lo: float, hi: float) -> float:
+    out = _finite(v, where)
+    if not lo <= out <= hi:
+        raise ImportRefused(f"{where} must lie in [{lo:g}, {hi:g}], got {v!r}")
+    return out
+
+
+def log_row(i: int, r: Any, types: Collection[int], where: str | None = None) -> LogRow:
+    """Log row ``i`` of a snapshot (JSON) as a :class:`LogRow` (id ``i + 1``), within the bounds of an observation.
+
+    ``types`` are the object type ids of the catalog; ``where`` names the row in errors (default
+    ``snapshot log[i]``).
+
+    Raises
+    ------
+    ImportRefused
+        Not an object, 1..MAX_OBJECTS objects each ``[type, x, y, rotation, scale]`` of a known type with finite
+        values in bounds, a sequence of distinct indices into them, a finite ``ts``; the message names the field.
+    """
+    where = f"snapshot log[{i}]" if where is None else where
+    if not isinstance(r, dict):
+        raise ImportRefused(f"{where} must be an object")
+    objects = r.get("objects")
+    if not isinstance(objects, list) or not objects or len(objects) > MAX_OBJECTS:
+        raise ImportRefused(f"{where}.objects must be a list of 1..{MAX_OBJECTS} objects")
+    objs = []
+    for j, o in enumerate(objects):
+        if not isinstance(o, list) or len(o) != 5:
+            raise ImportRefused(f"{where}.objects[{j}] must be [type, x, y, rotation, scale]")
+        t = o[0]
+        if isinstance(t, bool) or not isinstance(t, int) or t not in types:
+            raise ImportRefused(f"{where}.objects[{j}]: unknown object type {t!r}")
+        at = f"{where}.objects[{j}]"
+        x, y = (_bounded(v, at, -MAX_COORD, MAX_COORD) for v in o[1:3])
+        rot = _bounded(o[3], f"{at} rotation", -MAX_ANGLE, MAX_ANGLE)
+        scale = _bounded(o[4], f"{at} scale", MIN_SCALE, MAX_SCALE)
+        objs.append((int(t), x, y, rot, scale))
+    seq = r.get("sequence")
+    sequence: tuple[int, ...] | None = None
+    if seq is not None:
+        if (
+            not isinstance(seq, list)
+            or any(isinstance(k, bool) or not isinstance(k, int) or not 0 <= k < len(objs) for k in seq)
+            or len(set(seq)) != len(seq)
+        ):
+            raise ImportRefused(f"{where}.sequence must list distinct indices into its objects")
+        sequence = tuple(seq)
+    ts = r.get("ts", 0.0)
+    source = r.get("source", "import")
+    return LogRow(
+        id=i + 1,
+        cell="",
+        ts=_finite(ts, f"{where}.ts"),
+        source=str(source)[:64] if isinstance(source, str) else "import",
+        mode="learn",
+        objects=tuple(objs),
+        sequence=sequence,
+    )
