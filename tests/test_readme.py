@@ -44,3 +44,10 @@ def test_every_subcommand_resolves_to_its_function() -> None:
     for name, (target, _) in COMMANDS.items():
         module, _, attr = target.partition(":")
         assert callable(getattr(importlib.import_module(module), attr)), name
+
+
+def test_every_error_code_is_in_the_readme() -> None:
+    from schemas.errors import ERRORS
+
+    missing = [code for code in ERRORS if f"`{code}`" not in README]
+    assert not missing, f"error codes the README does not list: {missing}"

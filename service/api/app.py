@@ -61,6 +61,13 @@ def _error(spec: ErrorSpec, message: str, detail: list[dict[str, str]] | None = 
     return JSONResponse(body.model_dump(exclude_none=True), status_code=status or spec.status, headers=headers)
 
 
+def _unparsable(cause: BaseException) -> str:
+    """The message of a request body the framework could not parse, naming why."""
+    if isinstance(cause, RecursionError):
+        return "the JSON body is nested too deeply to be read"
+    return f"the body could not be read: {type(cause).__name__}"
+
+
 def _load_bus(hub: CellHub, settings: Settings) -> ZenohBus:
     from service.bus.zenoh_bus import ZenohBus  # zenoh itself loads only when the endpoint is on
 
@@ -180,6 +187,9 @@ def create_app(settings: Settings | None = None, hub: CellHub | None = None) -> 
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        if exc.status_code == 400 and exc.__cause__ is not None:
+            # The framework could not parse a body it reads itself (a configuration, a build request): bad input.
+            return _error(codes.BAD_INPUT, _unparsable(exc.__cause__))
         spec = _HTTP_CODES.get(exc.status_code, codes.HTTP_ERROR)
         return _error(spec, str(exc.detail), headers=getattr(exc, "headers", None), status=exc.status_code)
 
