@@ -11,6 +11,7 @@ A pure library (numpy, scipy, opencv; numba compiles the search kernels). Start 
 from .ccs import cluster_centres, dissimilarity
 from .config import ARTgridConfig, LevelConfig
 from .fuzzy_art import FuzzyART
+from .inputs import InputObjects, ObjectTuple, Posed
 from .mto import MTOEntry
 from .network import ARTgrid
 from .ras import elasticity, mtoc
@@ -25,9 +26,12 @@ __all__ = [
     "Candidate",
     "CategoryView",
     "FuzzyART",
+    "InputObjects",
     "LevelConfig",
     "LevelResult",
     "MTOEntry",
+    "ObjectTuple",
+    "Posed",
     "cluster_centres",
     "dissimilarity",
     "elasticity",

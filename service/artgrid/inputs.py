@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Iterable, Mapping, Sequence
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -16,10 +16,31 @@ import numpy.typing as npt
 from .mto import Objects
 from .quantize import quantize
 
-__all__ = ["ObjectTuple", "as_grid", "as_objects", "as_sequence"]
+__all__ = ["InputObjects", "ObjectTuple", "Posed", "as_grid", "as_objects", "as_sequence"]
 
 #: One object as the network takes it: (type id, x, y, rotation in degrees), workspace units.
 ObjectTuple = tuple[int, float, float, float]
+
+
+class Posed(Protocol):
+    """An object that carries its pose as attributes (``service.perception.SceneObject`` is one)."""
+
+    @property
+    def type(self) -> int: ...
+
+    @property
+    def x(self) -> float: ...
+
+    @property
+    def y(self) -> float: ...
+
+    @property
+    def rotation(self) -> float: ...
+
+
+#: The objects of one input as the network's public API takes them, in the order an assembly sequence indexes
+#: them: :data:`ObjectTuple` tuples (what the service's hot path hands it) or posed objects.
+InputObjects = Sequence[ObjectTuple] | Sequence[Posed]
 
 
 def as_grid(grid: Any, shape: tuple[int, int]) -> npt.NDArray[np.float32]:

@@ -34,7 +34,7 @@ Decisions where the paper and design are silent:
 from __future__ import annotations
 
 import copy as _copy
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any, Literal, NamedTuple
 
 import numpy as np
@@ -42,7 +42,7 @@ import numpy.typing as npt
 
 from .alignment import Shift, Window, window_around
 from .config import ARTgridConfig, LevelConfig
-from .inputs import as_grid, as_objects, as_sequence
+from .inputs import InputObjects, as_grid, as_objects, as_sequence
 from .level import N_ALIGNED, N_ALIGNED_CHILDREN, Level, Scored, Search
 from .mto import MTO, MTOEntry, Objects
 from .quantize import quantize
@@ -63,7 +63,7 @@ class _Prepared:
     (the alignment's), cached per shift.
     """
 
-    def __init__(self, net: ARTgrid, grid: Any, objects: Any) -> None:
+    def __init__(self, net: ARTgrid, grid: npt.ArrayLike, objects: InputObjects) -> None:
         cfg = net.config
         raw = as_grid(grid, cfg.shape)
         objs = as_objects(objects)
@@ -186,16 +186,19 @@ class ARTgrid:
 
     # -- learning and recognition ----------------------------------------------------------
 
-    def learn(self, grid: Any, objects: Any = (), sequence: Any = None) -> ARTgridResult:
+    def learn(
+        self, grid: npt.ArrayLike, objects: InputObjects = (), sequence: Sequence[int] | None = None
+    ) -> ARTgridResult:
         """Classify the input and learn from it.
 
         Parameters
         ----------
         grid : array_like, shape ``config.shape``
             Activities in [0, 1], at least one nonzero.
-        objects : sequence
-            ``(type_id, x, y, rotation)`` tuples, or objects with attributes ``type``, ``x``, ``y``,
-            ``rotation``, in workspace units (cell (i, j) covers x in [j, j+1), y in [i, i+1)).
+        objects : InputObjects
+            ``(type_id, x, y, rotation)`` tuples (:data:`~service.artgrid.inputs.ObjectTuple`), or objects with
+            attributes ``type``, ``x``, ``y``, ``rotation`` (:class:`~service.artgrid.inputs.Posed`), in workspace
+            units (cell (i, j) covers x in [j, j+1), y in [i, i+1)).
         sequence : sequence of int, optional
             Assembly order as indices into ``objects``. A new Ga2 category stores it; an existing
             one without a sequence adopts it.
@@ -241,7 +244,7 @@ class ARTgrid:
         self._n_events += 1
         return self._result(ga1_res, ga2_res, ga1_cands, ga2_cands, row2, prep.total_offset(f2.shift))
 
-    def recognize(self, grid: Any, objects: Any = ()) -> ARTgridResult:
+    def recognize(self, grid: npt.ArrayLike, objects: InputObjects = ()) -> ARTgridResult:
         """Classify the input without learning (beta = 0): nothing is created or changed.
 
         A level's ``category`` is None when no candidate passes its vigilance; ``resonance``,

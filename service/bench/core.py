@@ -46,14 +46,14 @@ import numpy.typing as npt
 
 from schemas.cli import doc
 from schemas.cli import parser as make_parser
-from service.artgrid import ARTgrid, ARTgridConfig, FuzzyART
+from service.artgrid import ARTgrid, ARTgridConfig, FuzzyART, ObjectTuple
 
 __all__ = ["main"]
 
 SHAPE = (200, 200)
 # Footprints (width, height) of the catalog's blocks at rotation 0, in workspace units.
 _FOOTPRINTS = {100: (20, 20), 101: (40, 20), 102: (20, 20), 103: (24, 21)}
-Obj = tuple[int, float, float, float]
+Obj = ObjectTuple
 EXHAUSTIVE = "exhaustive"  # the two-level memory searched by the reference search
 CENTROID = "centroid"  # a two-level memory learned and searched with centroid registration
 MODES = ("two-level", CENTROID, EXHAUSTIVE, "flat", "fuzzy-art")

@@ -38,8 +38,7 @@ import numpy as np
 import numpy.typing as npt
 
 import schemas
-from service.artgrid import ARTgrid, ARTgridResult
-from service.artgrid.inputs import ObjectTuple
+from service.artgrid import ARTgrid, ARTgridResult, ObjectTuple
 
 __all__ = ["Cell", "LearnEvent"]
 

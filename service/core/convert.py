@@ -19,7 +19,8 @@ from service.artgrid import ARTgridConfig, ARTgridResult, Candidate, CategoryVie
 from service.core.errors import BadInput
 from service.perception.catalog import Catalog
 from service.perception.errors import UnknownObjectType
-from service.perception.objects import SceneObject
+from service.perception.objects import Scene, SceneObject
+from service.store import LoggedObject
 
 __all__ = [
     "category_info",
@@ -28,9 +29,6 @@ __all__ = [
     "reply_from_result",
     "resolve_objects",
 ]
-
-#: Logged form of an object: (type id, x, y, rotation, scale).
-Logged = tuple[int, float, float, float, float]
 
 
 def _unit(v: float) -> float:
@@ -90,7 +88,7 @@ def resolve_objects(objects: Sequence[schemas.ObjectPose], catalog: Catalog) -> 
     return out
 
 
-def logged(objects: Sequence[Any]) -> list[Logged]:
+def logged(objects: Scene) -> list[LoggedObject]:
     """The log form of resolved or detected objects."""
     return [(int(o.type), float(o.x), float(o.y), float(o.rotation), float(o.scale)) for o in objects]
 

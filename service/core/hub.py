@@ -32,10 +32,12 @@ from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
+import numpy as np
+import numpy.typing as npt
+
 import schemas
 from schemas import CELL_PATTERN, MAX_OBJECTS
-from service.artgrid import ARTgrid, ARTgridConfig, ARTgridResult
-from service.artgrid.inputs import ObjectTuple
+from service.artgrid import ARTgrid, ARTgridConfig, ARTgridResult, ObjectTuple
 from service.core import convert
 from service.core.build import BuildBook, Part, plan_order, where_it_stands
 from service.core.camera import CameraSetup
@@ -66,7 +68,7 @@ from service.perception.errors import ImageTooLargeError, PerceptionError
 from service.perception.imageio import ImageLimits
 from service.perception.objects import Scene
 from service.settings import Settings
-from service.store import Append, LeaseConflict, LogRow, Store, StoreUnavailableError, encode, open_store
+from service.store import Append, LeaseConflict, LoggedObject, LogRow, Store, StoreUnavailableError, encode, open_store
 from service.store.snapshot import ImportLimits, ImportRefused, ImportTooLarge, read_cell_snapshot
 
 __all__ = ["CellHub", "Listener"]
@@ -88,7 +90,7 @@ class _Queued:
     objs: tuple[ObjectTuple, ...]
     sequence: tuple[int, ...] | None
     source: str
-    logged: Any
+    logged: list[LoggedObject]
     seen: list[schemas.SeenObject]
     disappeared: list[schemas.SeenObject]
     created: bool
@@ -518,7 +520,7 @@ class CellHub:
                 f"{self.settings.max_image_frames} (--max-image-frames)"
             )
         budget = _CpuBudget(self.settings.image_cpu_seconds)
-        frames: list[Any] = []
+        frames: list[Scene] = []
         for i, frame in enumerate(demo.frames):
             if frame.objects is not None:
                 try:
@@ -638,8 +640,8 @@ class CellHub:
         every = self.settings.checkpoint_every
         shape = cell.front.config.shape
 
-        def grids() -> list[Any]:
-            out: list[Any] = []
+        def grids() -> list[npt.NDArray[np.float32] | Exception]:
+            out: list[npt.NDArray[np.float32] | Exception] = []
             for it in batch:
                 try:
                     out.append(grid_for(it.scene, shape, self.catalog))

@@ -18,8 +18,7 @@ from typing import Any
 import numpy as np
 
 from schemas import MAX_OBJECTS
-from service.artgrid import ARTgrid, ARTgridConfig, ARTgridResult
-from service.artgrid.inputs import ObjectTuple
+from service.artgrid import ARTgrid, ARTgridConfig, ARTgridResult, ObjectTuple
 from service.perception.catalog import Catalog
 from service.perception.grid import render
 from service.perception.objects import Scene, SceneObject

@@ -38,7 +38,7 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from service.artgrid import ARTgrid, ARTgridConfig, ARTgridResult, FuzzyART, cluster_centres
+from service.artgrid import ARTgrid, ARTgridConfig, ARTgridResult, FuzzyART, ObjectTuple, cluster_centres
 from service.artgrid.inputs import as_objects
 from service.artgrid.mto import MTO, assign
 from service.artgrid.registration import register
@@ -228,7 +228,7 @@ def _perturbed(generator: Overrides) -> bool:
     return float(gen.get("p_drop", 0.0)) > 0 or float(gen.get("p_add", 0.0)) > 0
 
 
-def _step_distances(result: ARTgridResult, objects: Sequence[tuple[int, float, float, float]], d_max: float
+def _step_distances(result: ARTgridResult, objects: Sequence[ObjectTuple], d_max: float
                     ) -> list[float]:
     """Distances of the reply's stored steps, in the observation's frame, from the blocks they match."""
     if not result.assembly:

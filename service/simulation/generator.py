@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from service.artgrid import ObjectTuple
 from service.perception.catalog import Catalog
 from service.perception.grid import render
 from service.perception.objects import SceneObject
@@ -133,7 +134,7 @@ class Structure:
     grid: npt.NDArray[np.float32] = field(repr=False, compare=False)
 
     @property
-    def mto(self) -> list[tuple[int, float, float, float]]:
+    def mto(self) -> list[ObjectTuple]:
         """The blocks as ``(type, x, y, rotation)`` tuples, the form the network takes."""
         return [(o.type, o.x, o.y, o.rotation) for o in self.objects]
 
