@@ -187,7 +187,7 @@ def create_app(settings: Settings | None = None, hub: CellHub | None = None) -> 
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
-        if exc.status_code == 400 and exc.__cause__ is not None:
+        if exc.status_code == codes.HTTP_ERROR.status and exc.__cause__ is not None:
             # The framework could not parse a body it reads itself (a configuration, a build request): bad input.
             return _error(codes.BAD_INPUT, _unparsable(exc.__cause__))
         spec = _HTTP_CODES.get(exc.status_code, codes.HTTP_ERROR)
