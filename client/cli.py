@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 #: subcommand -> ("module:function", one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("service.cli:serve", "run the ARTgrid service (REST + Zenoh)"),
+    "router": ("service.cli:router", "run a Zenoh router for instances sharded behind it"),
     "replay": ("service.cli:replay", "rebuild a cell's memory from its log, optionally with other parameters"),
     "store": ("service.cli:store", "memory stores: check a folder, migrate, copy SQLite <-> PostgreSQL, leases"),
     "observe": ("client.commands:observe", "send images or JSON object lists to the service"),

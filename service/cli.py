@@ -1,8 +1,11 @@
-"""``artgrid serve``, ``artgrid replay`` and ``artgrid store``.
+"""``artgrid serve``, ``artgrid router``, ``artgrid replay`` and ``artgrid store``.
 
 ``serve`` refuses to reach beyond the host without a token unless ``--insecure`` is given: a non-loopback REST
 address, and with Zenoh on a non-loopback listen or connect locator, a peer listening on every interface or
-multicast scouting. ``replay`` works on the data folder directly: the folder's lock refuses it (exit 4) while a
+multicast scouting. ``router`` (a Zenoh router for instances sharded over one host or a few) checks no token at
+all, so it refuses a non-loopback locator unless ``--insecure`` is given.
+
+``replay`` works on the data folder directly: the folder's lock refuses it (exit 4) while a
 server runs there (stop the server first).
 """
 
@@ -18,6 +21,7 @@ import re
 import signal
 import socket
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -28,7 +32,10 @@ from schemas.cli import CommandError, Exit, add_cell, cell_of, doc, one_line, pa
 if TYPE_CHECKING:
     from service.settings import Settings
 
-__all__ = ["replay", "serve", "store"]
+__all__ = ["replay", "router", "serve", "store"]
+
+#: Where ``artgrid router`` listens unless told (``--listen``, ``$ARTGRID_ROUTER_LISTEN``).
+DEFAULT_ROUTER_LISTEN = "tcp/127.0.0.1:7447"
 
 
 def _is_loopback(host: str) -> bool:
@@ -188,8 +195,12 @@ def _bind(host: str, port: int, change: str, kind: int = socket.SOCK_STREAM) -> 
 
 def _zenoh_listeners(settings: Settings) -> list[tuple[str, str, int, int]]:
     """The TCP/UDP listen locators as (locator, host, port, socket type); others are left to Zenoh."""
+    return _listeners(settings.zenoh_listen if settings.zenoh_mode != "client" else [])
+
+
+def _listeners(locators: list[str]) -> list[tuple[str, str, int, int]]:
     out: list[tuple[str, str, int, int]] = []
-    for locator in settings.zenoh_listen if settings.zenoh_mode != "client" else []:
+    for locator in locators:
         proto, _, rest = locator.partition("/")
         address = rest.split("#", 1)[0].split("?", 1)[0]
         host, sep, port = address.rpartition(":")
@@ -601,3 +612,73 @@ def _store_check(data_dir: Path | None, max_grid_side: int | None) -> int:
         folder.close()
     print(f"{len(cells)} cell(s), {problems} with problems")
     return int(Exit.FAILED if problems else Exit.OK)
+
+
+def router(argv: list[str]) -> int:
+    """``artgrid router``: a Zenoh router in one process, for instances sharded behind it (see the README's
+    "Several instances"). It prints ``ready`` once it listens and routes until SIGINT or SIGTERM (exit 0).
+
+    It is Zenoh's own router engine, through the Python package, so nothing else needs installing. It checks no
+    token (each instance checks its own), so a listen or connect locator beyond this host is refused unless
+    ``--insecure`` is given: every instance behind the router is then as reachable as the router is. A bad
+    locator exits 2, a listen port in use 4.
+    """
+    return run("artgrid router", lambda: _router(argv))
+
+
+def _router(argv: list[str]) -> int:
+    p = parser(
+        "artgrid router",
+        "Run a Zenoh router for ARTgrid instances sharded behind it: it prints 'ready' once it listens and routes "
+        "until SIGINT or SIGTERM. It checks no token (each instance checks its own), so a locator beyond this "
+        "host needs --insecure.",
+    )
+    p.add_argument("--listen", action="append", metavar="LOCATOR",
+                   help=doc("where to listen, repeatable", env="ARTGRID_ROUTER_LISTEN",
+                            default=DEFAULT_ROUTER_LISTEN))  # fmt: skip
+    p.add_argument("--connect", action="append", default=[], metavar="LOCATOR",
+                   help=doc("another router of the mesh, repeatable", default="none"))  # fmt: skip
+    p.add_argument("--insecure", action="store_true",
+                   help=doc("allow locators beyond this host (the router checks no token)"))  # fmt: skip
+    args = p.parse_args(argv)
+    listen: list[str] = args.listen or [
+        v.strip() for v in (os.environ.get("ARTGRID_ROUTER_LISTEN") or DEFAULT_ROUTER_LISTEN).split(",") if v.strip()
+    ]
+    if not listen:
+        raise CommandError("ARTGRID_ROUTER_LISTEN names no locator; give one or more, comma-separated", Exit.USAGE)
+    import zenoh
+
+    from schemas.session import zenoh_config
+
+    zenoh.init_log_from_env_or("error")
+    try:
+        config = zenoh_config("router", args.connect, listen)
+    except zenoh.ZError as exc:
+        raise CommandError(f"bad Zenoh locator: {_zenoh_text(exc)}; fix --listen or --connect", Exit.USAGE) from None
+    if not args.insecure:
+        for flag, locators in (("listen on", listen), ("connect to", args.connect)):
+            for locator in locators:
+                if not _locator_is_loopback(locator):
+                    raise CommandError(
+                        f"refusing to {flag} non-loopback endpoint {locator}: the router checks no token, so every "
+                        "instance behind it would be reachable from the network; pass --insecure to mean it",
+                        Exit.USAGE,
+                    )
+    for locator, host, port, kind in _listeners(listen):
+        _bind(host, port, f"--listen (now {locator})", kind).close()
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    try:
+        session = zenoh.open(config)
+    except zenoh.ZError as exc:
+        raise CommandError(
+            f"cannot listen on {', '.join(listen)}: {_zenoh_text(exc)}; change --listen", Exit.CANNOT_START
+        ) from None
+    try:
+        print("ready", flush=True)
+        print(f"artgrid router: listening on {', '.join(listen)}", file=sys.stderr, flush=True)
+        stop.wait()
+    finally:
+        session.close()  # type: ignore[no-untyped-call]
+    return int(Exit.OK)

@@ -127,17 +127,24 @@ class Processes:
 
 
 class Router:
-    """A Zenoh router process (``python -m service.bus.router``) on a free loopback port."""
+    """A Zenoh router process (``artgrid router``) on a free loopback port (another port if it lost the race)."""
 
     def __init__(self) -> None:
-        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "service.bus.router", "--listen", self.endpoint],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-        )
-        assert self.proc.stdout is not None
-        line = self.proc.stdout.readline()
-        assert line.strip() == b"ready", line
+        for _ in range(5):
+            self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "client.cli", "router", "--listen", self.endpoint],
+                stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            )
+            assert self.proc.stdout is not None
+            line = self.proc.stdout.readline()
+            if line.strip() == b"ready":
+                return
+            self.proc.wait(30)
+            self.proc.stdout.close()
+            if self.proc.returncode != 4:  # 4: the port was taken meanwhile; anything else is a failure
+                break
+        raise AssertionError(f"the router did not start: {line!r}")
 
     def stop(self) -> None:
         self.proc.send_signal(signal.SIGTERM)

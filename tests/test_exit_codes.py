@@ -81,7 +81,7 @@ TESTED: dict[int, set[str]] = {
     1: {*CLIENT, "replay", "bridge", "demo"},
     2: set(COMMANDS),
     3: {*CLIENT, "serve", "bridge"},
-    4: {"serve", "sim-arm", "replay"},
+    4: {"serve", "sim-arm", "router", "replay"},
     130: set(CLIENT),
 }
 
@@ -197,8 +197,9 @@ def test_4_ports_in_use_and_a_data_folder_held_by_a_server(tmp_path: Path, capsy
         port = str(taken.getsockname()[1])
         assert _call("serve", ["--port", port, "--no-zenoh", "--data-dir", str(tmp_path / "a")]) == 4
         assert _call("sim-arm", ["--port", port]) == 4
+        assert _call("router", ["--listen", f"tcp/127.0.0.1:{port}"]) == 4
     lines = capsys.readouterr().err.strip().splitlines()
-    assert len(lines) == 2 and all(port in line for line in lines), lines
+    assert len(lines) == 3 and all(port in line for line in lines), lines
     # replay beside a running server: refused, in place (with other parameters) and into a new cell alike
     data = tmp_path / "served"
     with ServiceProcess(data, tmp_path / "log").running() as server, httpx.Client(base_url=server.url) as c:

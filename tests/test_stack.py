@@ -32,7 +32,7 @@ class Stack:
         self.procs = Processes(root)
         parts = [{"type": TYPE_IDS[t], "x": x, "y": y, "rz": r} for t, x, y, r in PARTS]
         (root / "parts.json").write_text(json.dumps(parts))
-        self._spawn("router", [sys.executable, "-m", "service.bus.router", "--listen", self.router])
+        self._spawn("router", [sys.executable, "-m", "client.cli", "router", "--listen", self.router])
         self._spawn("arm", [ARTGRID, "sim-arm", "--port", str(self.arm_port), "--time-scale", "20",
                             "--parts", str(root / "parts.json"), "--parts-units", "workspace",
                             "--world", str(self.world)])

@@ -1,7 +1,7 @@
 """``artgrid bench scale``: observations per second for 1, 2 and 3 instances behind one Zenoh router, and the
 added latency of a REST request forwarded to another instance, from one run.
 
-Everything runs on this machine over loopback: a router (``python -m service.bus.router``) and ``artgrid serve``
+Everything runs on this machine over loopback: a router (``artgrid router``) and ``artgrid serve``
 processes in client mode, instance ``k`` owning the cells ``s<k>-*`` in its own fresh data folder.
 
 - throughput: for n = 1, 2, 3 instances, ``--clients`` threads per instance each post ``--per-client`` learn
@@ -142,7 +142,7 @@ def main(argv: list[str]) -> int:
     with tempfile.TemporaryDirectory(prefix="artgrid-bench-scale-") as name:
         tmp = Path(name)
         router_ep = f"tcp/127.0.0.1:{_free_port()}"
-        router = _Proc([sys.executable, "-m", "service.bus.router", "--listen", router_ep], tmp / "router.log")
+        router = _Proc([sys.executable, "-m", "client.cli", "router", "--listen", router_ep], tmp / "router.log")
         try:
             time.sleep(0.5)
             for n in range(1, args.max_instances + 1):

@@ -119,7 +119,7 @@ def test_client_mode_waits_for_a_router_started_after_it(tmp_path: Path) -> None
             assert time.monotonic() < deadline, log.read_text()
             time.sleep(0.1)
         router = subprocess.Popen(
-            [sys.executable, "-m", "service.bus.router", "--listen", f"tcp/127.0.0.1:{zport}"],
+            [sys.executable, "-m", "client.cli", "router", "--listen", f"tcp/127.0.0.1:{zport}"],
             stdout=subprocess.PIPE, text=True,
         )
         assert router.stdout is not None and router.stdout.readline().strip() == "ready"
