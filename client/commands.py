@@ -631,11 +631,6 @@ def delete_cell(argv: list[str]) -> int:
     return _run("delete-cell", p, argv, body)
 
 
-def _write_atomically(path: Path, data: bytes) -> None:
-    # A crash mid-write must not leave a truncated snapshot under the name the user asked for.
-    write_atomically(path, data)
-
-
 def export(argv: list[str]) -> int:
     """``artgrid export [--cell C] OUT``: save a cell's memory to a snapshot file (``-`` for stdout)."""
     p = _parser("export", "Export a cell's memory to a snapshot file.")
@@ -651,8 +646,8 @@ def export(argv: list[str]) -> int:
             sys.stdout.flush()
             return EXIT_OK
         out = Path(args.out)
-        try:
-            _write_atomically(out, data)
+        try:  # a crash mid-write leaves no truncated snapshot under the name asked for
+            write_atomically(out, data)
         except OSError as exc:
             raise _FileError(f"{out}: {exc.strerror or exc}") from None
         if args.json:
