@@ -39,16 +39,19 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from . import kernels
 from .kernels import intersect_at
 from .resonance import Box, kernel
 
-__all__ = ["Shift", "Window", "best_shift", "window_around"]
+__all__ = ["Shift", "Window", "best_shift", "best_shift_compiled", "window_around"]
 
 Shift = tuple[int, int]  # (dx, dy) in whole cells
 # Step lengths of the pattern search, coarse to fine (see the module docstring for the measurements).
 STEPS = (4, 1)
 # The four axis neighbours (a compass search): half the evaluations of all eight, see the module docstring.
 _NEIGHBOURS = ((0, -1), (-1, 0), (1, 0), (0, 1))
+_STEPS_ARRAY = np.array(STEPS, np.int64)
+_NEIGHBOURS_ARRAY = np.array(_NEIGHBOURS, np.int64).reshape(-1, 2)
 
 
 @dataclass(frozen=True)
@@ -175,3 +178,23 @@ def _kept(patch: npt.NDArray[np.float32], r: int, c: int, rows: int, cols: int) 
     if pr0 >= pr1 or pc0 >= pc1:
         return 0.0
     return float(patch[pr0:pr1, pc0:pc1].sum(dtype=np.float64))
+
+
+def best_shift_compiled(
+    weight: npt.NDArray[np.float32], weight_norm: float, grid: npt.NDArray[np.float32], box: Box,
+    runs: npt.NDArray[np.int64], norm: float, window: Window, start_inter: float = -1.0,
+) -> tuple[Shift, float, float]:
+    """:func:`best_shift` from (0, 0) in one compiled call: the same shift and the same exact sums.
+
+    ``runs`` are the input's nonzero runs (:func:`~service.artgrid.kernels.spans` of ``grid`` over ``box``);
+    the sums read only those cells, and the prototype directly (no padded copy). ``start_inter``, when
+    known, is |I ^ W| at (0, 0) and saves that evaluation. The network's bounded search uses this; the
+    exhaustive reference search keeps :func:`best_shift`, and the tests check that both agree.
+    """
+    if (0, 0) not in window:
+        raise ValueError(f"start shift (0, 0) lies outside the window {window}")
+    rows, cols = grid.shape
+    r0, r1, c0, c1 = box
+    inside = r0 + window.y0 >= 0 and r1 + window.y1 <= rows and c0 + window.x0 >= 0 and c1 + window.x1 <= cols
+    return kernels.compass(weight, weight_norm, grid, runs, norm, (window.x0, window.x1, window.y0, window.y1),
+                           (0, 0), start_inter, inside, _STEPS_ARRAY, _NEIGHBOURS_ARRAY)

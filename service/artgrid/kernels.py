@@ -19,7 +19,8 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["BLOCK", "block_bounds", "block_shape", "block_sums", "intersect_at", "intersect_rows", "object_bounds"]
+__all__ = ["BLOCK", "block_bounds", "block_shape", "block_sums", "compass", "intersect_at", "intersect_rows",
+           "intersect_spans", "object_bounds", "spans"]
 
 # Side of the square blocks whose sums bound |I ^ W| before any cell is read: per block,
 # sum min(I, W) <= min(sum I, sum W). 8 was the best trade between the bound's tightness and its
@@ -182,6 +183,145 @@ def _object_bounds(types: Any, xs: Any, ys: Any, acts: Any, counts: Any, totals:
         out[j, 3] = min(1.0, matched_act / total) if total > 0.0 else 0.0
 
 
+def _spans(grid: Any, r0: int, r1: int, c0: int, c1: int) -> Any:
+    count = 0
+    for r in range(r0, r1):
+        c = c0
+        while c < c1:
+            if grid[r, c] != 0.0:
+                count += 1
+                while c < c1 and grid[r, c] != 0.0:
+                    c += 1
+            c += 1
+    out = np.empty((count, 3), np.int64)
+    k = 0
+    for r in range(r0, r1):
+        c = c0
+        while c < c1:
+            if grid[r, c] != 0.0:
+                start = c
+                while c < c1 and grid[r, c] != 0.0:
+                    c += 1
+                out[k, 0] = r
+                out[k, 1] = start
+                out[k, 2] = c
+                k += 1
+            c += 1
+    return out
+
+
+def _span_sum(weight: Any, grid: Any, runs: Any, dx: int, dy: int) -> float:
+    """sum of min(weight[r + dy, c + dx], grid[r, c]) over the runs, weight taken as 0 beyond its edges."""
+    rows = weight.shape[0]
+    cols = weight.shape[1]
+    acc = 0.0
+    for k in range(runs.shape[0]):
+        r = runs[k, 0]
+        rr = r + dy
+        if rr < 0 or rr >= rows:
+            continue
+        a = runs[k, 1]
+        b = runs[k, 2]
+        if a + dx < 0:
+            a = -dx
+        if b + dx > cols:
+            b = cols - dx
+        wr = weight[rr]
+        gr = grid[r]
+        line = 0.0
+        for c in range(a, b):
+            u = wr[c + dx]
+            v = gr[c]
+            line += np.float64(u if u < v else v)
+        acc += line
+    return acc
+
+
+def _span_kept(grid: Any, runs: Any, dx: int, dy: int) -> float:
+    """|I| of the runs' cells that stay on the grid when moved by (dx, dy)."""
+    rows = grid.shape[0]
+    cols = grid.shape[1]
+    acc = 0.0
+    for k in range(runs.shape[0]):
+        r = runs[k, 0]
+        if r + dy < 0 or r + dy >= rows:
+            continue
+        a = runs[k, 1]
+        b = runs[k, 2]
+        if a + dx < 0:
+            a = -dx
+        if b + dx > cols:
+            b = cols - dx
+        gr = grid[r]
+        line = 0.0
+        for c in range(a, b):
+            line += np.float64(gr[c])
+        acc += line
+    return acc
+
+
+def _intersect_spans(weights: Any, rows: Any, grid: Any, runs: Any) -> Any:
+    out = np.empty(rows.shape[0], np.float64)
+    for j in range(rows.shape[0]):
+        out[j] = _ssum(weights[rows[j]], grid, runs, 0, 0)
+    return out
+
+
+def _compass(weight: Any, weight_norm: float, grid: Any, runs: Any, norm: float, x0: int, x1: int, y0: int,
+             y1: int, sx: int, sy: int, start_inter: float, inside: bool, steps: Any, moves: Any) -> Any:
+    """The compass search of ``alignment.best_shift`` in one call; returns (dx, dy, |I ^ W|, |I| kept)."""
+    nx = x1 - x0 + 1
+    ny = y1 - y0 + 1
+    seen = np.zeros((ny, nx), np.bool_)
+    m_at = np.zeros((ny, nx), np.float64)
+    i_at = np.zeros((ny, nx), np.float64)
+    k_at = np.zeros((ny, nx), np.float64)
+    if start_inter >= 0.0:
+        kept = norm
+        union = kept + weight_norm - start_inter
+        seen[sy - y0, sx - x0] = True
+        m_at[sy - y0, sx - x0] = (start_inter / union if union > 0 else 1.0) if kept > 0 else 0.0
+        i_at[sy - y0, sx - x0] = start_inter
+        k_at[sy - y0, sx - x0] = kept
+    hx = sx
+    hy = sy
+    for s in range(steps.shape[0] + 1):
+        step = 0 if s == 0 else steps[s - 1]
+        while True:
+            moved = False
+            bx = hx
+            by = hy
+            for q in range(1 if s == 0 else moves.shape[0]):
+                cx = hx + (moves[q, 0] * step if s > 0 else 0)
+                cy = hy + (moves[q, 1] * step if s > 0 else 0)
+                if cx < x0 or cx > x1 or cy < y0 or cy > y1:
+                    continue
+                iy = cy - y0
+                ix = cx - x0
+                if not seen[iy, ix]:
+                    inter = _ssum(weight, grid, runs, cx, cy)
+                    kept = norm if inside else _skept(grid, runs, cx, cy)
+                    union = kept + weight_norm - inter
+                    seen[iy, ix] = True
+                    m_at[iy, ix] = (inter / union if union > 0 else 1.0) if kept > 0 else 0.0
+                    i_at[iy, ix] = inter
+                    k_at[iy, ix] = kept
+                if s > 0 and m_at[iy, ix] > m_at[by - y0, bx - x0]:
+                    bx = cx
+                    by = cy
+                    moved = True
+            if s == 0 or not moved:
+                break
+            hx = bx
+            hy = by
+    out = np.empty(4, np.float64)
+    out[0] = hx
+    out[1] = hy
+    out[2] = i_at[hy - y0, hx - x0]
+    out[3] = k_at[hy - y0, hx - x0]
+    return out
+
+
 _f32_3d = numba.types.Array(numba.float32, 3, "C")
 _f32_2d = numba.types.Array(numba.float32, 2, "C")
 _f64_3d = numba.types.Array(numba.float64, 3, "C")
@@ -204,6 +344,17 @@ _objects = numba.njit(
                _f64_1d, _i64_1d, _i64_1d, _i64_1d, _real, _real, _f64_2d),
     **_OPTS,
 )(_object_bounds)
+
+_runs_t = numba.types.Array(numba.int64, 2, "C")
+_spans_k = numba.njit(_i64_2d(_f32_2d, _int, _int, _int, _int), **_OPTS)(_spans)
+_ssum = numba.njit(_real(_f32_2d, _f32_2d, _i64_2d, _int, _int), fastmath={"reassoc"}, **_OPTS)(_span_sum)
+_skept = numba.njit(_real(_f32_2d, _i64_2d, _int, _int), fastmath={"reassoc"}, **_OPTS)(_span_kept)
+_ispans = numba.njit(_f64_1d(_f32_3d, _i64_1d, _f32_2d, _i64_2d), **_OPTS)(_intersect_spans)
+_compass_k = numba.njit(
+    _f64_1d(_f32_2d, _real, _f32_2d, _i64_2d, _real, _int, _int, _int, _int, _int, _int, _real, numba.boolean,
+            _i64_1d, _i64_2d),
+    **_OPTS,
+)(_compass)
 
 
 def intersect_rows(weights: npt.NDArray[np.float32], rows: npt.NDArray[np.int64], grid: npt.NDArray[np.float32],
@@ -270,3 +421,37 @@ def object_bounds(level: Any, rows: npt.NDArray[np.int64], in_types: npt.NDArray
              np.ascontiguousarray(in_poses[:, 1]), kinds.astype(np.int64), kind_counts.astype(np.int64), cols,
              float(d_min), float(d_max), out)
     return out
+
+
+def spans(grid: npt.NDArray[np.float32], box: tuple[int, int, int, int]) -> npt.NDArray[np.int64]:
+    """The runs of nonzero cells of ``grid`` inside ``box``, one row ``(row, first column, end column)`` each.
+
+    |I ^ W| vanishes where I does, so summing over the runs is exact (and reads only the support).
+    """
+    r0, r1, c0, c1 = box
+    out: npt.NDArray[np.int64] = _spans_k(grid, r0, r1, c0, c1)
+    return out
+
+
+def intersect_spans(weights: npt.NDArray[np.float32], rows: npt.NDArray[np.int64], grid: npt.NDArray[np.float32],
+                    runs: npt.NDArray[np.int64]) -> npt.NDArray[np.float64]:
+    """|I ^ W_j| for the prototypes ``weights[rows]``, read only on the runs of :func:`spans` (exact)."""
+    out: npt.NDArray[np.float64] = _ispans(weights, rows, grid, runs)
+    return out
+
+
+def compass(weight: npt.NDArray[np.float32], weight_norm: float, grid: npt.NDArray[np.float32],
+            runs: npt.NDArray[np.int64], norm: float, window: tuple[int, int, int, int], start: tuple[int, int],
+            start_inter: float, inside: bool, steps: npt.NDArray[np.int64], moves: npt.NDArray[np.int64]
+            ) -> tuple[tuple[int, int], float, float]:
+    """The compass search of :func:`~service.artgrid.alignment.best_shift`, compiled (same shift, same sums).
+
+    ``window`` is ``(x0, x1, y0, y1)``; ``start_inter`` is |I ^ W| at ``start`` if known (``start`` must then be
+    (0, 0), where all of the input is on the grid), else -1; ``inside`` says that every shift of the window
+    keeps the whole input on the grid. ``steps`` and ``moves`` are the step lengths and neighbour offsets, in
+    the order tried.
+    """
+    x0, x1, y0, y1 = window
+    got = _compass_k(weight, float(weight_norm), grid, runs, float(norm), x0, x1, y0, y1, start[0], start[1],
+                     float(start_inter), bool(inside), steps, moves)
+    return (int(got[0]), int(got[1])), float(got[2]), float(got[3])

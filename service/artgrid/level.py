@@ -21,7 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from . import kernels
-from .alignment import Shift, Window, best_shift
+from .alignment import Shift, Window, best_shift, best_shift_compiled
 from .config import LevelConfig
 from .mto import MTO, Objects, learn_mto
 from .quantize import quantize
@@ -342,6 +342,7 @@ class _Bounded:
         self.lv, self.idx, self.grid, self.box, self.norm = lv, idx, grid, box, norm
         self.objects, self.cfg, self.choice, self.choice_alpha = objects, cfg, choice, choice_alpha
         self.rows64 = idx.astype(np.int64, copy=False)
+        self.runs = kernels.spans(grid, box)  # the input's nonzero runs: all |I ^ W| reads only these cells
         self.top = kernels.block_bounds(lv.blocks, self.rows64, kernels.block_sums(grid, box), box)
         self.norms = lv.norms[idx]
         self.norm_list: list[float] = self.norms.tolist()
@@ -368,7 +369,7 @@ class _Bounded:
         """Exact |I ^ W| and m of candidate ``k`` (at shift (0, 0) unless aligned), and m' bounded with it."""
         got = self.known.get(k)
         if got is None:
-            inter = float(kernels.intersect_rows(self.lv.weights, self.rows64[k:k + 1], self.grid, self.box)[0])
+            inter = float(kernels.intersect_spans(self.lv.weights, self.rows64[k:k + 1], self.grid, self.runs)[0])
             mk = inter / (self.norm + self.norm_list[k] - inter)
             got = (inter, mk, mk + self.gain_top[k] * (1.0 - mk) + 1e-9 if len(self.objects) else mk)
             self.known[k] = got
@@ -419,8 +420,8 @@ class _Bounded:
             chosen.sort()
             del chosen[window.candidates:]
         for _, row, k in chosen:
-            shift, inter, kept = best_shift(lv.weights[row], self.norm_list[k], self.grid, self.box, self.norm,
-                                            window)
+            shift, inter, kept = best_shift_compiled(lv.weights[row], self.norm_list[k], self.grid, self.box,
+                                                     self.runs, self.norm, window, self.known[k][0])
             mk = inter / (kept + self.norm_list[k] - inter)
             self.known[k] = (inter, mk, _UNBOUNDED)
             self.bound[k] = _UNBOUNDED

@@ -249,3 +249,35 @@ def test_shared_dilations_give_each_level_its_own_transform(grid: np.ndarray,
         outside = shadowed.copy()
         outside[r0:r1, c0:c1] = 0
         assert not outside.any()
+
+
+@FAST
+@given(quantised, quantised, st.integers(0, 6), st.integers(-4, 4), st.integers(-4, 4), st.data())
+def test_compiled_alignment_search_equals_the_python_one(weight: np.ndarray, raw: np.ndarray, radius: int,
+                                                         sx: int, sy: int, data: Any) -> None:
+    # Inputs near the edges: parts of the input leave the grid at some shifts of the window.
+    from service.artgrid.alignment import best_shift, best_shift_compiled, window_around
+    from service.artgrid.resonance import support_box
+
+    grid = raw.copy()
+    if data.draw(st.booleans()):
+        grid[:, : data.draw(st.integers(0, SHAPE[1] - 1))] = 0.0
+    box = support_box(grid)
+    if box is None:
+        return
+    norm = float(grid.astype(np.float64).sum())
+    w_norm = float(weight.astype(np.float64).sum())
+    window = window_around(radius, (sx, sy) if radius else (0, 0))
+    if (0, 0) not in window:
+        return
+    runs = kernels.spans(grid, box)
+    # The runs cover exactly the nonzero cells of the box.
+    covered = np.zeros(SHAPE, bool)
+    for r, a, b in runs.tolist():
+        covered[r, a:b] = True
+    assert np.array_equal(covered, grid != 0)
+    expected = best_shift(weight, w_norm, grid, box, norm, window)
+    assert best_shift_compiled(weight, w_norm, grid, box, runs, norm, window) == expected
+    start = float(np.minimum(weight.astype(np.float64), grid.astype(np.float64)).sum())
+    assert kernels.intersect_spans(weight[None], np.zeros(1, np.int64), grid, runs).tolist() == [start]
+    assert best_shift_compiled(weight, w_norm, grid, box, runs, norm, window, start) == expected
