@@ -42,6 +42,7 @@ __all__ = ["DEFAULT_ARM_PORT", "Bridge", "BridgeConfig", "BuildReport"]
 #: Port of the simulated arm and the bridge's default arm port.
 DEFAULT_ARM_PORT = 7460
 
+
 @dataclass(frozen=True)
 class BridgeConfig:
     """Where the arm is and how patient to be with it (seconds)."""

@@ -2,8 +2,7 @@
 
 The table of the design's types is :mod:`schemas.parts` (the service's catalog draws their footprints); the arm
 side needs only how a part may be turned without changing it (to minimise wrist turns) and where a gripper takes
-it. Unknown types are treated as
-asymmetric (a full 360-degree turn), which is always safe.
+it. Unknown types are treated as asymmetric (a full 360-degree turn), which is always safe.
 """
 
 from __future__ import annotations
