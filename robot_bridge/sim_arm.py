@@ -561,7 +561,7 @@ class SimArmServer:
             traits = VERBS.get(req.verb)
             if handler is None or traits is None:
                 raise ArmFault(ErrorCode.E_UNKNOWN, f"this arm does not serve {req.verb}")
-            if traits.action or req.verb in (Verb.ABORT, Verb.RESET):
+            if traits.controls:
                 self._claim(writer)
             if traits.action:
                 await self._count_action()

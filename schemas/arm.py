@@ -3,8 +3,8 @@
 Requests are ``<seq> <VERB> k=v ...``; replies ``<seq> ACK``, ``<seq> DONE [k=v ...]`` or
 ``<seq> ERR <CODE> <text>``; unsolicited notices ``* EVT ESTOP|FAULT|READY`` and heartbeats ``* HB t=...``.
 Units are millimetres and degrees in the robot base frame. :data:`VERBS` is the verb table: each verb's traits
-(handshake, action, served during e-stop, motion). These models only validate; the framing and the line codec
-live in ``robot_bridge``.
+(handshake, action, served during e-stop, motion, takes control). These models only validate; the framing and the
+line codec live in ``robot_bridge``.
 """
 
 from __future__ import annotations
@@ -49,26 +49,30 @@ class VerbTraits(NamedTuple):
         Served while the e-stop is active; an ``* EVT ESTOP`` does not fail a request of this verb.
     motion : bool
         Moves the tool to a target pose given as ``x y z rz`` (checked against the arm's limits).
+    controls : bool
+        Takes control of the arm (one connection at a time holds it, until ``BYE`` or disconnect; another
+        connection's request of such a verb is ``E_BUSY``): every action, and ``ABORT`` and ``RESET``.
     """
 
     handshake: bool
     action: bool
     during_estop: bool
     motion: bool
+    controls: bool
 
 
 #: Every verb's traits (a test checks every verb has an entry).
 VERBS: Final[Mapping[Verb, VerbTraits]] = MappingProxyType({
-    Verb.HELLO: VerbTraits(handshake=True, action=False, during_estop=False, motion=False),
-    Verb.PING: VerbTraits(handshake=True, action=False, during_estop=True, motion=False),
-    Verb.STATUS: VerbTraits(handshake=True, action=False, during_estop=True, motion=False),
-    Verb.HOME: VerbTraits(handshake=False, action=True, during_estop=False, motion=False),
-    Verb.MOVEJ: VerbTraits(handshake=False, action=True, during_estop=False, motion=True),
-    Verb.MOVEL: VerbTraits(handshake=False, action=True, during_estop=False, motion=True),
-    Verb.GRIP: VerbTraits(handshake=False, action=True, during_estop=False, motion=False),
-    Verb.ABORT: VerbTraits(handshake=False, action=False, during_estop=True, motion=False),
-    Verb.RESET: VerbTraits(handshake=False, action=False, during_estop=True, motion=False),
-    Verb.BYE: VerbTraits(handshake=True, action=False, during_estop=False, motion=False),
+    Verb.HELLO: VerbTraits(handshake=True, action=False, during_estop=False, motion=False, controls=False),
+    Verb.PING: VerbTraits(handshake=True, action=False, during_estop=True, motion=False, controls=False),
+    Verb.STATUS: VerbTraits(handshake=True, action=False, during_estop=True, motion=False, controls=False),
+    Verb.HOME: VerbTraits(handshake=False, action=True, during_estop=False, motion=False, controls=True),
+    Verb.MOVEJ: VerbTraits(handshake=False, action=True, during_estop=False, motion=True, controls=True),
+    Verb.MOVEL: VerbTraits(handshake=False, action=True, during_estop=False, motion=True, controls=True),
+    Verb.GRIP: VerbTraits(handshake=False, action=True, during_estop=False, motion=False, controls=True),
+    Verb.ABORT: VerbTraits(handshake=False, action=False, during_estop=True, motion=False, controls=True),
+    Verb.RESET: VerbTraits(handshake=False, action=False, during_estop=True, motion=False, controls=True),
+    Verb.BYE: VerbTraits(handshake=True, action=False, during_estop=False, motion=False, controls=False),
 })
 #: Verbs accepted before the handshake.
 HANDSHAKE_VERBS: Final = frozenset(v for v, t in VERBS.items() if t.handshake)

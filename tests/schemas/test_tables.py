@@ -20,6 +20,7 @@ def test_every_verb_has_its_traits() -> None:
     assert {"HOME", "MOVEJ", "MOVEL", "GRIP"} == ACTION_VERBS
     assert {"PING", "STATUS", "ABORT", "RESET"} == ESTOP_VERBS
     assert {"MOVEJ", "MOVEL"} == MOTION_VERBS
+    assert {"HOME", "MOVEJ", "MOVEL", "GRIP", "ABORT", "RESET"} == {v for v, t in VERBS.items() if t.controls}
 
 
 def test_the_catalog_and_the_bridge_read_the_same_part_types() -> None:
