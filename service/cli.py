@@ -47,17 +47,31 @@ def _is_loopback(host: str) -> bool:
         return False
 
 
+def _split_locator(locator: str) -> tuple[str, str, str] | None:
+    """(protocol, host, port) of a Zenoh locator such as ``tcp/127.0.0.1:7447`` or ``udp/[::1]:7447`` (the host
+    without brackets; port ``""`` when none can be read; its ``?`` and ``#`` parts dropped), None if it names no
+    protocol. The one reader of locators here: the exposure checks and the listen-port checks both use it."""
+    proto, sep, rest = locator.partition("/")
+    if not sep:
+        return None
+    address = rest.split("?", 1)[0].split("#", 1)[0]
+    if address.startswith("["):
+        host, _, tail = address[1:].partition("]")
+        return proto, host, tail[1:] if tail.startswith(":") else ""
+    if address.count(":") == 1:
+        host, _, port = address.partition(":")
+        return proto, host, port
+    return proto, address, ""
+
+
 def _locator_is_loopback(locator: str) -> bool:
     """Whether a Zenoh locator (``tcp/127.0.0.1:7447``, ``udp/[::1]:7447``, ``unixsock-stream/path``) stays on
     this host. A host name other than ``localhost`` counts as the network: what it resolves to can change."""
-    proto, sep, rest = locator.partition("/")
-    if not sep:
+    parts = _split_locator(locator)
+    if parts is None:
         return False
-    if proto.startswith("unixsock") or proto == "unixpipe":
-        return True
-    address = rest.split("?", 1)[0].split("#", 1)[0]
-    host = address.rsplit(":", 1)[0] if address.count(":") == 1 or address.startswith("[") else address
-    return _is_loopback(host)
+    proto, host, _ = parts
+    return proto.startswith("unixsock") or proto == "unixpipe" or _is_loopback(host)
 
 
 def _network_exposure(settings: Settings) -> str | None:
@@ -201,10 +215,9 @@ def _zenoh_listeners(settings: Settings) -> list[tuple[str, str, int, int]]:
 def _listeners(locators: list[str]) -> list[tuple[str, str, int, int]]:
     out: list[tuple[str, str, int, int]] = []
     for locator in locators:
-        proto, _, rest = locator.partition("/")
-        address = rest.split("#", 1)[0].split("?", 1)[0]
-        host, sep, port = address.rpartition(":")
-        if proto in ("tcp", "udp") and sep and port.isdigit():
+        parts = _split_locator(locator)
+        if parts is not None and parts[0] in ("tcp", "udp") and parts[2].isdigit():
+            proto, host, port = parts
             out.append((locator, host, int(port), socket.SOCK_STREAM if proto == "tcp" else socket.SOCK_DGRAM))
     return out
 
