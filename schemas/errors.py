@@ -31,6 +31,7 @@ __all__ = [
     "CELL_LIMIT",
     "CELL_NOT_FOUND",
     "CELL_QUARANTINED",
+    "CLIENT_DISCONNECTED",
     "ERRORS",
     "HOST_REFUSED",
     "HTTP_ERROR",
@@ -145,6 +146,10 @@ CELL_LIMIT: Final = ErrorSpec(
 RATE_LIMITED: Final = ErrorSpec(
     "rate_limited", 429, True, "Too many new cells from this client in a short time (see --cell-creations-per-minute)"
 )
+#: Never sent (nobody is left to read it): the outcome /metrics counts for a client that went away mid-request.
+CLIENT_DISCONNECTED: Final = ErrorSpec(
+    "client_disconnected", 499, False, "The client went away before its request was read (counted, not answered)"
+)
 CELL_QUARANTINED: Final = ErrorSpec(
     "cell_quarantined", 503, False, "The cell's stored memory could not be loaded (the message names the row)"
 )
@@ -191,7 +196,7 @@ ERRORS: Final[Mapping[str, ErrorSpec]] = _table(
         STORE_UNAVAILABLE, NO_OWNER, OWNER_UNAVAILABLE, BAD_OWNER_REPLY, INTERNAL,
         UNKNOWN_CATEGORY, NO_SEQUENCE, PARTS_MISSING, OUT_OF_WORKSPACE, BUILD_NOT_FOUND, NO_BRIDGE, NO_BRIDGE_LINK,
         ORIGIN_REFUSED, HOST_REFUSED, REQUEST_TIMEOUT, CELL_LIMIT, RATE_LIMITED, IMAGES_BUSY, CELL_QUARANTINED,
-        AMBIGUOUS_SCENE,
+        AMBIGUOUS_SCENE, CLIENT_DISCONNECTED,
     )
 )
 

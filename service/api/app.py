@@ -19,9 +19,10 @@ from fastapi import FastAPI, Request
 from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
-from fastapi.responses import JSONResponse
+from fastapi.responses import JSONResponse, Response
 from fastapi_offline import FastAPIOffline
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.requests import ClientDisconnect
 
 import schemas
 from schemas import errors as codes
@@ -59,6 +60,16 @@ def _error(spec: ErrorSpec, message: str, detail: list[dict[str, str]] | None = 
            headers: dict[str, str] | None = None, status: int | None = None) -> JSONResponse:
     body = spec.reply(message, detail)
     return JSONResponse(body.model_dump(exclude_none=True), status_code=status or spec.status, headers=headers)
+
+
+def _client_gone(request: Request) -> Response:
+    """A client that went away before its request was read: one quiet line, and its own status in /metrics.
+
+    Nothing changed (the body never arrived whole) and nobody is left to read an answer, so this is not a server
+    error: it is counted as ``client_disconnected`` (499) and logged without a traceback.
+    """
+    log.info("client went away before sending its whole request: %s %s", request.method, request.url.path)
+    return Response(status_code=codes.CLIENT_DISCONNECTED.status)
 
 
 def _unparsable(cause: BaseException) -> str:
@@ -186,12 +197,18 @@ def create_app(settings: Settings | None = None, hub: CellHub | None = None) -> 
         return _error(codes.BAD_INPUT, "; ".join(parts) or "invalid request", detail)
 
     @app.exception_handler(StarletteHTTPException)
-    async def http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+    async def http_error(request: Request, exc: StarletteHTTPException) -> Response:
+        if isinstance(exc.__cause__, ClientDisconnect):
+            return _client_gone(request)
         if exc.status_code == codes.HTTP_ERROR.status and exc.__cause__ is not None:
             # The framework could not parse a body it reads itself (a configuration, a build request): bad input.
             return _error(codes.BAD_INPUT, _unparsable(exc.__cause__))
         spec = _HTTP_CODES.get(exc.status_code, codes.HTTP_ERROR)
         return _error(spec, str(exc.detail), headers=getattr(exc, "headers", None), status=exc.status_code)
+
+    @app.exception_handler(ClientDisconnect)
+    async def client_disconnected(request: Request, exc: ClientDisconnect) -> Response:
+        return _client_gone(request)
 
     @app.exception_handler(Exception)
     async def unexpected(request: Request, exc: Exception) -> JSONResponse:

@@ -11,6 +11,7 @@ from typing import Any, TypeVar
 from fastapi import APIRouter, Request, Response
 from pydantic import BaseModel, ValidationError
 from starlette.datastructures import UploadFile
+from starlette.requests import ClientDisconnect
 
 import schemas
 from schemas import CELL_PATTERN, MAX_FRAMES
@@ -76,6 +77,8 @@ def _image(data: bytes, kind: str) -> schemas.ImageData:
 async def _form(request: Request) -> Any:
     try:
         return await request.form(max_files=MAX_FRAMES, max_fields=16)
+    except ClientDisconnect:
+        raise  # the client went away: not a malformed body (see service.api.app)
     except Exception as exc:  # multipart parse errors come in several classes
         raise BadInput(f"malformed multipart body: {exc}") from None
 

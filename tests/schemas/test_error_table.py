@@ -56,6 +56,7 @@ EXPECTED = {
     "ambiguous_scene": (422, False, client.InvalidInput),
     "images_busy": (429, True, client.ServerError),
     "cell_quarantined": (503, False, client.Unavailable),
+    "client_disconnected": (499, False, client.ServerError),
 }
 
 
