@@ -108,3 +108,37 @@ def test_bad_encode_arguments(picture: np.ndarray) -> None:
         encode_image(picture, "gif")  # type: ignore[arg-type]
     with pytest.raises(ImageDecodeError, match="quality"):
         encode_image(picture, "jpeg", 0)
+
+
+@pytest.mark.parametrize("fmt", ["PNG", "JPEG"])
+@pytest.mark.parametrize("orientation", range(1, 9))
+def test_exif_orientation_is_applied_as_viewers_do(fmt: str, orientation: int) -> None:
+    import io
+
+    from PIL import Image, ImageOps
+
+    rgb = np.random.default_rng(orientation).integers(0, 255, (5, 7, 3), dtype=np.uint8)
+    im = Image.fromarray(rgb)
+    exif = im.getexif()
+    exif[0x0112] = orientation
+    out = io.BytesIO()
+    im.save(out, fmt, exif=exif.tobytes(), **({"quality": 100, "subsampling": 0} if fmt == "JPEG" else {}))
+    shown = np.asarray(ImageOps.exif_transpose(Image.open(io.BytesIO(out.getvalue()))).convert("RGB"))[:, :, ::-1]
+    got = load_image(out.getvalue())
+    assert got.shape == shown.shape
+    assert int(np.abs(got.astype(int) - shown.astype(int)).max()) <= (0 if fmt == "PNG" else 8)
+
+
+def test_transparency_is_composited_onto_white() -> None:
+    import cv2
+
+    bgra = np.zeros((2, 2, 4), np.uint8)
+    bgra[0, 0] = (10, 20, 30, 255)  # opaque
+    bgra[1, 1] = (0, 0, 200, 128)  # half transparent red over white
+    ok, png = cv2.imencode(".png", bgra)
+    assert ok
+    for image in (png.tobytes(), bgra):
+        got = load_image(image)
+        assert got[0, 0].tolist() == [10, 20, 30]
+        assert got[0, 1].tolist() == [255, 255, 255] and got[1, 0].tolist() == [255, 255, 255]
+        assert got[1, 1].tolist() == [127, 127, 227]
