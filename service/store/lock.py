@@ -82,6 +82,11 @@ class DataDirLock:
             try:
                 fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
             except OSError as exc:
+                if exc.errno in (errno.EROFS, errno.EACCES, errno.EPERM):
+                    raise DataDirUnusable(
+                        f"the data folder {self.data_dir} is read-only: its lock file {LOCK_NAME} cannot be opened "
+                        f"for writing ({exc.strerror or exc}); make the folder writable or choose another folder"
+                    ) from None
                 raise DataDirUnusable(
                     f"cannot use the data folder {self.data_dir}: its lock file cannot be opened for writing "
                     f"({exc.strerror or exc})"

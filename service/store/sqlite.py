@@ -26,8 +26,11 @@ SQLite (full disk, I/O error, a lock held too long) is raised as
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import sqlite3
+import tempfile
 import threading
 import time
 from collections.abc import Iterator, Sequence
@@ -90,6 +93,18 @@ _COLUMNS = {
     "checkpoints": {"cell", "event_id", "events", "ts", "state"},
     "cameras": {"cell", "setup"},
 }
+
+
+def _writable(folder: Path) -> bool:
+    """Whether a file can be created in ``folder`` (tried, not guessed from mode bits, which root ignores)."""
+    try:
+        fd, name = tempfile.mkstemp(prefix=".artgrid-probe-", dir=folder)
+    except OSError:
+        return False
+    os.close(fd)
+    with contextlib.suppress(OSError):
+        os.unlink(name)
+    return True
 
 
 def _row(r: sqlite3.Row) -> LogRow:
@@ -155,13 +170,32 @@ class SQLiteStore(Store):
                         f"{self.path} is not an ARTgrid memory file: its table {table!r} lacks the columns "
                         f"{sorted(wanted - have)} (move it away or choose another data folder)"
                     )
+            # A file the system will not let us write opens read-only without a word: find out now (a write
+            # rolled back), not at the first learn.
+            db.execute("BEGIN IMMEDIATE")
+            try:
+                db.execute(f"PRAGMA user_version={version}")
+            finally:
+                self._rollback()
             if version < SCHEMA_VERSION:
                 # Files from before versioning (0) have exactly the tables of version 1: stamp them.
                 db.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
         except sqlite3.DatabaseError as exc:
-            raise StoreError(
-                f"{self.path} is not an ARTgrid memory file ({exc}); move it away or choose another data folder"
-            ) from None
+            raise StoreError(self._unusable(exc)) from None
+
+    def _unusable(self, exc: sqlite3.DatabaseError) -> str:
+        """Why the file cannot be opened, as what it is: not ours, or a file or folder that cannot be written."""
+        name = getattr(exc, "sqlite_errorname", "")
+        if name.startswith(("SQLITE_READONLY", "SQLITE_CANTOPEN", "SQLITE_PERM", "SQLITE_AUTH")):
+            folder = self.path.parent
+            if not _writable(folder):
+                return (f"the data folder {folder} is read-only: SQLite must create its journal files beside "
+                        f"{DB_NAME} ({exc}); make the folder writable or choose another data folder")
+            return (f"{self.path} cannot be written ({exc}): make the file writable by this user or choose "
+                    "another data folder")
+        if name.startswith(("SQLITE_NOTADB", "SQLITE_CORRUPT", "SQLITE_FORMAT")):
+            return f"{self.path} is not an ARTgrid memory file ({exc}); move it away or choose another data folder"
+        return f"cannot open {self.path} ({exc})"
 
     # -- plumbing -------------------------------------------------------------------------------------------------
 
