@@ -86,6 +86,9 @@ class Cell:
         self._back = _Buffer(net.copy(), last_id)
         self.events = events
         self.events_since_checkpoint = 0
+        #: events beyond ``checkpoint_every`` before the next checkpoint is tried, after one was deferred for
+        #: want of disk space (0: none deferred)
+        self.checkpoint_deferred = 0
         self.writer = asyncio.Lock()
         self._left = asyncio.Condition()
         self._pending: list[tuple[LearnEvent, int]] = []
@@ -200,6 +203,7 @@ class Cell:
         self._back = _Buffer(net.copy(), last_id)
         self.events = events
         self.events_since_checkpoint = 0
+        self.checkpoint_deferred = 0
 
     def _schedule_catch_up(self) -> None:
         async def run() -> None:

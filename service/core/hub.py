@@ -60,7 +60,7 @@ from service.core.errors import (
     StoreUnavailable,
     UnknownCategory,
 )
-from service.core.group import GroupCommit
+from service.core.group import GroupCommit, append_deferring
 from service.core.ratelimit import RateLimiter
 from service.core.replay import Loaded, Unloadable, apply_row, follow, grid_for, load, net_objects
 from service.perception.catalog import Catalog
@@ -659,7 +659,7 @@ class CellHub:
 
         async def commit(net: ARTgrid, accepted: list[int]) -> list[int]:
             k = len(accepted)
-            due = cell.events_since_checkpoint + k >= every
+            due = cell.events_since_checkpoint + k >= every + cell.checkpoint_deferred
             blob = await asyncio.to_thread(_state_bytes, net) if due else None
             entries = [
                 Append(cell.name, batch[i].logged, batch[i].sequence, batch[i].source, cell.events + j + 1,
@@ -668,16 +668,30 @@ class CellHub:
             ]
             try:
                 if self.settings.learn_batch == 1:  # a transaction per event, nothing shared
-                    ids = await asyncio.to_thread(store.append_many, entries)
+                    ids, checkpointed = await asyncio.to_thread(append_deferring, store, entries)
                 else:
-                    ids = await self._group_commit(store).commit(entries)
+                    ids, checkpointed = await self._group_commit(store).commit(entries)
             except StoreUnavailableError as exc:
                 log.error("the memory store refused a write: %s", exc)
                 if store.shared:  # the commit may have landed although its answer was lost: reload first
                     self._unsure.add(cell.name)
                 raise StoreUnavailable(
                     f"the memory store could not commit the change ({exc}); nothing was changed") from None
-            cell.events_since_checkpoint = 0 if due else cell.events_since_checkpoint + k
+            if not due:
+                cell.events_since_checkpoint += k
+            elif checkpointed or blob is None:
+                if cell.checkpoint_deferred:
+                    log.warning("cell %s: checkpoint written again after %d events", cell.name,
+                                cell.events_since_checkpoint + k)
+                cell.events_since_checkpoint = cell.checkpoint_deferred = 0
+            else:
+                # The disk had room for the log rows but not for the checkpoint: the events are committed (the
+                # log is the memory), the checkpoint waits --checkpoint-every more events. Said once.
+                if not cell.checkpoint_deferred:
+                    log.warning("cell %s: checkpoint deferred, the disk is full (the learning events were "
+                                "committed; a start replays the log since the last checkpoint)", cell.name)
+                cell.events_since_checkpoint += k
+                cell.checkpoint_deferred = cell.events_since_checkpoint
             return ids
 
         try:

@@ -47,7 +47,15 @@ class StoreError(RuntimeError):
 
 
 class StoreUnavailableError(RuntimeError):
-    """The database refused or failed a read or write (full disk, I/O, lost connection); try again later."""
+    """The database refused or failed a read or write (full disk, I/O, lost connection); try again later.
+
+    ``disk_full`` says the database had no room for the change: a smaller one (a log row without the checkpoint
+    due with it) may still fit.
+    """
+
+    def __init__(self, message: str, *, disk_full: bool = False) -> None:
+        super().__init__(message)
+        self.disk_full = disk_full
 
 
 class LeaseConflict(RuntimeError):

@@ -253,7 +253,8 @@ class PostgresStore(Store):
         except StoreError:
             raise
         except psycopg.Error as exc:
-            raise StoreUnavailableError(f"the PostgreSQL store failed ({_one_line(exc)})") from exc
+            full = isinstance(exc, psycopg.errors.DiskFull)  # SQLSTATE 53100: the server's disk is full
+            raise StoreUnavailableError(f"the PostgreSQL store failed ({_one_line(exc)})", disk_full=full) from exc
 
     @contextmanager
     def _tx(self) -> Iterator[psycopg.Connection[Any]]:

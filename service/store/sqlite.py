@@ -231,7 +231,8 @@ class SQLiteStore(Store):
                     self._rollback()
                     raise
             except sqlite3.Error as exc:
-                raise StoreUnavailableError(f"SQLite refused the change ({exc})") from exc
+                full = getattr(exc, "sqlite_errorname", "").startswith("SQLITE_FULL")
+                raise StoreUnavailableError(f"SQLite refused the change ({exc})", disk_full=full) from exc
 
     def _rollback(self) -> None:
         # SQLite may have rolled back already (SQLITE_FULL, SQLITE_IOERR); a second ROLLBACK would then raise

@@ -105,7 +105,10 @@ def test_full_disk_is_a_clear_error_and_memory_stays_with_the_store(tmp_path: Pa
             assert store is not None
             pages = store._db.execute("PRAGMA page_count").fetchone()[0]
             store._db.execute(f"PRAGMA max_page_count={pages}")  # the file cannot grow: a full disk
-            moved = [o.model_copy(update={"x": o.x + 40.0}) for o in ARCH]
+            # A log row longer than a page (it needs a new overflow page): neither it nor the checkpoint due with
+            # it fits, so nothing is committed, not even the row alone.
+            moved = [schemas.ObjectPose(type="cube", x=10.0 + 12 * (i % 15), y=10.0 + 12 * (i // 15))
+                     for i in range(150)]
             with pytest.raises(ServiceError, match="disk is full") as caught:
                 await hub.observe(schemas.Observation(cell="c", objects=moved))
             assert (caught.value.status, caught.value.code) == (503, "store_unavailable")
