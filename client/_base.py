@@ -39,6 +39,7 @@ from client._inputs import (
     frame_with_image,
     image_bytes,
     observation_parts,
+    plain,
 )
 from client._retry import RetryPolicy
 from schemas import (
@@ -455,7 +456,7 @@ class BaseClient:
     @staticmethod
     def _build_call(cell: str, request: BuildRequest | Mapping[str, Any]) -> Call[BuildOrder]:
         try:
-            req = request if isinstance(request, BuildRequest) else BuildRequest.model_validate(request)
+            req = request if isinstance(request, BuildRequest) else BuildRequest.model_validate(plain(request))
         except ValidationError as exc:
             raise InvalidInput.before_sending(f"build request: {exc.errors()[0]['msg']}") from None
         body = req.model_dump(mode="json", exclude_none=True)

@@ -2,6 +2,10 @@
 
 Everything is validated here, before anything is sent, so a typo fails fast with :class:`InvalidInput` and a
 learning event is never spent on a request the service would refuse.
+
+The service takes numbers strictly (no ``"100"`` for 100, no ``true`` for 1), so numbers computed with numpy
+(``numpy.int64`` type ids and indices, ``numpy.float32`` coordinates) are turned into the Python numbers they
+hold first (:func:`plain`); a ``numpy.bool_`` stays a boolean and is refused where a number is due.
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ __all__ = [
     "frame_with_image",
     "image_bytes",
     "image_type",
+    "plain",
 ]
 
 #: One object: a model, a dict of its fields, or a tuple ``(type, x, y[, rotation[, scale]])``.
@@ -69,9 +74,30 @@ def check_cell(cell: str) -> str:
     return cell
 
 
+def plain(value: Any) -> Any:
+    """``value`` with numpy scalars (at any depth of dicts, lists and tuples) as Python scalars.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> plain({"type": np.int64(100), "x": np.float32(90.5), "seq": (np.int16(0),)})
+    {'type': 100, 'x': 90.5, 'seq': (0,)}
+    """
+    if type(value).__module__ == "numpy" and getattr(value, "shape", None) == () and hasattr(value, "item"):
+        return value.item()
+    if isinstance(value, Mapping):
+        return {k: plain(v) for k, v in value.items()}
+    if isinstance(value, tuple):
+        return tuple(plain(v) for v in value)
+    if isinstance(value, list):
+        return [plain(v) for v in value]
+    return value
+
+
 def _coerce_object(obj: object, index: int) -> ObjectPose:
     if isinstance(obj, ObjectPose):
         return obj
+    obj = plain(obj)
     try:
         if isinstance(obj, Mapping):
             return ObjectPose.model_validate(dict(obj))
@@ -139,7 +165,7 @@ def coerce_frame(frame: FrameLike, index: int) -> Frame | tuple[bytes, str, str]
         if _is_image(frame):
             return image_bytes(frame)  # type: ignore[arg-type]
         if isinstance(frame, Mapping):
-            return Frame.model_validate(dict(frame))
+            return Frame.model_validate(plain(frame))
         return Frame(objects=coerce_objects(frame))  # type: ignore[arg-type]
     except InvalidInput as exc:
         raise _invalid(f"frames[{index}]: {exc.message}") from None
@@ -163,7 +189,7 @@ def coerce_config(config: CellConfig | Mapping[str, Any] | None) -> CellConfig:
     if isinstance(config, CellConfig):
         return config
     try:
-        return CellConfig.model_validate(dict(config))
+        return CellConfig.model_validate(plain(dict(config)))
     except ValidationError as exc:
         raise _invalid(f"config: {_describe(exc)}", exc) from None
     except (TypeError, ValueError):
@@ -204,7 +230,8 @@ def observation_parts(
     assert objects is not None
     try:
         return Observation(
-            cell=cell, mode=mode, objects=coerce_objects(objects), sequence=None if sequence is None else list(sequence)
+            cell=cell, mode=mode, objects=coerce_objects(objects),
+            sequence=None if sequence is None else plain(list(sequence)),
         )
     except ValidationError as exc:
         raise InvalidInput.before_sending(first_error(exc)) from None

@@ -9,6 +9,7 @@ nothing of the project; holds no logic beyond validation, the tables' look-ups a
 """
 
 from schemas._types import (
+    CATEGORY_ID_PATTERN,
     CELL_PATTERN,
     MAX_ANGLE,
     MAX_COORD,
@@ -38,6 +39,7 @@ from schemas.observe import (
 )
 
 __all__ = [
+    "CATEGORY_ID_PATTERN",
     "CELL_PATTERN",
     "ERRORS",
     "MAX_ANGLE",

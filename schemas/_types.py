@@ -29,6 +29,9 @@ MAX_IMAGE_BYTES = 20 * 1024 * 1024
 MAX_MESSAGE = 4000
 
 CELL_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$"
+#: A category id written out (a REST path segment, a Zenoh ``?id=`` parameter): ASCII digits only, so ``²``,
+#: ``٣``, ``+1``, ``1_0`` or `` 1`` are no ids.
+CATEGORY_ID_PATTERN = r"^[0-9]{1,10}$"
 TYPE_NAME_PATTERN = r"^[a-z][a-z0-9_-]{0,31}$"
 
 CellName = Annotated[
@@ -52,6 +55,10 @@ StrictCoordinate = Annotated[Coordinate, Strict()]
 StrictAngle = Annotated[Angle, Strict()]
 StrictScale = Annotated[Scale, Strict()]
 StrictIndex = Annotated[int, Strict(), Field(ge=0)]
+StrictUnit = Annotated[Unit, Strict()]
+StrictBool = Annotated[bool, Strict()]
+StrictReal = Annotated[float, Strict(), Field(allow_inf_nan=False)]
+StrictCategoryId = Annotated[int, Strict(), Field(ge=0, le=2**31 - 1)]
 TypeRef = Annotated[
     StrictTypeId | TypeName,
     Field(description="Object type, by catalog id (e.g. 100) or name (e.g. 'cube')."),

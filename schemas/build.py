@@ -6,7 +6,18 @@ from typing import Any, Literal, get_args
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from schemas._types import MAX_OBJECTS, Angle, CategoryId, CellName, Coordinate, ShortText
+from schemas._types import (
+    MAX_OBJECTS,
+    Angle,
+    CategoryId,
+    CellName,
+    Coordinate,
+    ShortText,
+    StrictAngle,
+    StrictBool,
+    StrictCategoryId,
+    StrictCoordinate,
+)
 from schemas.objects import AssemblyStep, ObjectPose
 from schemas.observe import ImageData
 
@@ -111,9 +122,9 @@ class Origin(BaseModel):
         extra="forbid", frozen=True, json_schema_extra={"examples": [{"x": 100.0, "y": 100.0, "rotation": 0.0}]}
     )
 
-    x: Coordinate
-    y: Coordinate
-    rotation: Angle = 0.0
+    x: StrictCoordinate
+    y: StrictCoordinate
+    rotation: StrictAngle = 0.0
 
 
 class BuildRequest(BaseModel):
@@ -143,15 +154,15 @@ class BuildRequest(BaseModel):
         },
     )
 
-    category: CategoryId | None = None
+    category: StrictCategoryId | None = None
     objects: list[ObjectPose] | None = Field(default=None, max_length=MAX_OBJECTS)
     image: ImageData | None = None
     parts: list[ObjectPose] | None = Field(default=None, max_length=MAX_OBJECTS)
     parts_image: ImageData | None = None
     origin: Origin | None = None
     order_id: str | None = Field(default=None, pattern=ORDER_ID_PATTERN)
-    publish: bool = True
-    dry_run: bool = False
+    publish: StrictBool = True
+    dry_run: StrictBool = False
 
     @model_validator(mode="after")
     def _one_of_each(self) -> BuildRequest:

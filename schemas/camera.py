@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from schemas._types import CellName, Unit
+from schemas._types import CellName, StrictBool, StrictUnit, Unit
 
 __all__ = ["CameraInfo", "CameraSettings"]
 
@@ -51,6 +51,6 @@ class CameraSettings(BaseModel):
 
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"min_confidence": 0.6}]})
 
-    min_confidence: Unit | None = None
-    clear_calibration: bool = False
-    clear_background: bool = False
+    min_confidence: StrictUnit | None = None
+    clear_calibration: StrictBool = False
+    clear_background: StrictBool = False

@@ -2,29 +2,32 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, Strict
 
-from schemas._types import CategoryId, CellName, Unit
+from schemas._types import CategoryId, CellName, StrictBool, StrictReal, StrictUnit
 from schemas.objects import AssemblyStep, MTOObject
 
 
 class LevelParams(BaseModel):
-    """Parameters of one ARTgrid level; any field left out takes the network's default."""
+    """Parameters of one ARTgrid level; any field left out takes the network's default.
+
+    Numbers arrive as numbers: ``"0.5"`` or ``true`` for a number (or ``1`` for a flag) is refused, not coerced.
+    """
 
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"vigilance": 0.81, "beta": 0.08}]})
 
-    vigilance: Unit | None = None
-    beta: Unit | None = None
+    vigilance: StrictUnit | None = None
+    beta: StrictUnit | None = None
     law: Literal["proportional", "fuzzy"] | None = None
-    shadow_alpha: Unit | None = None
-    shadow_lmax: int | None = Field(default=None, ge=1, le=64)
-    shadow_k: Literal[1, 2] | None = None
-    ras_weights: tuple[float, float, float, float] | None = None
-    ras_limit: Unit | None = None
-    d_min: float | None = Field(default=None, ge=0.0, le=1000.0, allow_inf_nan=False)
-    d_max: float | None = Field(default=None, ge=0.0, le=1000.0, allow_inf_nan=False)
+    shadow_alpha: StrictUnit | None = None
+    shadow_lmax: Annotated[int, Strict()] | None = Field(default=None, ge=1, le=64)
+    shadow_k: Annotated[int, Strict(), Field(ge=1, le=2)] | None = None
+    ras_weights: tuple[StrictReal, StrictReal, StrictReal, StrictReal] | None = None
+    ras_limit: StrictUnit | None = None
+    d_min: StrictReal | None = Field(default=None, ge=0.0, le=1000.0)
+    d_max: StrictReal | None = Field(default=None, ge=0.0, le=1000.0)
 
 
 class CellConfig(BaseModel):
@@ -37,7 +40,7 @@ class CellConfig(BaseModel):
 
     ga1: LevelParams | None = None
     ga2: LevelParams | None = None
-    registration: Literal["align", "centroid", "none"] | bool | None = Field(
+    registration: Literal["align", "centroid", "none"] | StrictBool | None = Field(
         default=None,
         description=(
             "How inputs are translated before matching: 'align' (default for new cells: the centroid as first "
@@ -45,10 +48,10 @@ class CellConfig(BaseModel):
             "(the objects' centroid to the grid centre), 'none'. true/false mean 'centroid'/'none'."
         ),
     )
-    align_window: int | None = Field(
+    align_window: Annotated[int, Strict()] | None = Field(
         default=None, ge=0, le=48, description="Largest alignment shift in units per axis; 0 = centroid behaviour."
     )
-    flat: bool | None = None
+    flat: StrictBool | None = None
     choice: Literal["score", "fuzzy"] | None = None
 
 

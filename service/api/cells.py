@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import re
 from typing import Annotated
 
 from fastapi import APIRouter, Body, Path, Query, Request, Response
+from pydantic import BeforeValidator
 
 import schemas
-from schemas import CELL_PATTERN
+from schemas import CATEGORY_ID_PATTERN, CELL_PATTERN
 from schemas.errors import (
     CATEGORY_NOT_FOUND,
     CELL_EXISTS,
@@ -24,7 +26,16 @@ __all__ = ["router"]
 router = APIRouter(prefix="/cells", tags=["cells"])
 
 CellPath = Annotated[str, Path(pattern=CELL_PATTERN, description="Cell name", max_length=64)]
-CategoryPath = Annotated[int, Path(ge=0, le=2**31 - 1, description="Category id")]
+
+
+def _category_id(value: object) -> object:
+    # Before int parsing, which would take '+1', ' 1' and '1_0' for ids.
+    if isinstance(value, str) and not re.fullmatch(CATEGORY_ID_PATTERN, value):
+        raise ValueError(f"a category id is 1-10 ASCII digits, got {value[:40]!r}")
+    return value
+
+
+CategoryPath = Annotated[int, BeforeValidator(_category_id), Path(ge=0, le=2**31 - 1, description="Category id")]
 SNAPSHOT_MEDIA = "application/vnd.artgrid.cell+npz"
 _LIST_ERRORS = errors(UNAUTHORIZED, forwarded=False)
 _CELL_ERRORS = errors(UNAUTHORIZED, CELL_NOT_FOUND)

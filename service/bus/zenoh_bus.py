@@ -72,6 +72,7 @@ import pydantic
 import zenoh
 
 from schemas import (
+    CATEGORY_ID_PATTERN,
     MAX_IMAGE_BYTES,
     MAX_MESSAGE,
     ErrorReply,
@@ -690,7 +691,7 @@ class ZenohBus:
     async def _categories(self, cell: str, category_id: str | None) -> str:
         if category_id is None:
             return (await self.hub.categories(cell)).model_dump_json()
-        if not (category_id.isascii() and category_id.isdigit()) or len(category_id) > 10:
+        if not re.fullmatch(CATEGORY_ID_PATTERN, category_id):
             raise BadInput(f"parameter id={category_id!r}: expected a category id (a non-negative integer)")
         return (await self.hub.category(cell, int(category_id))).model_dump_json()
 
