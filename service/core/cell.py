@@ -28,11 +28,12 @@ threads.
 from __future__ import annotations
 
 import asyncio
+import contextvars
 import logging
 from collections import deque
 from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -40,7 +41,11 @@ import numpy.typing as npt
 import schemas
 from service.artgrid import ARTgrid, ARTgridResult, ObjectTuple
 
-__all__ = ["Cell", "LearnEvent"]
+if TYPE_CHECKING:
+    from service.perception.objects import Scene
+    from service.store import LoggedObject
+
+__all__ = ["Cell", "LearnEvent", "QueuedLearn"]
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -53,6 +58,22 @@ class LearnEvent:
     grid: npt.NDArray[np.float32]
     objects: tuple[ObjectTuple, ...]
     sequence: tuple[int, ...] | None
+
+
+@dataclass
+class QueuedLearn:
+    """A learning event waiting on its cell's queue for the writer (``CellHub._learn``), and its reply's future."""
+
+    scene: Scene
+    objs: tuple[ObjectTuple, ...]
+    sequence: tuple[int, ...] | None
+    source: str
+    logged: list[LoggedObject]
+    seen: list[schemas.SeenObject]
+    disappeared: list[schemas.SeenObject]
+    created: bool
+    reply: asyncio.Future[schemas.ObserveReply]
+    context: contextvars.Context
 
 
 class _Buffer:
@@ -95,8 +116,8 @@ class Cell:
         self._tasks: set[asyncio.Task[None]] = set()
         self.deleted = False
         self.recent: deque[schemas.ObserveReply] = deque(maxlen=100)
-        #: learning events waiting for the writer (the hub's queued items; see ``CellHub._learn``)
-        self.queue: list[Any] = []
+        #: learning events waiting for the writer, in arrival order (see ``CellHub._learn_queued``)
+        self.queue: list[QueuedLearn] = []
 
     # -- readers --------------------------------------------------------------------------------------------------
 

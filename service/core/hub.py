@@ -29,7 +29,6 @@ import time
 import uuid
 from collections import Counter
 from collections.abc import Awaitable, Callable, Sequence
-from dataclasses import dataclass
 from typing import Any, TypeVar
 
 import numpy as np
@@ -41,7 +40,7 @@ from service.artgrid import ARTgrid, ARTgridConfig, ARTgridResult, ObjectTuple
 from service.core import convert
 from service.core.build import BuildBook, Part, plan_order, where_it_stands
 from service.core.camera import CameraSetup
-from service.core.cell import Cell, LearnEvent
+from service.core.cell import Cell, LearnEvent, QueuedLearn
 from service.core.errors import (
     AmbiguousScene,
     BadInput,
@@ -68,7 +67,7 @@ from service.perception.errors import ImageTooLargeError, PerceptionError
 from service.perception.imageio import ImageLimits
 from service.perception.objects import Scene
 from service.settings import Settings
-from service.store import Append, LeaseConflict, LoggedObject, LogRow, Store, StoreUnavailableError, encode, open_store
+from service.store import Append, LeaseConflict, LogRow, Store, StoreUnavailableError, encode, open_store
 from service.store.snapshot import ImportLimits, ImportRefused, ImportTooLarge, read_cell_snapshot
 
 __all__ = ["CellHub", "Listener"]
@@ -80,22 +79,6 @@ _CELL_RE = re.compile(CELL_PATTERN)
 EXPORT_KIND = "artgrid-cell-export"
 class _Retry(Exception):
     """The cell was deleted while the event queued: the request starts over (and creates the cell afresh)."""
-
-
-@dataclass
-class _Queued:
-    """A learning event waiting for its cell's writer, and the future of its reply."""
-
-    scene: Scene
-    objs: tuple[ObjectTuple, ...]
-    sequence: tuple[int, ...] | None
-    source: str
-    logged: list[LoggedObject]
-    seen: list[schemas.SeenObject]
-    disappeared: list[schemas.SeenObject]
-    created: bool
-    reply: asyncio.Future[schemas.ObserveReply]
-    context: contextvars.Context
 
 
 async def _in_store(fn: Callable[..., T], *args: Any, failed: str, **kwargs: Any) -> T:
@@ -600,7 +583,7 @@ class CellHub:
         logged = convert.logged(scene)
         while True:
             cell, created = await self._get_or_create(name, client)
-            item = _Queued(scene, objs, sequence, source, logged, seen, disappeared, created,
+            item = QueuedLearn(scene, objs, sequence, source, logged, seen, disappeared, created,
                            asyncio.get_running_loop().create_future(), contextvars.copy_context())
             cell.queue.append(item)
             async with cell.writer:
@@ -629,7 +612,7 @@ class CellHub:
             if not isinstance(exc, Exception):
                 raise
 
-    async def _learn_batch(self, cell: Cell, batch: list[_Queued]) -> None:
+    async def _learn_batch(self, cell: Cell, batch: list[QueuedLearn]) -> None:
         if cell.deleted:
             for it in batch:
                 it.reply.set_exception(_Retry())
