@@ -81,40 +81,59 @@ def start_server(
     port: int | None = None,
     wait: bool = True,
     address_space: int | None = None,
+    until_log: str | None = None,
+    limit: float = 60.0,
 ) -> Server:
-    """Start ``artgrid serve`` with Zenoh off; wait until /readyz answers 200.
+    """Start ``artgrid serve`` with Zenoh off; wait until /readyz answers 200 (or, with ``until_log``, until its
+    log holds that text, for an instance that waits before it serves).
 
-    ``address_space`` (bytes) runs the server under that ``RLIMIT_AS``, so a memory regression fails the test
-    instead of taking the machine down.
+    The port is the OS's choice unless ``port`` is given; when another process took it in the meantime (the
+    server exits naming the port in use), it starts again on a fresh one. ``address_space`` (bytes) runs the server
+    under that ``RLIMIT_AS``, so a memory regression fails the test instead of taking the machine down.
     """
-    port = port or free_port()
+    for attempt in range(5):
+        server = _launch(data_dir, args, env, port or free_port(), address_space)
+        if not wait:
+            return server
+        deadline = time.monotonic() + limit
+        while time.monotonic() < deadline:
+            if server.proc.poll() is not None:
+                break
+            if until_log is not None:
+                if until_log in server.log():
+                    return server
+            else:
+                try:
+                    if httpx.get(f"{server.url}/readyz", timeout=1.0).status_code == 200:
+                        return server
+                except httpx.HTTPError:
+                    pass
+            time.sleep(0.05)
+        else:
+            server.stop(signal.SIGKILL)
+            raise RuntimeError(f"server did not become ready: {server.log()}")
+        if port is None and f"port {server.port} on 127.0.0.1 is in use" in server.log() and attempt < 4:
+            continue  # lost the race for the port
+        raise RuntimeError(f"server exited with {server.proc.returncode}: {server.log()}")
+    raise AssertionError("unreachable")
+
+
+def _launch(
+    data_dir: Path, args: tuple[str, ...], env: dict[str, str] | None, port: int, address_space: int | None
+) -> Server:
     full_env = {k: v for k, v in os.environ.items() if not k.startswith("ARTGRID_")}
     full_env["ARTGRID_ZENOH_ENABLED"] = "false"
     full_env.update(env or {})
     cmd = [sys.executable, "-m", "client.cli", "serve", "--port", str(port), "--data-dir", str(data_dir),
-           "--log-level", "warning", *args]
+           "--log-level", "warning", *args]  # fmt: skip
     data_dir.parent.mkdir(parents=True, exist_ok=True)
     log_path = data_dir.parent / f"server-{port}.log"
     with open(log_path, "ab") as log:
         proc = subprocess.Popen(
             cmd, env=full_env, stdout=subprocess.DEVNULL, stderr=log,
             preexec_fn=None if address_space is None else _limit_address_space(address_space),
-        )
-    server = Server(data_dir, port, proc, log_path)
-    if not wait:
-        return server
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(f"server exited with {proc.returncode}: {server.log()}")
-        try:
-            if httpx.get(f"{server.url}/readyz", timeout=1.0).status_code == 200:
-                return server
-        except httpx.HTTPError:
-            pass
-        time.sleep(0.05)
-    server.stop(signal.SIGKILL)
-    raise RuntimeError("server did not become ready")
+        )  # fmt: skip
+    return Server(data_dir, port, proc, log_path)
 
 
 @pytest.fixture
