@@ -214,6 +214,13 @@ class CellHub:
                 if not waiting:
                     log.warning("standby: %s; taking the cells over when that lease ends", exc)
                     waiting = True
+            except StoreUnavailableError as exc:
+                if not self.settings.standby:
+                    raise
+                # A standby outlives a database restart: it goes on waiting once the database is back.
+                log.warning("standby: cannot reach the store (%s); trying again", exc)
+                await asyncio.sleep(1.0)
+                continue
             await self._follow(store, warm)
 
     async def _follow(self, store: Store, warm: dict[str, Loaded]) -> None:

@@ -13,10 +13,22 @@ returns. Two more tables:
   and an expiry on the *database's* clock, renewed every third of the lease time by a background thread. The
   claim runs under a table lock; it first deletes expired rows, then refuses (or, as a standby, waits) while a
   live row of another session has an overlapping pattern. Every write transaction begins by checking, with a
-  shared row lock, that this session's lease is still live (a fence): a takeover deletes an expired lease only
-  once no write holding it is in flight, and an instance whose lease is gone can never write again. So two
-  instances never write one cell, whatever the Zenoh network sees, and a cell whose owner died can be taken over
-  by any instance whose patterns match, from the database alone, once the lease has expired.
+  shared row lock, that this session's lease is still live (a fence): a takeover deletes a lease only once no
+  write holding it is in flight, and an instance whose lease is gone can never write again. So two instances
+  never write one cell, whatever the Zenoh network sees, and a cell whose owner died can be taken over by any
+  instance whose patterns match, from the database alone, once the lease has expired.
+
+  An instance also keeps one connection of its own for the lease: it claims and renews over it, and on it holds
+  a session-level advisory lock under a random key recorded in its lease rows (``lock_key``), with the run of the
+  server it holds it on (``locked_on``, ``pg_postmaster_start_time()``; each renewal takes the lock again and
+  writes the run anew). When its process dies (SIGKILL, a crash, the OOM killer) its host closes that connection,
+  the server ends the backend, and the lock is gone at once. A lease recorded as locked on *this* run of the server
+  whose lock nobody holds has lost its holder, and ends then and there as if expired: a waiting standby takes it
+  over within a poll (``CLAIM_POLL``), and an instance started afterwards is not refused. If the holder still lives
+  (its lease connection alone was cut), the fence keeps its writes out and its next renewal finds the lease gone.
+  A lost host, a frozen process or a network split close no connection (until the server's TCP keepalive gives
+  up on it): their leases end by expiry, and so does every lease after a database restart (every lock is gone,
+  nobody died) until its holder renews it.
 
 Where the password comes from, in order: the ``password_file`` (``--store-password-file``, first line), the
 address itself, then libpq's own sources (``PGPASSWORD``, ``PGPASSFILE`` / ``~/.pgpass``); the other libpq
@@ -29,9 +41,11 @@ and reconnects, so the service recovers by itself when the database returns.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import re
+import secrets
 import threading
 import time
 import uuid
@@ -64,7 +78,7 @@ __all__ = ["SCHEMA_VERSION", "PostgresStore", "schema_version"]
 log = logging.getLogger(__name__)
 
 #: The schema this code reads and writes.
-SCHEMA_VERSION: Final = 2
+SCHEMA_VERSION: Final = 3
 #: The steps from one version to the next: ``_MIGRATIONS[v]`` turns version v - 1 into v.
 _MIGRATIONS: Final[dict[int, tuple[str, ...]]] = {
     1: (
@@ -101,9 +115,34 @@ _MIGRATIONS: Final[dict[int, tuple[str, ...]]] = {
             PRIMARY KEY (session, pattern)
         )""",
     ),
+    3: (
+        "ALTER TABLE leases ADD COLUMN lock_key integer",
+        "ALTER TABLE leases ADD COLUMN locked_on timestamptz",
+    ),
 }
 #: Key of the advisory lock that serialises schema creation and migration between instances.
 _SCHEMA_LOCK: Final = 0x61727467  # "artg"
+#: First key of the advisory locks that lease connections hold (the second one is the lease's ``lock_key``).
+_LEASE_LOCK: Final = 0x61726C73  # "arls"
+
+
+def _locked_on(key: str) -> str:
+    """SQL: take the lease lock ``key`` (a no-op while this connection holds it) and give the run of the server it
+    is held on; NULL when another backend holds that key (an old connection of ours the server has not ended yet, a
+    clash of random keys): that lease then ends by expiry only."""
+    return f"CASE WHEN pg_try_advisory_lock({_LEASE_LOCK}, {key}) THEN pg_postmaster_start_time() END"
+
+
+#: SQL, of a lease row ``l``: its holder took its lock on this run of the server, and nobody holds it now, so the
+#: holder's lease connection has closed (its process died, or its host closed it).
+_GONE: Final = (
+    "(l.locked_on = pg_postmaster_start_time() AND NOT EXISTS (SELECT 1 FROM pg_locks k "
+    f"WHERE k.locktype = 'advisory' AND k.classid = {_LEASE_LOCK} AND k.objid = l.lock_key::oid "
+    "AND k.objsubid = 2 AND k.granted "
+    "AND k.database = (SELECT oid FROM pg_database WHERE datname = current_database())))"
+)
+#: Seconds between two looks of a waiting claim at the leases that block it (at most; it also wakes at expiry).
+CLAIM_POLL: Final = 0.1
 _PASSWORD_IN_URL = re.compile(r"(://[^:/@]*):[^@/]*@")
 
 
@@ -190,6 +229,7 @@ class PostgresStore(Store):
         kwargs: dict[str, Any] = {"connect_timeout": max(1, round(connect_timeout))}
         if password_file is not None:
             kwargs["password"] = _read_password(password_file)
+        self._kwargs = kwargs
         try:
             with psycopg.connect(url, **kwargs) as conn:  # the real reason of a refusal, in one line
                 self.migrated = self._prepare(conn, migrate)
@@ -198,8 +238,15 @@ class PostgresStore(Store):
         # A short reconnect_timeout: the pool gives a failed reconnection up after 2 s and starts afresh on the next
         # request, so the service is back within seconds of the database (the pool's backoff would grow instead).
         self._pool: ConnectionPool[psycopg.Connection[Any]] = ConnectionPool(
-            url, min_size=1, max_size=max(1, pool_size), kwargs=kwargs, open=False, timeout=pool_timeout,
-            check=ConnectionPool.check_connection, reconnect_timeout=2.0, name="artgrid-store",
+            url,
+            min_size=1,
+            max_size=max(1, pool_size),
+            kwargs=kwargs,
+            open=False,
+            timeout=pool_timeout,
+            check=ConnectionPool.check_connection,
+            reconnect_timeout=2.0,
+            name="artgrid-store",
         )
         try:
             self._pool.open(wait=True, timeout=max(connect_timeout, 1.0))
@@ -212,6 +259,11 @@ class PostgresStore(Store):
         self._renewer: threading.Thread | None = None
         self._stop = threading.Event()
         self.lost = False
+        #: this instance's own connection for the lease: claims and renewals run on it, and it holds the advisory
+        #: lock that tells the others this instance is still connected (see the module's text)
+        self._lease_conn: psycopg.Connection[Any] | None = None
+        self._lease_mutex = threading.Lock()
+        self._announced = ""
 
     # -- schema ---------------------------------------------------------------------------------------------------
 
@@ -398,9 +450,7 @@ class PostgresStore(Store):
                 return
             for r in rows:
                 seq = None if r["sequence"] is None else tuple(int(i) for i in json.loads(r["sequence"]))
-                yield LogRow(
-                    int(r["id"]), r["cell"], r["ts"], r["source"], r["mode"], load_objects(r["objects"]), seq
-                )
+                yield LogRow(int(r["id"]), r["cell"], r["ts"], r["source"], r["mode"], load_objects(r["objects"]), seq)
             last = int(rows[-1]["id"])
 
     def last_id(self, cell: str) -> int:
@@ -426,11 +476,12 @@ class PostgresStore(Store):
     # -- leases ---------------------------------------------------------------------------------------------------
 
     def holders(self) -> list[tuple[str, str, float]]:
-        """The live leases: (pattern, instance, seconds left), by instance."""
+        """The live leases: (pattern, instance, seconds left), by instance; a lease whose holder is gone from the
+        database (see the module's text) is not live, however long it has left."""
         with self._conn() as conn:
             rows = conn.execute(
-                "SELECT pattern, instance, extract(epoch FROM expires - now()) FROM leases "
-                "WHERE expires > now() ORDER BY instance, pattern"
+                "SELECT pattern, instance, extract(epoch FROM expires - now()) FROM leases l "
+                f"WHERE expires > now() AND NOT {_GONE} ORDER BY instance, pattern"
             ).fetchall()
         return [(r[0], r[1], float(r[2])) for r in rows]
 
@@ -449,58 +500,134 @@ class PostgresStore(Store):
     def claim(self, instance: str, patterns: Sequence[str], *, wait: float = 0.0) -> None:
         if self._session is not None:
             raise RuntimeError("this store has claimed its cells already")
-        session = uuid.uuid4()
         deadline = time.monotonic() + max(0.0, wait)
-        announced = False
-        while True:
-            with self._conn() as conn:
-                # SHARE ROW EXCLUSIVE conflicts with itself: one claim at a time. Deleting an expired lease waits
-                # for every write transaction still holding it (they lock it FOR SHARE).
+        with self._lease_mutex:
+            try:
+                while True:
+                    session = uuid.uuid4()
+                    blocking = self._try_claim(instance, patterns, session)
+                    if not blocking:
+                        break
+                    pattern, holder, left = blocking[0]
+                    message = (
+                        f"cells {patterns[0] if len(patterns) == 1 else list(patterns)!r} overlap cells {pattern!r} "
+                        f"leased in the database to the live instance {holder!r} ({left:.1f} s left)"
+                    )
+                    now = time.monotonic()
+                    if now >= deadline:
+                        raise LeaseConflict(
+                            message + "; one writer per cell: stop that instance or choose other --cells"
+                        )
+                    if self._announced != holder:
+                        log.warning("%s: waiting for the lease to end", message)
+                        self._announced = holder
+                    # Wake when the first blocking lease expires (on the database's clock), and meanwhile look
+                    # often enough to see its holder's lease connection close.
+                    soonest = min(left for _, _, left in blocking)
+                    time.sleep(max(0.0, min(soonest, CLAIM_POLL, deadline - now)))
+            except LeaseConflict:
+                raise  # the lease connection stays open for the next try of a standby
+            except BaseException:
+                self._lease_close()
+                raise
+        self._session = session
+        self._instance = instance
+        self._patterns = list(patterns)
+        self._stop.clear()
+        self.lost = False
+        self._renewer = threading.Thread(target=self._renew_loop, name="artgrid-lease", daemon=True)
+        self._renewer.start()
+        log.info("leased cells %s in %s for instance %r", list(patterns), self.location, instance)
+
+    def _lease(self) -> psycopg.Connection[Any]:
+        """This instance's own connection for the lease (opened again when it broke)."""
+        conn = self._lease_conn
+        if conn is not None and not conn.closed and not conn.broken:
+            return conn
+        self._lease_close()
+        try:
+            conn = psycopg.connect(self.url, autocommit=True, **self._kwargs)
+            # An idle-session limit of the server would end it between two renewals: the owner would look gone.
+            with contextlib.suppress(psycopg.errors.UndefinedObject):  # servers before 14 have no such limit
+                conn.execute("SET idle_session_timeout = 0")
+        except psycopg.Error as exc:
+            raise StoreUnavailableError(f"the PostgreSQL store failed ({_one_line(exc)})") from exc
+        self._lease_conn = conn
+        return conn
+
+    def _try_claim(self, instance: str, patterns: Sequence[str], session: uuid.UUID) -> list[tuple[str, str, float]]:
+        """One attempt, on the lease connection: the leases that still block ``patterns`` (none: ours now)."""
+        conn = self._lease()
+        try:
+            with conn.transaction():
+                # SHARE ROW EXCLUSIVE conflicts with itself (one claim at a time) and with renewals. Deleting a
+                # lease waits for every write transaction still holding it (they lock it FOR SHARE).
                 conn.execute("LOCK TABLE leases IN SHARE ROW EXCLUSIVE MODE")
-                conn.execute("DELETE FROM leases WHERE expires <= now()")
+                ended = conn.execute(
+                    f"DELETE FROM leases l WHERE expires <= now() OR {_GONE} "
+                    "RETURNING instance, pattern, expires > now()"
+                ).fetchall()
                 live = conn.execute(
                     "SELECT pattern, instance, extract(epoch FROM expires - now()) FROM leases"
                 ).fetchall()
                 blocking = [(p, i, float(left)) for p, i, left in live if any(patterns_overlap(m, p) for m in patterns)]
                 if not blocking:
-                    for pattern in dict.fromkeys(patterns):
-                        conn.execute(
-                            "INSERT INTO leases (pattern, instance, session, expires) "
-                            "VALUES (%s, %s, %s, now() + make_interval(secs => %s))",
-                            (pattern, instance, session, self.lease_seconds),
-                        )
-            if not blocking:
-                break
-            pattern, holder, left = blocking[0]
-            message = (
-                f"cells {patterns[0] if len(patterns) == 1 else list(patterns)!r} overlap cells {pattern!r} leased "
-                f"in the database to the live instance {holder!r} ({left:.1f} s left)"
+                    key = secrets.randbelow(2**31)
+                    conn.execute(
+                        "INSERT INTO leases (pattern, instance, session, expires, lock_key, locked_on) "
+                        f"SELECT p, %s, %s, now() + make_interval(secs => %s), %s, {_locked_on('%s::integer')} "
+                        "FROM unnest(%s::text[]) AS p",
+                        (instance, session, self.lease_seconds, key, key, list(dict.fromkeys(patterns))),
+                    )
+        except psycopg.Error as exc:
+            self._lease_close()
+            raise StoreUnavailableError(f"the PostgreSQL store failed ({_one_line(exc)})") from exc
+        gone: dict[str, list[str]] = {}
+        for holder, pattern, early in ended:
+            if early:
+                gone.setdefault(holder, []).append(pattern)
+        for holder, held in gone.items():
+            log.warning(
+                "the instance %r holding cells %s is gone from the database (its lease connection closed): "
+                "its lease is ended without waiting for it to expire",
+                holder,
+                sorted(held),
             )
-            if time.monotonic() >= deadline:
-                raise LeaseConflict(message + "; one writer per cell: stop that instance or choose other --cells")
-            if not announced:
-                log.warning("%s: waiting for the lease to end", message)
-                announced = True
-            time.sleep(min(max(0.05, left), self.lease_seconds / 4, max(0.05, deadline - time.monotonic())))
-        self._session = session
-        self._instance = instance
-        self._patterns = list(patterns)
-        self.lost = False
-        self._stop.clear()
-        self._renewer = threading.Thread(target=self._renew_loop, name="artgrid-lease", daemon=True)
-        self._renewer.start()
-        log.info("leased cells %s in %s for instance %r", list(patterns), self.location, instance)
+        return blocking
+
+    @property
+    def lease_backend(self) -> int | None:
+        """The server process id of this instance's lease connection (ending it ends the lease)."""
+        conn = self._lease_conn
+        return None if conn is None or conn.closed else int(conn.info.backend_pid)
+
+    def _lease_close(self) -> None:
+        conn, self._lease_conn = self._lease_conn, None
+        if conn is not None:
+            with contextlib.suppress(psycopg.Error):
+                conn.close()  # ends the backend, and so its advisory lock
 
     def renew(self) -> bool:
         """Extend this session's lease by the lease time; False when it is gone (taken over)."""
-        if self._session is None:
+        session = self._session
+        if session is None:
             return False
-        with self._conn() as conn:
-            cur = conn.execute(
-                "UPDATE leases SET expires = now() + make_interval(secs => %s) WHERE session = %s",
-                (self.lease_seconds, self._session),
-            )
-            return cur.rowcount > 0
+        with self._lease_mutex:
+            for attempt in (1, 2):  # a lease connection found broken is opened again at once
+                try:
+                    # The lock is taken again on every renewal (a no-op while held): after a database restart,
+                    # or over a new connection, the lease is tied to this run of the server once more.
+                    cur = self._lease().execute(
+                        "UPDATE leases SET expires = now() + make_interval(secs => %s), "
+                        f"locked_on = {_locked_on('lock_key')} WHERE session = %s",
+                        (self.lease_seconds, session),
+                    )
+                    return cur.rowcount > 0
+                except psycopg.Error as exc:
+                    self._lease_close()
+                    if attempt == 2:
+                        raise StoreUnavailableError(f"the PostgreSQL store failed ({_one_line(exc)})") from exc
+        raise AssertionError("unreachable")
 
     def _renew_loop(self) -> None:
         while not self._stop.wait(self.lease_seconds / 3):
@@ -523,10 +650,12 @@ class PostgresStore(Store):
         if self._renewer is not None and self._renewer is not threading.current_thread():
             self._renewer.join(timeout=10)
         self._renewer = None
-        if session is None:
-            return
-        try:
-            with self._conn() as conn:
-                conn.execute("DELETE FROM leases WHERE session = %s", (session,))
-        except StoreUnavailableError as exc:
-            log.warning("could not give the lease back (%s); it expires in %.0f s", exc, self.lease_seconds)
+        with self._lease_mutex:
+            try:
+                if session is not None:
+                    with self._conn() as conn:
+                        conn.execute("DELETE FROM leases WHERE session = %s", (session,))
+            except StoreUnavailableError as exc:
+                log.warning("could not give the lease back (%s); it expires in %.0f s", exc, self.lease_seconds)
+            finally:
+                self._lease_close()

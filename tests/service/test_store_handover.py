@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 import httpx
+import pytest
 from pgserver import PostgresServer
 
 from service.artgrid import ARTgrid, ARTgridConfig
@@ -17,6 +18,8 @@ from service.core.replay import replay, same_state
 from service.perception import Catalog, random_scene
 from service.store import decode
 from service.store.postgres import PostgresStore
+
+WAITING = "taking the cells over when that lease ends"
 
 
 def _scene(seed: int) -> list[dict[str, Any]]:
@@ -108,30 +111,41 @@ def _ready(url: str, limit: float = 60.0) -> float:
     raise AssertionError(f"{url} did not become ready")
 
 
-def test_a_standby_on_another_host_takes_over_after_sigkill(spawn, pg_url: str, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    common = ("--store", pg_url, "--lease-seconds", "2")
+@pytest.mark.parametrize("standby_starts", ["before", "after"])
+def test_a_standby_on_another_host_takes_over_after_sigkill(  # type: ignore[no-untyped-def]
+    spawn, pg_url: str, tmp_path: Path, standby_starts: str
+) -> None:
+    # A lease of five minutes: the standby serving within the two-minute hang detector below shows that it took
+    # over when the killed owner's connection closed, well within the lease time, not at the lease's expiry.
+    common = ("--store", pg_url, "--lease-seconds", "300")
     owner = spawn(*common, "--cells", "line-*", "--instance-name", "host-a", data_dir=tmp_path / "a" / "data")
-    standby = spawn(*common, "--cells", "*", "--standby", "--instance-name", "host-b",
-                    data_dir=tmp_path / "b" / "data", wait=False)  # fmt: skip
+
+    def start_standby():  # type: ignore[no-untyped-def]
+        # An overlapping pattern, its own folder: nothing shared with the owner but the database.
+        return spawn(*common, "--cells", "*", "--standby", "--instance-name", "host-b",
+                     data_dir=tmp_path / "b" / "data", until_log=WAITING if standby_starts == "before" else None,
+                     limit=120.0)  # fmt: skip
+
     senders = Senders("line-1").start(owner.url)
     senders.wait_for(5, "the owner's first learns")
-    # The standby waits for the lease: it does not answer while the owner lives.
-    deadline = time.monotonic() + 120  # a loaded machine can take long to start a Python process
-    while "taking the cells over when that lease ends" not in standby.log():
-        assert time.monotonic() < deadline and standby.proc.poll() is None, standby.log()
-        time.sleep(0.05)
-    try:
-        httpx.get(f"{standby.url}/readyz", timeout=1.0)
-        raise AssertionError("the standby answered while the owner held the lease")
-    except httpx.HTTPError:
-        pass
+    if standby_starts == "before":
+        standby = start_standby()  # returns once it waits for the lease
+        try:
+            httpx.get(f"{standby.url}/readyz", timeout=1.0)
+            raise AssertionError("the standby answered while the owner held the lease")
+        except httpx.HTTPError:
+            pass
     senders.wait_for(len(senders.acked) + 3, "more learns")
     time.sleep(random.Random(7).uniform(0.0, 0.4))
     owner.kill()
     killed = time.monotonic()
     senders.stop()
-    served_at = _ready(standby.url)
-    print(f"hand-over after SIGKILL: {served_at - killed:.2f} s (lease 2 s)")
+    if standby_starts == "after":
+        standby = start_standby()  # returns once it serves
+        served_at = time.monotonic()
+    else:
+        served_at = _ready(standby.url, limit=120.0)
+    print(f"hand-over after SIGKILL, standby started {standby_starts}: {served_at - killed:.2f} s (lease 300 s)")
     assert not senders.errors, senders.errors
     state, logged = _replayed(pg_url, "line-1")
     missing = sorted(set(senders.acked) - logged)

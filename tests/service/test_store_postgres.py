@@ -96,14 +96,14 @@ def test_schema_versions_newer_refused_older_migrated(pg_url: str, postgres: Pos
     with pytest.raises(StoreError, match=f"schema version {SCHEMA_VERSION + 1}, newer than this ARTgrid's") as newer:
         PostgresStore(pg_url)
     assert "\n" not in str(newer.value)
-    # An older database: the first version had no lease table.
-    postgres.psql(f"DROP TABLE leases; UPDATE artgrid_schema SET version = {SCHEMA_VERSION - 1}", db)
+    # An older database: the first version had no lease table (every step after it runs).
+    postgres.psql("DROP TABLE leases; UPDATE artgrid_schema SET version = 1", db)
     with pytest.raises(StoreError, match=r"older than this ARTgrid's .*'artgrid store migrate"):
         PostgresStore(pg_url)
     run = subprocess.run([sys.executable, "-m", "client.cli", "store", "migrate", "--store", pg_url],
                          capture_output=True, text=True, timeout=60)  # fmt: skip
     assert run.returncode == 0, run.stderr
-    assert f"from version {SCHEMA_VERSION - 1} to {SCHEMA_VERSION}" in run.stdout
+    assert f"from version 1 to {SCHEMA_VERSION}" in run.stdout
     assert postgres.psql("SELECT count(*) FROM leases", db) == "0"
     store = PostgresStore(pg_url)
     store.claim("x", ["*"])
