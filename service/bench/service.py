@@ -199,11 +199,33 @@ def main(argv: list[str]) -> int:
                    help=doc("also learn on this store beside SQLite, e.g. postgresql://... (a scratch database)",
                             default="none"))  # fmt: skip
     p.add_argument("--lease-seconds", type=float, default=2.0, help=doc("lease time of the hand-over run"))
+    p.add_argument("--handovers", type=int, default=6,
+                   help=doc("hand-overs measured with --store postgresql://..., in turn: the owner killed with "
+                            "SIGKILL while a standby waits, killed and the standby started after, frozen with "
+                            "SIGSTOP"))  # fmt: skip
+    p.add_argument("--store-only", action="store_true",
+                   help=doc("with --store, measure only the store figures (learning beside SQLite, "
+                            "hand-over)"))  # fmt: skip
     args = p.parse_args(argv)
-    levels = [int(x) for x in args.concurrency.split(",") if x.strip()]
-    if not levels or min(levels) < 1 or args.requests < 1 or args.learn_requests < 1 or args.categories < 1:
+    try:
+        levels = [int(x) for x in args.concurrency.split(",") if x.strip()]
+    except ValueError:
+        levels = []
+    if not levels or min(levels) < 1 or args.requests < 1 or args.learn_requests < 1 or args.categories < 1 \
+            or args.handovers < 0:  # fmt: skip
         print("artgrid bench service: counts must be positive", file=sys.stderr)
         return 2
+    if args.store_only:
+        if not args.store:
+            print("artgrid bench service: --store-only needs --store ADDRESS", file=sys.stderr)
+            return 2
+        from service.bench.store import store_figures
+
+        store = store_figures(args.store, args.learn_requests, levels, args.lease_seconds, args.handovers)
+        if args.json_path is not None:
+            args.json_path.write_text(json.dumps({"store": store}, indent=2))
+            print(f"figures written to {args.json_path}")
+        return 0
 
     cell = "bench"
     work = Path(tempfile.mkdtemp(prefix="artgrid-bench-"))
@@ -290,7 +312,7 @@ def main(argv: list[str]) -> int:
     if args.store:
         from service.bench.store import store_figures
 
-        figures["store"] = store_figures(args.store, args.learn_requests, levels, args.lease_seconds)
+        figures["store"] = store_figures(args.store, args.learn_requests, levels, args.lease_seconds, args.handovers)
     if args.json_path is not None:
         args.json_path.write_text(json.dumps(figures, indent=2))
         print(f"figures written to {args.json_path}")
