@@ -85,8 +85,10 @@ class PostgresServer:
         pwfile.unlink()
 
     def start(self, tries: int = 5) -> None:
-        """Start on a free port (the same one again after a :meth:`stop`), retrying on a lost race."""
-        for attempt in range(tries):
+        """Start on a free port, retrying on a lost race; after a :meth:`stop`, on the same port again (its clients
+        know it), retried for up to a minute should another process hold it for a moment."""
+        again = bool(self.port)
+        for attempt in range(60 if again else tries):
             port = self.port or _free_port()
             opts = f"-p {port} -c listen_addresses=127.0.0.1 -k {self.root} -c max_connections=100"
             done = self._run("pg_ctl", "-D", str(self.data), "-l", str(self.log), "-o", opts, "-w", "-t", "60",
@@ -94,9 +96,9 @@ class PostgresServer:
             if done.returncode == 0:
                 self.port = port
                 return
-            if self.port or attempt == tries - 1:
+            if attempt == (60 if again else tries) - 1:
                 raise RuntimeError(f"postgres did not start: {done.stderr}\n{self.log.read_text()[-2000:]}")
-            time.sleep(0.2)
+            time.sleep(1.0 if again else 0.2)
 
     def stop(self, mode: str = "fast") -> None:
         self._run("pg_ctl", "-D", str(self.data), "-m", mode, "-w", "stop", check=False)

@@ -89,12 +89,31 @@ class ServiceProcess:
             self.process.kill()
             self.process.wait()
 
+    def start_ready(self, limit: float = 90.0) -> ServiceProcess:
+        """Start and wait until ready; on a port another process took meanwhile (the server exits naming it in use),
+        start again on fresh ports."""
+        for attempt in range(5):
+            seen = self.log.stat().st_size if self.log.exists() else 0
+            self.start()
+            try:
+                return self.wait_ready(limit)
+            except RuntimeError:
+                with self.log.open("rb") as fh:
+                    fh.seek(seen)
+                    said = fh.read().decode(errors="replace")
+                lost = any(f"port {port} on 127.0.0.1 is in use" in said for port in (self.port, self.zenoh_port))
+                if self.process is None or self.process.poll() is None or not lost or attempt == 4:
+                    raise
+            self.port = free_port()
+            if self.zenoh_port is not None:
+                self.zenoh_port = free_port()
+        raise AssertionError("unreachable")
+
     @contextmanager
     def running(self) -> Iterator[ServiceProcess]:
         """Start, wait until ready, and stop at the end of the ``with`` block, whatever happens in it."""
-        self.start()
         try:
-            yield self.wait_ready()
+            yield self.start_ready()
         finally:
             self.stop()
 
