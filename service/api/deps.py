@@ -3,6 +3,9 @@
 A route about one cell takes :data:`CellHubFor` (the cell from its path) or calls :func:`hub_for` (the cell from
 its body): this instance's hub for its own cells, a :class:`~service.api.forward.RemoteHub` for the others. The
 token checks leave a forwarded request to the owner, which checks the token itself.
+
+Every dependency is ``async def``: none of them blocks, and the framework runs a plain ``def`` one in its thread
+pool, a hop there and back on every request.
 """
 
 from __future__ import annotations
@@ -43,7 +46,7 @@ def client_of(request: Request) -> str:
     return f"rest:{request.client.host}" if request.client is not None else "rest"
 
 
-def get_hub(request: Request) -> CellHub:
+async def get_hub(request: Request) -> CellHub:
     hub: CellHub = request.app.state.hub
     return hub
 
@@ -74,7 +77,7 @@ def forwarded(request: Request, cell: str | None) -> bool:
     return _forwarder(request, cell) is not None
 
 
-def _cell_hub(
+async def _cell_hub(
     request: Request, credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
 ) -> CellOps:
     return hub_for(request, request.path_params["cell"], credentials)
@@ -95,7 +98,7 @@ def check_token(request: Request, credentials: HTTPAuthorizationCredentials | No
                            if not given else "the bearer token is wrong")
 
 
-def _write(
+async def _write(
     request: Request, credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
 ) -> HTTPAuthorizationCredentials | None:
     if not forwarded(request, request.path_params.get("cell")):
@@ -103,7 +106,7 @@ def _write(
     return credentials
 
 
-def _read(
+async def _read(
     request: Request, credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
 ) -> HTTPAuthorizationCredentials | None:
     if request.app.state.protect_reads and not forwarded(request, request.path_params.get("cell")):
@@ -111,7 +114,7 @@ def _read(
     return credentials
 
 
-def _credentials(
+async def _credentials(
     credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> HTTPAuthorizationCredentials | None:
     return credentials

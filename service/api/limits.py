@@ -73,7 +73,9 @@ class BodyLimitMiddleware:
             else:
                 began = time.monotonic()
                 try:
-                    message = await asyncio.wait_for(receive(), max(0.0, self.body_timeout - state["waited"]))
+                    # asyncio.timeout, not wait_for: no task per chunk on the request path
+                    async with asyncio.timeout(max(0.0, self.body_timeout - state["waited"])):
+                        message = await receive()
                 except TimeoutError:
                     state["refusal"] = _reply(
                         REQUEST_TIMEOUT, f"the request body did not arrive within {self.body_timeout:g} s"
