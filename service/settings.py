@@ -91,6 +91,10 @@ class Settings(BaseSettings):
         Learning events of one cell learned and committed together at most (group commit: events queued behind
         a cell's writer share one transaction, and so do the batches of all cells waiting for the store); 1
         commits every event in a transaction of its own.
+    recognize_workers
+        Processes that answer recognitions, each from its own copy of the memory that follows the log
+        (:mod:`service.core.readers`), so recognitions use several cores; 0 recognizes in the service's own
+        process (threads, one recognition at a time in effect).
     build_area
         ``X,Y[,ROT]`` (workspace units, degrees): where a build order for a category id puts the structure when
         the request gives no origin (default the grid centre, ``100,100,0``).
@@ -137,6 +141,7 @@ class Settings(BaseSettings):
     cells: Annotated[list[str], NoDecode] = Field(default_factory=lambda: ["*"])
     checkpoint_every: int = Field(default=100, ge=1)
     learn_batch: int = Field(default=64, ge=1, le=4096)
+    recognize_workers: int = Field(default=0, ge=0, le=64)
     build_area: str = "100,100,0"
     log_level: Literal["critical", "error", "warning", "info", "debug"] = "info"
 
@@ -322,6 +327,8 @@ def build_parser() -> argparse.ArgumentParser:
     add("checkpoint_every", "learning events between two checkpoints of a cell", type=int, metavar="N")
     add("learn_batch", "learning events of a cell committed in one transaction at most (1: each alone)", type=int,
         metavar="N")
+    add("recognize_workers", "processes answering recognitions from copies that follow the log (0: in process)",
+        type=int, metavar="N")
     add("max_body_bytes", "largest request body", type=int, metavar="N")
     add("max_image_pixels", "largest image (width x height) that is decoded", type=int, metavar="N")
     add("max_image_frames", "most images in one demonstration", type=int, metavar="N")

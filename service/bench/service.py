@@ -4,7 +4,8 @@
    server and the in-process hub start from the same memory.
 2. A real ``artgrid serve`` subprocess (Zenoh off, loopback, throwaway data folder) answers recognize and then
    learn observations from 1, 4 and 16 concurrent clients (httpx, keep-alive): requests per second, median and
-   p99 latency.
+   p99 latency. Recognize is measured twice, each on a server of its own started from the same memory: in the
+   server's own process (threads, the previous design) and with ``--recognize-workers`` worker processes.
 3. The same observations go through ``CellHub.observe`` in process (one caller), and through the bare network
    (``render`` + ``ARTgrid.recognize`` / ``learn``), so the HTTP cost shows as a ratio.
 
@@ -198,6 +199,9 @@ def main(argv: list[str]) -> int:
     p.add_argument("--store", metavar="ADDRESS",
                    help=doc("also learn on this store beside SQLite, e.g. postgresql://... (a scratch database)",
                             default="none"))  # fmt: skip
+    p.add_argument("--recognize-workers", type=int, default=os.cpu_count() or 1,
+                   help=doc("recognize worker processes of the second recognize server (0: no such run)",
+                            default="the host's cores"))
     p.add_argument("--lease-seconds", type=float, default=2.0, help=doc("lease time of the hand-over run"))
     p.add_argument("--handovers", type=int, default=6,
                    help=doc("hand-overs measured with --store postgresql://..., in turn: the owner killed with "
@@ -235,8 +239,9 @@ def main(argv: list[str]) -> int:
         print(f"building a memory of {args.categories} Ga2 categories ...", flush=True)
         n1, n2, seeds = asyncio.run(_build_memory(served, cell, args.categories))
         shutil.copytree(served, local)
-        single = work / "single"
+        single, pooled = work / "single", work / "pooled"
         shutil.copytree(served, single)
+        shutil.copytree(served, pooled)
         print(f"memory: {n1} Ga1 / {n2} Ga2 categories from {seeds} scenes")
 
         recognize = [
@@ -251,8 +256,21 @@ def main(argv: list[str]) -> int:
         proc = _start_server(served, port, work / "server.log")
         url = f"http://127.0.0.1:{port}"
         http: dict[str, Any] = {}
+        asyncio.run(_http_run(url, recognize[:20], 1))  # warm up (compiled kernels load on first use)
         for c in levels:
             http[f"recognize_c{c}"] = asyncio.run(_http_run(url, recognize, c))
+        if args.recognize_workers:
+            port2 = _free_port()
+            pool_proc = _start_server(pooled, port2, work / "server-pooled.log",
+                                      ("--recognize-workers", str(args.recognize_workers)))
+            try:
+                url2 = f"http://127.0.0.1:{port2}"
+                asyncio.run(_http_run(url2, recognize[:20], args.recognize_workers))
+                for c in levels:
+                    http[f"recognize_workers_c{c}"] = asyncio.run(_http_run(url2, recognize, c))
+            finally:
+                pool_proc.send_signal(signal.SIGTERM)
+                pool_proc.wait(timeout=60)
         many = max(1, args.learn_cells)
         spread = [{**body, "cell": f"{cell}-{k % many}"} for k, body in enumerate(learn_all[: args.learn_requests])]
         warm = [{**body, "cell": f"{cell}-{k}"} for k, body in enumerate(learn_all[:many])]  # create the cells
@@ -304,6 +322,18 @@ def main(argv: list[str]) -> int:
     print()
     print(f"single-client recognize, HTTP / in-process hub median: {figures['ratio_recognize_c1_http_vs_hub']:.2f}x")
     print(f"single-client recognize, HTTP / bare network median:   {figures['ratio_recognize_c1_http_vs_core']:.2f}x")
+    base1 = http[f"recognize_c{levels[0]}"]
+    for design in ("recognize", "recognize_workers"):
+        first = http.get(f"{design}_c{levels[0]}")
+        if first is None:
+            continue
+        label = "in threads" if design == "recognize" else f"{args.recognize_workers} worker processes"
+        grow = ", ".join(f"{c} clients {http[f'{design}_c{c}']['rps'] / first['rps']:.2f}x" for c in levels[1:])
+        tail = http[f"{design}_c{levels[-1]}"]
+        print(f"recognize {label}: req/s against its 1 client: {grow}; p99 / median at {levels[-1]} clients "
+              f"{tail['p99_ms'] / tail['median_ms']:.1f}x; 1 client {first['median_ms'] - base1['median_ms']:+.2f} ms "
+              f"median against threads, {first['median_ms'] - local_fig['core_recognize']['median_ms']:+.2f} ms "
+              "against the bare network")
     for key in [k for k in http if k.startswith("learn_") and not k.startswith("learn_single")]:
         before = http.get(key.replace("learn_", "learn_single_", 1))
         if before:

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import asyncio
 import contextvars
+import itertools
 import logging
 from collections import deque
 from collections.abc import Awaitable, Callable, Sequence
@@ -49,6 +50,8 @@ __all__ = ["Cell", "LearnEvent", "QueuedLearn"]
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
+#: Memory generations: a new cell, and a cell whose memory is replaced, get the next number.
+_generations = itertools.count(1)
 
 
 @dataclass(frozen=True)
@@ -103,6 +106,9 @@ class Cell:
 
     def __init__(self, name: str, net: ARTgrid, events: int, last_id: int) -> None:
         self.name = name
+        #: changes when the memory is replaced (reset, import): a copy kept elsewhere (a recognize worker
+        #: process) may follow the log from its own state only within one generation
+        self.generation = next(_generations)
         self._front = _Buffer(net, last_id)
         self._back = _Buffer(net.copy(), last_id)
         self.events = events
@@ -220,6 +226,7 @@ class Cell:
         Readers of the old copies keep them (they are never mutated again).
         """
         self._pending = []
+        self.generation = next(_generations)
         self._front = _Buffer(net, last_id)
         self._back = _Buffer(net.copy(), last_id)
         self.events = events

@@ -61,6 +61,7 @@ from service.core.errors import (
 )
 from service.core.group import GroupCommit, append_deferring
 from service.core.ratelimit import RateLimiter
+from service.core.readers import ReaderPool, WorkerFailed
 from service.core.replay import Loaded, Unloadable, apply_row, follow, grid_for, load, net_objects
 from service.perception.catalog import Catalog
 from service.perception.errors import ImageTooLargeError, PerceptionError
@@ -148,6 +149,8 @@ class CellHub:
         #: each cell's camera setup (cells without one use the default camera)
         self._cameras: dict[str, CameraSetup] = {}
         self._camera_lock = asyncio.Lock()
+        #: the recognize worker processes (``--recognize-workers``), started with the hub
+        self._readers: ReaderPool | None = None
 
     # -- life cycle -----------------------------------------------------------------------------------------------
 
@@ -185,8 +188,23 @@ class CellHub:
             self._store = None
             await asyncio.to_thread(store.close)
             raise
+        if self.settings.recognize_workers:
+            await self._start_readers()
         self.ready = True
         log.info("loaded %d cell(s) from %s", len(self._cells), store.location)
+
+    async def _start_readers(self) -> None:
+        readers = ReaderPool(
+            self.settings.recognize_workers, self.settings.store_address(), self.settings.store_options(),
+            self.catalog, self.settings.max_grid_side,
+        )
+        try:
+            await readers.warm([(c.name, c.generation, c.front_last_id) for c in self._cells.values()])
+        except BaseException:
+            await asyncio.to_thread(readers.close)
+            raise
+        self._readers = readers
+        log.info("%d recognize worker process(es) started", readers.workers)
 
     def _follow_one(self, store: Store, name: str, config: dict[str, Any], known: Loaded | None) -> Loaded:
         return follow(store, name, config, self.catalog, known, max_grid_side=self.settings.max_grid_side)
@@ -245,8 +263,12 @@ class CellHub:
         return any(fnmatch.fnmatchcase(name, p) for p in self.settings.cells)
 
     async def close(self) -> None:
-        """Checkpoint every cell that changed since its last checkpoint, then close the store."""
+        """Stop the recognize workers, checkpoint every cell that changed since its last checkpoint, then close the
+        store."""
         self.ready = False
+        readers, self._readers = self._readers, None
+        if readers is not None:
+            await asyncio.to_thread(readers.close)
         store = self._store
         if store is None:
             return
@@ -562,7 +584,7 @@ class CellHub:
                 return net.recognize(grid_for(scene, net.config.shape, self.catalog), objs)
 
             try:
-                result = await cell.read(recognize)
+                result = await self._recognize(cell, scene, recognize)
             except ValueError as exc:
                 raise BadInput(f"the observation cannot be recognized: {exc}") from None
             reply = convert.reply_from_result(
@@ -572,6 +594,16 @@ class CellHub:
             self._publish(cell, reply)
             return reply
         return await self._shielded(self._learn(name, scene, objs, seen, sequence, source, disappeared, client))
+
+    async def _recognize(self, cell: Cell, scene: Scene, here: Callable[[ARTgrid], ARTgridResult]) -> ARTgridResult:
+        """A recognize worker's answer from the memory of the front copy now (or later), else ``here(front)``."""
+        readers = self._readers
+        if readers is not None:
+            try:
+                return await readers.recognize(cell.name, cell.generation, cell.front_last_id, scene)
+            except WorkerFailed:
+                pass  # logged by the pool; this process holds the memory too
+        return await cell.read(here)
 
     async def _learn(
         self,

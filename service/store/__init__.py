@@ -48,6 +48,7 @@ __all__ = [
     "decode",
     "encode",
     "is_postgres",
+    "open_reader",
     "open_store",
     "sqlite_folder",
 ]
@@ -87,3 +88,13 @@ def open_store(spec: str | Path, **options: Any) -> Store:
     if isinstance(spec, str) and "://" in spec and not spec.startswith("sqlite://"):
         raise StoreError(f"unknown store address {spec!r}: use sqlite:<folder> or postgresql://user@host/db")
     return SQLiteStore(sqlite_folder(spec))
+
+
+def open_reader(spec: str | Path, **options: Any) -> Store:
+    """Open the store at ``spec`` to read it beside its owner: an SQLite file read-only and without the folder
+    lock (it must exist), a PostgreSQL database as :func:`open_store` does (reading claims no lease)."""
+    if isinstance(spec, str) and is_postgres(spec):
+        return open_store(spec, **options)
+    if isinstance(spec, str) and "://" in spec and not spec.startswith("sqlite://"):
+        raise StoreError(f"unknown store address {spec!r}: use sqlite:<folder> or postgresql://user@host/db")
+    return SQLiteStore(sqlite_folder(spec), reader=True)

@@ -122,17 +122,31 @@ class SQLiteStore(Store):
     ----------
     data_dir : Path
         Created when missing.
+    reader : bool
+        Open the file read-only beside the process that owns the folder (no folder lock, nothing written): the
+        recognize worker processes follow the log this way (:mod:`service.core.readers`). The file must exist.
     """
 
-    def __init__(self, data_dir: Path) -> None:
+    def __init__(self, data_dir: Path, *, reader: bool = False) -> None:
+        self.path = data_dir / DB_NAME
+        self._lock = threading.Lock()
+        self._folder: DataDirLock | None = None
+        if reader:
+            try:
+                # mode=ro: a reader can neither write nor create the file; WAL lets it read beside the writer.
+                self._db = sqlite3.connect(f"file:{self.path}?mode=ro", uri=True, check_same_thread=False,
+                                           isolation_level=None, timeout=30.0)
+                self._db.row_factory = sqlite3.Row
+                self._db.execute("PRAGMA busy_timeout=30000")
+            except sqlite3.Error as exc:
+                raise StoreError(f"cannot read {self.path} ({exc})") from None
+            return
         # The folder's lock first: a second process on one memory file would lose acknowledged learns.
         self._folder = DataDirLock(data_dir)
         try:
             self._folder.acquire()
         except (DataDirInUse, DataDirUnusable) as exc:
             raise StoreError(str(exc)) from None
-        self.path = data_dir / DB_NAME
-        self._lock = threading.Lock()
         try:
             # isolation_level=None: transactions are explicit (BEGIN IMMEDIATE ... COMMIT) so one learning event
             # is exactly one transaction.
@@ -244,7 +258,8 @@ class SQLiteStore(Store):
         """Close the file (checkpointing the WAL into the main database)."""
         with self._lock:
             self._db.close()
-            self._folder.release()
+            if self._folder is not None:
+                self._folder.release()
 
     # -- cells ----------------------------------------------------------------------------------------------------
 
