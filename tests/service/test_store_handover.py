@@ -187,3 +187,40 @@ def test_a_database_restart_during_learning(spawn, pg_url: str, postgres: Postgr
     # A commit whose answer was lost with the connection may be in the log although its client got a 503: the
     # service reloads such a cell before its next learn, so memory and log agree either way.
     assert served["n_events"] == len(logged) and same_state(served, state)
+
+
+def test_a_waiting_standby_outlives_a_database_restart(  # type: ignore[no-untyped-def]
+    spawn, pg_url: str, postgres: PostgresServer, tmp_path: Path
+) -> None:
+    common = ("--store", pg_url, "--lease-seconds", "300", "--cells", "line-*")
+    owner = spawn(*common, "--instance-name", "host-a", data_dir=tmp_path / "a" / "data")
+    with owner.client() as c:
+        assert c.post("/observe", json={"cell": "line-1", "objects": _scene(1)}).status_code == 200
+    standby = spawn(*common, "--standby", "--instance-name", "host-b", data_dir=tmp_path / "b" / "data",
+                    until_log=WAITING, limit=120.0)  # fmt: skip
+    try:
+        postgres.stop("fast")
+        deadline = time.monotonic() + 120
+        while "standby: cannot reach the store" not in standby.log():
+            assert time.monotonic() < deadline and standby.proc.poll() is None, standby.log()
+            time.sleep(0.05)
+    finally:
+        postgres.start()
+    # Back, the owner renews over a new connection (its lease is tied to this run of the server again) and learns.
+    deadline = time.monotonic() + 120
+    while postgres.psql("SELECT count(*) FROM leases WHERE locked_on = pg_postmaster_start_time()",
+                        pg_url.rsplit("/", 1)[1]) != "1":  # fmt: skip
+        assert time.monotonic() < deadline, "the owner never renewed its lease after the restart"
+        time.sleep(0.1)
+    with owner.client() as c:
+        deadline = time.monotonic() + 120
+        while (r := c.post("/observe", json={"cell": "line-1", "objects": _scene(2)})).status_code != 200:
+            assert r.status_code == 503 and time.monotonic() < deadline, r.text
+            time.sleep(0.1)
+    assert standby.proc.poll() is None, standby.log()
+    owner.kill()
+    _ready(standby.url, limit=120.0)  # the lease has 5 minutes left: the killed owner's closed connection ended it
+    with standby.client() as c:
+        assert c.get("/cells/line-1").json()["observations"] == 2
+        r = c.post("/observe", json={"cell": "line-1", "objects": _scene(3)})
+        assert r.status_code == 200 and r.json()["served_by"] == "host-b"
