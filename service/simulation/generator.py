@@ -132,6 +132,9 @@ class Structure:
     objects: tuple[SceneObject, ...]
     parents: tuple[int, ...]  # for each block, the block it was attached to (-1 for the first)
     grid: npt.NDArray[np.float32] = field(repr=False, compare=False)
+    #: For each block, the family template part it re-places (-1 for an added block): the ground truth of which
+    #: blocks of two members correspond.
+    parts: tuple[int, ...] = ()
 
     @property
     def mto(self) -> list[ObjectTuple]:
@@ -258,37 +261,43 @@ def _jitter(rng: np.random.Generator, cfg: GeneratorConfig, parts: list[Part]) -
     return out
 
 
-def _drop_leaf(rng: np.random.Generator, parts: list[Part]) -> list[Part]:
+def _drop_leaf(rng: np.random.Generator, parts: list[Part]) -> tuple[list[Part], int]:
+    """``parts`` without one random leaf, and the index of the leaf left out (-1: none could be)."""
     parents = {p.parent for p in parts}
     leaves = [i for i in range(1, len(parts)) if i not in parents]
     if not leaves:
-        return parts
+        return parts, -1
     k = int(rng.choice(leaves))
     # Parents always come before their children, so indices above k shift down by one.
     return [
         Part(p.type, p.parent - (1 if p.parent > k else 0), p.direction, p.rotation, p.scale)
         for i, p in enumerate(parts)
         if i != k
-    ]
+    ], k
 
 
 def _member(
     rng: np.random.Generator, cfg: GeneratorConfig, cat: Catalog, fam: Family
-) -> tuple[list[SceneObject], list[int]]:
+) -> tuple[list[SceneObject], list[int], list[int]]:
+    """A member's blocks, each block's parent and the template part each block re-places (-1: added)."""
     base = list(fam.parts)
     for _ in range(50):
         parts = _jitter(rng, cfg, base)
+        which = list(range(len(parts)))
         if len(parts) > 2 and rng.random() < cfg.p_drop:
-            parts = _drop_leaf(rng, parts)
+            parts, k = _drop_leaf(rng, parts)
+            if k >= 0:
+                del which[k]
         if rng.random() < cfg.p_add:
             parts.append(_random_part(rng, cfg, int(rng.integers(0, len(parts)))))
+            which.append(-1)
         placed = _place(cat, parts)
         if placed is not None and _fits(cat, cfg, placed):
-            return placed, [p.parent for p in parts]
+            return placed, [p.parent for p in parts], which
     # The template itself always places; its small extent is checked when the family is drawn.
     placed = _place(cat, base)
     assert placed is not None
-    return placed, [p.parent for p in base]
+    return placed, [p.parent for p in base], list(range(len(base)))
 
 
 def _fits(cat: Catalog, cfg: GeneratorConfig, objects: list[SceneObject]) -> bool:
@@ -367,10 +376,10 @@ def generate_set(
     rng.shuffle(labels)
     structures = []
     for f in labels:
-        objects, parents = _member(rng, cfg, cat, families[int(f)])
+        objects, parents, which = _member(rng, cfg, cat, families[int(f)])
         objects = _position(rng, cfg, cat, objects)
         grid = render(objects, size=cfg.size, catalog=cat)
-        structures.append(Structure(int(f), tuple(objects), tuple(parents), grid))
+        structures.append(Structure(int(f), tuple(objects), tuple(parents), grid, tuple(which)))
     return StructureSet(tuple(structures), families, seed)
 
 
