@@ -24,6 +24,7 @@ from . import kernels
 from .alignment import Shift, Window, best_shift, best_shift_compiled
 from .config import LevelConfig
 from .mto import MTO, Objects, learn_mto
+from .partial import Partial
 from .quantize import quantize
 from .ras import adapted, mtoc
 from .resonance import Box, intersections, kernel
@@ -51,6 +52,7 @@ class Scored:
     score: float
     passed: bool
     shift: Shift = (0, 0)  # the translation (relative to the searched frame) it was scored at
+    partial: Partial | None = None  # set when it passed as a partial match (see ``partial``)
 
 
 @dataclass(frozen=True)
@@ -163,18 +165,40 @@ class Level:
         self._refresh_types(row)
 
     def learn(self, row: int, grid: npt.NDArray[np.float32], objects: Objects, cfg: LevelConfig,
-              offered: tuple[int, ...] | None) -> None:
-        """Move category ``row`` toward the input by the level's law and the MTO rule."""
-        w = self.weights[row].astype(np.float64)
+              offered: tuple[int, ...] | None, partial: Partial | None = None) -> None:
+        """Move category ``row`` toward the input by the level's law and the MTO rule.
+
+        After a ``partial`` match only what was seen is learned: the left-out cells keep their weights, the
+        unpaired input object is not offered to the MTO and the unpaired stored entry keeps its activity.
+        """
+        old = self.weights[row].copy()
+        w = old.astype(np.float64)
         i = grid.astype(np.float64)
         if cfg.law == "proportional":
             new = cfg.beta * i + (1.0 - cfg.beta) * w  # eq. (2)
         else:
             new = cfg.beta * np.minimum(i, w) + (1.0 - cfg.beta) * w  # eq. (1)
         self.weights[row] = np.clip(quantize(new), 0.0, 1.0)
+        seen_objects = objects
+        if partial is not None:
+            r0, r1, c0, c1 = partial.region
+            self.weights[row, r0:r1, c0:c1][partial.mask] = old[r0:r1, c0:c1][partial.mask]
+            if partial.lone_input:
+                keep = np.setdiff1d(np.arange(len(objects)), np.array(partial.lone_input, np.intp))
+                seen_objects = Objects(objects.types[keep], objects.poses[keep])
         self._refresh_weights(row)
         self.counts[row] += 1
-        mto, where = learn_mto(self.mtos[row], objects, cfg.beta, cfg.d_max)
+        before = self.mtos[row]
+        mto, where = learn_mto(before, seen_objects, cfg.beta, cfg.d_max)
+        if partial is not None:
+            if partial.lone_stored:
+                lone = np.array(partial.lone_stored, np.intp)
+                mto.activity[lone] = before.activity[lone]
+            if partial.lone_input:
+                # ``where`` indexes the objects learned; map it back to the input's objects (-1: left out).
+                full = np.full(len(objects), -1, np.intp)
+                full[keep] = where
+                where = full
         sequence = self.sequences[row]
         if sequence is None and offered is not None:
             sequence = tuple(int(where[k]) for k in offered if where[k] >= 0) or None

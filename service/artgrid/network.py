@@ -20,13 +20,15 @@ Decisions where the paper and design are silent:
 - Ga1 categories keep an MTO too (the paper gives both levels a RAS); assembly sequences are kept
   by Ga2 categories only.
 - An empty ``sequence`` counts as none offered.
-- Alignment (``registration="align"``, see ``alignment``): Ga1's best three candidates are scored at
-  their own shift within ``align_window`` of the centroid guess (in flat mode, Ga2's). Ga2 starts at
-  the Ga1 winner's shift, the frame its children were learned in, and aligns its best child only,
-  keeping the total within the window; the other children are scored at that start. A winner learns
-  at its shift; a new Ga1 category copies the input at the centroid guess, a new Ga2 child at its
-  parent's shift. The
-  result's ``offset`` is the centroid offset plus the shift of the reported Ga2 category (the Ga1
+- Alignment (``registration="align"``, see ``alignment``): Ga1's best three candidates by the cheap bound
+  are each scored at their own shift within ``align_window`` of the centroid guess (in flat mode, Ga2's);
+  stopping at the first that passes made the choice depend on which came first (ARI of Ga1 1.0 -> 0.89
+  on perturbed sets of 45 inputs, 3 runs). Ga2 starts at the Ga1 winner's shift, the
+  frame its children were learned in, and aligns its best child only, keeping the total within the
+  window; the other children are scored at that start. The reported children are also scored as partial
+  matches (one block missing and/or one extra, see ``partial``), each keeping its better score. A winner
+  learns at its shift; a new Ga1 category copies the input at the centroid guess, a new Ga2 child at its
+  parent's shift. The result's ``offset`` is the centroid offset plus the shift of the reported Ga2 category (the Ga1
   winner's when no Ga2 category won), so ``mto``, ``assembly`` and their poses minus ``offset`` land
   on the observed objects.
 """
@@ -45,7 +47,9 @@ from .config import ARTgridConfig, LevelConfig
 from .inputs import InputObjects, as_grid, as_objects, as_sequence
 from .level import N_ALIGNED, N_ALIGNED_CHILDREN, Level, Scored, Search
 from .mto import MTO, MTOEntry, Objects
+from .partial import partial_match
 from .quantize import quantize
+from .ras import adapted, mtoc
 from .registration import register, shift_grid
 from .resonance import support_box
 from .results import ARTgridResult, Candidate, CategoryView, LevelResult
@@ -231,7 +235,7 @@ class ARTgrid:
         if s2.winner is not None:
             row2 = s2.winner.row
             f2 = prep.frame(2, _plus(base2.shift, s2.winner.shift))
-            self._ga2.learn(row2, f2.grid, f2.objects, cfg.ga2, offered)
+            self._ga2.learn(row2, f2.grid, f2.objects, cfg.ga2, offered, s2.winner.partial)
             ga2_res = self._level_result(self._ga2, s2.winner, cfg.ga2)
         else:
             # A new Ga2 child copies the input in its parent's frame (where the Ga1 category resonated).
@@ -276,7 +280,7 @@ class ARTgrid:
             f2 = prep.frame(2)
             s2 = self._ga2.search(None, f2.grid, f2.box, f2.norm, f2.objects, cfg.ga2, cfg.choice,
                                   cfg.choice_alpha, prep.search_window(f2.shift))
-            return None, s2, f2
+            return None, self._partial(prep, s2, f2), f2
         f1 = prep.frame(1)
         s1 = self._ga1.search(None, f1.grid, f1.box, f1.norm, f1.objects, cfg.ga1, cfg.choice, cfg.choice_alpha,
                               prep.search_window(f1.shift))
@@ -288,7 +292,45 @@ class ARTgrid:
         # only: Ga1's finer-grained neighbour may sit a few units off (its wider halo favours a compromise).
         s2 = self._ga2.search(rows, f2.grid, f2.box, f2.norm, f2.objects, cfg.ga2, cfg.choice, cfg.choice_alpha,
                               prep.search_window(f2.shift, N_ALIGNED_CHILDREN))
-        return s1, s2, f2
+        return s1, self._partial(prep, s2, f2), f2
+
+    def _partial(self, prep: _Prepared, s2: Search, f2: _Frame) -> Search:
+        """Ga2's reported candidates scored as partial matches too (see ``partial``); each keeps the better score.
+
+        Only with ``registration="align"`` and a window (``align_window=0`` stays centroid registration, array
+        for array) and objects. A candidate whose partial score is higher is scored by it (and, if it wins, learns
+        as a partial match); the ranking is re-sorted as the search sorts it (by score, ties by row) and the
+        winner is its first if that passes (Fuzzy ART choice: the first passing one in the search's order).
+        Scoring every reported candidate both ways, not only when none passes, keeps an input's choice the same
+        whether its own category or a sibling was learned first.
+        """
+        cfg = self._config
+        if not s2.ranked or prep.window == 0 or not len(prep.objects):
+            return s2
+        lc, lv = cfg.ga2, self._ga2
+        scored: list[Scored] = []
+        better = False
+        for s in s2.ranked:
+            f = prep.frame(2, _plus(f2.shift, s.shift))
+            part = None
+            if f.box is not None:
+                part = partial_match(lv.weights[s.row], float(lv.norms[s.row]), f.grid, f.box, f.norm, f.objects,
+                                     lv.mtos[s.row], lc.d_max)
+            if part is not None:
+                checks = mtoc(f.objects, lv.mtos[s.row], lc.d_min, lc.d_max)
+                gain, score = adapted(part.resonance, checks, lc.ras_weights, lc.ras_limit)
+                if score > s.score:
+                    s = Scored(s.row, part.resonance, gain, score, score >= lc.vigilance, s.shift, part)
+                    better = True
+            scored.append(s)
+        if not better:
+            return s2
+        if cfg.choice == "fuzzy":
+            # The search's winner may lie past the reported places; a reported one that now passes comes first.
+            winner = next((s for s in scored if s.passed), s2.winner)
+            return Search(winner, tuple(scored))
+        ranked = sorted(scored, key=lambda c: (-c.score, c.row))
+        return Search(ranked[0] if ranked[0].passed else None, tuple(ranked))
 
     @property
     def exhaustive_search(self) -> bool:
