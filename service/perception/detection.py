@@ -2,6 +2,11 @@
 
 Pipeline (all OpenCV/numpy, no learned model):
 
+0. **Working resolution** (:func:`working_factor`). An image whose pixels are much finer than
+   a workspace unit (a 640 x 480 camera over the 200 x 200 workspace) is first reduced twice by
+   area averaging, with the calibration rescaled to match; pixel distances below are quoted at
+   full resolution and halved with it. Poses come from region moments, which keep sub-pixel
+   precision, so the reduction costs little accuracy and a quarter of the pixels.
 1. **Table model** (:mod:`service.perception.table`): the table's colour at every pixel, from
    a robust smooth fit to this image or from the cell's empty-table image.
 2. **Pixel classes.** A pixel is *dark* (outline) when every channel is below 45 % of the
@@ -41,12 +46,12 @@ from service.perception.imageio import DEFAULT_LIMITS, ImageLimits, load_image
 from service.perception.objects import MAX_SCALE, MIN_SCALE, DetectedObject
 from service.perception.raster import coverage_patch
 from service.perception.table import OFFSET as _OFFSET
-from service.perception.table import TableModel, tint_of
+from service.perception.table import TableModel, check_background, tint_of
 
-__all__ = ["SEED_REACH_PX", "detect"]
+__all__ = ["SEED_REACH_PX", "WORKING_UNITS_PER_PIXEL", "detect", "working_factor"]
 
 SEED_REACH_PX = 6.0
-"""How far (pixels) outline pixels may lie from their block's coloured interior."""
+"""How far (full-resolution pixels) outline pixels may lie from their block's coloured interior."""
 
 _DARK_RATIO = 0.45
 _MIN_TINT = 0.2  # deviation of the pixel/table ratio from grey that marks a block, not the table
@@ -57,6 +62,21 @@ _SPLIT_IOU = 0.8
 _SIZE_OK = (0.8, 1.25)  # scales that are fully plausible; confidence falls to 0 at 0.5 and 1.8
 _HUE_EXACT = 3  # hue units (0-180) of drift (jitter, a colour cast) that cost no confidence
 _RIDGE_RATIO = 0.12  # depth of a line dip, relative to the brightness around it, that marks an outline
+_RIDGE = {  # outline filter per working factor: about 7 full-resolution pixels across
+    1: cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7)),
+    2: cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5)),
+}
+WORKING_UNITS_PER_PIXEL = 1.0
+"""Coarsest pixel (workspace units) that :func:`detect` reduces an image to; see :func:`working_factor`."""
+_MIN_WORKING_SIDE = 160  # pixels: a reduced image keeps at least this many along each side
+_ERODE_KERNEL = np.ones((3, 3), np.uint8)
+_COARSE = 4  # reduction of the coarse pass that finds the windows worth a full-resolution look
+_COARSE_SATURATION = 50  # looser than _MIN_SATURATION: edge pixels mix with the table
+_COARSE_HUE_SLACK = 4  # hue units (0-180) added to _HUE_TOLERANCE in the coarse pass
+_COARSE_TINT = 0.12
+_HUE_COS = np.cos(np.arange(256) * (math.pi / 90.0))
+_HUE_SIN = np.sin(np.arange(256) * (math.pi / 90.0))
+_WINDOW_CONTEXT = 4  # pixels of context a window keeps beyond the reach: erosion, the 7 x 7 outline filter
 
 
 @dataclass(frozen=True)
@@ -106,18 +126,18 @@ def _hue_tables(classes: list[tuple[int, list[ObjectType]]]) -> tuple[np.ndarray
 
 def _colour_scores(
     hue: np.ndarray,
-    seeds: np.ndarray,
+    labels: np.ndarray,
     n: int,
     seed_class: dict[int, int],
     classes: list[tuple[int, list[ObjectType]]],
 ) -> dict[int, float]:
-    """How well each seed's mean hue matches its colour class: 1 on it, 0 halfway to the next class."""
-    # Only the seed pixels: a circular mean of their hue per seed.
-    at = np.flatnonzero(seeds)
-    labels = seeds.ravel()[at]
-    angle = hue.ravel()[at].astype(np.float64) * (math.pi / 90.0)
-    c = np.bincount(labels, weights=np.cos(angle), minlength=n + 1)[1:]
-    s = np.bincount(labels, weights=np.sin(angle), minlength=n + 1)[1:]
+    """How well each seed's mean hue matches its colour class: 1 on it, 0 halfway to the next class.
+
+    ``hue`` and ``labels`` are the seed pixels' hues and seed labels (0 for a dropped part).
+    """
+    # A circular mean of the hue per seed, from look-up tables of the hue's cosine and sine.
+    c = np.bincount(labels, weights=_HUE_COS[hue], minlength=n + 1)[1:]
+    s = np.bincount(labels, weights=_HUE_SIN[hue], minlength=n + 1)[1:]
     index = np.arange(1, n + 1)
     out: dict[int, float] = {}
     for lab, ci, si in zip(index, c, s, strict=True):
@@ -164,20 +184,39 @@ class _Region:
     def __init__(self, mask: np.ndarray, y0: int, x0: int, cal: Calibration) -> None:
         self.mask = mask
         self.y0, self.x0 = y0, x0
-        vv, uu = np.nonzero(mask)
-        img_pts = np.stack([uu + x0 + 0.5, vv + y0 + 0.5], axis=1).astype(np.float64)
-        ws = cal.to_workspace(img_pts)
-        wgt = cal.pixel_area(img_pts)
-        self.area = float(wgt.sum())
-        self.cx = float((ws[:, 0] * wgt).sum() / self.area)
-        self.cy = float((ws[:, 1] * wgt).sum() / self.area)
-        dx, dy = ws[:, 0] - self.cx, ws[:, 1] - self.cy
-        self.moments = (
-            float((dx * dx * wgt).sum() / self.area),
-            float((dy * dy * wgt).sum() / self.area),
-            float((dx * dy * wgt).sum() / self.area),
-        )
-        contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        m8 = mask.view(np.uint8) if mask.dtype == np.bool_ else mask.astype(np.uint8)
+        if cal.is_affine:
+            # Affine map: every pixel covers the same workspace area and moments map linearly,
+            # so the image moments (OpenCV, in C) give the workspace ones exactly.
+            mo = cv2.moments(m8, binaryImage=True)
+            n = float(mo["m00"])
+            hm = cal.homography / cal.homography[2, 2]
+            a = hm[:2, :2]
+            self.pixels = n
+            self.area = n * abs(float(np.linalg.det(a)))
+            if n > 0:
+                c = a @ np.array([mo["m10"] / n + x0 + 0.5, mo["m01"] / n + y0 + 0.5]) + hm[:2, 2]
+                cov = a @ np.array([[mo["mu20"], mo["mu11"]], [mo["mu11"], mo["mu02"]]]) @ a.T / n
+            else:
+                c, cov = np.zeros(2), np.zeros((2, 2))
+            self.cx, self.cy = float(c[0]), float(c[1])
+            self.moments = (float(cov[0, 0]), float(cov[1, 1]), float(cov[0, 1]))
+        else:
+            vv, uu = np.nonzero(mask)
+            img_pts = np.stack([uu + (x0 + 0.5), vv + (y0 + 0.5)], axis=1)
+            ws = cal.to_workspace(img_pts)
+            wgt = cal.pixel_area(img_pts)
+            self.pixels = float(len(uu))
+            self.area = float(wgt.sum())
+            self.cx = float((ws[:, 0] * wgt).sum() / self.area)
+            self.cy = float((ws[:, 1] * wgt).sum() / self.area)
+            dx, dy = ws[:, 0] - self.cx, ws[:, 1] - self.cy
+            self.moments = (
+                float((dx * dx * wgt).sum() / self.area),
+                float((dy * dy * wgt).sum() / self.area),
+                float((dx * dy * wgt).sum() / self.area),
+            )
+        contours, _ = cv2.findContours(m8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         c = max(contours, key=len).reshape(-1, 2).astype(np.float64)
         self.boundary = cal.to_workspace(c + np.array([x0 + 0.5, y0 + 0.5]))
 
@@ -186,14 +225,15 @@ class _Region:
         h, w = self.mask.shape
         poly = cal.to_image(t.footprint(x, y, rot, scale)) - np.array([self.x0, self.y0])
         patch, (py, px) = coverage_patch([poly], (h, w), factor=4)
-        cov = np.zeros((h, w), dtype=np.float32)
-        if patch.size:
-            cov[py : py + patch.shape[0], px : px + patch.shape[1]] = patch
-        m = self.mask.astype(np.float32)
-        inter = float(np.minimum(cov, m).sum())
+        covered = float(patch.sum()) if patch.size else 0.0
+        inter = (
+            float(np.sum(patch, where=self.mask[py : py + patch.shape[0], px : px + patch.shape[1]]))
+            if patch.size
+            else 0.0
+        )
         # Footprint area that falls outside the box counts against the fit.
-        outside = max(t.area * scale * scale / max(self.area / max(m.sum(), 1.0), 1e-12) - float(cov.sum()), 0.0)
-        union = float(np.maximum(cov, m).sum()) + outside
+        outside = max(t.area * scale * scale / max(self.area / max(self.pixels, 1.0), 1e-12) - covered, 0.0)
+        union = self.pixels + covered - inter + outside
         return inter / union if union > 0 else 0.0
 
 
@@ -263,16 +303,143 @@ def detect(
     """
     img = load_image(image, limits)
     ref = None if background is None else load_image(background, limits)
+    if ref is not None:
+        check_background(img, ref)
     h, w = img.shape[:2]
     cal = calibration or Calibration.identity(w, h)
     cat = catalog or Catalog.default()
+    factor = working_factor(w, h, cal)
+    if factor > 1:
+        img, cal = _reduce(img, cal, factor)
+        if ref is not None:
+            ref = cv2.resize(ref, (img.shape[1], img.shape[0]), interpolation=cv2.INTER_AREA)
+        h, w = img.shape[:2]
+    reach = SEED_REACH_PX / factor
+    classes = _colour_classes(cat)
+    luts = _hue_tables(classes)
+    table = TableModel(img, ref)
+    px_area = float(cal.pixel_area(np.array([[w / 2.0, h / 2.0]]))[0])
+    found: list[_Fit] = []
+    for box in _candidate_boxes(img, table, luts[1], classes, px_area, reach):
+        found.extend(
+            _detect_window(img, table, box, classes, luts, cal, cat, px_area, min_confidence, reach, _RIDGE[factor])
+        )
+    out = [
+        DetectedObject(f.type.id, f.x, f.y, f.rotation, f.scale, round(float(f.confidence), 4))
+        for f in found
+        if f.iou >= min_confidence
+    ]
+    out.sort(key=lambda o: (round(o.y, 6), round(o.x, 6), o.type))
+    return out
 
+
+def working_factor(width: int, height: int, calibration: Calibration) -> int:
+    """By how much :func:`detect` reduces an image before looking at its pixels (1 or 2).
+
+    An image is worked on at half resolution when a pixel there still covers at most
+    :data:`WORKING_UNITS_PER_PIXEL` workspace units, i.e. when a block is still tens of pixels across
+    and its outline still dips below its colour. A 640 x 480 camera over the 200 x 200 workspace
+    (0.31 x 0.42 units per pixel) qualifies, also tilted so that the workspace fills part of the
+    image; smaller or coarser images are worked on as they are.
+    """
+    if min(width, height) < 2 * _MIN_WORKING_SIDE:
+        return 1
+    return 2 if 2.0 * calibration.units_per_pixel(width, height) <= WORKING_UNITS_PER_PIXEL else 1
+
+
+def _reduce(img: np.ndarray, cal: Calibration, factor: int) -> tuple[np.ndarray, Calibration]:
+    """The image reduced ``factor`` times by area averaging, and the calibration of the reduced image."""
+    h, w = img.shape[:2]
+    rw, rh = w // factor, h // factor
+    small = np.asarray(cv2.resize(img, (rw, rh), interpolation=cv2.INTER_AREA), dtype=np.uint8)
+    # Reduced pixel coordinate u' covers full-resolution u = u' * w / rw (continuous coordinates).
+    scale = np.diag([w / rw, h / rh, 1.0])
+    return small, Calibration(cal.homography @ scale, cal.workspace)
+
+
+def _candidate_boxes(
+    img: np.ndarray,
+    table: TableModel,
+    close_lut: np.ndarray,
+    classes: list[tuple[int, list[ObjectType]]],
+    px_area: float,
+    reach: float,
+) -> list[tuple[int, int, int, int]]:
+    """Windows ``(y0, y1, x0, x1)`` of the image that may hold a block, from a coarse pass.
+
+    The image is reduced :data:`_COARSE` times by area averaging (a block's interior keeps its
+    colour; its edges mix with the table) and the pixel tests of the full pass are applied with
+    looser thresholds. Each group of candidate pixels gives a window grown by everything the
+    full pass looks at around a seed (outline reach, erosion, the outline filter); windows that
+    overlap are merged, so a pixel that could join two seeds lies in one window with both.
+    """
+    h, w = img.shape[:2]
+    f = _COARSE
+    small = cv2.resize(img, (max(w // f, 1), max(h // f, 1)), interpolation=cv2.INTER_AREA)
+    hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
+    hue, sat, _ = cv2.split(hsv)
+    loose = cv2.dilate(close_lut, np.ones((1, 2 * _COARSE_HUE_SLACK + 1), np.uint8))  # hue tolerance widened
+    loose[180:] = 0
+    _, cand = cv2.threshold(sat, _COARSE_SATURATION - 1, 255, cv2.THRESH_BINARY)
+    cand = cv2.bitwise_and(cand, cv2.LUT(hue, loose))
+    idx = np.flatnonzero(cand)
+    if len(idx) == 0:
+        return []
+    tab = table.reduced(f)
+    tinted = tint_of(small.reshape(-1, 3)[idx], tab.reshape(-1, 3)[idx]) > _COARSE_TINT
+    mask = np.zeros(cand.size, dtype=np.uint8)
+    mask[idx[tinted]] = 255
+    count, _, stats, _ = cv2.connectedComponentsWithStats(mask.reshape(cand.shape), connectivity=8)
+    # A seed holds at least this many full-resolution pixels; a group of coarse pixels that
+    # cannot hold a quarter of that, edges lost to mixing included, is noise.
+    smallest_seed = _MIN_AREA_FRACTION * min(t.area for _, members in classes for t in members) * MIN_SCALE / px_area
+    min_coarse = max(1.0, 0.25 * smallest_seed / (f * f))
+    margin = f + math.ceil(reach) + 1 + _WINDOW_CONTEXT
+    boxes: list[list[int]] = []
+    for lab in range(1, count):
+        bx, by, bw, bh, area = (int(v) for v in stats[lab])
+        if area < min_coarse:
+            continue
+        y0, y1 = max(by * f - margin, 0), min((by + bh) * f + margin, h)
+        boxes.append([y0, y1, max(bx * f - margin, 0), min((bx + bw) * f + margin, w)])
+    merged = True
+    while merged and len(boxes) > 1:
+        merged = False
+        for i in range(len(boxes)):
+            for j in range(i + 1, len(boxes)):
+                a, b = boxes[i], boxes[j]
+                if a[0] < b[1] and b[0] < a[1] and a[2] < b[3] and b[2] < a[3]:
+                    boxes[i] = [min(a[0], b[0]), max(a[1], b[1]), min(a[2], b[2]), max(a[3], b[3])]
+                    del boxes[j]
+                    merged = True
+                    break
+            if merged:
+                break
+    return [(b[0], b[1], b[2], b[3]) for b in sorted(boxes)]
+
+
+def _detect_window(
+    full: np.ndarray,
+    model: TableModel,
+    box: tuple[int, int, int, int],
+    classes: list[tuple[int, list[ObjectType]]],
+    luts: tuple[np.ndarray, np.ndarray],
+    cal: Calibration,
+    cat: Catalog,
+    px_area: float,
+    min_confidence: float,
+    reach: float,
+    ridge_kernel: np.ndarray,
+) -> list[_Fit]:
+    """The full-resolution pass (pixel classes, seeds, regions, fits) inside one window of the image."""
+    wy0, wy1, wx0, wx1 = box
+    img = full[wy0:wy1, wx0:wx1]
+    h, w = img.shape[:2]
+    nearest_lut, close_lut = luts
     hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
     hue, sat, val = cv2.split(hsv)
-    classes = _colour_classes(cat)
-    nearest_lut, close_lut = _hue_tables(classes)
     nearest = cv2.LUT(hue, nearest_lut)
-    table = TableModel(img, ref).image()
+    table = model.window(wy0, wy1, wx0, wx1)
     # Dark: every channel below _DARK_RATIO of the table's (on the ratio's offset scale).
     thr = cv2.convertScaleAbs(table, alpha=_DARK_RATIO, beta=-_OFFSET * (1.0 - _DARK_RATIO))
     d_b, d_g, d_r = cv2.split(cv2.compare(img, thr, cv2.CMP_LT))
@@ -289,7 +456,7 @@ def detect(
     foreground = cv2.bitwise_or(dark, saturated)
     # Thin dark lines (the outlines) dip below their surroundings even where blur has lifted
     # them above the dark threshold; keeping them out of the seeds keeps touching blocks apart.
-    ridge = cv2.morphologyEx(val, cv2.MORPH_BLACKHAT, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7)))
+    ridge = cv2.morphologyEx(val, cv2.MORPH_BLACKHAT, ridge_kernel)
     # The dip is measured against the closed brightness (pixel + dip), i.e. the block's own, so a
     # dark table does not make every small dip on a bright block look like an outline.
     shallow = cv2.compare(ridge, cv2.convertScaleAbs(val, alpha=_RIDGE_RATIO / (1.0 - _RIDGE_RATIO)), cv2.CMP_LT)
@@ -297,49 +464,46 @@ def detect(
     # One byte per pixel: 1 + the colour class of a seedable pixel, 0 elsewhere.
     classed = cv2.bitwise_and(cv2.add(nearest, 1), seedable)
 
-    px_area = float(cal.pixel_area(np.array([[w / 2.0, h / 2.0]]))[0])
-    seeds = np.zeros((h, w), dtype=np.int32)
-    seed_types: dict[int, list[ObjectType]] = {}
-    seed_class: dict[int, int] = {}
-    kernel = np.ones((3, 3), np.uint8)
-    next_label = 1
-    for k, (_, members) in enumerate(classes):
-        mask = (classed == k + 1).view(np.uint8)
-        bx, by, bw, bh = cv2.boundingRect(mask)
-        if bw < 3 or bh < 3:
-            continue
-        # Only the box of this colour's pixels is labelled (one pixel of margin for the erosion).
-        y0, y1, x0, x1 = max(by - 1, 0), min(by + bh + 1, h), max(bx - 1, 0), min(bx + bw + 1, w)
-        box = cv2.erode(mask[y0:y1, x0:x1], kernel)
-        count, labels, stats, _ = cv2.connectedComponentsWithStats(box, connectivity=4)
-        min_px = _MIN_AREA_FRACTION * min(t.area for t in members) * MIN_SCALE / px_area
-        relabel = np.zeros(count, dtype=np.int32)
-        for lab in range(1, count):
-            if stats[lab, cv2.CC_STAT_AREA] < min_px:
-                continue
-            relabel[lab] = next_label
-            seed_types[next_label] = members
-            seed_class[next_label] = k
-            next_label += 1
-        if relabel.any():
-            mapped = relabel[np.asarray(labels, dtype=np.int32)]
-            np.copyto(seeds[y0:y1, x0:x1], mapped, where=mapped > 0)
-    if next_label == 1:
+    # Seeds: each colour's pixels eroded by one pixel, split into connected parts. A pixel
+    # survives the erosion of its colour's mask when its whole 3 x 3 neighbourhood has its
+    # colour, i.e. when the neighbourhood's minimum and maximum class are its own, so one pair
+    # of filters serves every colour and neighbouring survivors always share a colour.
+    low = cv2.erode(classed, _ERODE_KERNEL)
+    uniform = cv2.compare(low, cv2.dilate(classed, _ERODE_KERNEL), cv2.CMP_EQ)
+    survive = cv2.min(uniform, low)  # 1 + the colour class where a pixel survives, else 0
+    count, labels = cv2.connectedComponents(survive, connectivity=4, ltype=cv2.CV_32S)
+    if count <= 1:
         return []
-
-    colour = _colour_scores(hue, seeds, next_label - 1, seed_class, classes)
+    at = np.flatnonzero(survive)
+    labels = np.asarray(labels, dtype=np.int32)
+    lab_at = labels.ravel()[at]
+    area = np.bincount(lab_at, minlength=count)
+    klass = np.zeros(count, dtype=np.int64)
+    klass[lab_at] = np.asarray(survive).ravel()[at].astype(np.int64) - 1
+    min_px = np.array([_MIN_AREA_FRACTION * min(t.area for t in m) * MIN_SCALE / px_area for _, m in classes])
+    keep = area >= min_px[klass]
+    keep[0] = False
+    if not keep.any():
+        return []
+    relabel = np.zeros(count, dtype=np.int32)
+    relabel[keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
+    seeds = relabel[labels]
+    seed_class = {int(relabel[c]): int(klass[c]) for c in np.flatnonzero(keep)}
+    seed_types = {lab: classes[k][1] for lab, k in seed_class.items()}
+    next_label = len(seed_class) + 1
+    colour = _colour_scores(np.asarray(hue).ravel()[at], relabel[lab_at], next_label - 1, seed_class, classes)
 
     # Nearest seed for every pixel near one, inside the box of all seeds grown by the reach;
     # DIST_LABEL_PIXEL numbers the zero (seed) pixels in scan order.
-    reach = math.ceil(SEED_REACH_PX) + 1
+    grow = math.ceil(reach) + 1
     sx, sy, sw, sh = cv2.boundingRect((seeds > 0).astype(np.uint8))
-    ry0, ry1, rx0, rx1 = max(sy - reach, 0), min(sy + sh + reach, h), max(sx - reach, 0), min(sx + sw + reach, w)
+    ry0, ry1, rx0, rx1 = max(sy - grow, 0), min(sy + sh + grow, h), max(sx - grow, 0), min(sx + sw + grow, w)
     crop = seeds[ry0:ry1, rx0:rx1]
     src = (crop == 0).astype(np.uint8)
     dist, pix_label = cv2.distanceTransformWithLabels(src, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
     lookup = np.concatenate([[0], crop[crop > 0]]).astype(np.int32)
     near = lookup[pix_label]
-    near[(foreground[ry0:ry1, rx0:rx1] == 0) | (dist > SEED_REACH_PX)] = 0
+    near[(foreground[ry0:ry1, rx0:rx1] == 0) | (dist > reach)] = 0
     np.copyto(near, crop, where=crop > 0)
     region_labels = np.zeros((h, w), dtype=np.int32)
     region_labels[ry0:ry1, rx0:rx1] = near
@@ -351,7 +515,7 @@ def detect(
         if sl is None:
             continue
         mask = region_labels[sl] == lab
-        y0, x0 = sl[0].start, sl[1].start
+        y0, x0 = sl[0].start + wy0, sl[1].start + wx0
         members = seed_types[lab]
         parts = [mask]
         region = _Region(mask, y0, x0, cal)
@@ -379,10 +543,4 @@ def detect(
                 if alt is not None and alt.iou > best.iou:
                     best = replace(alt, colour=colour[lab])
             found.append(best)
-    out = [
-        DetectedObject(f.type.id, f.x, f.y, f.rotation, f.scale, round(float(f.confidence), 4))
-        for f in found
-        if f.iou >= min_confidence
-    ]
-    out.sort(key=lambda o: (round(o.y, 6), round(o.x, 6), o.type))
-    return out
+    return found

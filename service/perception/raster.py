@@ -23,21 +23,23 @@ def inset(poly: np.ndarray, d: float) -> np.ndarray:
     n = len(p)
     if n < 3 or d == 0:
         return p
-    e = np.roll(p, -1, axis=0) - p
+    nxt = np.concatenate([p[1:], p[:1]])  # vertex i + 1 (np.roll costs more than the rest here)
+    e = nxt - p
     length = np.hypot(e[:, 0], e[:, 1])
     keep = length > 1e-12
     if not np.all(keep):
         return inset(p[keep], d)
     x, y = p[:, 0], p[:, 1]
-    signed_area = 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+    signed_area = 0.5 * float(np.sum(x * nxt[:, 1] - nxt[:, 0] * y))
     # Left normal of each edge points inward for counter-clockwise order in (x, y).
     sign = 1.0 if signed_area > 0 else -1.0
     normal = sign * np.stack([-e[:, 1], e[:, 0]], axis=1) / length[:, None]
     # Vertex i joins edge i-1 and edge i; its offset is along the bisector of their normals.
-    n_prev = np.roll(normal, 1, axis=0)
+    n_prev = np.concatenate([normal[-1:], normal[:-1]])
     denom = 1.0 + np.sum(normal * n_prev, axis=1)
     denom = np.where(denom < 1e-6, 1e-6, denom)
-    return p + d * (normal + n_prev) / denom[:, None]
+    out: np.ndarray = p + d * (normal + n_prev) / denom[:, None]
+    return out
 
 
 def _fixed(poly: np.ndarray, factor: int, origin: tuple[int, int]) -> np.ndarray:

@@ -20,6 +20,7 @@ returns both parts: the brightness ratio and the deviation of the ratio from gre
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
@@ -27,7 +28,7 @@ import numpy as np
 
 from service.perception.errors import ImageDecodeError
 
-__all__ = ["OFFSET", "TableModel", "TableView", "compare", "table_model", "tint_of"]
+__all__ = ["OFFSET", "TableModel", "TableView", "check_background", "compare", "table_model", "tint_of"]
 
 _STEP = 8  # downsampling of the fit
 OFFSET = 8.0  # added to pixel and table before dividing: dark pixels do not blow up the ratio
@@ -64,10 +65,18 @@ def _grid(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
     return (u + 0.5) / w - 0.5, (v + 0.5) / h - 0.5
 
 
+@functools.lru_cache(maxsize=8)
+def _design_matrix(h: int, w: int) -> np.ndarray:
+    """The (h * w) x 6 design of :func:`_robust_fit`, kept per raster size (every image of a camera shares it)."""
+    a = _design(*_grid(h, w)).reshape(-1, 6)
+    a.setflags(write=False)
+    return a
+
+
 def _robust_fit(samples: np.ndarray) -> np.ndarray:
     """Coefficients (6 x 3) of a quadratic surface per channel fitted robustly to ``samples`` (h x w x 3)."""
     h, w = samples.shape[:2]
-    a = _design(*_grid(h, w)).reshape(-1, 6)
+    a = _design_matrix(h, w)
     y = samples.reshape(-1, 3).astype(np.float64)
     keep = np.ones(len(y), dtype=bool)
     coef = np.zeros((6, 3))
@@ -79,12 +88,46 @@ def _robust_fit(samples: np.ndarray) -> np.ndarray:
         # Residual relative to the fitted colour, worst channel.
         rel = np.abs(y - fit) / (np.abs(fit) + OFFSET)
         r = np.maximum(np.maximum(rel[:, 0], rel[:, 1]), rel[:, 2])  # column-wise: far faster than axis=1
-        med = float(np.median(r[keep]))
+        rk = r[keep]
+        # The median by selection (what np.median does, without its copy-and-checks overhead).
+        mid = len(rk) // 2
+        part = np.partition(rk, [mid - 1, mid] if len(rk) % 2 == 0 else [mid])
+        med = float(part[mid]) if len(rk) % 2 else 0.5 * float(part[mid - 1] + part[mid])
         new = r <= max(3.0 * 1.4826 * med, 0.04)
         if new.sum() < 12 or np.array_equal(new, keep):
             break
         keep = new
     return coef
+
+
+def _axes(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """Normalised column and row coordinates (-0.5..0.5) of the cell centres of an h x w raster."""
+    return (np.arange(w) + 0.5) / w - 0.5, (np.arange(h) + 0.5) / h - 0.5
+
+
+def _surface(coef: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Quadratic surfaces ``coef`` (6 x 3) on columns ``u`` x rows ``v``: ``float32`` len(v) x len(u) x 3.
+
+    The surface is separable but for the ``u * v`` term, so it is built from a row and a column
+    part by broadcasting instead of a full design matrix.
+    """
+    c = coef.astype(np.float32)
+    uu = u.astype(np.float32)[None, :, None]
+    vv = v.astype(np.float32)[:, None, None]
+    col = c[0] + uu * (c[1] + uu * c[3])  # 1 x W x 3
+    row = vv * (c[2] + vv * c[5])  # H x 1 x 3
+    out: np.ndarray = col + row + (vv * c[4]) * uu
+    return out
+
+
+def check_background(image: np.ndarray, background: np.ndarray) -> None:
+    """Refuse an empty-table image whose size is not the image's (naming both sizes)."""
+    if background.shape != image.shape:
+        h, w = image.shape[:2]
+        raise ImageDecodeError(
+            f"the empty-table image is {background.shape[1]} x {background.shape[0]} pixels but this image "
+            f"is {w} x {h}; take both with the same camera"
+        )
 
 
 class TableModel:
@@ -106,23 +149,53 @@ class TableModel:
         self._ref: np.ndarray | None = None
         if background is None:
             self._coef = _robust_fit(small)
+            self._low = _surface(self._coef, *_axes(sh, sw))
             return
-        if background.shape != image.shape:
-            raise ImageDecodeError(
-                f"the empty-table image is {background.shape[1]} x {background.shape[0]} pixels but this image "
-                f"is {w} x {h}; take both with the same camera"
-            )
+        check_background(image, background)
         ref = np.asarray(cv2.GaussianBlur(background, (0, 0), 1.0), dtype=np.float32)
         ref_small = cv2.resize(ref, (sw, sh), interpolation=cv2.INTER_AREA)
         self._ref = ref
         self._coef = _robust_fit((small + OFFSET) / (ref_small + OFFSET))
+        self._low = _surface(self._coef, *_axes(sh, sw))
+
+    def window(self, y0: int, y1: int, x0: int, x1: int) -> np.ndarray:
+        """The table colour in rows ``y0:y1`` and columns ``x0:x1`` of the image, ``float32`` BGR.
+
+        The same values as that part of :meth:`image` (the smooth field interpolated bilinearly
+        from the fit's raster), computed for the window alone.
+        """
+        h, w = self.shape
+        sh, sw = self._low.shape[:2]
+        fx, fy = sw / w, sh / h
+        # Window pixel (x, y) reads the fit's raster where cv2.resize would: (X + 0.5) * f - 0.5.
+        m = np.array([[fx, 0.0, (x0 + 0.5) * fx - 0.5], [0.0, fy, (y0 + 0.5) * fy - 0.5]])
+        smooth = cv2.warpAffine(
+            self._low,
+            m,
+            (x1 - x0, y1 - y0),
+            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+            borderMode=cv2.BORDER_REPLICATE,
+        )
+        if self._ref is None:
+            return np.asarray(smooth, dtype=np.float32)
+        out: np.ndarray = (self._ref[y0:y1, x0:x1] + np.float32(OFFSET)) * smooth - np.float32(OFFSET)
+        return out
+
+    def reduced(self, factor: int) -> np.ndarray:
+        """The table colour on the ``factor`` times coarser raster that ``cv2.resize(..., INTER_AREA)`` makes."""
+        h, w = self.shape
+        size = (max(w // factor, 1), max(h // factor, 1))
+        smooth = np.asarray(cv2.resize(self._low, size, interpolation=cv2.INTER_LINEAR), dtype=np.float32)
+        if self._ref is None:
+            return smooth
+        ref = cv2.resize(self._ref, size, interpolation=cv2.INTER_AREA)
+        out: np.ndarray = (ref + np.float32(OFFSET)) * smooth - np.float32(OFFSET)
+        return out
 
     def image(self) -> np.ndarray:
         """The table colour at every pixel, ``float32`` HxWx3 BGR."""
         h, w = self.shape
-        sh, sw = max(h // _STEP, 2), max(w // _STEP, 2)
-        low = (_design(*_grid(sh, sw)) @ self._coef).astype(np.float32)
-        full = np.asarray(cv2.resize(low, (w, h), interpolation=cv2.INTER_LINEAR), dtype=np.float32)
+        full = np.asarray(cv2.resize(self._low, (w, h), interpolation=cv2.INTER_LINEAR), dtype=np.float32)
         if self._ref is None:
             return full
         return np.asarray((self._ref + OFFSET) * full - OFFSET, dtype=np.float32)

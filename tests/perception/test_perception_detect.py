@@ -116,7 +116,7 @@ def test_bytes_and_array_agree() -> None:
     assert detect(encode_image(img, "png")) == detect(img)
 
 
-@pytest.mark.parametrize(("width", "height"), [(320, 240), (800, 800), (1024, 576)])
+@pytest.mark.parametrize(("width", "height"), [(320, 240), (641, 481), (800, 800), (1024, 576)])
 def test_other_image_sizes(width: int, height: int, match: Match) -> None:
     truth = random_scene(11, 6)
     found = detect(render_image(truth, width, height, seed=1, jpeg_quality=90))
