@@ -20,7 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = ["BLOCK", "block_bounds", "block_shape", "block_sums", "compass", "intersect_at", "intersect_rows",
-           "intersect_spans", "object_bounds", "spans"]
+           "intersect_spans", "object_bounds", "shadow", "spans"]
 
 # Side of the square blocks whose sums bound |I ^ W| before any cell is read: per block,
 # sum min(I, W) <= min(sum I, sum W). 8 was the best trade between the bound's tightness and its
@@ -211,7 +211,12 @@ def _spans(grid: Any, r0: int, r1: int, c0: int, c1: int) -> Any:
 
 
 def _span_sum(weight: Any, grid: Any, runs: Any, dx: int, dy: int) -> float:
-    """sum of min(weight[r + dy, c + dx], grid[r, c]) over the runs, weight taken as 0 beyond its edges."""
+    """sum of min(weight[r + dy, c + dx], grid[r, c]) over the runs, weight taken as 0 beyond its edges.
+
+    The inner loop walks two row slices with a non-negative index: indexing ``wr[c + dx]`` directly would
+    make numba guard every access against negative (wrap-around) indices, which keeps it from vectorising
+    (about 5x slower).
+    """
     rows = weight.shape[0]
     cols = weight.shape[1]
     acc = 0.0
@@ -226,12 +231,14 @@ def _span_sum(weight: Any, grid: Any, runs: Any, dx: int, dy: int) -> float:
             a = -dx
         if b + dx > cols:
             b = cols - dx
-        wr = weight[rr]
-        gr = grid[r]
+        if a >= b:
+            continue
+        wv = weight[rr, a + dx:b + dx]
+        gv = grid[r, a:b]
         line = 0.0
-        for c in range(a, b):
-            u = wr[c + dx]
-            v = gr[c]
+        for i in range(b - a):
+            u = wv[i]
+            v = gv[i]
             line += np.float64(u if u < v else v)
         acc += line
     return acc
@@ -252,10 +259,12 @@ def _span_kept(grid: Any, runs: Any, dx: int, dy: int) -> float:
             a = -dx
         if b + dx > cols:
             b = cols - dx
-        gr = grid[r]
+        if a >= b:
+            continue
+        gv = grid[r, a:b]
         line = 0.0
-        for c in range(a, b):
-            line += np.float64(gr[c])
+        for i in range(b - a):
+            line += np.float64(gv[i])
         acc += line
     return acc
 
@@ -322,6 +331,74 @@ def _compass(weight: Any, weight_norm: float, grid: Any, runs: Any, norm: float,
     return out
 
 
+def _shadow(window: Any, coeffs: Any, out: Any) -> None:
+    """The shadow transforms of ``window`` for several levels at once (see ``shadow.shadow_transforms``).
+
+    ``coeffs[s, d]`` is level ``s``'s float32 ``b(d)`` (0 where ``d >= l_max``); ``out[s]`` receives its
+    quantised transform. The grey dilations by the cross (zero beyond the window) are computed in place,
+    one radius at a time; max and the float32 products are exact operations, so the result is bit for bit
+    that of ``cv2.dilate`` followed by ``numpy``'s maximum, where and rint.
+    """
+    h = window.shape[0]
+    w = window.shape[1]
+    levels = coeffs.shape[0]
+    reach = coeffs.shape[1] - 1
+    cur = window.copy()
+    nxt = np.empty_like(window)
+    up = np.zeros(w, np.float32)
+    halo = np.zeros((levels, h, w), np.float32)
+    for d in range(1, reach + 1):
+        for r in range(h):
+            row = cur[r]
+            above = cur[r - 1] if r > 0 else up
+            below = cur[r + 1] if r + 1 < h else up
+            dst = nxt[r]
+            for c in range(w):
+                v = row[c]
+                a = above[c]
+                if a > v:
+                    v = a
+                a = below[c]
+                if a > v:
+                    v = a
+                dst[c] = v
+            # Horizontal neighbours, from the unmodified row.
+            for c in range(1, w):
+                a = row[c - 1]
+                if a > dst[c]:
+                    dst[c] = a
+            for c in range(w - 1):
+                a = row[c + 1]
+                if a > dst[c]:
+                    dst[c] = a
+        cur, nxt = nxt, cur
+        for s in range(levels):
+            b = coeffs[s, d]
+            if b == 0.0:
+                continue
+            hs = halo[s]
+            for r in range(h):
+                src = cur[r]
+                dst = hs[r]
+                for c in range(w):
+                    v = b * src[c]
+                    if v > dst[c]:
+                        dst[c] = v
+    scale = np.float32(2.0**24)
+    for s in range(levels):
+        hs = halo[s]
+        os = out[s]
+        for r in range(h):
+            src = window[r]
+            hr = hs[r]
+            dst = os[r]
+            for c in range(w):
+                v = src[c]
+                if v == 0.0:
+                    v = hr[c]
+                dst[c] = np.float32(np.rint(v * scale)) / scale
+
+
 _f32_3d = numba.types.Array(numba.float32, 3, "C")
 _f32_2d = numba.types.Array(numba.float32, 2, "C")
 _f64_3d = numba.types.Array(numba.float64, 3, "C")
@@ -347,9 +424,13 @@ _objects = numba.njit(
 
 _runs_t = numba.types.Array(numba.int64, 2, "C")
 _spans_k = numba.njit(_i64_2d(_f32_2d, _int, _int, _int, _int), **_OPTS)(_spans)
-_ssum = numba.njit(_real(_f32_2d, _f32_2d, _i64_2d, _int, _int), fastmath={"reassoc"}, **_OPTS)(_span_sum)
-_skept = numba.njit(_real(_f32_2d, _i64_2d, _int, _int), fastmath={"reassoc"}, **_OPTS)(_span_kept)
+# Finite operands (grids and weights are checked finite, in [0, 1]) and exact sums: the flags only let the
+# compiler reorder the additions and use vector min, and the results stay exactly numpy's.
+_SPAN_MATH = {"reassoc", "nnan", "ninf", "nsz"}
+_ssum = numba.njit(_real(_f32_2d, _f32_2d, _i64_2d, _int, _int), fastmath=_SPAN_MATH, **_OPTS)(_span_sum)
+_skept = numba.njit(_real(_f32_2d, _i64_2d, _int, _int), fastmath=_SPAN_MATH, **_OPTS)(_span_kept)
 _ispans = numba.njit(_f64_1d(_f32_3d, _i64_1d, _f32_2d, _i64_2d), **_OPTS)(_intersect_spans)
+_shadow_k = numba.njit(numba.void(_f32_2d, _f32_2d, _f32_3d), **_OPTS)(_shadow)
 _compass_k = numba.njit(
     _f64_1d(_f32_2d, _real, _f32_2d, _i64_2d, _real, _int, _int, _int, _int, _int, _int, _real, numba.boolean,
             _i64_1d, _i64_2d),
@@ -455,3 +536,13 @@ def compass(weight: npt.NDArray[np.float32], weight_norm: float, grid: npt.NDArr
     got = _compass_k(weight, float(weight_norm), grid, runs, float(norm), x0, x1, y0, y1, start[0], start[1],
                      float(start_inter), bool(inside), steps, moves)
     return (int(got[0]), int(got[1])), float(got[2]), float(got[3])
+
+
+def shadow(window: npt.NDArray[np.float32], coeffs: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:
+    """Quantised shadow transforms of ``window``, one per row of ``coeffs`` (``coeffs[s, d]`` = b(d), d >= 1).
+
+    ``window`` must hold the whole halo: cells beyond it count as 0.
+    """
+    out = np.empty((coeffs.shape[0], *window.shape), np.float32)
+    _shadow_k(np.ascontiguousarray(window, np.float32), np.ascontiguousarray(coeffs, np.float32), out)
+    return out
