@@ -4,7 +4,8 @@ A zero cell at L1 distance ``d`` (``1 <= d < l_max``) from the nonzero cells tak
 ``I_src * b(d)`` over those source cells, with ``b(d) = alpha / d**k``; nonzero cells keep their
 value. Because ``b`` falls with ``d``, this equals the maximum over ``d`` of ``b(d)`` times the grey
 dilation of the grid by the L1 ball of radius ``d``; the ball of radius ``d`` is the ``d``-fold
-Minkowski sum of the 3 x 3 cross, so ``l_max - 1`` small dilations do the whole transform.
+Minkowski sum of the 3 x 3 cross, so ``l_max - 1`` small dilations do the whole transform
+(one compiled pass, ``kernels.shadow``, for all levels at once).
 
 The design fixes the transform as this single pass from the original structure (the paper's
 "I <- I^1" re-initialisation would otherwise let the halo feed on itself).
@@ -14,16 +15,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-import cv2
 import numpy as np
 import numpy.typing as npt
 
+from . import kernels
 from .quantize import quantize
 
 __all__ = ["shadow_transform", "shadow_transforms"]
-
-_CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
-
 
 def shadow_transform(
     grid: npt.ArrayLike, alpha: float, lmax: int, k: int = 1
@@ -79,25 +77,18 @@ def shadow_transforms(
         return [(quantize(src), whole) for _ in specs]
     cols = np.flatnonzero(src.any(axis=0))
     # The halo reaches at most lmax - 1 cells beyond the support, so work on that window only.
-    reach = max(int(lmax) for _, lmax, _ in specs) - 1
+    reach = max(0, max(int(lmax) for _, lmax, _ in specs) - 1)
     r0, r1 = max(0, int(rows[0]) - reach), min(src.shape[0], int(rows[-1]) + 1 + reach)
     c0, c1 = max(0, int(cols[0]) - reach), min(src.shape[1], int(cols[-1]) + 1 + reach)
     window = np.ascontiguousarray(src[r0:r1, c0:c1])
-    dilated = [window]
-    for _ in range(reach):
-        # Border value 0: content never leaks in from beyond the grid edge.
-        dilated.append(np.asarray(
-            cv2.dilate(dilated[-1], _CROSS, borderType=cv2.BORDER_CONSTANT, borderValue=0), np.float32
-        ))
+    # b(d) per level as float32 (the factor the halo is multiplied by), 0 from its l_max on.
+    coeffs = np.zeros((len(specs), reach + 1), np.float32)
+    for s, (alpha, lmax, k) in enumerate(specs):
+        for d in range(1, int(lmax)):
+            coeffs[s, d] = np.float32(alpha / d**k)
     out = []
-    for alpha, lmax, k in specs:
+    for shadowed in kernels.shadow(window, coeffs):
         full = np.zeros_like(src)
-        if int(lmax) <= 1:
-            full[r0:r1, c0:c1] = quantize(window)
-        else:
-            halo = np.zeros_like(window)
-            for d in range(1, int(lmax)):
-                np.maximum(halo, np.float32(alpha / d**k) * dilated[d], out=halo)
-            full[r0:r1, c0:c1] = quantize(np.where(window != 0, window, halo))
+        full[r0:r1, c0:c1] = shadowed
         out.append((full, (r0, r1, c0, c1)))
     return out

@@ -281,3 +281,33 @@ def test_compiled_alignment_search_equals_the_python_one(weight: np.ndarray, raw
     start = float(np.minimum(weight.astype(np.float64), grid.astype(np.float64)).sum())
     assert kernels.intersect_spans(weight[None], np.zeros(1, np.int64), grid, runs).tolist() == [start]
     assert best_shift_compiled(weight, w_norm, grid, box, runs, norm, window, start) == expected
+
+
+def _shadow_by_cv2(grid: np.ndarray, alpha: float, lmax: int, k: int) -> np.ndarray:
+    """The previous implementation: ``lmax - 1`` cv2 dilations by the cross, then numpy max / where / quantise."""
+    import cv2
+
+    cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+    src = grid.astype(np.float32)
+    if lmax <= 1:
+        return quantize(src)
+    halo = np.zeros_like(src)
+    dilated = src
+    for d in range(1, lmax):
+        dilated = np.asarray(cv2.dilate(dilated, cross, borderType=cv2.BORDER_CONSTANT, borderValue=0), np.float32)
+        np.maximum(halo, np.float32(alpha / d**k) * dilated, out=halo)
+    return quantize(np.where(src != 0, src, halo))
+
+
+@settings(max_examples=40, deadline=None)
+@given(arrays(np.float32, st.tuples(st.integers(1, 30), st.integers(1, 30)),
+              elements=st.one_of(st.just(0.0), st.floats(0, 1, width=32))),
+       st.lists(st.tuples(st.floats(0, 1), st.integers(1, 11), st.sampled_from([1, 2])), min_size=1, max_size=3))
+def test_compiled_shadow_equals_the_cv2_dilations_bit_for_bit(grid: np.ndarray,
+                                                               specs: list[tuple[float, int, int]]) -> None:
+    # Arbitrary activities (not only 0 / 0.5 / 1), halos reaching the grid's edges: the memory a log replays to
+    # depends on every bit of the transform.
+    grid = quantize(grid)
+    for (alpha, lmax, k), (shadowed, _) in zip(specs, shadow_transforms(grid, specs), strict=True):
+        assert shadowed.dtype == np.float32
+        np.testing.assert_array_equal(shadowed.view(np.uint32), _shadow_by_cv2(grid, alpha, lmax, k).view(np.uint32))
