@@ -17,7 +17,8 @@ degrees; the network does not know the objects' symmetries.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -43,6 +44,9 @@ class Objects:
 
     types: npt.NDArray[np.int64]
     poses: npt.NDArray[np.float64]
+    # The assignments already made with this input, by the identity of the MTO (see ``assign``).
+    _pairs: dict[int, tuple[Any, Pairs]] = field(default_factory=dict, init=False, repr=False, compare=False)
+
     @classmethod
     def empty(cls) -> Objects:
         return cls(np.zeros(0, np.int64), np.zeros((0, 3), np.float64))
@@ -89,17 +93,25 @@ class MTO:
         return MTO(self.types[keep], self.poses[keep], self.activity[keep])
 
 
+#: The indices of paired input objects and entries and their distances.
+Pairs = tuple[npt.NDArray[np.intp], npt.NDArray[np.intp], npt.NDArray[np.float64]]
+#: Whether :func:`assign` keeps its answers (off only to check that keeping them changes nothing).
+CACHE_PAIRS = True
+
 # Distances are capped here (far beyond any sensible d_max), so that costs stay finite.
 _FAR = 1e150
 
 
-def assign(
-    objects: Objects, mto: MTO
-) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp], npt.NDArray[np.float64]]:
+def assign(objects: Objects, mto: MTO) -> Pairs:
     """Pair input objects with stored entries of the same type, minimising summed distance.
 
     Returns ``(input_index, entry_index, distance)``, ordered by input index; distances are
-    capped at 1e150.
+    capped at 1e150. The arrays are read-only.
+
+    One event pairs the same input with the same MTO several times (the search's RAS, the partial
+    match, learning); the first answer is kept on ``objects``, keyed by the MTO object itself. Both
+    are frozen and their arrays are never written after construction, so a kept answer is the one
+    :func:`pairing` would compute again, array for array.
 
     Examples
     --------
@@ -108,6 +120,20 @@ def assign(
     >>> [a.tolist() for a in assign(obj, mto)]
     [[1], [0], [1.0]]
     """
+    if not CACHE_PAIRS:
+        return pairing(objects, mto)
+    kept = objects._pairs.get(id(mto))
+    if kept is not None and kept[0] is mto:
+        return kept[1]
+    got = pairing(objects, mto)
+    for a in got:
+        a.flags.writeable = False
+    objects._pairs[id(mto)] = (mto, got)
+    return got
+
+
+def pairing(objects: Objects, mto: MTO) -> Pairs:
+    """The assignment :func:`assign` returns, always computed afresh."""
     n, e = len(objects), len(mto)
     if n == 0 or e == 0:
         empty = np.zeros(0, np.intp)

@@ -1,0 +1,85 @@
+"""Kept assignments: an event pairs an input with an MTO once, and keeping the answer changes nothing.
+
+The reference is :func:`pairing` (always computed afresh) and a network run with ``CACHE_PAIRS`` off.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from service.artgrid import ARTgrid, ARTgridConfig
+from service.artgrid import mto as mto_module
+from service.artgrid.mto import MTO, Objects, assign, pairing
+from service.perception.grid import render
+from service.simulation.generator import GeneratorConfig, generate_set
+
+objects_lists = st.lists(st.tuples(st.integers(100, 102), st.floats(-50, 250), st.floats(-50, 250)), max_size=7)
+
+
+def _objects(items: list[tuple[int, float, float]]) -> Objects:
+    return Objects(np.array([t for t, _, _ in items], np.int64),
+                   np.array([(x, y, 0.0) for _, x, y in items], np.float64).reshape(-1, 3))
+
+
+@settings(max_examples=60, deadline=None)
+@given(objects_lists, objects_lists, objects_lists)
+def test_a_kept_assignment_is_the_fresh_one_and_belongs_to_its_own_mto(
+    seen: list[tuple[int, float, float]], first: list[tuple[int, float, float]], second: list[tuple[int, float, float]]
+) -> None:
+    objects = _objects(seen)
+    a = MTO.from_objects(_objects(first))
+    b = MTO.from_objects(_objects(second))
+    for mto in (a, b, a, b):
+        got, fresh = assign(objects, mto), pairing(objects, mto)
+        for x, y in zip(got, fresh, strict=True):
+            assert x.dtype == y.dtype and np.array_equal(x, y)
+            assert not x.flags.writeable
+    # An MTO with the same content is another object: it gets its own (equal) answer, never a stale one.
+    twin = MTO(a.types.copy(), a.poses.copy(), a.activity.copy())
+    assert assign(objects, twin) is not assign(objects, a)
+
+
+def _same_state(a: dict[str, Any], b: dict[str, Any]) -> None:
+    assert a.keys() == b.keys()
+    for key, value in a.items():
+        if isinstance(value, np.ndarray):
+            assert value.dtype == b[key].dtype and np.array_equal(value, b[key]), key
+        else:
+            assert value == b[key], key
+
+
+def _run(stream: list[tuple[np.ndarray, list[tuple[int, float, float, float]]]], cfg: ARTgridConfig
+         ) -> tuple[list[Any], dict[str, Any]]:
+    net = ARTgrid(cfg)
+    out: list[Any] = []
+    for grid, objs in stream:
+        out.append(net.recognize(grid, objs))
+        out.append(net.learn(grid, objs))
+    return out, net.state_dict()
+
+
+@pytest.mark.parametrize("registration", ["align", "centroid"])
+@pytest.mark.parametrize("seed", [0, 1])
+def test_perturbed_sets_learn_alike_with_and_without_kept_assignments(
+    registration: str, seed: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    perturbed = generate_set(45, n_families=5, seed=seed, config=GeneratorConfig(p_drop=0.3, p_add=0.3))
+    rng = np.random.default_rng(seed)
+    stream = []
+    for s in perturbed.structures:
+        dx, dy = rng.uniform(-8, 8, 2)
+        moved = [replace(o, x=o.x + dx, y=o.y + dy) for o in s.objects]
+        stream.append((render(moved, size=200), [(o.type, o.x, o.y, o.rotation) for o in moved]))
+    cfg = ARTgridConfig().with_overrides({"registration": registration})
+    kept_results, kept_state = _run(stream, cfg)
+    monkeypatch.setattr(mto_module, "CACHE_PAIRS", False)
+    fresh_results, fresh_state = _run(stream, cfg)
+    assert kept_results == fresh_results
+    _same_state(kept_state, fresh_state)
+    assert any(r.ga2.resonance < 1.0 for r in kept_results[::2])  # not only exact repeats
