@@ -20,7 +20,7 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = ["BLOCK", "block_bounds", "block_shape", "block_sums", "compass", "intersect_at", "intersect_rows",
-           "intersect_spans", "object_bounds", "shadow", "spans"]
+           "intersect_spans", "object_bounds", "pair_costs", "shadow", "spans"]
 
 # Side of the square blocks whose sums bound |I ^ W| before any cell is read: per block,
 # sum min(I, W) <= min(sum I, sum W). 8 was the best trade between the bound's tightness and its
@@ -28,6 +28,29 @@ __all__ = ["BLOCK", "block_bounds", "block_shape", "block_sums", "compass", "int
 BLOCK = 8
 
 _OPTS: dict[str, Any] = {"nogil": True, "cache": True, "boundscheck": False}
+#: Pair distances are capped here (see ``mto.pairing``).
+FAR = 1e150
+
+
+def _pair_costs(in_types: Any, in_poses: Any, st_types: Any, st_poses: Any, dist: Any, cost: Any) -> None:
+    # The operations of numpy's vectorised form, element by element: each product, sum and square root
+    # is rounded once (no contraction into fused multiply-adds), so ``dist`` is bit for bit numpy's.
+    n, e = in_types.shape[0], st_types.shape[0]
+    top = -np.inf
+    for i in range(n):
+        for j in range(e):
+            dx = in_poses[i, 0] - st_poses[j, 0]
+            dy = in_poses[i, 1] - st_poses[j, 1]
+            d = np.sqrt(dx * dx + dy * dy)
+            if d > FAR:
+                d = FAR
+            dist[i, j] = d
+            if d > top or d != d:
+                top = d
+    big = (top + 1.0) * (min(n, e) + 1)
+    for i in range(n):
+        for j in range(e):
+            cost[i, j] = dist[i, j] if in_types[i] == st_types[j] else big
 
 
 def _intersect_rows(weights: Any, rows: Any, grid: Any, r0: int, r1: int, c0: int, c1: int) -> Any:
@@ -410,6 +433,7 @@ _int = numba.int64
 _real = numba.float64
 
 _ins = numba.njit(numba.void(_f64_1d, _int, _real), **_OPTS)(_insert)
+_costs_k = numba.njit(numba.void(_i64_1d, _f64_2d, _i64_1d, _f64_2d, _f64_2d, _f64_2d), **_OPTS)(_pair_costs)
 _intersect = numba.njit(_f64_1d(_f32_3d, _i64_1d, _f32_2d, _int, _int, _int, _int), fastmath={"reassoc"},
                         **_OPTS)(_intersect_rows)
 _at = numba.njit(_real(_f32_2d, _f32_2d, _int, _int, _int, _int, _int, _int), fastmath={"reassoc"},
@@ -478,6 +502,22 @@ def block_bounds(blocks: npt.NDArray[np.float64], rows: npt.NDArray[np.int64], m
     out: npt.NDArray[np.float64] = _bounds(blocks, rows, mine, r0 // BLOCK, (r1 - 1) // BLOCK + 1,
                                            c0 // BLOCK, (c1 - 1) // BLOCK + 1)
     return out
+
+
+def pair_costs(in_types: npt.NDArray[np.int64], in_poses: npt.NDArray[np.float64], st_types: npt.NDArray[np.int64],
+               st_poses: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Centre distances of input objects and stored entries (capped at ``FAR``), and the assignment's costs.
+
+    A same-type pair costs its distance, any other pair ``(max distance + 1) * (min(N, E) + 1)``: more than
+    any same-type total. Both arrays equal, bit for bit, numpy's ``sqrt(dx * dx + dy * dy)``, ``minimum``
+    and ``where`` over the broadcast matrices, in one pass without the temporaries.
+    """
+    n, e = in_types.shape[0], st_types.shape[0]
+    dist = np.empty((n, e), np.float64)
+    cost = np.empty((n, e), np.float64)
+    _costs_k(np.ascontiguousarray(in_types, np.int64), np.ascontiguousarray(in_poses, np.float64),
+             np.ascontiguousarray(st_types, np.int64), np.ascontiguousarray(st_poses, np.float64), dist, cost)
+    return dist, cost
 
 
 def object_bounds(level: Any, rows: npt.NDArray[np.int64], in_types: npt.NDArray[np.int64],

@@ -24,6 +24,8 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import linear_sum_assignment
 
+from . import kernels
+
 __all__ = ["MTO", "MTOEntry", "Objects", "assign", "learn_mto"]
 
 
@@ -98,8 +100,6 @@ Pairs = tuple[npt.NDArray[np.intp], npt.NDArray[np.intp], npt.NDArray[np.float64
 #: Whether :func:`assign` keeps its answers (off only to check that keeping them changes nothing).
 CACHE_PAIRS = True
 
-# Distances are capped here (far beyond any sensible d_max), so that costs stay finite.
-_FAR = 1e150
 
 
 def assign(objects: Objects, mto: MTO) -> Pairs:
@@ -138,20 +138,14 @@ def pairing(objects: Objects, mto: MTO) -> Pairs:
     if n == 0 or e == 0:
         empty = np.zeros(0, np.intp)
         return empty, empty.copy(), np.zeros(0, np.float64)
-    with np.errstate(over="ignore"):
-        delta_x = objects.poses[:, 0, None] - mto.poses[None, :, 0]
-        delta_y = objects.poses[:, 1, None] - mto.poses[None, :, 1]
-        dist = np.sqrt(delta_x * delta_x + delta_y * delta_y)
     # Poses are finite but may be huge; a distance beyond float64 would make the cost matrix
     # infinite and the assignment infeasible. Capped, such a pair still counts as far apart.
-    np.minimum(dist, _FAR, out=dist)
-    same = objects.types[:, None] == mto.types[None, :]
     # One assignment over all objects, cross-type pairs priced above any same-type total: the
     # optimum then pairs as many same-type objects as possible and, among those pairings, the
     # per-type optima; the cross-type pairs it is forced into are dropped afterwards.
-    big = (float(dist.max()) + 1.0) * (min(n, e) + 1)
-    r_idx, c_idx = linear_sum_assignment(np.where(same, dist, big))
-    keep = same[r_idx, c_idx]
+    dist, cost = kernels.pair_costs(objects.types, objects.poses, mto.types, mto.poses)
+    r_idx, c_idx = linear_sum_assignment(cost)
+    keep = objects.types[r_idx] == mto.types[c_idx]
     r_idx, c_idx = r_idx[keep], c_idx[keep]
     return r_idx.astype(np.intp), c_idx.astype(np.intp), dist[r_idx, c_idx]
 

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.optimize import linear_sum_assignment
 
 from service.artgrid import ARTgrid, ARTgridConfig
 from service.artgrid import mto as mto_module
@@ -43,6 +44,37 @@ def test_a_kept_assignment_is_the_fresh_one_and_belongs_to_its_own_mto(
     # An MTO with the same content is another object: it gets its own (equal) answer, never a stale one.
     twin = MTO(a.types.copy(), a.poses.copy(), a.activity.copy())
     assert assign(objects, twin) is not assign(objects, a)
+
+
+def _numpy_pairing(objects: Objects, mto: MTO) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The assignment over numpy's broadcast matrices (the form the compiled cost pass replaced)."""
+    n, e = len(objects), len(mto)
+    if n == 0 or e == 0:
+        return np.zeros(0, np.intp), np.zeros(0, np.intp), np.zeros(0, np.float64)
+    with np.errstate(over="ignore"):
+        dx = objects.poses[:, 0, None] - mto.poses[None, :, 0]
+        dy = objects.poses[:, 1, None] - mto.poses[None, :, 1]
+        dist = np.sqrt(dx * dx + dy * dy)
+    np.minimum(dist, 1e150, out=dist)
+    same = objects.types[:, None] == mto.types[None, :]
+    big = (float(dist.max()) + 1.0) * (min(n, e) + 1)
+    r, c = linear_sum_assignment(np.where(same, dist, big))
+    keep = same[r, c]
+    return r[keep].astype(np.intp), c[keep].astype(np.intp), dist[r[keep], c[keep]]
+
+
+coords = st.one_of(st.floats(-1e3, 1e3), st.floats(-1e300, 1e300), st.floats(-1.0, 1.0))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.integers(100, 102), coords, coords), max_size=8),
+       st.lists(st.tuples(st.integers(100, 102), coords, coords), max_size=8))
+def test_compiled_costs_pair_exactly_as_the_numpy_matrices(seen: list[tuple[int, float, float]],
+                                                           stored: list[tuple[int, float, float]]) -> None:
+    objects, mto = _objects(seen), MTO.from_objects(_objects(stored))
+    for x, y in zip(pairing(objects, mto), _numpy_pairing(objects, mto), strict=True):
+        assert x.dtype == y.dtype and x.shape == y.shape and np.array_equal(x, y)
+        assert x.tobytes() == y.tobytes()  # bit for bit, not only equal values
 
 
 def _same_state(a: dict[str, Any], b: dict[str, Any]) -> None:
