@@ -119,6 +119,11 @@ class Calibration:
         """True when the map has no perspective part (pixel area is constant)."""
         return bool(abs(self.homography[2, 0]) < 1e-15 and abs(self.homography[2, 1]) < 1e-15)
 
+    @property
+    def inverse(self) -> np.ndarray:
+        """The workspace -> image homography (read-only 3 x 3)."""
+        return self._inverse
+
     def to_workspace(self, pts: Sequence[Sequence[float]] | np.ndarray) -> np.ndarray:
         """Map image points ``(N, 2)`` to workspace units."""
         return _apply(self.homography, _as_points(pts, "image points"))

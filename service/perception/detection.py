@@ -33,7 +33,9 @@ with a distance-transform watershed (for same-colour blocks whose outlines blurr
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, replace
 
 import cv2
@@ -44,7 +46,7 @@ from service.perception.calibration import Calibration
 from service.perception.catalog import Catalog, ObjectType
 from service.perception.imageio import DEFAULT_LIMITS, ImageLimits, load_image
 from service.perception.objects import MAX_SCALE, MIN_SCALE, DetectedObject
-from service.perception.raster import coverage_patch
+from service.perception.raster import inset
 from service.perception.table import OFFSET as _OFFSET
 from service.perception.table import TableModel, check_background, tint_of
 
@@ -99,7 +101,19 @@ class _Fit:
         return min(max(self.iou, 0.0), 1.0) * self.colour * size
 
 
-def _colour_classes(catalog: Catalog) -> list[tuple[int, list[ObjectType]]]:
+@functools.lru_cache(maxsize=16)
+def _colour_model(
+    types: tuple[ObjectType, ...],
+) -> tuple[list[tuple[int, list[ObjectType]]], tuple[np.ndarray, np.ndarray]]:
+    """:func:`_colour_classes` and their :func:`_hue_tables`, kept per catalog (they depend on nothing else)."""
+    classes = _colour_classes(types)
+    luts = _hue_tables(classes)
+    for lut in luts:
+        lut.setflags(write=False)
+    return classes, luts
+
+
+def _colour_classes(catalog: Iterable[ObjectType]) -> list[tuple[int, list[ObjectType]]]:
     """Group types by hue: (hue 0-180, types sharing that colour)."""
     classes: list[tuple[int, list[ObjectType]]] = []
     for t in catalog:
@@ -188,53 +202,127 @@ class _Region:
         if cal.is_affine:
             # Affine map: every pixel covers the same workspace area and moments map linearly,
             # so the image moments (OpenCV, in C) give the workspace ones exactly.
+            # Plain floats: for 2 x 2 maps numpy's per-call overhead is most of the cost.
             mo = cv2.moments(m8, binaryImage=True)
             n = float(mo["m00"])
-            hm = cal.homography / cal.homography[2, 2]
-            a = hm[:2, :2]
+            hm = cal.homography
+            k = float(hm[2, 2])
+            a, b, tx = float(hm[0, 0]) / k, float(hm[0, 1]) / k, float(hm[0, 2]) / k
+            c, d, ty = float(hm[1, 0]) / k, float(hm[1, 1]) / k, float(hm[1, 2]) / k
             self.pixels = n
-            self.area = n * abs(float(np.linalg.det(a)))
+            self.area = n * abs(a * d - b * c)
+            self.cx = self.cy = 0.0
+            self.moments = (0.0, 0.0, 0.0)
             if n > 0:
-                c = a @ np.array([mo["m10"] / n + x0 + 0.5, mo["m01"] / n + y0 + 0.5]) + hm[:2, 2]
-                cov = a @ np.array([[mo["mu20"], mo["mu11"]], [mo["mu11"], mo["mu02"]]]) @ a.T / n
-            else:
-                c, cov = np.zeros(2), np.zeros((2, 2))
-            self.cx, self.cy = float(c[0]), float(c[1])
-            self.moments = (float(cov[0, 0]), float(cov[1, 1]), float(cov[0, 1]))
-        else:
-            vv, uu = np.nonzero(mask)
-            img_pts = np.stack([uu + (x0 + 0.5), vv + (y0 + 0.5)], axis=1)
-            ws = cal.to_workspace(img_pts)
-            wgt = cal.pixel_area(img_pts)
-            self.pixels = float(len(uu))
-            self.area = float(wgt.sum())
-            self.cx = float((ws[:, 0] * wgt).sum() / self.area)
-            self.cy = float((ws[:, 1] * wgt).sum() / self.area)
-            dx, dy = ws[:, 0] - self.cx, ws[:, 1] - self.cy
-            self.moments = (
-                float((dx * dx * wgt).sum() / self.area),
-                float((dy * dy * wgt).sum() / self.area),
-                float((dx * dy * wgt).sum() / self.area),
-            )
+                u, v = mo["m10"] / n + x0 + 0.5, mo["m01"] / n + y0 + 0.5
+                self.cx, self.cy = a * u + b * v + tx, c * u + d * v + ty
+                s20, s11, s02 = mo["mu20"] / n, mo["mu11"] / n, mo["mu02"] / n
+                # (A S A^T) for A = [[a, b], [c, d]] and S = [[s20, s11], [s11, s02]].
+                self.moments = (
+                    a * a * s20 + 2.0 * a * b * s11 + b * b * s02,
+                    c * c * s20 + 2.0 * c * d * s11 + d * d * s02,
+                    a * c * s20 + (a * d + b * c) * s11 + b * d * s02,
+                )
+            contours, _ = cv2.findContours(m8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+            pts = max(contours, key=len).reshape(-1, 2).astype(np.float64)
+            lin = np.array([[a, c], [b, d]])
+            u0, v0 = x0 + 0.5, y0 + 0.5
+            self.boundary = pts @ lin + np.array([a * u0 + b * v0 + tx, c * u0 + d * v0 + ty])
+            return
+        vv, uu = np.nonzero(mask)
+        img_pts = np.stack([uu + (x0 + 0.5), vv + (y0 + 0.5)], axis=1)
+        ws = cal.to_workspace(img_pts)
+        wgt = cal.pixel_area(img_pts)
+        self.pixels = float(len(uu))
+        self.area = float(wgt.sum())
+        self.cx = float((ws[:, 0] * wgt).sum() / self.area)
+        self.cy = float((ws[:, 1] * wgt).sum() / self.area)
+        dx, dy = ws[:, 0] - self.cx, ws[:, 1] - self.cy
+        self.moments = (
+            float((dx * dx * wgt).sum() / self.area),
+            float((dy * dy * wgt).sum() / self.area),
+            float((dx * dy * wgt).sum() / self.area),
+        )
         contours, _ = cv2.findContours(m8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-        c = max(contours, key=len).reshape(-1, 2).astype(np.float64)
-        self.boundary = cal.to_workspace(c + np.array([x0 + 0.5, y0 + 0.5]))
+        outline = max(contours, key=len).reshape(-1, 2).astype(np.float64)
+        self.boundary = cal.to_workspace(outline + np.array([x0 + 0.5, y0 + 0.5]))
 
     def iou(self, t: ObjectType, x: float, y: float, rot: float, scale: float, cal: Calibration) -> float:
-        """Soft overlap of a fitted footprint with the region, computed in the region's box."""
+        """Soft overlap of a fitted footprint with the region, computed in the region's box.
+
+        The footprint is rasterised as :func:`service.perception.raster.coverage_patch` does (4 x
+        supersampled, edges moved in by half a fine pixel), with the pose, the calibration and the
+        box origin composed into one 3 x 3 map so that a fit costs a handful of array operations.
+        """
         h, w = self.mask.shape
-        poly = cal.to_image(t.footprint(x, y, rot, scale)) - np.array([self.x0, self.y0])
-        patch, (py, px) = coverage_patch([poly], (h, w), factor=4)
-        covered = float(patch.sum()) if patch.size else 0.0
-        inter = (
-            float(np.sum(patch, where=self.mask[py : py + patch.shape[0], px : px + patch.shape[1]]))
-            if patch.size
-            else 0.0
-        )
+        r = math.radians(rot)
+        c, s = scale * math.cos(r), scale * math.sin(r)
+        # Local footprint -> workspace (rotation, scale, centroid) -> image -> this box.
+        pose = np.array([[c, s, x], [-s, c, y], [0.0, 0.0, 1.0]])
+        m = cal.inverse @ pose
+        m[0] -= self.x0 * m[2]
+        m[1] -= self.y0 * m[2]
+        hom = _local_polygon(t) @ m.T
+        z = hom[:, 2:3]
+        if float(np.abs(z).min()) < 1e-12:
+            cal.to_image(t.footprint(x, y, rot, scale))  # raises the calibration's error
+        poly = hom[:, :2] / z
+        lo, hi = poly.min(axis=0), poly.max(axis=0)
+        px, py = max(math.floor(float(lo[0])) - 1, 0), max(math.floor(float(lo[1])) - 1, 0)
+        px1, py1 = min(math.ceil(float(hi[0])) + 1, w), min(math.ceil(float(hi[1])) + 1, h)
+        covered = inter = 0.0
+        if px1 > px and py1 > py:
+            f = _IOU_FACTOR
+            fine = np.zeros(((py1 - py) * f, (px1 - px) * f), dtype=np.uint8)
+            pts = _inset_fine((poly - np.array([px, py])) * f - 0.5)
+            cv2.fillPoly(fine, [np.round(pts * (1 << _SHIFT)).astype(np.int32).reshape(-1, 1, 2)], 255, shift=_SHIFT)
+            small = cv2.resize(fine, (px1 - px, py1 - py), interpolation=cv2.INTER_AREA)
+            covered = float(cv2.sumElems(small)[0]) / 255.0
+            inside = self.mask[py:py1, px:px1]
+            inter = float(small[inside].sum(dtype=np.int64)) / 255.0
         # Footprint area that falls outside the box counts against the fit.
         outside = max(t.area * scale * scale / max(self.area / max(self.pixels, 1.0), 1e-12) - covered, 0.0)
         union = self.pixels + covered - inter + outside
         return inter / union if union > 0 else 0.0
+
+
+_IOU_FACTOR = 4  # supersampling of the footprint in the overlap score
+_SHIFT = 8  # fractional bits of the fixed-point vertices handed to fillPoly
+
+
+@functools.lru_cache(maxsize=64)
+def _local_polygon(t: ObjectType) -> np.ndarray:
+    """Homogeneous ``(N, 3)`` footprint vertices of ``t`` at scale 1 and rotation 0, kept per type."""
+    p = t.local_polygon()
+    out = np.concatenate([p, np.ones((len(p), 1))], axis=1)
+    out.setflags(write=False)
+    return out
+
+
+def _inset_fine(poly: np.ndarray) -> np.ndarray:
+    """:func:`service.perception.raster.inset` by half a fine pixel; plain floats for a few vertices."""
+    n = len(poly)
+    if n > 8:
+        return inset(poly, 0.5)
+    p = poly.tolist()
+    edges = []
+    area2 = 0.0
+    for i in range(n):
+        (ax, ay), (bx, by) = p[i], p[(i + 1) % n]
+        ex, ey = bx - ax, by - ay
+        length = math.hypot(ex, ey)
+        if length <= 1e-12:
+            return inset(poly, 0.5)
+        edges.append((ex / length, ey / length))
+        area2 += ax * by - bx * ay
+    sign = 1.0 if area2 > 0 else -1.0
+    normals = [(-sign * ey, sign * ex) for ex, ey in edges]
+    out = []
+    for i in range(n):
+        (nx, ny), (qx, qy) = normals[i], normals[i - 1]
+        denom = max(1.0 + nx * qx + ny * qy, 1e-6)
+        out.append((p[i][0] + 0.5 * (nx + qx) / denom, p[i][1] + 0.5 * (ny + qy) / denom))
+    return np.array(out)
 
 
 def _fit(region: _Region, types: list[ObjectType], cal: Calibration) -> _Fit | None:
@@ -315,8 +403,7 @@ def detect(
             ref = cv2.resize(ref, (img.shape[1], img.shape[0]), interpolation=cv2.INTER_AREA)
         h, w = img.shape[:2]
     reach = SEED_REACH_PX / factor
-    classes = _colour_classes(cat)
-    luts = _hue_tables(classes)
+    classes, luts = _colour_model(tuple(cat))
     table = TableModel(img, ref)
     px_area = float(cal.pixel_area(np.array([[w / 2.0, h / 2.0]]))[0])
     found: list[_Fit] = []

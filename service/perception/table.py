@@ -31,6 +31,7 @@ from service.perception.errors import ImageDecodeError
 __all__ = ["OFFSET", "TableModel", "TableView", "check_background", "compare", "table_model", "tint_of"]
 
 _STEP = 8  # downsampling of the fit
+_RIDGE_6 = 1e-9 * np.eye(6)  # keeps the normal equations of a degenerate sample set solvable
 OFFSET = 8.0  # added to pixel and table before dividing: dark pixels do not blow up the ratio
 
 
@@ -77,13 +78,15 @@ def _robust_fit(samples: np.ndarray) -> np.ndarray:
     """Coefficients (6 x 3) of a quadratic surface per channel fitted robustly to ``samples`` (h x w x 3)."""
     h, w = samples.shape[:2]
     a = _design_matrix(h, w)
+    at = a.T
     y = samples.reshape(-1, 3).astype(np.float64)
     keep = np.ones(len(y), dtype=bool)
     coef = np.zeros((6, 3))
     for _ in range(4):
-        ak = a[keep]
-        # Normal equations: a 6 x 6 solve (far cheaper than a general least-squares call here).
-        coef = np.linalg.solve(ak.T @ ak + 1e-9 * np.eye(6), ak.T @ y[keep])
+        # Normal equations over the kept samples, as 0 / 1 weights (no copy of the kept rows):
+        # a 6 x 6 solve, far cheaper than a general least-squares call here.
+        akt = at * keep
+        coef = np.linalg.solve(akt @ a + _RIDGE_6, akt @ y)
         fit = a @ coef
         # Residual relative to the fitted colour, worst channel.
         rel = np.abs(y - fit) / (np.abs(fit) + OFFSET)
