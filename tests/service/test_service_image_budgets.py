@@ -27,7 +27,9 @@ def _png(side: int) -> str:
 
 
 def test_image_budgets_answer_413_and_429_within_a_memory_budget(spawn: Spawner) -> None:
-    s = spawn("--max-decodes", "1", "--max-decode-waiting", "1", "--image-cpu-seconds", "0.5",
+    # The CPU budget is far below what 16 decodes at the pixel limit cost on any machine (each one inflates and
+    # scans 4 Mpx), so the demonstration below exceeds it however fast the detector becomes.
+    s = spawn("--max-decodes", "1", "--max-decode-waiting", "1", "--image-cpu-seconds", "0.02",
               "--max-body-bytes", "8000000", address_space=3 * 1024 * MiB)
     big, limit = _png(4096), _png(2048)
     with s.client(timeout=120) as c:
@@ -42,7 +44,7 @@ def test_image_budgets_answer_413_and_429_within_a_memory_budget(spawn: Spawner)
         r = c.post("/demonstrations", json={"cell": "k", "frames": frames})
         assert r.status_code == 413 and "--max-image-frames" in r.json()["message"], r.text
 
-        frames = [{"image": {"data": limit}} for _ in range(4)]
+        frames = [{"image": {"data": limit}} for _ in range(16)]
         r = c.post("/demonstrations", json={"cell": "k", "frames": frames})
         assert r.status_code == 413 and "--image-cpu-seconds" in r.json()["message"], r.text
 
