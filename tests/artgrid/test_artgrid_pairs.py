@@ -13,6 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linear_sum_assignment
+from states import assert_same_state
 
 from service.artgrid import ARTgrid, ARTgridConfig
 from service.artgrid import mto as mto_module
@@ -77,15 +78,6 @@ def test_compiled_costs_pair_exactly_as_the_numpy_matrices(seen: list[tuple[int,
         assert x.tobytes() == y.tobytes()  # bit for bit, not only equal values
 
 
-def _same_state(a: dict[str, Any], b: dict[str, Any]) -> None:
-    assert a.keys() == b.keys()
-    for key, value in a.items():
-        if isinstance(value, np.ndarray):
-            assert value.dtype == b[key].dtype and np.array_equal(value, b[key]), key
-        else:
-            assert value == b[key], key
-
-
 def _run(stream: list[tuple[np.ndarray, list[tuple[int, float, float, float]]]], cfg: ARTgridConfig
          ) -> tuple[list[Any], dict[str, Any]]:
     net = ARTgrid(cfg)
@@ -113,5 +105,5 @@ def test_perturbed_sets_learn_alike_with_and_without_kept_assignments(
     monkeypatch.setattr(mto_module, "CACHE_PAIRS", False)
     fresh_results, fresh_state = _run(stream, cfg)
     assert kept_results == fresh_results
-    _same_state(kept_state, fresh_state)
+    assert_same_state(kept_state, fresh_state)
     assert any(r.ga2.resonance < 1.0 for r in kept_results[::2])  # not only exact repeats

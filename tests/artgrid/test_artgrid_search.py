@@ -14,6 +14,7 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
+from states import assert_same_state
 
 from service.artgrid import ARTgrid, ARTgridConfig, kernels, mtoc, shadow_transform
 from service.artgrid.mto import MTO, Objects
@@ -64,15 +65,6 @@ configs = st.fixed_dictionaries({
 })
 
 
-def _same_state(a: dict[str, Any], b: dict[str, Any]) -> None:
-    assert a.keys() == b.keys()
-    for key, value in a.items():
-        if isinstance(value, np.ndarray):
-            assert value.dtype == b[key].dtype and np.array_equal(value, b[key]), key
-        else:
-            assert value == b[key], key
-
-
 @FAST
 @given(configs, st.lists(scenes(), min_size=8, max_size=30), scenes())
 def test_bounded_search_returns_exactly_what_the_exhaustive_search_returns(
@@ -86,7 +78,7 @@ def test_bounded_search_returns_exactly_what_the_exhaustive_search_returns(
         assert fast.learn(grid, objs) == reference.learn(grid, objs)
     for grid, objs in [*stream, probe]:
         assert fast.recognize(grid, objs) == reference.recognize(grid, objs)
-    _same_state(fast.state_dict(), reference.state_dict())
+    assert_same_state(fast.state_dict(), reference.state_dict())
     # A memory loaded from its state searches alike too (the bounds' bookkeeping is rebuilt).
     loaded = ARTgrid.from_state(fast.state_dict())
     assert loaded.recognize(*probe) == reference.recognize(*probe)
@@ -130,7 +122,7 @@ def test_bounded_search_equals_the_exhaustive_one_on_close_families(seed: int, c
         assert fast.learn(grid, objs) == reference.learn(grid, objs)
     for grid, objs in _family_stream(seed + 1, 12):
         assert fast.recognize(grid, objs) == reference.recognize(grid, objs)
-    _same_state(fast.state_dict(), reference.state_dict())
+    assert_same_state(fast.state_dict(), reference.state_dict())
 
 
 def test_exhaustive_search_is_a_switch_of_the_network_not_of_its_state() -> None:

@@ -7,8 +7,8 @@ import asyncio
 from contextlib import closing
 from pathlib import Path
 
-import numpy as np
 import pytest
+from states import assert_same_state
 
 import schemas
 from service.artgrid import ARTgrid, ARTgridConfig
@@ -31,13 +31,7 @@ def _scene(k: int) -> list[schemas.ObjectPose]:
 
 
 def _same_memory(a: ARTgrid, b: ARTgrid) -> None:
-    sa, sb = a.state_dict(), b.state_dict()
-    assert sa.keys() == sb.keys()
-    for key, value in sa.items():
-        if isinstance(value, np.ndarray):
-            assert value.dtype == sb[key].dtype and np.array_equal(value, sb[key]), key
-        else:
-            assert value == sb[key], key
+    assert_same_state(a.state_dict(), b.state_dict())
 
 
 def _replayed(store: SQLiteStore, cell: str, config: ARTgridConfig, catalog: Catalog) -> tuple[ARTgrid, list[int]]:
