@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -125,6 +126,7 @@ class Processes:
 
     root: Path
     procs: list[subprocess.Popen[bytes]] = field(default_factory=list)
+    named: dict[str, subprocess.Popen[bytes]] = field(default_factory=dict)
 
     def spawn(self, name: str, cmd: list[str], stdout: Path | None = None) -> subprocess.Popen[bytes]:
         """Start ``cmd``; its stderr (and its stdout, unless ``stdout`` names another file) goes to the log."""
@@ -132,7 +134,30 @@ class Processes:
         with log_path.open("ab") as log, (stdout or log_path).open("ab") as out:
             proc = subprocess.Popen(cmd, stdout=out, stderr=log)
         self.procs.append(proc)
+        self.named[name] = proc
         return proc
+
+    def wait_for(self, name: str, pattern: str, limit: float = 60.0) -> re.Match[str]:
+        """Wait until the log of the newest process called ``name`` holds a line matching ``pattern`` (a process
+        that says it is ready, e.g. which port it took); fail naming the log if the process ends or time runs out."""
+        log_path = self.root / f"{name}.log"
+        proc = self.named[name]
+        deadline = time.monotonic() + limit
+        while time.monotonic() < deadline:
+            said = log_path.read_text(errors="replace") if log_path.exists() else ""
+            found = re.search(pattern, said, re.MULTILINE)
+            if found:
+                return found
+            if proc.poll() is not None:
+                raise AssertionError(f"{name} exited with {proc.returncode} before saying {pattern!r}:\n{said}")
+            time.sleep(0.05)
+        raise AssertionError(f"{name} did not say {pattern!r} within {limit} s")
+
+    def sim_arm(self, *args: str) -> int:
+        """Start ``artgrid sim-arm`` on a port the OS picks (no race with other tests) and return that port once
+        it listens."""
+        self.spawn("arm", [ARTGRID, "sim-arm", "--port", "0", *args])
+        return int(self.wait_for("arm", r"^sim-arm listening on [^:]+:(\d+)$").group(1))
 
     def stop(self) -> None:
         for proc in reversed(self.procs):

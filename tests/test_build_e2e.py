@@ -14,7 +14,6 @@ import json
 import math
 import os
 import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -23,7 +22,7 @@ from typing import Any
 import httpx
 import pytest
 import zenoh
-from servers import ARTGRID, Processes, ServiceProcess, free_port
+from servers import ARTGRID, Processes, Router, ServiceProcess
 
 from robot_bridge.calibration import Calibration
 from service.perception.camera import render_image
@@ -46,16 +45,24 @@ def _image(objects: list[tuple[int, float, float, float]], seed: int) -> bytes:
 class Stack:
     def __init__(self, root: Path) -> None:
         self.root = root
-        self.router = f"tcp/127.0.0.1:{free_port()}"
-        self.arm_port = free_port()
+        self.zenoh_router = Router()  # listening before anything connects to it
+        self.router = self.zenoh_router.endpoint
         self.world = root / "world.json"
         self.procs = Processes(root)
+        try:
+            self._start(root)
+        except BaseException:
+            self.procs.stop()
+            self.zenoh_router.stop()
+            raise
+
+    def _start(self, root: Path) -> None:
         parts = [{"type": t, "x": x, "y": y, "rz": r} for t, x, y, r in SUPPLY_A + SUPPLY_B]
         (root / "parts.json").write_text(json.dumps(parts))
-        self._spawn("router", [sys.executable, "-m", "client.cli", "router", "--listen", self.router])
-        self._spawn("arm", [ARTGRID, "sim-arm", "--port", str(self.arm_port), "--time-scale", "20",
-                            "--parts", str(root / "parts.json"), "--parts-units", "workspace",
-                            "--world", str(self.world)])  # fmt: skip
+        self.arm_port = self.procs.sim_arm(
+            "--time-scale", "20", "--parts", str(root / "parts.json"), "--parts-units", "workspace",
+            "--world", str(self.world),  # fmt: skip
+        )
         self.service = ServiceProcess(
             data_dir=root / "data", log=root / "serve.log", zenoh_router=self.router,
             extra_args=("--build-area", f"{BUILD_AREA[0]},{BUILD_AREA[1]}"),
@@ -68,6 +75,8 @@ class Stack:
             [ARTGRID, "watch", f"artgrid/{CELL}/**", "--connect", self.router, "--json", "--duration", "300"],
             stdout=self.watch_out,
         )
+        self.procs.wait_for("bridge", r"^bridge: serving ")
+        self.procs.wait_for("watch", r"^watching ")  # said once its subscription is declared
 
     def _spawn(self, name: str, cmd: list[str], stdout: Path | None = None) -> None:
         self.procs.spawn(name, cmd, stdout)
@@ -88,6 +97,7 @@ class Stack:
     def stop(self) -> None:
         self.service.stop()
         self.procs.stop()
+        self.zenoh_router.stop()
 
 
 @pytest.fixture
@@ -117,8 +127,15 @@ def _recognize_image(api: httpx.Client, png: bytes) -> dict[str, Any]:
     return reply
 
 
-def test_demonstrate_then_build_from_a_supply_image_and_recognize_the_result(stack: Stack, tmp_path: Path) -> None:
-    api = httpx.Client(base_url=stack.service.url, timeout=60.0)
+@pytest.fixture
+def api(stack: Stack) -> Iterator[httpx.Client]:
+    with httpx.Client(base_url=stack.service.url, timeout=60.0) as client:
+        yield client
+
+
+def test_demonstrate_then_build_from_a_supply_image_and_recognize_the_result(
+    stack: Stack, api: httpx.Client, tmp_path: Path
+) -> None:
     frames = [
         {"objects": [{"type": t, "x": x, "y": y, "rotation": r} for t, x, y, r in ARCH[: i + 1]]} for i in range(3)
     ]
@@ -182,4 +199,3 @@ def test_demonstrate_then_build_from_a_supply_image_and_recognize_the_result(sta
         assert f"artgrid/{CELL}/{verb}" in keys, (verb, keys)
     done = [s for s in stack.watched() if s["key"].endswith("/arm/events") and s["payload"]["kind"] == "done"]
     assert len(done) == 2
-    api.close()

@@ -6,14 +6,13 @@ sees the whole conversation: the observation, the results, the build order and t
 from __future__ import annotations
 
 import json
-import sys
 import threading
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 import zenoh
-from servers import ARTGRID, Processes, ServiceProcess, free_port
+from servers import ARTGRID, Processes, Router, ServiceProcess
 
 from client import ARTgridClient
 from schemas import BuildEvent, BuildOrder
@@ -26,19 +25,28 @@ TYPE_IDS = {"cube": 100, "beam": 101}
 
 class Stack:
     def __init__(self, root: Path) -> None:
-        self.router = f"tcp/127.0.0.1:{free_port()}"
-        self.arm_port = free_port()
+        self.zenoh_router = Router()  # listening before anything connects to it
+        self.router = self.zenoh_router.endpoint
         self.world = root / "world.json"
         self.procs = Processes(root)
+        try:
+            self._start(root)
+        except BaseException:
+            self.procs.stop()
+            self.zenoh_router.stop()
+            raise
+
+    def _start(self, root: Path) -> None:
         parts = [{"type": TYPE_IDS[t], "x": x, "y": y, "rz": r} for t, x, y, r in PARTS]
         (root / "parts.json").write_text(json.dumps(parts))
-        self._spawn("router", [sys.executable, "-m", "client.cli", "router", "--listen", self.router])
-        self._spawn("arm", [ARTGRID, "sim-arm", "--port", str(self.arm_port), "--time-scale", "20",
-                            "--parts", str(root / "parts.json"), "--parts-units", "workspace",
-                            "--world", str(self.world)])
+        self.arm_port = self.procs.sim_arm(
+            "--time-scale", "20", "--parts", str(root / "parts.json"), "--parts-units", "workspace",
+            "--world", str(self.world),  # fmt: skip
+        )
         self.service = ServiceProcess(data_dir=root / "data", log=root / "serve.log", zenoh_router=self.router)
         self._spawn("bridge", [ARTGRID, "bridge", "--connect", self.router, "--arm-port", str(self.arm_port),
                                "--cell", "*", "--log", str(root / "bridge.jsonl")])
+        self.procs.wait_for("bridge", r"^bridge: serving ")
 
     def _spawn(self, name: str, cmd: list[str]) -> None:
         self.procs.spawn(name, cmd)
@@ -46,6 +54,7 @@ class Stack:
     def stop(self) -> None:
         self.service.stop()
         self.procs.stop()
+        self.zenoh_router.stop()
 
 
 @pytest.fixture
