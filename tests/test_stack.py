@@ -41,7 +41,7 @@ class Stack:
         (root / "parts.json").write_text(json.dumps(parts))
         self.arm_port = self.procs.sim_arm(
             "--time-scale", "20", "--parts", str(root / "parts.json"), "--parts-units", "workspace",
-            "--world", str(self.world),  # fmt: skip
+            "--world", str(self.world),
         )
         self.service = ServiceProcess(data_dir=root / "data", log=root / "serve.log", zenoh_router=self.router)
         self._spawn("bridge", [ARTGRID, "bridge", "--connect", self.router, "--arm-port", str(self.arm_port),
