@@ -15,6 +15,7 @@ from typing import Annotated
 
 from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from fastapi.security.utils import get_authorization_scheme_param
 
 from schemas import errors as codes
 from schemas.errors import ErrorSpec
@@ -22,10 +23,26 @@ from service.api.forward import CellOps, Forwarder
 from service.core import CellHub, Unauthorized
 
 __all__ = [
-    "CellHubFor", "Hub", "ReadAccess", "WriteAccess", "check_token", "client_of", "errors", "forwarded", "hub_for"
+    "BEARER_SECURITY", "CellHubFor", "Hub", "ReadAccess", "WriteAccess", "bearer", "check_token", "client_of", "errors",
+    "forwarded", "hub_for",
 ]
 
 _bearer = HTTPBearer(auto_error=False, description="The service's API token (required to change memory).")
+#: The OpenAPI ``security`` of a route that reads the token with :func:`bearer` (the scheme ``_bearer`` declares).
+BEARER_SECURITY: list[dict[str, list[str]]] = [{_bearer.scheme_name: []}]
+
+
+def bearer(request: Request) -> HTTPAuthorizationCredentials | None:
+    """The request's bearer credentials, read as ``_bearer`` (``HTTPBearer(auto_error=False)``) reads them.
+
+    For the observation routes, which run on every recognize: a direct read skips the framework's dependency
+    solving (measured at about a fifth of the route's own cost); the route declares :data:`BEARER_SECURITY`.
+    """
+    authorization = request.headers.get("Authorization")
+    scheme, credentials = get_authorization_scheme_param(authorization)
+    if not (authorization and scheme and credentials) or scheme.lower() != "bearer":
+        return None
+    return HTTPAuthorizationCredentials(scheme=scheme, credentials=credentials)
 
 #: What a request about a cell of another instance may meet on its way there (see :mod:`service.api.forward`).
 FORWARDING: tuple[ErrorSpec, ...] = (codes.NO_OWNER, codes.OWNER_UNAVAILABLE, codes.BAD_OWNER_REPLY)

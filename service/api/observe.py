@@ -16,7 +16,7 @@ from starlette.requests import ClientDisconnect
 import schemas
 from schemas import CELL_PATTERN, MAX_FRAMES
 from schemas.errors import CELL_LIMIT, CELL_NOT_FOUND, PAYLOAD_TOO_LARGE, RATE_LIMITED, UNAUTHORIZED
-from service.api.deps import Credentials, check_token, client_of, errors, forwarded, hub_for
+from service.api.deps import BEARER_SECURITY, bearer, check_token, client_of, errors, forwarded, hub_for
 from service.core import BadInput
 
 _Body = TypeVar("_Body", bound=BaseModel)
@@ -33,6 +33,7 @@ _FORM_COMMON: dict[str, Any] = {
 
 def _body_doc(model: str, files: dict[str, Any], required: list[str]) -> dict[str, Any]:
     return {
+        "security": BEARER_SECURITY,
         "requestBody": {
             "required": True,
             "content": {
@@ -114,13 +115,14 @@ async def _json_body(request: Request, model: type[_Body]) -> _Body:
     summary="Learn from or recognize one scene (object list or image)",
     openapi_extra=_body_doc("Observation", {"image": {"type": "string", "format": "binary"}}, ["image"]),
 )
-async def observe(request: Request, credentials: Credentials) -> Response:
+async def observe(request: Request) -> Response:
     """One observation of a cell.
 
     JSON: a ``schemas.Observation``. Multipart: fields ``cell`` and ``mode`` and a file ``image`` (PNG or JPEG).
     The reply carries both levels' outcome, the objects seen, the offset to the registered frame and the
     assembly sequence stored with the Ga2 category. Learn mode replies only after the event is committed.
     """
+    credentials = bearer(request)
     if _is_multipart(request):
         form = await _form(request)
         if "image" not in form:
@@ -151,8 +153,9 @@ async def observe(request: Request, credentials: Credentials) -> Response:
         ["frames"],
     ),
 )
-async def demonstrate(request: Request, credentials: Credentials) -> Response:
+async def demonstrate(request: Request) -> Response:
     """A demonstration: JSON ``schemas.Demonstration``, or multipart ``cell``, ``mode`` and files ``frames``."""
+    credentials = bearer(request)
     if _is_multipart(request):
         form = await _form(request)
         uploads = form.getlist("frames")

@@ -6,6 +6,8 @@
    learn observations from 1, 4 and 16 concurrent clients (httpx, keep-alive): requests per second, median and
    p99 latency. Recognize is measured twice, each on a server of its own started from the same memory: in the
    server's own process (threads, the previous design) and with ``--recognize-workers`` worker processes.
+   One client's recognize (and ``GET /healthz``) is also timed through a bare keep-alive socket with no client
+   library, so the figures split what the server adds from what the httpx client adds.
 3. The same observations go through ``CellHub.observe`` in process (one caller), and through the bare network
    (``render`` + ``ARTgrid.recognize`` / ``learn``), so the HTTP cost shows as a ratio.
 
@@ -119,6 +121,81 @@ async def _http_run(url: str, bodies: list[dict[str, Any]], clients: int) -> dic
     if errors:
         raise RuntimeError(f"{len(errors)} requests failed, first: {errors[0]}")
     return _stats(latencies, elapsed)
+
+
+class _RawClient:
+    """A minimal HTTP/1.1 keep-alive client on one socket: what the server costs without a client library.
+
+    It sends the same JSON body as the benchmark's httpx client (``json.dumps``), reads the status line, the
+    headers up to the blank line and exactly ``content-length`` bytes of body; nothing else (the service always
+    answers with a length, never chunked).
+    """
+
+    def __init__(self, url: str) -> None:
+        host, port = url.removeprefix("http://").rsplit(":", 1)
+        self.host = f"{host}:{port}"
+        self.sock = socket.create_connection((host, int(port)))
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.buf = b""
+
+    def request(self, method: str, path: str, body: dict[str, Any] | None = None) -> tuple[int, bytes]:
+        data = json.dumps(body).encode() if body is not None else b""
+        head = (f"{method} {path} HTTP/1.1\r\nhost: {self.host}\r\ncontent-type: application/json\r\n"
+                f"content-length: {len(data)}\r\n\r\n").encode()
+        self.sock.sendall(head + data)
+        while b"\r\n\r\n" not in self.buf:
+            chunk = self.sock.recv(65536)
+            if not chunk:
+                raise RuntimeError("the server closed the connection")
+            self.buf += chunk
+        header, _, rest = self.buf.partition(b"\r\n\r\n")
+        lines = header.split(b"\r\n")
+        status = int(lines[0].split(b" ")[1])
+        length = next(int(v) for k, _, v in (ln.partition(b":") for ln in lines[1:]) if k.lower() == b"content-length")
+        while len(rest) < length:
+            chunk = self.sock.recv(65536)
+            if not chunk:
+                raise RuntimeError("the server closed the connection")
+            rest += chunk
+        self.buf = rest[length:]
+        return status, rest[:length]
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def _raw_run(url: str, bodies: list[dict[str, Any] | None], path: str = "/observe") -> dict[str, float]:
+    """One client, one request at a time, through :class:`_RawClient`."""
+    client = _RawClient(url)
+    latencies = []
+    try:
+        t_all = time.perf_counter()
+        for body in bodies:
+            t0 = time.perf_counter()
+            status, text = client.request("POST" if body is not None else "GET", path, body)
+            latencies.append(time.perf_counter() - t0)
+            if status != 200:
+                raise RuntimeError(f"{status} {text[:200]!r}")
+        return _stats(latencies, time.perf_counter() - t_all)
+    finally:
+        client.close()
+
+
+async def _httpx_get(url: str, path: str, count: int) -> dict[str, float]:
+    """One httpx client (as in :func:`_http_run`) asking ``GET path`` ``count`` times, one at a time."""
+    import httpx
+
+    latencies = []
+    async with httpx.AsyncClient(base_url=url, timeout=120) as client:
+        await client.get(path)
+        t_all = time.perf_counter()
+        for _ in range(count):
+            t0 = time.perf_counter()
+            r = await client.get(path)
+            latencies.append(time.perf_counter() - t0)
+            if r.status_code != 200:
+                raise RuntimeError(f"{r.status_code} {r.text[:200]}")
+        return _stats(latencies, time.perf_counter() - t_all)
 
 
 async def _in_process(data_dir: Path, recognize: list[dict[str, Any]], learn: list[dict[str, Any]]) -> dict[str, Any]:
@@ -259,6 +336,11 @@ def main(argv: list[str]) -> int:
         asyncio.run(_http_run(url, recognize[:20], 1))  # warm up (compiled kernels load on first use)
         for c in levels:
             http[f"recognize_c{c}"] = asyncio.run(_http_run(url, recognize, c))
+        # One client again, without a client library (what the server itself costs), and a trivial route.
+        raw = {"recognize_raw_c1": _raw_run(url, list(recognize))}
+        raw["healthz_raw_c1"] = _raw_run(url, [None] * args.requests, "/healthz")
+        raw["healthz_c1"] = asyncio.run(_httpx_get(url, "/healthz", args.requests))
+        http.update(raw)
         if args.recognize_workers:
             port2 = _free_port()
             pool_proc = _start_server(pooled, port2, work / "server-pooled.log",
@@ -322,6 +404,13 @@ def main(argv: list[str]) -> int:
     print()
     print(f"single-client recognize, HTTP / in-process hub median: {figures['ratio_recognize_c1_http_vs_hub']:.2f}x")
     print(f"single-client recognize, HTTP / bare network median:   {figures['ratio_recognize_c1_http_vs_core']:.2f}x")
+    core1 = local_fig["core_recognize"]["median_ms"]
+    h1, r1 = http.get("recognize_c1", http["recognize_raw_c1"])["median_ms"], http["recognize_raw_c1"]["median_ms"]
+    print(f"one client's recognize, median: httpx {h1:.2f} ms, raw socket {r1:.2f} ms, in-process hub "
+          f"{local_fig['hub_recognize']['median_ms']:.2f} ms, bare network {core1:.2f} ms: the service adds "
+          f"{r1 - core1:+.2f} ms to the network (HTTP stack, validation, serialisation, hub), httpx "
+          f"{h1 - r1:+.2f} ms more; GET /healthz {http['healthz_c1']['median_ms']:.2f} ms with httpx, "
+          f"{http['healthz_raw_c1']['median_ms']:.2f} ms raw")
     base1 = http[f"recognize_c{levels[0]}"]
     for design in ("recognize", "recognize_workers"):
         first = http.get(f"{design}_c{levels[0]}")

@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from pydantic import TypeAdapter
 
 import schemas
 from schemas import MAX_COORD, MAX_OBJECTS
@@ -93,61 +94,61 @@ def logged(objects: Scene) -> list[LoggedObject]:
     return [(int(o.type), float(o.x), float(o.y), float(o.rotation), float(o.scale)) for o in objects]
 
 
+def _level(r: LevelResult) -> dict[str, Any]:
+    return {
+        "category": r.category, "resonance": _unit(r.resonance), "gain": _signed(r.gain), "score": _unit(r.score),
+        "vigilance": _unit(r.vigilance), "created": bool(r.created), "passed": bool(r.passed),
+    }
+
+
 def level_outcome(r: LevelResult) -> schemas.LevelOutcome:
     """LevelResult -> LevelOutcome."""
-    return schemas.LevelOutcome(
-        category=r.category,
-        resonance=_unit(r.resonance),
-        gain=_signed(r.gain),
-        score=_unit(r.score),
-        vigilance=_unit(r.vigilance),
-        created=bool(r.created),
-        passed=bool(r.passed),
-    )
+    return schemas.LevelOutcome.model_validate(_level(r))
 
 
-def _candidates(cands: Sequence[Candidate]) -> list[schemas.CandidateOutcome]:
+def _candidates(cands: Sequence[Candidate]) -> list[dict[str, Any]]:
     return [
-        schemas.CandidateOutcome(
-            category=c.category,
-            resonance=_unit(c.resonance),
-            gain=_signed(c.gain),
-            score=_unit(c.score),
-            passed=bool(c.passed),
-        )
+        {"category": c.category, "resonance": _unit(c.resonance), "gain": _signed(c.gain), "score": _unit(c.score),
+         "passed": bool(c.passed)}
         for c in cands[:64]
     ]
 
 
-def _mto(entries: Sequence[MTOEntry]) -> list[schemas.MTOObject]:
+def _mto(entries: Sequence[MTOEntry]) -> list[dict[str, Any]]:
     return [
-        schemas.MTOObject(
-            index=i, type=e.type, x=_coord(e.x), y=_coord(e.y), rotation=_angle(e.rotation),
-            activity=_unit(e.activity),
-        )
+        {"index": i, "type": e.type, "x": _coord(e.x), "y": _coord(e.y), "rotation": _angle(e.rotation),
+         "activity": _unit(e.activity)}
         for i, e in enumerate(entries)
     ]
 
 
 def _steps(
     mto: Sequence[MTOEntry], sequence: Sequence[int] | None, offset: tuple[float, float]
-) -> list[schemas.AssemblyStep]:
+) -> list[dict[str, Any]]:
     if not sequence:
         return []
     dx, dy = offset
-    steps: list[schemas.AssemblyStep] = []
+    steps: list[dict[str, Any]] = []
     for idx in sequence:
         if not 0 <= idx < len(mto):
             continue  # the network keeps sequences consistent with the MTO; never trust it to crash a reply
         e = mto[idx]
         steps.append(
-            schemas.AssemblyStep(
-                step=len(steps) + 1, mto_index=idx, type=e.type, x=_coord(e.x), y=_coord(e.y),
-                rotation=_angle(e.rotation), x_obs=_coord(e.x - dx), y_obs=_coord(e.y - dy),
-                activity=_unit(e.activity),
-            )
+            {"step": len(steps) + 1, "mto_index": idx, "type": e.type, "x": _coord(e.x), "y": _coord(e.y),
+             "rotation": _angle(e.rotation), "x_obs": _coord(e.x - dx), "y_obs": _coord(e.y - dy),
+             "activity": _unit(e.activity)}
         )
     return steps
+
+
+def _seen(o: Any, conf: float, catalog: Catalog) -> dict[str, Any]:
+    return {
+        "type": int(o.type), "name": catalog[int(o.type)].name[:64], "x": _coord(o.x), "y": _coord(o.y),
+        "rotation": _angle(o.rotation), "scale": min(4.0, max(0.25, float(o.scale))), "confidence": _unit(conf),
+    }
+
+
+_SEEN_LIST: TypeAdapter[list[schemas.SeenObject]] = TypeAdapter(list[schemas.SeenObject])
 
 
 def seen(objects: Sequence[Any], catalog: Catalog, confidences: Sequence[float] | None = None) -> list[
@@ -159,13 +160,8 @@ def seen(objects: Sequence[Any], catalog: Catalog, confidences: Sequence[float] 
         conf = getattr(o, "confidence", None)
         if conf is None:
             conf = 1.0 if confidences is None else confidences[i]
-        out.append(
-            schemas.SeenObject(
-                type=int(o.type), name=catalog[int(o.type)].name[:64], x=_coord(o.x), y=_coord(o.y),
-                rotation=_angle(o.rotation), scale=min(4.0, max(0.25, float(o.scale))), confidence=_unit(conf),
-            )
-        )
-    return out
+        out.append(_seen(o, conf, catalog))
+    return _SEEN_LIST.validate_python(out)
 
 
 def reply_from_result(
@@ -179,38 +175,42 @@ def reply_from_result(
     served_by: str | None,
     disappeared: list[schemas.SeenObject] | None = None,
 ) -> schemas.ObserveReply:
-    """Build the reply of one observation from the network's result."""
+    """Build the reply of one observation from the network's result.
+
+    The reply is validated in one pass over plain values (each nested model built by that pass), which is
+    several times cheaper than building and validating each nested model on its own.
+    """
     offset = (float(result.offset[0]), float(result.offset[1]))
-    return schemas.ObserveReply(
-        cell=cell,
-        observation_id=observation_id,
-        mode=mode,
-        cell_created=cell_created,
-        recognized=bool(result.recognized),
-        ga1=level_outcome(result.ga1),
-        ga2=level_outcome(result.ga2),
-        ga1_candidates=_candidates(result.ga1_candidates),
-        ga2_candidates=_candidates(result.ga2_candidates),
-        objects=objects,
-        offset=(_coord(offset[0]), _coord(offset[1])),
-        mto=_mto(result.mto),
-        assembly_sequence=_steps(result.mto, result.sequence, offset),
-        disappeared=disappeared or [],
-        served_by=served_by,
+    return schemas.ObserveReply.model_validate(
+        {
+            "cell": cell,
+            "observation_id": observation_id,
+            "mode": mode,
+            "cell_created": cell_created,
+            "recognized": bool(result.recognized),
+            "ga1": _level(result.ga1),
+            "ga2": _level(result.ga2),
+            "ga1_candidates": _candidates(result.ga1_candidates),
+            "ga2_candidates": _candidates(result.ga2_candidates),
+            "objects": objects,
+            "offset": (_coord(offset[0]), _coord(offset[1])),
+            "mto": _mto(result.mto),
+            "assembly_sequence": _steps(result.mto, result.sequence, offset),
+            "disappeared": disappeared or [],
+            "served_by": served_by,
+        }
     )
 
 
 def category_info(cell: str, view: CategoryView) -> schemas.CategoryInfo:
     """CategoryView -> CategoryInfo (sequence in the registered frame: x_obs = x)."""
-    return schemas.CategoryInfo(
-        id=view.id,
-        level=view.level,
-        parent=view.parent,
-        children=list(view.children),
-        count=view.count,
-        mto=_mto(view.mto),
-        assembly_sequence=_steps(view.mto, view.sequence, (0.0, 0.0)),
-        prototype_url=f"/cells/{cell}/categories/{view.id}/prototype.png",
+    return schemas.CategoryInfo.model_validate(
+        {
+            "id": view.id, "level": view.level, "parent": view.parent, "children": list(view.children),
+            "count": view.count, "mto": _mto(view.mto),
+            "assembly_sequence": _steps(view.mto, view.sequence, (0.0, 0.0)),
+            "prototype_url": f"/cells/{cell}/categories/{view.id}/prototype.png",
+        }
     )
 
 
