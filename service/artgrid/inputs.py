@@ -13,10 +13,13 @@ from typing import Any, Protocol
 import numpy as np
 import numpy.typing as npt
 
+from . import kernels
 from .mto import Objects
 from .quantize import quantize
 
 __all__ = ["InputObjects", "ObjectTuple", "Posed", "as_grid", "as_objects", "as_sequence"]
+
+_FAST_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 
 #: One object as the network takes it: (type id, x, y, rotation in degrees), workspace units.
 ObjectTuple = tuple[int, float, float, float]
@@ -45,6 +48,12 @@ InputObjects = Sequence[ObjectTuple] | Sequence[Posed]
 
 def as_grid(grid: Any, shape: tuple[int, int]) -> npt.NDArray[np.float32]:
     """Return a quantised float32 copy of ``grid`` or raise ValueError naming the problem."""
+    if (isinstance(grid, np.ndarray) and grid.dtype in _FAST_DTYPES and grid.ndim == 2
+            and grid.shape == tuple(shape)):
+        # One compiled pass; any problem falls through to the checks below, which name it.
+        got = kernels.checked_quantize(grid)
+        if got is not None:
+            return got
     if isinstance(grid, str | bytes):
         raise ValueError("grid must be a 2-D numeric array, got a string")
     try:
@@ -93,6 +102,14 @@ def as_objects(objects: Any) -> Objects:
     types: list[int] = []
     poses: list[tuple[float, float, float]] = []
     for k, obj in enumerate(objects):
+        if type(obj) is tuple and len(obj) == 4:
+            # The hot path's plain (int, float, float, float) tuples: accepted as the checks below would.
+            t, x, y, rot = obj
+            if (type(t) is int and type(x) is float and type(y) is float and type(rot) is float
+                    and math.isfinite(x) and math.isfinite(y) and math.isfinite(rot)):
+                types.append(t)
+                poses.append((x, y, rot))
+                continue
         where = f"objects[{k}]"
         if all(hasattr(obj, a) for a in ("type", "x", "y", "rotation")):
             fields = (obj.type, obj.x, obj.y, obj.rotation)

@@ -19,8 +19,8 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["BLOCK", "block_bounds", "block_shape", "block_sums", "compass", "intersect_at", "intersect_rows",
-           "intersect_spans", "object_bounds", "pair_costs", "shadow", "spans"]
+__all__ = ["BLOCK", "block_bounds", "block_shape", "block_sums", "checked_quantize", "compass", "intersect_at",
+           "intersect_rows", "intersect_spans", "nonzero_box", "object_bounds", "pair_costs", "shadow", "spans"]
 
 # Side of the square blocks whose sums bound |I ^ W| before any cell is read: per block,
 # sum min(I, W) <= min(sum I, sum W). 8 was the best trade between the bound's tightness and its
@@ -422,6 +422,66 @@ def _shadow(window: Any, coeffs: Any, out: Any) -> None:
                 dst[c] = np.float32(np.rint(v * scale)) / scale
 
 
+def _checked_quantize(src: Any, out: Any) -> int:
+    """``quantize(float32(src))`` into ``out`` in one pass; 0 if every value is finite in [0, 1] and one is
+    nonzero, else 1 (the caller's slow path names the problem). Each cell: the float32 conversion, a product
+    and a quotient by a power of two (exact) and ``rint`` (half to even), as numpy computes them."""
+    scale = np.float32(2.0**24)
+    rows, cols = src.shape
+    bad = False
+    any_nonzero = False
+    for r in range(rows):
+        for c in range(cols):
+            v = src[r, c]
+            if not (v >= 0.0 and v <= 1.0):  # also NaN
+                bad = True
+            q = np.float32(np.rint(np.float32(v) * scale)) / scale
+            out[r, c] = q
+            if q != 0.0:
+                any_nonzero = True
+    return 1 if bad or not any_nonzero else 0
+
+
+def _nonzero_box(bits: Any, out: Any) -> None:
+    """``out`` = (first row, last row + 1, first column, last column + 1) of the nonzero cells, or all -1.
+
+    ``bits`` is the float32 grid viewed as uint32: a cell is nonzero (NaN included) when a bit other than the
+    sign is set, which lets each row be tested by a vectorised OR before any column is looked for.
+    """
+    rows, cols = bits.shape
+    mask = np.uint32(0x7FFFFFFF)
+    r0 = -1
+    r1 = -1
+    c0 = cols
+    c1 = -1
+    for r in range(rows):
+        acc = np.uint32(0)
+        for c in range(cols):
+            acc |= bits[r, c]
+        if acc & mask == 0:
+            continue
+        if r0 < 0:
+            r0 = r
+        r1 = r + 1
+        first = 0
+        while bits[r, first] & mask == 0:
+            first += 1
+        last = cols - 1
+        while bits[r, last] & mask == 0:
+            last -= 1
+        if first < c0:
+            c0 = first
+        if last + 1 > c1:
+            c1 = last + 1
+    if r0 < 0:
+        out[0] = out[1] = out[2] = out[3] = -1
+    else:
+        out[0] = r0
+        out[1] = r1
+        out[2] = c0
+        out[3] = c1
+
+
 _f32_3d = numba.types.Array(numba.float32, 3, "C")
 _f32_2d = numba.types.Array(numba.float32, 2, "C")
 _f64_3d = numba.types.Array(numba.float64, 3, "C")
@@ -446,6 +506,12 @@ _objects = numba.njit(
     **_OPTS,
 )(_object_bounds)
 
+_quant_k = numba.njit(
+    [_int(numba.types.Array(t, 2, layout), _f32_2d) for t in (numba.float32, numba.float64) for layout in ("C", "A")],
+    **_OPTS
+)(_checked_quantize)
+_box_k = numba.njit([numba.void(numba.types.Array(numba.uint32, 2, layout), _i64_1d) for layout in ("C", "A")],
+                    **_OPTS)(_nonzero_box)
 _runs_t = numba.types.Array(numba.int64, 2, "C")
 _spans_k = numba.njit(_i64_2d(_f32_2d, _int, _int, _int, _int), **_OPTS)(_spans)
 # Finite operands (grids and weights are checked finite, in [0, 1]) and exact sums: the flags only let the
@@ -586,3 +652,19 @@ def shadow(window: npt.NDArray[np.float32], coeffs: npt.NDArray[np.float32]) -> 
     out = np.empty((coeffs.shape[0], *window.shape), np.float32)
     _shadow_k(np.ascontiguousarray(window, np.float32), np.ascontiguousarray(coeffs, np.float32), out)
     return out
+
+
+def checked_quantize(src: npt.NDArray[np.floating]) -> npt.NDArray[np.float32] | None:
+    """``quantize(src.astype(float32))`` (bit for bit) if ``src`` (2-D, float32 or float64) is finite, in [0, 1]
+    and not all zero, else None (nothing is said about why: see ``inputs.as_grid``)."""
+    out = np.empty(src.shape, np.float32)
+    return out if _quant_k(src, out) == 0 else None
+
+
+def nonzero_box(grid: npt.NDArray[np.float32]) -> tuple[int, int, int, int] | None:
+    """The bounding box ``(r0, r1, c0, c1)`` of the nonzero cells of a 2-D float32 grid, None if there are none."""
+    out = np.empty(4, np.int64)
+    _box_k(grid.view(np.uint32), out)
+    if out[0] < 0:
+        return None
+    return int(out[0]), int(out[1]), int(out[2]), int(out[3])

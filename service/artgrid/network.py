@@ -102,9 +102,17 @@ class _Prepared:
             grid, box, norm = self.levels[number]
             objs = self.objects
             if shift != (0, 0):
+                moved = None if box is None else (box[0] + shift[1], box[1] + shift[1], box[2] + shift[0],
+                                                  box[3] + shift[0])
                 grid = shift_grid(grid, *shift)
-                box = support_box(grid)
-                norm = float(grid.sum(dtype=np.float64))
+                if moved is not None and moved[0] >= 0 and moved[2] >= 0 and moved[1] <= grid.shape[0] \
+                        and moved[3] <= grid.shape[1]:
+                    # Nothing left the grid: the support moved whole and its sum is the same sum (exact, see
+                    # ``quantize``: it does not depend on the order of addition).
+                    box = moved
+                else:
+                    box = support_box(grid)
+                    norm = float(grid.sum(dtype=np.float64))
                 objs = objs.shifted(*shift)
             got = _Frame(grid, box, norm, objs, shift)
             self._moved[key] = got

@@ -16,6 +16,8 @@ from typing import Any, overload
 import numpy as np
 import numpy.typing as npt
 
+from . import kernels
+
 __all__ = ["Box", "intersections", "kernel", "resonance", "support_box"]
 
 # Categories per block when summing |I ^ W|: keeps the temporary small enough to stay in cache.
@@ -59,6 +61,8 @@ def kernel(inter: Any, norm_input: Any, norm_weights: Any) -> Any:
 
 def support_box(grid: npt.NDArray[np.float32]) -> Box | None:
     """Return ``(r0, r1, c0, c1)``, the bounding box of the nonzero cells, or None if there are none."""
+    if grid.dtype == np.float32 and grid.ndim == 2:
+        return kernels.nonzero_box(grid)
     rows = np.flatnonzero(grid.any(axis=1))
     if rows.size == 0:
         return None

@@ -1,0 +1,109 @@
+"""The compiled input checks equal the numpy reference bit for bit: quantising a grid, its support box,
+and the plain-tuple path of the object parser."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from service.artgrid import kernels
+from service.artgrid.inputs import as_grid, as_objects
+from service.artgrid.quantize import quantize
+
+# Values that exercise the rounding: ties at half a quantum, subnormals, both zeros, the ends of [0, 1], and
+# values just outside it or not finite (the compiled pass must hand those to the checks that name them).
+_EDGES = [0.0, -0.0, 1.0, 2.0**-25, 3 * 2.0**-25, 2.0**-24, 1e-45, 1e-300, 0.5, 1.0 - 2.0**-25,
+          np.nextafter(1.0, 2.0), -1e-30, np.nan, np.inf, -np.inf]
+
+# The same for float32 arrays, each exactly a float32 (and none subnormal: hypothesis refuses those).
+_EDGES32 = [0.0, -0.0, 1.0, 2.0**-25, 3 * 2.0**-25, 2.0**-24, 0.5, 1.0 - 2.0**-24,
+            float(np.nextafter(np.float32(1.0), np.float32(2.0))), -2.0**-40, np.nan, np.inf, -np.inf]
+
+
+def _reference_grid(arr: np.ndarray) -> np.ndarray:
+    """What ``as_grid`` returned before its compiled pass: the numpy conversion and ``quantize``."""
+    return quantize(np.array(arr, dtype=np.float64, copy=True).astype(np.float32))
+
+
+def _grids(dtype: type) -> st.SearchStrategy[np.ndarray]:
+    edges = _EDGES32 if dtype is np.float32 else _EDGES
+    width = 32 if dtype is np.float32 else 64
+    values = st.one_of(st.sampled_from(edges), st.floats(0.0, 1.0, width=width, allow_subnormal=False))
+    return hnp.arrays(dtype, st.tuples(st.integers(1, 9), st.integers(1, 9)), elements=values)
+
+
+def _valid(arr: np.ndarray) -> bool:
+    a = arr.astype(np.float64)
+    return bool(np.isfinite(a).all() and a.min() >= 0.0 and a.max() <= 1.0
+                and quantize(a.astype(np.float32)).any())
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.one_of(_grids(np.float32), _grids(np.float64)), st.booleans())
+def test_checked_quantize_is_quantize_bit_for_bit_or_declines(arr: np.ndarray, strided: bool) -> None:
+    src = arr[:, ::2] if strided else arr
+    got = kernels.checked_quantize(src)
+    if _valid(src):
+        assert got is not None
+        want = _reference_grid(src)
+        assert got.dtype == np.float32 and got.shape == want.shape
+        assert got.tobytes() == want.tobytes()  # sign of zero included
+        assert as_grid(src, src.shape).tobytes() == want.tobytes()
+    else:
+        assert got is None
+        with pytest.raises(ValueError):
+            as_grid(src, src.shape)
+
+
+def test_as_grid_names_the_problem_after_the_compiled_pass_declines() -> None:
+    g = np.zeros((3, 3), np.float32)
+    with pytest.raises(ValueError, match="no activity"):
+        as_grid(g, (3, 3))
+    g[1, 1] = np.nan
+    with pytest.raises(ValueError, match="NaN"):
+        as_grid(g, (3, 3))
+    g[1, 1] = 1.5
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        as_grid(g, (3, 3))
+
+
+def _reference_box(grid: np.ndarray) -> tuple[int, int, int, int] | None:
+    rows = np.flatnonzero(grid.any(axis=1))
+    if rows.size == 0:
+        return None
+    cols = np.flatnonzero(grid.any(axis=0))
+    return int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
+
+
+@settings(max_examples=400, deadline=None)
+@given(hnp.arrays(np.float32, st.tuples(st.integers(1, 40), st.integers(1, 40)),
+                  elements=st.sampled_from([0.0, 0.0, 0.0, -0.0, 2.0**-40, 0.25, 1.0, np.nan])),
+       st.integers(0, 3), st.integers(0, 3))
+def test_nonzero_box_is_the_numpy_support_box(grid: np.ndarray, r: int, c: int) -> None:
+    for g in (grid, grid[r:, c:], grid[::2, 1::3]):
+        assert kernels.nonzero_box(g) == _reference_box(g)
+
+
+@given(st.lists(st.tuples(st.integers(-5, 500), st.floats(allow_nan=True, allow_infinity=True),
+                          st.floats(-1e3, 1e3), st.floats(-720, 720)), max_size=8))
+def test_plain_tuples_parse_as_the_general_path_parses_them(objects: list[tuple[int, float, float, float]]) -> None:
+    class Posed:
+        def __init__(self, t: int, x: float, y: float, r: float) -> None:
+            self.type, self.x, self.y, self.rotation = t, x, y, r
+
+    finite = all(math.isfinite(v) for o in objects for v in o[1:])
+    posed = [Posed(*o) for o in objects]
+    if not finite:
+        with pytest.raises(ValueError, match="finite"):
+            as_objects(objects)
+        with pytest.raises(ValueError, match="finite"):
+            as_objects(posed)
+        return
+    got, want = as_objects(objects), as_objects(posed)
+    assert got.types.dtype == want.types.dtype and got.types.tolist() == want.types.tolist()
+    assert got.poses.tobytes() == want.poses.tobytes()
