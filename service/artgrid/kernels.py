@@ -20,7 +20,8 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = ["BLOCK", "block_bounds", "block_shape", "block_sums", "checked_quantize", "compass", "intersect_at",
-           "intersect_rows", "intersect_spans", "nonzero_box", "object_bounds", "pair_costs", "shadow", "spans"]
+           "intersect_rows", "intersect_spans", "learned_weights", "nonzero_box", "object_bounds", "pair_costs",
+           "shadow", "spans"]
 
 # Side of the square blocks whose sums bound |I ^ W| before any cell is read: per block,
 # sum min(I, W) <= min(sum I, sum W). 8 was the best trade between the bound's tightness and its
@@ -442,6 +443,28 @@ def _checked_quantize(src: Any, out: Any) -> int:
     return 1 if bad or not any_nonzero else 0
 
 
+def _learned(w: Any, i: Any, beta: float, keep: float, fuzzy: bool, out: Any) -> None:
+    """One category's learning law (``Level.learn``), cell by cell with numpy's operations in numpy's order:
+    float64 ``beta * I + keep * W`` (``beta * min(I, W)`` for the fuzzy law; ``keep = 1 - beta``), each product
+    and the sum rounded once (no fused multiply-add), then ``quantize`` and ``clip(0, 1)`` in float32 (which
+    keeps -0.0 and NaN, as numpy's does)."""
+    scale = np.float32(2.0**24)
+    rows, cols = w.shape
+    for r in range(rows):
+        for c in range(cols):
+            wv = np.float64(w[r, c])
+            iv = np.float64(i[r, c])
+            if fuzzy:
+                iv = iv if (iv < wv or iv != iv) else wv
+            v = np.float32(beta * iv + keep * wv)
+            q = np.float32(np.rint(v * scale)) / scale
+            if q < np.float32(0.0):
+                q = np.float32(0.0)
+            elif q > np.float32(1.0):
+                q = np.float32(1.0)
+            out[r, c] = q
+
+
 def _nonzero_box(bits: Any, out: Any) -> None:
     """``out`` = (first row, last row + 1, first column, last column + 1) of the nonzero cells, or all -1.
 
@@ -506,6 +529,7 @@ _objects = numba.njit(
     **_OPTS,
 )(_object_bounds)
 
+_learned_k = numba.njit(numba.void(_f32_2d, _f32_2d, _real, _real, numba.boolean, _f32_2d), **_OPTS)(_learned)
 _quant_k = numba.njit(
     [_int(numba.types.Array(t, 2, layout), _f32_2d) for t in (numba.float32, numba.float64) for layout in ("C", "A")],
     **_OPTS
@@ -668,3 +692,13 @@ def nonzero_box(grid: npt.NDArray[np.float32]) -> tuple[int, int, int, int] | No
     if out[0] < 0:
         return None
     return int(out[0]), int(out[1]), int(out[2]), int(out[3])
+
+
+def learned_weights(w: npt.NDArray[np.float32], i: npt.NDArray[np.float32], beta: float, fuzzy: bool
+                    ) -> npt.NDArray[np.float32]:
+    """A prototype ``w`` after learning input ``i`` (a new array), bit for bit what the numpy form gives:
+    ``clip(quantize(beta * i + (1 - beta) * w), 0, 1)`` in float64 then float32 (``min(i, w)`` for the fuzzy law)."""
+    out = np.empty(w.shape, np.float32)
+    _learned_k(np.ascontiguousarray(w, np.float32), np.ascontiguousarray(i, np.float32), float(beta),
+               1.0 - float(beta), bool(fuzzy), out)
+    return out

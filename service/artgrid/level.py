@@ -25,7 +25,6 @@ from .alignment import Shift, Window, best_shift, best_shift_compiled
 from .config import LevelConfig
 from .mto import MTO, Objects, learn_mto
 from .partial import Partial
-from .quantize import quantize
 from .ras import adapted, mtoc
 from .resonance import Box, intersections, kernel
 
@@ -171,21 +170,17 @@ class Level:
         After a ``partial`` match only what was seen is learned: the left-out cells keep their weights, the
         unpaired input object is not offered to the MTO and the unpaired stored entry keeps its activity.
         """
-        old = self.weights[row].copy()
-        w = old.astype(np.float64)
-        i = grid.astype(np.float64)
-        if cfg.law == "proportional":
-            new = cfg.beta * i + (1.0 - cfg.beta) * w  # eq. (2)
-        else:
-            new = cfg.beta * np.minimum(i, w) + (1.0 - cfg.beta) * w  # eq. (1)
-        self.weights[row] = np.clip(quantize(new), 0.0, 1.0)
+        # eq. (2) (proportional): beta * I + (1 - beta) * W; eq. (1) (fuzzy): beta * min(I, W) + (1 - beta) * W;
+        # in float64, quantised and clipped to [0, 1] (one compiled pass, see ``kernels.learned_weights``).
+        new = kernels.learned_weights(self.weights[row], grid, cfg.beta, cfg.law != "proportional")
         seen_objects = objects
         if partial is not None:
             r0, r1, c0, c1 = partial.region
-            self.weights[row, r0:r1, c0:c1][partial.mask] = old[r0:r1, c0:c1][partial.mask]
-            if partial.lone_input:
-                keep = np.setdiff1d(np.arange(len(objects)), np.array(partial.lone_input, np.intp))
-                seen_objects = Objects(objects.types[keep], objects.poses[keep])
+            new[r0:r1, c0:c1][partial.mask] = self.weights[row, r0:r1, c0:c1][partial.mask]
+        self.weights[row] = new
+        if partial is not None and partial.lone_input:
+            keep = np.setdiff1d(np.arange(len(objects)), np.array(partial.lone_input, np.intp))
+            seen_objects = Objects(objects.types[keep], objects.poses[keep])
         self._refresh_weights(row)
         self.counts[row] += 1
         before = self.mtos[row]

@@ -107,3 +107,26 @@ def test_plain_tuples_parse_as_the_general_path_parses_them(objects: list[tuple[
     got, want = as_objects(objects), as_objects(posed)
     assert got.types.dtype == want.types.dtype and got.types.tolist() == want.types.tolist()
     assert got.poses.tobytes() == want.poses.tobytes()
+
+
+def _reference_learned(w: np.ndarray, i: np.ndarray, beta: float, fuzzy: bool) -> np.ndarray:
+    """``Level.learn``'s law as numpy computed it before the compiled pass."""
+    w64, i64 = w.astype(np.float64), i.astype(np.float64)
+    new = beta * np.minimum(i64, w64) + (1.0 - beta) * w64 if fuzzy else beta * i64 + (1.0 - beta) * w64
+    return np.clip(quantize(new), 0.0, 1.0)
+
+
+_QUANTA = st.one_of(st.sampled_from([0.0, -0.0, 1.0, 2.0**-24, 0.5, 1.0 - 2.0**-24]),
+                    st.integers(0, 2**24).map(lambda k: k * 2.0**-24))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(1, 7), st.integers(1, 7), st.data(),
+       st.one_of(st.sampled_from([0.0, 1.0, 0.08, 0.5, 1e-9]), st.floats(0.0, 1.0)), st.booleans())
+def test_learned_weights_are_the_numpy_law_bit_for_bit(rows: int, cols: int, data: st.DataObject, beta: float,
+                                                       fuzzy: bool) -> None:
+    shape = (rows, cols)
+    w = data.draw(hnp.arrays(np.float32, shape, elements=_QUANTA))
+    i = data.draw(hnp.arrays(np.float32, shape, elements=_QUANTA))
+    got = kernels.learned_weights(w, i, beta, fuzzy)
+    assert got.tobytes() == _reference_learned(w, i, beta, fuzzy).tobytes()
