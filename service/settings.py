@@ -42,8 +42,8 @@ class Settings(BaseSettings):
         File whose first line is the PostgreSQL password (else the address, ``PGPASSWORD`` or ``~/.pgpass``).
     lease_seconds
         PostgreSQL store: how long this instance's lease on its cells lives without renewal (renewed every third
-        of it); a standby takes the cells of an owner whose process died over at once (its lease connection
-        closed), those of a lost or cut-off owner at most this long after its last renewal.
+        of it, and at least every 5 s); a standby takes the cells of an owner whose process died over at once (its
+        lease connection closed), those of a lost or cut-off owner at most this long after its last renewal.
     standby
         PostgreSQL store: when a live instance holds a lease on overlapping cells, wait for it to end (then take
         the cells over) instead of refusing to start.

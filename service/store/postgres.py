@@ -10,7 +10,9 @@ returns. Two more tables:
   (written by a later ARTgrid) is refused with one line.
 - ``leases``: which instance owns which cells. An instance that opens the store for serving :meth:`claims
   <PostgresStore.claim>` its ``--cells`` patterns: one row per pattern with the instance name, a random session id
-  and an expiry on the *database's* clock, renewed every third of the lease time by a background thread. The
+  and an expiry on the *database's* clock, renewed by a background thread every third of the lease time, and at
+  least every ``RENEW_MAX`` seconds (so that after a database restart the lease is tied to the new run of the
+  server within seconds, and an owner that dies after the restart is noticed at once, not at expiry). The
   claim runs under a table lock; it first deletes expired rows, then refuses (or, as a standby, waits) while a
   live row of another session has an overlapping pattern. Every write transaction begins by checking, with a
   shared row lock, that this session's lease is still live (a fence): a takeover deletes a lease only once no
@@ -143,6 +145,8 @@ _GONE: Final = (
 )
 #: Seconds between two looks of a waiting claim at the leases that block it (at most; it also wakes at expiry).
 CLAIM_POLL: Final = 0.1
+#: Longest time between two renewals of a lease, whatever the lease time (one short UPDATE each).
+RENEW_MAX: Final = 5.0
 _PASSWORD_IN_URL = re.compile(r"(://[^:/@]*):[^@/]*@")
 
 
@@ -630,7 +634,7 @@ class PostgresStore(Store):
         raise AssertionError("unreachable")
 
     def _renew_loop(self) -> None:
-        while not self._stop.wait(self.lease_seconds / 3):
+        while not self._stop.wait(min(self.lease_seconds / 3, RENEW_MAX)):
             try:
                 alive = self.renew()
             except StoreUnavailableError as exc:
