@@ -36,7 +36,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -101,16 +101,43 @@ class _Fit:
         return min(max(self.iou, 0.0), 1.0) * self.colour * size
 
 
+@dataclass(frozen=True)
+class _Colours:
+    """What the pixel passes need to know of a catalog, worked out once per catalog."""
+
+    classes: list[tuple[int, list[ObjectType]]]  # (hue 0-180, types sharing that colour)
+    nearest: np.ndarray  # LUT over hue: index of the nearest class
+    close: np.ndarray  # LUT over hue: 255 within tolerance of a class, else 0
+    hue: np.ndarray  # per class: its hue
+    half: np.ndarray  # per class: half the hue distance to the nearest other class (45 when alone)
+    min_area: np.ndarray  # per class: the smallest member's area at scale 1
+    types: tuple[ObjectType, ...]  # the whole catalog
+    smallest: float  # the smallest type's area at scale 1
+
+
 @functools.lru_cache(maxsize=16)
-def _colour_model(
-    types: tuple[ObjectType, ...],
-) -> tuple[list[tuple[int, list[ObjectType]]], tuple[np.ndarray, np.ndarray]]:
-    """:func:`_colour_classes` and their :func:`_hue_tables`, kept per catalog (they depend on nothing else)."""
+def _colour_model(types: tuple[ObjectType, ...]) -> _Colours:
+    """:func:`_colour_classes`, their :func:`_hue_tables` and per-class figures, kept per catalog."""
     classes = _colour_classes(types)
-    luts = _hue_tables(classes)
-    for lut in luts:
-        lut.setflags(write=False)
-    return classes, luts
+    nearest, close = _hue_tables(classes)
+    hues = [h for h, _ in classes]
+    half = [
+        (min((min(abs(o - h), 180 - abs(o - h)) for j, o in enumerate(hues) if j != k), default=90) / 2.0)
+        for k, h in enumerate(hues)
+    ]
+    out = _Colours(
+        classes,
+        nearest,
+        close,
+        np.array(hues, dtype=np.float64),
+        np.array(half, dtype=np.float64),
+        np.array([min(t.area for t in m) for _, m in classes], dtype=np.float64),
+        types,
+        min(t.area for t in types),
+    )
+    for a in (out.nearest, out.close, out.hue, out.half, out.min_area):
+        a.setflags(write=False)
+    return out
 
 
 def _colour_classes(catalog: Iterable[ObjectType]) -> list[tuple[int, list[ObjectType]]]:
@@ -129,40 +156,31 @@ def _colour_classes(catalog: Iterable[ObjectType]) -> list[tuple[int, list[Objec
 
 
 def _hue_tables(classes: list[tuple[int, list[ObjectType]]]) -> tuple[np.ndarray, np.ndarray]:
-    """Look-up tables over OpenCV hue (0-179, padded to 256): nearest colour class, and whether within tolerance."""
+    """Look-up tables over OpenCV hue (0-179, padded to 256): the nearest colour class, and 255 within
+    tolerance of one (0 elsewhere)."""
     hues = np.arange(256, dtype=np.int16)
     dist = np.stack([np.minimum(np.abs(hues - hc), 180 - np.abs(hues - hc)) for hc, _ in classes], axis=0)
     nearest = np.argmin(dist, axis=0).astype(np.uint8)
-    close = (np.min(dist, axis=0) <= _HUE_TOLERANCE).astype(np.uint8)
+    close = np.where(np.min(dist, axis=0) <= _HUE_TOLERANCE, 255, 0).astype(np.uint8)
     close[180:] = 0
     return nearest, close
 
 
-def _colour_scores(
-    hue: np.ndarray,
-    labels: np.ndarray,
-    n: int,
-    seed_class: dict[int, int],
-    classes: list[tuple[int, list[ObjectType]]],
-) -> dict[int, float]:
+def _colour_scores(hue: np.ndarray, labels: np.ndarray, klass: np.ndarray, colours: _Colours) -> np.ndarray:
     """How well each seed's mean hue matches its colour class: 1 on it, 0 halfway to the next class.
 
-    ``hue`` and ``labels`` are the seed pixels' hues and seed labels (0 for a dropped part).
+    ``hue`` and ``labels`` are the seed pixels' hues and seed labels (0 for a dropped part),
+    ``klass`` the colour class of seeds 1..n; the result is indexed by seed label (entry 0 unused).
     """
+    n = len(klass)
     # A circular mean of the hue per seed, from look-up tables of the hue's cosine and sine.
     c = np.bincount(labels, weights=_HUE_COS[hue], minlength=n + 1)[1:]
     s = np.bincount(labels, weights=_HUE_SIN[hue], minlength=n + 1)[1:]
-    index = np.arange(1, n + 1)
-    out: dict[int, float] = {}
-    for lab, ci, si in zip(index, c, s, strict=True):
-        k = seed_class[int(lab)]
-        mean = (math.degrees(math.atan2(float(si), float(ci))) / 2.0) % 180.0
-        hk = classes[k][0]
-        d = abs(mean - hk)
-        d = min(d, 180.0 - d)
-        others = [min(abs(h - hk), 180 - abs(h - hk)) for j, (h, _) in enumerate(classes) if j != k]
-        half = (min(others) if others else 90.0) / 2.0
-        out[int(lab)] = float(min(max(1.0 - max(d - _HUE_EXACT, 0.0) / max(half - _HUE_EXACT, 1.0), 0.0), 1.0))
+    mean = (np.degrees(np.arctan2(s, c)) / 2.0) % 180.0
+    d = np.abs(mean - colours.hue[klass])
+    d = np.minimum(d, 180.0 - d)
+    score = 1.0 - np.maximum(d - _HUE_EXACT, 0.0) / np.maximum(colours.half[klass] - _HUE_EXACT, 1.0)
+    out: np.ndarray = np.concatenate([[0.0], np.clip(score, 0.0, 1.0)])
     return out
 
 
@@ -199,6 +217,7 @@ class _Region:
         self.mask = mask
         self.y0, self.x0 = y0, x0
         m8 = mask.view(np.uint8) if mask.dtype == np.bool_ else mask.astype(np.uint8)
+        self.mask8 = m8
         if cal.is_affine:
             # Affine map: every pixel covers the same workspace area and moments map linearly,
             # so the image moments (OpenCV, in C) give the workspace ones exactly.
@@ -223,11 +242,7 @@ class _Region:
                     c * c * s20 + 2.0 * c * d * s11 + d * d * s02,
                     a * c * s20 + (a * d + b * c) * s11 + b * d * s02,
                 )
-            contours, _ = cv2.findContours(m8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-            pts = max(contours, key=len).reshape(-1, 2).astype(np.float64)
-            lin = np.array([[a, c], [b, d]])
-            u0, v0 = x0 + 0.5, y0 + 0.5
-            self.boundary = pts @ lin + np.array([a * u0 + b * v0 + tx, c * u0 + d * v0 + ty])
+            self._cal = cal
             return
         vv, uu = np.nonzero(mask)
         img_pts = np.stack([uu + (x0 + 0.5), vv + (y0 + 0.5)], axis=1)
@@ -243,9 +258,21 @@ class _Region:
             float((dy * dy * wgt).sum() / self.area),
             float((dx * dy * wgt).sum() / self.area),
         )
-        contours, _ = cv2.findContours(m8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+        self._cal = cal
+
+    @functools.cached_property
+    def boundary(self) -> np.ndarray:
+        """The outer outline's pixel centres in workspace units, ``(N, 2)`` (found when first asked for:
+        only the square and triangle orientations use it)."""
+        contours, _ = cv2.findContours(self.mask8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
         outline = max(contours, key=len).reshape(-1, 2).astype(np.float64)
-        self.boundary = cal.to_workspace(outline + np.array([x0 + 0.5, y0 + 0.5]))
+        outline += np.array([self.x0 + 0.5, self.y0 + 0.5])
+        cal = self._cal
+        if cal.is_affine:
+            hm = cal.homography / cal.homography[2, 2]
+            out: np.ndarray = outline @ hm[:2, :2].T + hm[:2, 2]
+            return out
+        return cal.to_workspace(outline)
 
     def iou(self, t: ObjectType, x: float, y: float, rot: float, scale: float, cal: Calibration) -> float:
         """Soft overlap of a fitted footprint with the region, computed in the region's box.
@@ -257,29 +284,48 @@ class _Region:
         h, w = self.mask.shape
         r = math.radians(rot)
         c, s = scale * math.cos(r), scale * math.sin(r)
-        # Local footprint -> workspace (rotation, scale, centroid) -> image -> this box.
-        pose = np.array([[c, s, x], [-s, c, y], [0.0, 0.0, 1.0]])
-        m = cal.inverse @ pose
-        m[0] -= self.x0 * m[2]
-        m[1] -= self.y0 * m[2]
-        hom = _local_polygon(t) @ m.T
-        z = hom[:, 2:3]
-        if float(np.abs(z).min()) < 1e-12:
-            cal.to_image(t.footprint(x, y, rot, scale))  # raises the calibration's error
-        poly = hom[:, :2] / z
-        lo, hi = poly.min(axis=0), poly.max(axis=0)
-        px, py = max(math.floor(float(lo[0])) - 1, 0), max(math.floor(float(lo[1])) - 1, 0)
-        px1, py1 = min(math.ceil(float(hi[0])) + 1, w), min(math.ceil(float(hi[1])) + 1, h)
+        # Local footprint -> workspace (rotation, scale, centroid) -> image -> this box, composed in
+        # plain floats (numpy's per-call overhead is most of the cost for 3 x 3 maps and a few vertices):
+        # rows of inverse @ [[c, s, x], [-s, c, y], [0, 0, 1]], then the box origin subtracted.
+        (i00, i01, i02), (i10, i11, i12), (i20, i21, i22) = cal.inverse.tolist()
+        m20, m21, m22 = i20 * c - i21 * s, i20 * s + i21 * c, i20 * x + i21 * y + i22
+        x0, y0 = self.x0, self.y0
+        m00, m01, m02 = i00 * c - i01 * s - x0 * m20, i00 * s + i01 * c - x0 * m21, i00 * x + i01 * y + i02 - x0 * m22
+        m10, m11, m12 = i10 * c - i11 * s - y0 * m20, i10 * s + i11 * c - y0 * m21, i10 * x + i11 * y + i12 - y0 * m22
+        local = _local_vertices(t)
+        if len(local) <= 8:
+            poly = []
+            for lx, ly in local:
+                z = m20 * lx + m21 * ly + m22
+                if abs(z) < 1e-12:
+                    cal.to_image(t.footprint(x, y, rot, scale))  # raises the calibration's error
+                poly.append(((m00 * lx + m01 * ly + m02) / z, (m10 * lx + m11 * ly + m12) / z))
+            us, vs = [p[0] for p in poly], [p[1] for p in poly]
+            lo_u, lo_v, hi_u, hi_v = min(us), min(vs), max(us), max(vs)
+        else:
+            hom = _local_polygon(t) @ np.array([[m00, m10, m20], [m01, m11, m21], [m02, m12, m22]])
+            zs = hom[:, 2:3]
+            if float(np.abs(zs).min()) < 1e-12:
+                cal.to_image(t.footprint(x, y, rot, scale))  # raises the calibration's error
+            arr = hom[:, :2] / zs
+            lo, hi = arr.min(axis=0), arr.max(axis=0)
+            lo_u, lo_v, hi_u, hi_v = float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+        px, py = max(math.floor(lo_u) - 1, 0), max(math.floor(lo_v) - 1, 0)
+        px1, py1 = min(math.ceil(hi_u) + 1, w), min(math.ceil(hi_v) + 1, h)
         covered = inter = 0.0
         if px1 > px and py1 > py:
             f = _IOU_FACTOR
             fine = np.zeros(((py1 - py) * f, (px1 - px) * f), dtype=np.uint8)
-            pts = _inset_fine((poly - np.array([px, py])) * f - 0.5)
-            cv2.fillPoly(fine, [np.round(pts * (1 << _SHIFT)).astype(np.int32).reshape(-1, 1, 2)], 255, shift=_SHIFT)
+            if len(local) <= 8:
+                pts = _inset_fine([((u - px) * f - 0.5, (v - py) * f - 0.5) for u, v in poly])
+                fixed = np.array([(round(u * (1 << _SHIFT)), round(v * (1 << _SHIFT))) for u, v in pts], np.int32)
+            else:
+                fixed = np.round(inset((arr - np.array([px, py])) * f - 0.5, 0.5) * (1 << _SHIFT)).astype(np.int32)
+            cv2.fillPoly(fine, [fixed.reshape(-1, 1, 2)], 255, shift=_SHIFT)
             small = cv2.resize(fine, (px1 - px, py1 - py), interpolation=cv2.INTER_AREA)
             covered = float(cv2.sumElems(small)[0]) / 255.0
-            inside = self.mask[py:py1, px:px1]
-            inter = float(small[inside].sum(dtype=np.int64)) / 255.0
+            inside = self.mask8[py:py1, px:px1]
+            inter = float(cv2.sumElems(cv2.bitwise_and(small, small, mask=inside))[0]) / 255.0
         # Footprint area that falls outside the box counts against the fit.
         outside = max(t.area * scale * scale / max(self.area / max(self.pixels, 1.0), 1e-12) - covered, 0.0)
         union = self.pixels + covered - inter + outside
@@ -291,6 +337,12 @@ _SHIFT = 8  # fractional bits of the fixed-point vertices handed to fillPoly
 
 
 @functools.lru_cache(maxsize=64)
+def _local_vertices(t: ObjectType) -> tuple[tuple[float, float], ...]:
+    """The footprint vertices of ``t`` at scale 1 and rotation 0 as plain floats, kept per type."""
+    return tuple((float(u), float(v)) for u, v in t.local_polygon())
+
+
+@functools.lru_cache(maxsize=64)
 def _local_polygon(t: ObjectType) -> np.ndarray:
     """Homogeneous ``(N, 3)`` footprint vertices of ``t`` at scale 1 and rotation 0, kept per type."""
     p = t.local_polygon()
@@ -299,12 +351,9 @@ def _local_polygon(t: ObjectType) -> np.ndarray:
     return out
 
 
-def _inset_fine(poly: np.ndarray) -> np.ndarray:
+def _inset_fine(p: list[tuple[float, float]]) -> list[tuple[float, float]]:
     """:func:`service.perception.raster.inset` by half a fine pixel; plain floats for a few vertices."""
-    n = len(poly)
-    if n > 8:
-        return inset(poly, 0.5)
-    p = poly.tolist()
+    n = len(p)
     edges = []
     area2 = 0.0
     for i in range(n):
@@ -312,7 +361,7 @@ def _inset_fine(poly: np.ndarray) -> np.ndarray:
         ex, ey = bx - ax, by - ay
         length = math.hypot(ex, ey)
         if length <= 1e-12:
-            return inset(poly, 0.5)
+            return [(float(u), float(v)) for u, v in inset(np.array(p), 0.5)]
         edges.append((ex / length, ey / length))
         area2 += ax * by - bx * ay
     sign = 1.0 if area2 > 0 else -1.0
@@ -322,10 +371,11 @@ def _inset_fine(poly: np.ndarray) -> np.ndarray:
         (nx, ny), (qx, qy) = normals[i], normals[i - 1]
         denom = max(1.0 + nx * qx + ny * qy, 1e-6)
         out.append((p[i][0] + 0.5 * (nx + qx) / denom, p[i][1] + 0.5 * (ny + qy) / denom))
-    return np.array(out)
+    return out
 
 
-def _fit(region: _Region, types: list[ObjectType], cal: Calibration) -> _Fit | None:
+def _fit(region: _Region, types: list[ObjectType], cal: Calibration, colour: float = 1.0) -> _Fit | None:
+    """The type among ``types`` whose fitted footprint overlaps ``region`` best (``colour``: the region's hue score)."""
     best: _Fit | None = None
     for t in types:
         scale = math.sqrt(region.area / t.area)
@@ -334,7 +384,7 @@ def _fit(region: _Region, types: list[ObjectType], cal: Calibration) -> _Fit | N
         rot = _orientation(t, region.boundary, region.cx, region.cy, region.moments)
         iou = region.iou(t, region.cx, region.cy, rot, scale, cal)
         if best is None or iou > best.iou:
-            best = _Fit(t, region.cx, region.cy, rot, scale, iou)
+            best = _Fit(t, region.cx, region.cy, rot, scale, iou, colour)
     return best
 
 
@@ -394,8 +444,8 @@ def detect(
     if ref is not None:
         check_background(img, ref)
     h, w = img.shape[:2]
-    cal = calibration or Calibration.identity(w, h)
-    cat = catalog or Catalog.default()
+    cal = calibration or _identity(w, h)
+    cat = catalog or _default_catalog()
     factor = working_factor(w, h, cal)
     if factor > 1:
         img, cal = _reduce(img, cal, factor)
@@ -403,13 +453,14 @@ def detect(
             ref = cv2.resize(ref, (img.shape[1], img.shape[0]), interpolation=cv2.INTER_AREA)
         h, w = img.shape[:2]
     reach = SEED_REACH_PX / factor
-    classes, luts = _colour_model(tuple(cat))
+    colours = _colour_model(tuple(cat))
+    coarse = cv2.resize(img, (max(w // _COARSE, 1), max(h // _COARSE, 1)), interpolation=cv2.INTER_AREA)
     table = TableModel(img, ref)
     px_area = float(cal.pixel_area(np.array([[w / 2.0, h / 2.0]]))[0])
     found: list[_Fit] = []
-    for box in _candidate_boxes(img, table, luts[1], classes, px_area, reach):
+    for box in _candidate_boxes(img, coarse, table, colours, px_area, reach):
         found.extend(
-            _detect_window(img, table, box, classes, luts, cal, cat, px_area, min_confidence, reach, _RIDGE[factor])
+            _detect_window(img, table, box, colours, cal, px_area, min_confidence, reach, _RIDGE[factor])
         )
     out = [
         DetectedObject(f.type.id, f.x, f.y, f.rotation, f.scale, round(float(f.confidence), 4))
@@ -434,38 +485,59 @@ def working_factor(width: int, height: int, calibration: Calibration) -> int:
     return 2 if 2.0 * calibration.units_per_pixel(width, height) <= WORKING_UNITS_PER_PIXEL else 1
 
 
+@functools.lru_cache(maxsize=8)
+def _identity(width: int, height: int) -> Calibration:
+    """:meth:`Calibration.identity`, kept per image size (a calibration is immutable)."""
+    return Calibration.identity(width, height)
+
+
+@functools.cache
+def _default_catalog() -> Catalog:
+    """:meth:`Catalog.default`, made once (a catalog is immutable)."""
+    return Catalog.default()
+
+
 def _reduce(img: np.ndarray, cal: Calibration, factor: int) -> tuple[np.ndarray, Calibration]:
     """The image reduced ``factor`` times by area averaging, and the calibration of the reduced image."""
     h, w = img.shape[:2]
     rw, rh = w // factor, h // factor
     small = np.asarray(cv2.resize(img, (rw, rh), interpolation=cv2.INTER_AREA), dtype=np.uint8)
     # Reduced pixel coordinate u' covers full-resolution u = u' * w / rw (continuous coordinates).
-    scale = np.diag([w / rw, h / rh, 1.0])
-    return small, Calibration(cal.homography @ scale, cal.workspace)
+    return small, _scaled(cal.homography.tobytes(), cal.workspace, w / rw, h / rh)
+
+
+@functools.lru_cache(maxsize=32)
+def _scaled(homography: bytes, workspace: tuple[int, int], sx: float, sy: float) -> Calibration:
+    """The calibration ``homography`` (3 x 3 float64 bytes) after reduced pixel (u', v') became (sx u', sy v').
+
+    Kept per calibration and reduction: every image of a cell shares them, and a calibration costs an
+    inverse and checks to make.
+    """
+    h = np.frombuffer(homography, dtype=np.float64).reshape(3, 3)
+    return Calibration(h @ np.diag([sx, sy, 1.0]), workspace)
 
 
 def _candidate_boxes(
     img: np.ndarray,
+    small: np.ndarray,
     table: TableModel,
-    close_lut: np.ndarray,
-    classes: list[tuple[int, list[ObjectType]]],
+    colours: _Colours,
     px_area: float,
     reach: float,
 ) -> list[tuple[int, int, int, int]]:
     """Windows ``(y0, y1, x0, x1)`` of the image that may hold a block, from a coarse pass.
 
-    The image is reduced :data:`_COARSE` times by area averaging (a block's interior keeps its
-    colour; its edges mix with the table) and the pixel tests of the full pass are applied with
+    ``small`` is the image reduced :data:`_COARSE` times by area averaging (a block's interior keeps its
+    colour; its edges mix with the table); the pixel tests of the full pass are applied with
     looser thresholds. Each group of candidate pixels gives a window grown by everything the
     full pass looks at around a seed (outline reach, erosion, the outline filter); windows that
     overlap are merged, so a pixel that could join two seeds lies in one window with both.
     """
     h, w = img.shape[:2]
     f = _COARSE
-    small = cv2.resize(img, (max(w // f, 1), max(h // f, 1)), interpolation=cv2.INTER_AREA)
     hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV)
     hue, sat, _ = cv2.split(hsv)
-    loose = cv2.dilate(close_lut, np.ones((1, 2 * _COARSE_HUE_SLACK + 1), np.uint8))  # hue tolerance widened
+    loose = cv2.dilate(colours.close, np.ones((1, 2 * _COARSE_HUE_SLACK + 1), np.uint8))  # hue tolerance widened
     loose[180:] = 0
     _, cand = cv2.threshold(sat, _COARSE_SATURATION - 1, 255, cv2.THRESH_BINARY)
     cand = cv2.bitwise_and(cand, cv2.LUT(hue, loose))
@@ -479,7 +551,7 @@ def _candidate_boxes(
     count, _, stats, _ = cv2.connectedComponentsWithStats(mask.reshape(cand.shape), connectivity=8)
     # A seed holds at least this many full-resolution pixels; a group of coarse pixels that
     # cannot hold a quarter of that, edges lost to mixing included, is noise.
-    smallest_seed = _MIN_AREA_FRACTION * min(t.area for _, members in classes for t in members) * MIN_SCALE / px_area
+    smallest_seed = _MIN_AREA_FRACTION * colours.smallest * MIN_SCALE / px_area
     min_coarse = max(1.0, 0.25 * smallest_seed / (f * f))
     margin = f + math.ceil(reach) + 1 + _WINDOW_CONTEXT
     boxes: list[list[int]] = []
@@ -509,10 +581,8 @@ def _detect_window(
     full: np.ndarray,
     model: TableModel,
     box: tuple[int, int, int, int],
-    classes: list[tuple[int, list[ObjectType]]],
-    luts: tuple[np.ndarray, np.ndarray],
+    colours: _Colours,
     cal: Calibration,
-    cat: Catalog,
     px_area: float,
     min_confidence: float,
     reach: float,
@@ -522,24 +592,25 @@ def _detect_window(
     wy0, wy1, wx0, wx1 = box
     img = full[wy0:wy1, wx0:wx1]
     h, w = img.shape[:2]
-    nearest_lut, close_lut = luts
     hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)
     hue, sat, val = cv2.split(hsv)
-    nearest = cv2.LUT(hue, nearest_lut)
-    table = model.window(wy0, wy1, wx0, wx1)
-    # Dark: every channel below _DARK_RATIO of the table's (on the ratio's offset scale).
-    thr = cv2.convertScaleAbs(table, alpha=_DARK_RATIO, beta=-_OFFSET * (1.0 - _DARK_RATIO))
+    nearest = cv2.LUT(hue, colours.nearest)
+    # Each pixel against its table colour: the per-channel ratio (pixel + offset) / (table + offset),
+    # over the whole window in a few OpenCV passes (cheaper than gathering the candidate pixels).
+    t8 = model.window(wy0, wy1, wx0, wx1, offset=True)
+    r_b, r_g, r_r = cv2.split(cv2.divide(cv2.addWeighted(img, 1.0, img, 0.0, _OFFSET, dtype=cv2.CV_32F), t8))
+    hi = cv2.max(cv2.max(r_b, r_g), r_r)
+    # Dark: every channel below _DARK_RATIO of the table's (on the ratio's offset scale), i.e. below
+    # _DARK_RATIO * t8 - OFFSET, rounded to whole pixel values.
+    thr = cv2.convertScaleAbs(t8, alpha=_DARK_RATIO, beta=-_OFFSET)
     d_b, d_g, d_r = cv2.split(cv2.compare(img, thr, cv2.CMP_LT))
     dark = cv2.bitwise_and(cv2.bitwise_and(d_b, d_g), d_r)  # 0 / 255
-    # Coloured: saturated, of a catalog hue, not dark, and tinted against the table (computed
-    # only where the cheaper tests pass). Masks are 0 / 255 bytes, combined by OpenCV.
+    # Coloured: saturated, of a catalog hue, not dark, and tinted against the table: the smallest
+    # channel ratio below (1 - _MIN_TINT) of the largest. Masks are 0 / 255 bytes, combined by OpenCV.
+    tinted = cv2.compare(cv2.min(cv2.min(r_b, r_g), r_r), cv2.multiply(hi, 1.0 - _MIN_TINT), cv2.CMP_LT)
     _, cand = cv2.threshold(sat, _MIN_SATURATION - 1, 255, cv2.THRESH_BINARY)
-    cand = cv2.bitwise_and(cv2.bitwise_and(cand, cv2.LUT(hue, close_lut)), cv2.bitwise_not(dark))
-    idx = np.flatnonzero(cand)
-    tinted = tint_of(img.reshape(-1, 3)[idx], table.reshape(-1, 3)[idx]) > _MIN_TINT
-    saturated = np.zeros(h * w, dtype=np.uint8)
-    saturated[idx[tinted]] = 255
-    saturated = saturated.reshape(h, w)
+    cand = cv2.bitwise_and(cand, cv2.LUT(hue, colours.close))
+    saturated = cv2.bitwise_and(cand, cv2.bitwise_and(tinted, cv2.bitwise_not(dark)))
     foreground = cv2.bitwise_or(dark, saturated)
     # Thin dark lines (the outlines) dip below their surroundings even where blur has lifted
     # them above the dark threshold; keeping them out of the seeds keeps touching blocks apart.
@@ -567,18 +638,15 @@ def _detect_window(
     area = np.bincount(lab_at, minlength=count)
     klass = np.zeros(count, dtype=np.int64)
     klass[lab_at] = np.asarray(survive).ravel()[at].astype(np.int64) - 1
-    min_px = np.array([_MIN_AREA_FRACTION * min(t.area for t in m) * MIN_SCALE / px_area for _, m in classes])
-    keep = area >= min_px[klass]
+    keep = area >= colours.min_area[klass] * (_MIN_AREA_FRACTION * MIN_SCALE / px_area)
     keep[0] = False
     if not keep.any():
         return []
     relabel = np.zeros(count, dtype=np.int32)
     relabel[keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
     seeds = relabel[labels]
-    seed_class = {int(relabel[c]): int(klass[c]) for c in np.flatnonzero(keep)}
-    seed_types = {lab: classes[k][1] for lab, k in seed_class.items()}
-    next_label = len(seed_class) + 1
-    colour = _colour_scores(np.asarray(hue).ravel()[at], relabel[lab_at], next_label - 1, seed_class, classes)
+    seed_klass = klass[keep]  # colour class of seeds 1..n
+    colour = _colour_scores(np.asarray(hue).ravel()[at], relabel[lab_at], seed_klass, colours).tolist()
 
     # Nearest seed for every pixel near one, inside the box of all seeds grown by the reach;
     # DIST_LABEL_PIXEL numbers the zero (seed) pixels in scan order.
@@ -592,42 +660,40 @@ def _detect_window(
     near = lookup[pix_label]
     near[(foreground[ry0:ry1, rx0:rx1] == 0) | (dist > reach)] = 0
     np.copyto(near, crop, where=crop > 0)
-    region_labels = np.zeros((h, w), dtype=np.int32)
-    region_labels[ry0:ry1, rx0:rx1] = near
 
-    all_types = list(cat)
-    smallest = min(t.area for t in all_types)
+    all_types = list(colours.types)
+    smallest = colours.smallest
     found: list[_Fit] = []
-    for lab, sl in enumerate(ndimage.find_objects(region_labels), start=1):
+    for lab, sl in enumerate(ndimage.find_objects(near), start=1):
         if sl is None:
             continue
-        mask = region_labels[sl] == lab
-        y0, x0 = sl[0].start + wy0, sl[1].start + wx0
-        members = seed_types[lab]
+        mask = near[sl] == lab
+        y0, x0 = sl[0].start + ry0 + wy0, sl[1].start + rx0 + wx0
+        k = int(seed_klass[lab - 1])
+        members = colours.classes[k][1]
+        score = colour[lab]
         parts = [mask]
         region = _Region(mask, y0, x0, cal)
         if region.area < _MIN_AREA_FRACTION * smallest:
             continue
-        best = _fit(region, members, cal)
-        if best is not None and best.iou < _SPLIT_IOU and region.area > 1.6 * min(t.area for t in members) * 0.85**2:
+        best = _fit(region, members, cal, score)
+        if best is not None and best.iou < _SPLIT_IOU and region.area > 1.6 * float(colours.min_area[k]) * 0.85**2:
             parts = _split(mask)
         fits: list[_Fit] = []
-        if best is not None:
-            best = replace(best, colour=colour[lab])
         for part in parts if len(parts) > 1 else []:
             sub = _Region(part, y0, x0, cal)
             if sub.area < _MIN_AREA_FRACTION * smallest:
                 continue
-            f = _fit(sub, members, cal)
+            f = _fit(sub, members, cal, score)
             if f is not None:
-                fits.append(replace(f, colour=colour[lab]))
+                fits.append(f)
         # A split stands only if its parts fit clearly better than the whole did.
         if fits and (best is None or min(f.iou for f in fits) > best.iou + 0.05):
             found.extend(fits)
         elif best is not None:
             if best.iou < min_confidence:
-                alt = _fit(region, all_types, cal)
+                alt = _fit(region, all_types, cal, score)
                 if alt is not None and alt.iou > best.iou:
-                    best = replace(alt, colour=colour[lab])
+                    best = alt
             found.append(best)
     return found

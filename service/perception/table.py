@@ -33,6 +33,7 @@ __all__ = ["OFFSET", "TableModel", "TableView", "check_background", "compare", "
 _STEP = 8  # downsampling of the fit
 _RIDGE_6 = 1e-9 * np.eye(6)  # keeps the normal equations of a degenerate sample set solvable
 OFFSET = 8.0  # added to pixel and table before dividing: dark pixels do not blow up the ratio
+_OFFSET3 = (OFFSET, OFFSET, OFFSET, 0.0)
 
 
 @dataclass(frozen=True)
@@ -74,19 +75,28 @@ def _design_matrix(h: int, w: int) -> np.ndarray:
     return a
 
 
+@functools.lru_cache(maxsize=8)
+def _design_transposed(h: int, w: int) -> np.ndarray:
+    """:func:`_design_matrix` transposed, contiguous (weighting its columns is then one fast pass)."""
+    at = np.ascontiguousarray(_design_matrix(h, w).T)
+    at.setflags(write=False)
+    return at
+
+
 def _robust_fit(samples: np.ndarray) -> np.ndarray:
     """Coefficients (6 x 3) of a quadratic surface per channel fitted robustly to ``samples`` (h x w x 3)."""
     h, w = samples.shape[:2]
     a = _design_matrix(h, w)
-    at = a.T
+    at = _design_transposed(h, w)
     y = samples.reshape(-1, 3).astype(np.float64)
+    ay = np.concatenate([a, y], axis=1)
     keep = np.ones(len(y), dtype=bool)
     coef = np.zeros((6, 3))
     for _ in range(4):
-        # Normal equations over the kept samples, as 0 / 1 weights (no copy of the kept rows):
-        # a 6 x 6 solve, far cheaper than a general least-squares call here.
-        akt = at * keep
-        coef = np.linalg.solve(akt @ a + _RIDGE_6, akt @ y)
+        # Normal equations over the kept samples, as 0 / 1 weights (no copy of the kept rows), both sides
+        # from one product: a 6 x 6 solve (OpenCV's Cholesky: numpy's solve costs more in checks than in work).
+        normal = (at * keep) @ ay
+        _, coef = cv2.solve(normal[:, :6] + _RIDGE_6, normal[:, 6:], flags=cv2.DECOMP_CHOLESKY)
         fit = a @ coef
         # Residual relative to the fitted colour, worst channel.
         rel = np.abs(y - fit) / (np.abs(fit) + OFFSET)
@@ -97,10 +107,10 @@ def _robust_fit(samples: np.ndarray) -> np.ndarray:
         part = np.partition(rk, [mid - 1, mid] if len(rk) % 2 == 0 else [mid])
         med = float(part[mid]) if len(rk) % 2 else 0.5 * float(part[mid - 1] + part[mid])
         new = r <= max(3.0 * 1.4826 * med, 0.04)
-        if new.sum() < 12 or np.array_equal(new, keep):
+        if np.count_nonzero(new) < 12 or np.array_equal(new, keep):
             break
         keep = new
-    return coef
+    return np.asarray(coef)
 
 
 def _axes(h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
@@ -153,6 +163,9 @@ class TableModel:
         if background is None:
             self._coef = _robust_fit(small)
             self._low = _surface(self._coef, *_axes(sh, sw))
+            # The ratio's denominator on the fit's raster; interpolating it gives the interpolated
+            # table + OFFSET wherever the table is not black (the floor only matters at 0).
+            self._low8 = cv2.add(cv2.max(self._low, 0.0), _OFFSET3)
             return
         check_background(image, background)
         ref = np.asarray(cv2.GaussianBlur(background, (0, 0), 1.0), dtype=np.float32)
@@ -161,11 +174,12 @@ class TableModel:
         self._coef = _robust_fit((small + OFFSET) / (ref_small + OFFSET))
         self._low = _surface(self._coef, *_axes(sh, sw))
 
-    def window(self, y0: int, y1: int, x0: int, x1: int) -> np.ndarray:
+    def window(self, y0: int, y1: int, x0: int, x1: int, *, offset: bool = False) -> np.ndarray:
         """The table colour in rows ``y0:y1`` and columns ``x0:x1`` of the image, ``float32`` BGR.
 
         The same values as that part of :meth:`image` (the smooth field interpolated bilinearly
-        from the fit's raster), computed for the window alone.
+        from the fit's raster), computed for the window alone. With ``offset`` the values are
+        ``max(table, 0) + OFFSET``, the denominator of the ratio of a pixel to its table colour.
         """
         h, w = self.shape
         sh, sw = self._low.shape[:2]
@@ -173,7 +187,7 @@ class TableModel:
         # Window pixel (x, y) reads the fit's raster where cv2.resize would: (X + 0.5) * f - 0.5.
         m = np.array([[fx, 0.0, (x0 + 0.5) * fx - 0.5], [0.0, fy, (y0 + 0.5) * fy - 0.5]])
         smooth = cv2.warpAffine(
-            self._low,
+            self._low8 if offset and self._ref is None else self._low,
             m,
             (x1 - x0, y1 - y0),
             flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
@@ -181,6 +195,10 @@ class TableModel:
         )
         if self._ref is None:
             return np.asarray(smooth, dtype=np.float32)
+        if offset:
+            # (ref + OFFSET) * smooth is the table + OFFSET; the floor is OFFSET (a table colour of 0).
+            floored: np.ndarray = cv2.max(cv2.multiply(self._ref[y0:y1, x0:x1] + np.float32(OFFSET), smooth), _OFFSET3)
+            return floored
         out: np.ndarray = (self._ref[y0:y1, x0:x1] + np.float32(OFFSET)) * smooth - np.float32(OFFSET)
         return out
 

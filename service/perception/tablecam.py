@@ -74,6 +74,8 @@ class Shot:
         Marker id -> workspace centre, empty when the shot has no markers.
     params : dict
         The drawn camera parameters (tilt, distortion, JPEG quality, ...), for reports.
+    jpeg : bytes
+        The JPEG file ``image`` was decoded from, as the camera would send it.
     """
 
     image: np.ndarray
@@ -82,6 +84,7 @@ class Shot:
     table: str
     markers: dict[int, tuple[float, float]] = field(default_factory=dict)
     params: dict[str, Any] = field(default_factory=dict)
+    jpeg: bytes = b""
 
     def to_image(self, pts: np.ndarray | list[list[float]]) -> np.ndarray:
         """Where workspace points ``(N, 2)`` appear in the image, lens distortion included."""
@@ -320,7 +323,8 @@ def table_shot(
     img += np.float32(noise) * r_noise.standard_normal(img.shape, dtype=np.float32)
     out = np.clip(np.rint(img), 0, 255).astype(np.uint8)
     quality = int(r_light.integers(60, 96))
-    out = load_image(encode_image(out, "jpeg", quality))
+    jpeg = encode_image(out, "jpeg", quality)
+    out = load_image(jpeg)
     params = {
         "tilted": tilt,
         "distortion": k1,
@@ -338,4 +342,5 @@ def table_shot(
         kind,
         dict(DEFAULT_MARKERS) if with_markers else {},
         params,
+        jpeg,
     )

@@ -58,3 +58,12 @@ def test_an_empty_table_image_of_another_size_is_refused() -> None:
     other = table_shot(1, count=2, width=320, height=240, empty=True)
     with pytest.raises(ValueError, match="same camera"):
         detect(shot.image, shot.calibration, background=other.image)
+
+
+def test_the_jpeg_a_camera_sends_is_detected_as_its_picture() -> None:
+    # Detection decodes JPEG bytes whole and then reduces them as it reduces an array (no
+    # reduced-size decoding, which moves block edges), so both give the same objects.
+    for seed in range(4):
+        shot = table_shot(seed, count=4)
+        assert shot.jpeg.startswith(b"\xff\xd8") and len(shot.jpeg) < shot.image.nbytes
+        assert detect(shot.jpeg, shot.calibration) == detect(shot.image, shot.calibration), seed
