@@ -611,7 +611,9 @@ def pair_costs(in_types: npt.NDArray[np.int64], in_poses: npt.NDArray[np.float64
 
 
 def object_bounds(level: Any, rows: npt.NDArray[np.int64], in_types: npt.NDArray[np.int64],
-                  in_poses: npt.NDArray[np.float64], d_min: float, d_max: float) -> npt.NDArray[np.float64]:
+                  in_poses: npt.NDArray[np.float64], d_min: float, d_max: float,
+                  type_counts: tuple[npt.NDArray[np.int64], npt.NDArray[np.intp]] | None = None
+                  ) -> npt.NDArray[np.float64]:
     """Per candidate: mtoc1 exactly, and upper bounds of mtoc2, mtoc3, mtoc4 from distances alone.
 
     ``level`` is a :class:`~service.artgrid.level.Level` (its padded object arrays, per-type
@@ -622,9 +624,10 @@ def object_bounds(level: Any, rows: npt.NDArray[np.int64], in_types: npt.NDArray
     matched. So mtoc3 <= sum k_t / N; mtoc4 <= the k_t largest activities of near entries over
     the total; and mtoc2, an activity-weighted mean elasticity over the pairs, <= (the p_t largest
     products activity x best elasticity of an entry) / (the p_t smallest activities), summed over
-    types. Columns: mtoc1, and the bounds of mtoc2, mtoc3, mtoc4.
+    types. Columns: mtoc1, and the bounds of mtoc2, mtoc3, mtoc4. ``type_counts`` is ``np.unique(in_types,
+    return_counts=True)`` when the caller has it.
     """
-    kinds, kind_counts = np.unique(in_types, return_counts=True)
+    kinds, kind_counts = np.unique(in_types, return_counts=True) if type_counts is None else type_counts
     cols = np.array([level.type_cols.get(int(t), -1) for t in kinds.tolist()], np.int64)
     out = np.empty((rows.shape[0], 4), np.float64)
     _objects(level.obj_types, level.obj_x, level.obj_y, level.obj_act, level.obj_count, level.act_total,

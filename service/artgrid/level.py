@@ -333,7 +333,7 @@ class Level:
         (mtoc3) and at most sum_t min(n_t, activity_t) stored activity (mtoc4); without any
         possible pair mtoc2 is 0.
         """
-        kinds, counts = np.unique(objects.types, return_counts=True)
+        kinds, counts = objects.type_counts()
         inter = np.zeros(idx.size, np.float64)
         pairs = np.zeros(idx.size, np.float64)
         for t, c in zip(kinds.tolist(), counts.tolist(), strict=True):
@@ -370,7 +370,8 @@ class _Bounded:
         self.m_top = m_top
         v, limit = cfg.ras_weights, cfg.ras_limit
         if len(objects):
-            checks = kernels.object_bounds(lv, self.rows64, objects.types, objects.poses, cfg.d_min, cfg.d_max)
+            checks = kernels.object_bounds(lv, self.rows64, objects.types, objects.poses, cfg.d_min, cfg.d_max,
+                                            objects.type_counts())
             self.share = checks[:, 0]
             r_top = v[0] * (2.0 * self.share - 1.0)
             for i, vi in enumerate(v[1:], start=1):

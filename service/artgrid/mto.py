@@ -48,6 +48,9 @@ class Objects:
     poses: npt.NDArray[np.float64]
     # The assignments already made with this input, by the identity of the MTO (see ``assign``).
     _pairs: dict[int, tuple[Any, Pairs]] = field(default_factory=dict, init=False, repr=False, compare=False)
+    # ``np.unique(types, return_counts=True)``, once (the bounds and checks of every candidate ask for it).
+    _counts: list[tuple[npt.NDArray[np.int64], npt.NDArray[np.intp]]] = field(
+        default_factory=list, init=False, repr=False, compare=False)
 
     @classmethod
     def empty(cls) -> Objects:
@@ -56,11 +59,23 @@ class Objects:
     def __len__(self) -> int:
         return int(self.types.shape[0])
 
+    def type_counts(self) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.intp]]:
+        """The distinct types in ascending order and how many objects have each (``np.unique``'s answer, kept;
+        read-only arrays)."""
+        if not self._counts:
+            kinds, counts = np.unique(self.types, return_counts=True)
+            kinds.flags.writeable = False
+            counts.flags.writeable = False
+            self._counts.append((kinds, counts))
+        return self._counts[0]
+
     def shifted(self, dx: float, dy: float) -> Objects:
         poses = self.poses.copy()
         poses[:, 0] += dx
         poses[:, 1] += dy
-        return Objects(self.types.copy(), poses)
+        out = Objects(self.types.copy(), poses)
+        out._counts.extend(self._counts)  # the same types
+        return out
 
 
 @dataclass(frozen=True)

@@ -46,7 +46,7 @@ def type_share(objects: Objects, mto: MTO) -> float:
     n = len(objects)
     if n == 0 and total == 0.0:
         return 1.0
-    kinds, counts = np.unique(objects.types, return_counts=True)
+    kinds, counts = objects.type_counts()
     inter = sum(min(float(c), stored.get(int(t), 0.0)) for t, c in zip(kinds, counts, strict=True))
     return inter / max(float(n), total)
 
