@@ -29,6 +29,36 @@ Pipeline (all OpenCV/numpy, no learned model):
 
 A region whose best fit overlaps poorly and whose area is close to several blocks is split
 with a distance-transform watershed (for same-colour blocks whose outlines blurred away).
+
+Speed (a 640 x 480 JPEG of 6 blocks, ``artgrid bench perception``; CPU time figures are thread
+CPU time with one OpenCV thread, the previous and the current code interleaved on the bench's
+10 images in one process, on this shared 2-core machine). Kept, each leaving every object and
+pose bit for bit as it was (checked on the bench images and 40 harder-camera shots, with and
+without an empty-table image):
+
+- the table fit's normal equations as one product and OpenCV's Cholesky solve (numpy's solve
+  spent more in checks than in the 6 x 6 work): 0.68 -> 0.57 ms per fit;
+- each window's pixel tests as whole-window OpenCV passes on the ratio image (no gather of the
+  candidate pixels), the table + offset interpolated from the fit's raster directly, the catalog's
+  per-class figures worked out once, the colour scores vectorised;
+- the footprint overlap composed in plain floats for up to 8 vertices (0.14 -> 0.09 ms per square)
+  and a region's outline traced only for the square and triangle orientations (0.06 -> 0.02 ms
+  per region); the default calibration and catalog, and the reduced calibration, made once.
+
+Together 11.3 against 12.6 ms of CPU per image (0.89x; 0.85x in a quieter moment). Rejected:
+
+- decoding a JPEG at half size in the JPEG decoder (``cv2.IMREAD_REDUCED_COLOR_2``) instead of
+  decoding it whole and area-averaging: 1.1 against 2.0 ms, but the decoder's reduction keeps
+  frequencies area averaging damps, so block edges move: on the 200 harder-camera shots fed as
+  their JPEG bytes the median centre error rose from 0.10 to 0.12 units and the rotation error
+  from 0.22 to 0.28 degrees (a 3-tap blur after it: 0.093 against 0.087 units on 36 untilted
+  shots). A test holds that JPEG bytes and their decoded picture give the same objects.
+- the table fit's samples averaged from the coarse pass's raster (0.13 ms): the rounding of that
+  raster moves the fit, and the median rotation error went from 0.221 to 0.229 degrees;
+- the dark test as a threshold on the ratio instead of on whole pixel values: four passes fewer
+  per window (about 0.15 ms an image), but marker-calibrated centre errors moved (0.432 -> 0.436 units);
+- one OpenCV thread instead of two: no difference in the bench (16.0 against 16.0 ms, 16.8
+  against 16.9 ms in two runs), so OpenCV keeps its default.
 """
 
 from __future__ import annotations
