@@ -38,7 +38,8 @@ N_REPORTED = 3
 PRUNE_ACTIVITY = 0.01
 # Candidates of the first level searched (Ga1; Ga2 in flat mode) whose best translation is looked for: the
 # best by the cheap bound at the first guess, as many as are reported. Each costs one alignment search; Ga2
-# aligns only its best child, from the Ga1 winner's shift (see ``network``). ``Window.candidates`` carries it.
+# aligns only its best child, from the Ga1 winner's shift, and only when that child matches partially (see
+# ``network``). ``Window.candidates`` carries it.
 N_ALIGNED = 3
 N_ALIGNED_CHILDREN = 1
 

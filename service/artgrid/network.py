@@ -23,10 +23,23 @@ Decisions where the paper and design are silent:
 - Alignment (``registration="align"``, see ``alignment``): Ga1's best three candidates by the cheap bound
   are each scored at their own shift within ``align_window`` of the centroid guess (in flat mode, Ga2's);
   stopping at the first that passes made the choice depend on which came first (ARI of Ga1 1.0 -> 0.89
-  on perturbed sets of 45 inputs, 3 runs). Ga2 starts at the Ga1 winner's shift, the
-  frame its children were learned in, and aligns its best child only, keeping the total within the
-  window; the other children are scored at that start. The reported children are also scored as partial
-  matches (one block missing and/or one extra, see ``partial``), each keeping its better score. A winner
+  on perturbed sets of 45 inputs, 3 runs). Ga2 scores the children in the Ga1 winner's frame, the one
+  frame all of a family's children were learned in; only when its best child matches there as a partial
+  match (a block unpaired, see ``partial``) is that child aligned, keeping the total within the window.
+  The reported children are also scored as partial matches (one block missing and/or one extra), each
+  keeping its better score. Measured with the robustness runs of ``artgrid experiment paper`` (10 runs
+  of 22/45/73/111 inputs, align, clean / perturbed both-level score, Ga2 perturbed / clean):
+
+  - the best child always aligned (the earlier rule): clean 99.1 / 99.8 / 97.1 / 96.4 %, 0.9 points below
+    centroid registration (97.3 %) at 111 inputs, as each child learned at its own shift and the choice
+    among siblings depended on which one was aligned; perturbed 100 / 98.4 / 97.8 / 95.2 %, 1.29x at 45;
+  - no child aligned: clean 100 / 99.8 / 97.3 / 97.1 %, perturbed 100 / 98.7 / 98.2 / 95.3 %, but at 45
+    inputs Ga2 made 1.32x its clean count (a member with a block missing shifts Ga1's frame and misses
+    its own child), as did aligning the best child only when none passed (clean 111: 96.5 %);
+  - the best child aligned only when it matches partially (chosen): clean as with no child aligned,
+    perturbed 100 / 98.4 / 98.2 / 94.7 %, Ga2 0.86 / 1.29 / 0.91 / 1.23x its clean counts.
+
+  A winner
   learns at its shift; a new Ga1 category copies the input at the centroid guess, a new Ga2 child at its
   parent's shift. The result's ``offset`` is the centroid offset plus the shift of the reported Ga2 category (the Ga1
   winner's when no Ga2 category won), so ``mto``, ``assembly`` and their poses minus ``offset`` land
@@ -47,7 +60,7 @@ from .config import ARTgridConfig, LevelConfig
 from .inputs import InputObjects, as_grid, as_objects, as_sequence
 from .level import N_ALIGNED, N_ALIGNED_CHILDREN, Level, Scored, Search
 from .mto import MTO, MTOEntry, Objects
-from .partial import partial_match
+from .partial import Partial, partial_match
 from .quantize import quantize
 from .ras import adapted, mtoc
 from .registration import register, shift_grid
@@ -94,6 +107,7 @@ class _Prepared:
                 box = (box[0] + r0, box[1] + r0, box[2] + c0, box[3] + c0)
             self.levels[number] = (shadowed, box, float(window.sum(dtype=np.float64)))
         self._moved: dict[tuple[int, Shift], _Frame] = {}
+        self._partials: dict[tuple[int, Shift], Partial | None] = {}  # Ga2 row, shift -> its partial match
 
     def frame(self, number: int, shift: Shift = (0, 0)) -> _Frame:
         key = (number, shift)
@@ -117,6 +131,17 @@ class _Prepared:
             got = _Frame(grid, box, norm, objs, shift)
             self._moved[key] = got
         return got
+
+    def partial(self, lv: Level, row: int, f: _Frame, d_max: float) -> Partial | None:
+        """The partial match of ``f`` with ``lv``'s category ``row`` (see ``partial``), computed once per frame."""
+        key = (row, f.shift)
+        if key not in self._partials:
+            got = None
+            if f.box is not None:
+                got = partial_match(lv.weights[row], float(lv.norms[row]), f.grid, f.box, f.norm, f.objects,
+                                    lv.mtos[row], d_max)
+            self._partials[key] = got
+        return self._partials[key]
 
     def search_window(self, start: Shift, candidates: int = N_ALIGNED) -> Window | None:
         """Shifts the alignment may add to ``start``, keeping the total within the window; None: no search."""
@@ -296,11 +321,38 @@ class ARTgrid:
             return s1, Search(None, ()), prep.frame(2)
         f2 = prep.frame(2, s1.winner.shift)
         rows = np.asarray(self._ga1.children[s1.winner.row], dtype=np.intp)
-        # Ga2 starts where Ga1 resonated (its children were learned in that frame) and aligns its best child
-        # only: Ga1's finer-grained neighbour may sit a few units off (its wider halo favours a compromise).
-        s2 = self._ga2.search(rows, f2.grid, f2.box, f2.norm, f2.objects, cfg.ga2, cfg.choice, cfg.choice_alpha,
-                              prep.search_window(f2.shift, N_ALIGNED_CHILDREN))
-        return s1, self._partial(prep, s2, f2), f2
+        # Ga2 scores the children where Ga1 resonated (they were learned in that frame); only a best child that
+        # matches there partially is aligned (a missing or extra block moves Ga1's frame, see the module docstring).
+        s2 = self._ga2.search(rows, f2.grid, f2.box, f2.norm, f2.objects, cfg.ga2, cfg.choice, cfg.choice_alpha, None)
+        return s1, self._partial(prep, self._align_partial(prep, s2, f2), f2), f2
+
+    def _align_partial(self, prep: _Prepared, s2: Search, f2: _Frame) -> Search:
+        """Ga2's search with its best child aligned if that child matches ``f2`` only partially.
+
+        The aligned child keeps its shift only if it scores better there; the ranking is then redone as in
+        :meth:`_partial`. Nothing changes without a window, without objects or without a partial match.
+        """
+        window = prep.search_window(f2.shift, N_ALIGNED_CHILDREN)
+        if window is None or not s2.ranked or not len(prep.objects) or f2.box is None:
+            return s2
+        top = s2.ranked[0]
+        if prep.partial(self._ga2, top.row, f2, self._config.ga2.d_max) is None:
+            return s2
+        cfg = self._config
+        aligned = self._ga2.search(np.array([top.row], np.intp), f2.grid, f2.box, f2.norm, f2.objects, cfg.ga2,
+                                   cfg.choice, cfg.choice_alpha, window)
+        if not aligned.ranked or aligned.ranked[0].shift == (0, 0) or aligned.ranked[0].score <= top.score:
+            return s2
+        return self._rerank(s2, [aligned.ranked[0], *s2.ranked[1:]])
+
+    def _rerank(self, s2: Search, scored: list[Scored]) -> Search:
+        """``s2`` with its reported candidates rescored: ranked as the search ranks them, and its winner."""
+        if self._config.choice == "fuzzy":
+            # The search's winner may lie past the reported places; a reported one that now passes comes first.
+            winner = next((s for s in scored if s.passed), s2.winner)
+            return Search(winner, tuple(scored))
+        ranked = sorted(scored, key=lambda c: (-c.score, c.row))
+        return Search(ranked[0] if ranked[0].passed else None, tuple(ranked))
 
     def _partial(self, prep: _Prepared, s2: Search, f2: _Frame) -> Search:
         """Ga2's reported candidates scored as partial matches too (see ``partial``); each keeps the better score.
@@ -320,10 +372,7 @@ class ARTgrid:
         better = False
         for s in s2.ranked:
             f = prep.frame(2, _plus(f2.shift, s.shift))
-            part = None
-            if f.box is not None:
-                part = partial_match(lv.weights[s.row], float(lv.norms[s.row]), f.grid, f.box, f.norm, f.objects,
-                                     lv.mtos[s.row], lc.d_max)
+            part = prep.partial(lv, s.row, f, lc.d_max)
             if part is not None:
                 checks = mtoc(f.objects, lv.mtos[s.row], lc.d_min, lc.d_max)
                 gain, score = adapted(part.resonance, checks, lc.ras_weights, lc.ras_limit)
@@ -331,14 +380,7 @@ class ARTgrid:
                     s = Scored(s.row, part.resonance, gain, score, score >= lc.vigilance, s.shift, part)
                     better = True
             scored.append(s)
-        if not better:
-            return s2
-        if cfg.choice == "fuzzy":
-            # The search's winner may lie past the reported places; a reported one that now passes comes first.
-            winner = next((s for s in scored if s.passed), s2.winner)
-            return Search(winner, tuple(scored))
-        ranked = sorted(scored, key=lambda c: (-c.score, c.row))
-        return Search(ranked[0] if ranked[0].passed else None, tuple(ranked))
+        return self._rerank(s2, scored) if better else s2
 
     @property
     def exhaustive_search(self) -> bool:
