@@ -20,6 +20,7 @@ IMPORT_NAMES: dict[str, str | None] = {
     "fastapi-offline": "fastapi_offline",
     "pydantic-settings": "pydantic_settings",
     "python-multipart": None,  # FastAPI parses multipart forms with it
+    "httptools": None,  # uvicorn parses HTTP with it (service.api.server takes its protocol)
     "opencv-python-headless": "cv2",
     "eclipse-zenoh": "zenoh",
     "prometheus-client": "prometheus_client",

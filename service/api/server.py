@@ -1,16 +1,18 @@
 """The HTTP server's own limits: a connection cap (overall and per client address) and a header timeout.
 
-uvicorn bounds a request's header size (h11) and the idle time between requests (keep-alive), but not how long a
-client may take to send its headers, nor how many connections it may hold: a few hundred sockets sending half a
-request line each would hold the open-file limit and take the service offline. :func:`guarded_protocol` returns
-uvicorn's h11 protocol with:
+uvicorn bounds the idle time between requests (keep-alive), but not how long a client may take to send its headers,
+nor how many connections it may hold: a few hundred sockets sending half a request line each would hold the
+open-file limit and take the service offline. :func:`guarded_protocol` returns uvicorn's httptools protocol (its
+parser is compiled: a trivial request costs about 0.5 ms less than with h11, measured in ``README.md``) with:
 
 - ``max_connections`` open connections at most, and ``max_client_connections`` from one client address; a
   connection over either cap is closed as soon as it is accepted (before its first byte is read), and the
   refusals are logged once per run ("refusing ...", then "accepting again after refusing N" once none has been
   refused for a while), never once per attempt;
 - ``header_timeout`` seconds for a request's headers to arrive, counted from the connection or from the end of
-  the previous response; a connection that misses it is closed.
+  the previous response; a connection that misses it is closed;
+- ``max_header_bytes`` (16 KiB, h11's bound, which uvicorn applies only to h11) for a request line and headers: a
+  request whose headers run longer is answered 400 and its connection closed.
 
 The request body's own deadline (``--body-timeout``, answered 408) is the ASGI middleware's:
 :class:`service.api.limits.BodyLimitMiddleware`.
@@ -25,9 +27,12 @@ import time
 from collections import Counter
 from typing import Any
 
-from uvicorn.protocols.http.h11_impl import H11Protocol
+from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
-__all__ = ["RefusalLog", "guarded_protocol", "raise_open_file_limit"]
+__all__ = ["MAX_HEADER_BYTES", "RefusalLog", "guarded_protocol", "raise_open_file_limit"]
+
+#: The request line and headers of one request may take this many bytes at most (h11's default bound).
+MAX_HEADER_BYTES = 16 * 1024
 
 log = logging.getLogger(__name__)
 
@@ -79,19 +84,23 @@ def raise_open_file_limit(wanted: int) -> int:
 
 
 def guarded_protocol(
-    *, max_connections: int, max_client_connections: int, header_timeout: float
+    *, max_connections: int, max_client_connections: int, header_timeout: float,
+    max_header_bytes: int = MAX_HEADER_BYTES,
 ) -> type[asyncio.Protocol]:
-    """uvicorn's h11 protocol with the caps and the header timeout of the module docstring."""
+    """uvicorn's httptools protocol with the caps, the header timeout and the header bound of the module docstring."""
     refusals = RefusalLog()
     per_client: Counter[str] = Counter()
 
-    class GuardedH11Protocol(H11Protocol):
+    class GuardedProtocol(HttpToolsProtocol):
         def __init__(self, *args: Any, **kwargs: Any) -> None:
             super().__init__(*args, **kwargs)
             self._refused = False
             self._address: str | None = None
             self._header_timer: asyncio.TimerHandle | None = None
             self._cycle_seen: object = None
+            # Bytes received since the current request began while its headers are incomplete.
+            self._awaiting_headers = True
+            self._header_bytes = 0
 
         def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
             peer = transport.get_extra_info("peername")
@@ -127,18 +136,33 @@ def guarded_protocol(
         def data_received(self, data: bytes) -> None:
             if self._refused:
                 return
+            if self._awaiting_headers:
+                self._header_bytes += len(data)
             super().data_received(data)
+            if self._awaiting_headers and self._header_bytes > max_header_bytes and not self.transport.is_closing():
+                # Still no end of the headers after this many bytes: all of them were request line and headers.
+                log.debug("closing a connection from %s: request headers beyond %d bytes", self._address,
+                          max_header_bytes)
+                self._awaiting_headers = False
+                self.send_400_response("Invalid HTTP request received.")
 
         def eof_received(self) -> None:
             if self._refused:
                 return
             super().eof_received()
 
-        def handle_events(self) -> None:
-            super().handle_events()
+        def on_headers_complete(self) -> None:
+            self._awaiting_headers = False
+            self._header_bytes = 0
+            super().on_headers_complete()
             if self.cycle is not None and self.cycle is not self._cycle_seen:
                 self._cycle_seen = self.cycle  # a request's headers are complete
                 self._cancel_header_timer()
+
+        def on_message_complete(self) -> None:
+            super().on_message_complete()
+            self._awaiting_headers = True  # what follows is the next request's line and headers
+            self._header_bytes = 0
 
         def on_response_complete(self) -> None:
             super().on_response_complete()
@@ -163,5 +187,5 @@ def guarded_protocol(
                           self._address, header_timeout)
                 self.transport.close()
 
-    GuardedH11Protocol.refusals = refusals  # type: ignore[attr-defined]
-    return GuardedH11Protocol
+    GuardedProtocol.refusals = refusals  # type: ignore[attr-defined]
+    return GuardedProtocol

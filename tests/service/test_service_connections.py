@@ -71,3 +71,37 @@ def test_slow_and_numerous_sockets_are_bounded(spawn: Spawner) -> None:
     log = s.log()
     assert log.count("refusing new connections") == 1, log[-3000:]
     assert "Traceback" not in log, log[-3000:]
+
+
+def test_overlong_headers_are_refused_and_the_connection_closed(server) -> None:  # type: ignore[no-untyped-def]
+    # 20 KiB of headers in slices (not one packet), then no end of the headers: refused before they end.
+    with socket.create_connection(("127.0.0.1", server.port)) as s:
+        s.sendall(b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\n")
+        for k in range(20):
+            s.sendall(b"X-Filler-%d: " % k + b"a" * 1000 + b"\r\n")
+        s.settimeout(30)
+        reply = b""
+        while True:
+            chunk = s.recv(4096)
+            if not chunk:
+                break
+            reply += chunk
+        assert reply.startswith(b"HTTP/1.1 400"), reply[:200]
+    # Headers just under the bound are served, on a connection that stays open for the next request.
+    with socket.create_connection(("127.0.0.1", server.port)) as s:
+        s.settimeout(30)
+        for _ in range(2):
+            s.sendall(b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Filler: " + b"a" * 15000 + b"\r\n\r\n")
+            reply = b""
+            while b"\r\n\r\n" not in reply:
+                chunk = s.recv(4096)
+                assert chunk, "closed without an answer"
+                reply += chunk
+            assert reply.startswith(b"HTTP/1.1 200"), reply[:200]
+            head, _, rest = reply.partition(b"\r\n\r\n")
+            length = int(next(v for k, _, v in (h.partition(b":") for h in head.split(b"\r\n")[1:])
+                              if k.lower() == b"content-length"))
+            while len(rest) < length:
+                rest += s.recv(4096)
+    with server.client() as c:
+        assert c.get("/healthz").status_code == 200
