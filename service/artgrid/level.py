@@ -39,7 +39,8 @@ PRUNE_ACTIVITY = 0.01
 # Candidates of the first level searched (Ga1; Ga2 in flat mode) whose best translation is looked for: the
 # best by the cheap bound at the first guess, as many as are reported. Each costs one alignment search; Ga2
 # aligns only its best child, from the Ga1 winner's shift, and only when that child matches partially (see
-# ``network``). ``Window.candidates`` carries it.
+# ``network``). ``Window.candidates`` carries it. Two instead of three: at 45 perturbed inputs (10 runs of
+# ``artgrid experiment paper``) Ga1 made 5.6 categories instead of 5.4 (ARI 0.971 against 0.985).
 N_ALIGNED = 3
 N_ALIGNED_CHILDREN = 1
 
