@@ -3,9 +3,10 @@
 Run as ``python -m service.bench.perception [--repeats N] [--json PATH]``. Scenes are seeded
 random layouts drawn by the synthetic camera (noise, blur, lighting, JPEG quality 85) and handed
 to :func:`detect` as JPEG bytes, as a client would send them; decoding is part of the timing.
-Each image is also detected by the earlier full-resolution detector
-(:mod:`service.bench.perception_reference`), interleaved with the current one, so the two
-medians come from the same run. Prints the median and 95th percentile in milliseconds, and the
+The same images are also detected by the earlier full-resolution detector
+(:mod:`service.bench.perception_reference`) in alternating passes (all scenes with one, then all
+with the other), so the two medians come from the same run without either timing the other's
+churn of the caches and the allocator. Prints the median and 95th percentile in milliseconds, and the
 detection accuracy on the same scenes so that a fast but wrong detector is visible.
 
 It then scores detection on ``--shots`` images of the harder synthetic camera
@@ -57,17 +58,23 @@ def run(repeats: int, objects: int = 6, scenes: int = 10) -> dict[str, Any]:
     ren_t: list[float] = []
     found_ok = 0
     ref_ok = 0
+    truths = [sorted(o.type for o in sc) for sc in layouts]
+    # Side by side in passes: each pass times the current detector over every scene, then the earlier one, then
+    # rendering. Alternating per pass keeps both under the same machine load; alternating per image would time
+    # each detector just after the other has churned the caches and the allocator (1-5 ms on the current one's
+    # ~11 ms here), which is not how a camera loop runs.
     for _ in range(repeats):
-        for sc, img in zip(layouts, images, strict=True):
-            truth = sorted(o.type for o in sc)
+        for img, truth in zip(images, truths, strict=True):
             t0 = time.perf_counter()
             found = detect(img)
             det_t.append(time.perf_counter() - t0)
             found_ok += int(sorted(f.type for f in found) == truth)
+        for img, truth in zip(images, truths, strict=True):
             t0 = time.perf_counter()
             earlier = detect_reference(img)
             ref_t.append(time.perf_counter() - t0)
             ref_ok += int(sorted(f.type for f in earlier) == truth)
+        for sc in layouts:
             t0 = time.perf_counter()
             render(sc)
             ren_t.append(time.perf_counter() - t0)
