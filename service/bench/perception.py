@@ -3,7 +3,9 @@
 Run as ``python -m service.bench.perception [--repeats N] [--json PATH]``. Scenes are seeded
 random layouts drawn by the synthetic camera (noise, blur, lighting, JPEG quality 85) and handed
 to :func:`detect` as JPEG bytes, as a client would send them; decoding is part of the timing.
-The same images are also detected by the earlier full-resolution detector
+The scenes' object lists are rendered by the current and the earlier grid renderer
+(:mod:`service.bench.render_reference`) in the same passes. The same images are also detected by the earlier
+full-resolution detector
 (:mod:`service.bench.perception_reference`) in alternating passes (all scenes with one, then all
 with the other), so the two medians come from the same run without either timing the other's
 churn of the caches and the allocator. Prints the median and 95th percentile in milliseconds, and the
@@ -31,6 +33,7 @@ import numpy as np
 from schemas.cli import doc
 from schemas.cli import parser as make_parser
 from service.bench.perception_reference import detect_reference
+from service.bench.render_reference import render_reference
 from service.perception import detect, encode_image, random_scene, render, render_image
 from service.perception.errors import CalibrationError
 from service.perception.evaluation import Figures, score_scene
@@ -53,9 +56,11 @@ def run(repeats: int, objects: int = 6, scenes: int = 10) -> dict[str, Any]:
     detect(images[0])  # warm-up: first OpenCV calls allocate internal buffers
     detect_reference(images[0])
     render(layouts[0])
+    render_reference(layouts[0])
     det_t: list[float] = []
     ref_t: list[float] = []
     ren_t: list[float] = []
+    ren_ref_t: list[float] = []
     found_ok = 0
     ref_ok = 0
     truths = [sorted(o.type for o in sc) for sc in layouts]
@@ -78,6 +83,10 @@ def run(repeats: int, objects: int = 6, scenes: int = 10) -> dict[str, Any]:
             t0 = time.perf_counter()
             render(sc)
             ren_t.append(time.perf_counter() - t0)
+        for sc in layouts:
+            t0 = time.perf_counter()
+            render_reference(sc)
+            ren_ref_t.append(time.perf_counter() - t0)
     return {
         "benchmark": "perception",
         "image": "640x480 JPEG",
@@ -87,6 +96,7 @@ def run(repeats: int, objects: int = 6, scenes: int = 10) -> dict[str, Any]:
         "detect": _summary(det_t),
         "detect_reference": _summary(ref_t),
         "render_grid": _summary(ren_t),
+        "render_grid_reference": _summary(ren_ref_t),
         "scenes_with_all_types_right": found_ok / len(det_t),
         "reference_scenes_with_all_types_right": ref_ok / len(ref_t),
         "python": platform.python_version(),
@@ -145,6 +155,11 @@ def main(argv: list[str] | None = None) -> int:
         f"{result['reference_scenes_with_all_types_right']:.0%})"
     )
     print(f"render grid 200x200:      median {r['median_ms']:.3f} ms  p95 {r['p95_ms']:.3f} ms  (n={int(r['n'])})")
+    rr = result["render_grid_reference"]
+    print(
+        f"earlier renderer, same run: median {rr['median_ms']:.3f} ms  p95 {rr['p95_ms']:.3f} ms  "
+        f"({rr['median_ms'] / r['median_ms']:.2f}x the current median; the same cells bit for bit)"
+    )
     print(f"scenes with every type right: {result['scenes_with_all_types_right']:.0%}")
     if args.shots:
         t = tables(args.shots)

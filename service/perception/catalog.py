@@ -29,6 +29,7 @@ may be given; it defaults to the shape's own symmetry.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
@@ -96,16 +97,7 @@ class ObjectType:
 
     def local_polygon(self) -> np.ndarray:
         """Footprint vertices at scale 1 and rotation 0 around the centroid, shape (N, 2)."""
-        w, h = self.size
-        if self.shape in ("square", "rectangle"):
-            return np.array([[-w / 2, -h / 2], [w / 2, -h / 2], [w / 2, h / 2], [-w / 2, h / 2]], dtype=np.float64)
-        if self.shape == "disc":
-            t = np.linspace(0.0, 2.0 * math.pi, _DISC_VERTICES, endpoint=False)
-            # A polygon inscribed in the circle loses area; scaling the radius keeps the area exact.
-            r = (w / 2.0) * math.sqrt((2.0 * math.pi / _DISC_VERTICES) / math.sin(2.0 * math.pi / _DISC_VERTICES))
-            return np.stack([r * np.cos(t), r * np.sin(t)], axis=1)
-        # Triangle: centroid at the origin, apex toward -y, base at +h/3.
-        return np.array([[0.0, -2.0 * h / 3.0], [w / 2.0, h / 3.0], [-w / 2.0, h / 3.0]], dtype=np.float64)
+        return _local_polygon(self.shape, self.size).copy()
 
     def footprint(self, x: float, y: float, rotation: float = 0.0, scale: float = 1.0) -> np.ndarray:
         """Footprint polygon in workspace units for a pose, shape (N, 2), vertices in order.
@@ -119,7 +111,7 @@ class ObjectType:
         scale : float
             Uniform size factor.
         """
-        p = self.local_polygon() * scale
+        p = _local_polygon(self.shape, self.size) * scale
         t = math.radians(rotation)
         c, s = math.cos(t), math.sin(t)
         # With y pointing down, a visually counter-clockwise turn maps local (1, 0) to (c, -s).
@@ -143,6 +135,24 @@ class ObjectType:
             return 0.0
         d = abs(math.fmod(a - b, self.symmetry_deg))
         return min(d, self.symmetry_deg - d)
+
+
+@functools.lru_cache(maxsize=256)
+def _local_polygon(shape: str, size: tuple[float, float]) -> np.ndarray:
+    # Computed once per shape and size (read-only): every footprint of a type starts from the same vertices.
+    w, h = size
+    if shape in ("square", "rectangle"):
+        p = np.array([[-w / 2, -h / 2], [w / 2, -h / 2], [w / 2, h / 2], [-w / 2, h / 2]], dtype=np.float64)
+    elif shape == "disc":
+        t = np.linspace(0.0, 2.0 * math.pi, _DISC_VERTICES, endpoint=False)
+        # A polygon inscribed in the circle loses area; scaling the radius keeps the area exact.
+        r = (w / 2.0) * math.sqrt((2.0 * math.pi / _DISC_VERTICES) / math.sin(2.0 * math.pi / _DISC_VERTICES))
+        p = np.stack([r * np.cos(t), r * np.sin(t)], axis=1)
+    else:
+        # Triangle: centroid at the origin, apex toward -y, base at +h/3.
+        p = np.array([[0.0, -2.0 * h / 3.0], [w / 2.0, h / 3.0], [-w / 2.0, h / 3.0]], dtype=np.float64)
+    p.setflags(write=False)
+    return p
 
 
 def _default_types() -> tuple[ObjectType, ...]:

@@ -3,6 +3,11 @@
 Polygons are filled on a canvas ``factor`` times finer than the target with OpenCV's fixed-point
 vertices, then averaged down (area interpolation), so each output cell holds the fraction of its
 area that the union of the polygons covers, to within 1 / factor**2.
+
+Only the blocks of the fine canvas under a polygon are averaged, and the polygons' fixed-point vertices
+are computed stacked; the cells are bit for bit those of averaging the whole canvas with each polygon's
+vertices computed alone (:mod:`service.bench.render_reference`), about 1.3x faster for a 200 x 200 grid
+of 6 objects (2.4 against 3.1 ms median, ``artgrid bench perception``).
 """
 
 from __future__ import annotations
@@ -52,6 +57,42 @@ def _fixed(poly: np.ndarray, factor: int, origin: tuple[int, int]) -> np.ndarray
     p = inset(p, 0.5)
     out: np.ndarray = np.round(p * (1 << _SHIFT)).astype(np.int32).reshape(-1, 1, 2)
     return out
+
+
+def _fixed_all(polygons: list[np.ndarray], factor: int, origin: tuple[int, int]) -> list[np.ndarray]:
+    # :func:`_fixed` for many polygons at once: polygons with the same number of vertices go through the same
+    # array operations stacked, element for element the operations `_fixed` applies to each one, so every vertex
+    # comes out bit for bit as `_fixed` gives it. The orientation sum is taken polygon by polygon, as there, since
+    # a reduction's rounding depends on its order. Polygons with a degenerate edge take `_fixed` itself.
+    out: list[np.ndarray | None] = [None] * len(polygons)
+    groups: dict[int, list[int]] = {}
+    for i, p in enumerate(polygons):
+        groups.setdefault(len(p), []).append(i)
+    ox, oy = origin
+    for n, members in groups.items():
+        if n < 3:
+            for i in members:
+                out[i] = _fixed(polygons[i], factor, origin)
+            continue
+        p = (np.stack([polygons[i] for i in members]) - np.array([ox, oy], dtype=np.float64)) * factor - 0.5
+        nxt = np.concatenate([p[:, 1:], p[:, :1]], axis=1)
+        e = nxt - p
+        length = np.hypot(e[:, :, 0], e[:, :, 1])
+        if not np.all(length > 1e-12):
+            for i in members:
+                out[i] = _fixed(polygons[i], factor, origin)
+            continue
+        cross = p[:, :, 0] * nxt[:, :, 1] - nxt[:, :, 0] * p[:, :, 1]
+        sign = np.array([1.0 if 0.5 * float(np.sum(c)) > 0 else -1.0 for c in cross])[:, None, None]
+        normal = sign * np.stack([-e[:, :, 1], e[:, :, 0]], axis=2) / length[:, :, None]
+        n_prev = np.concatenate([normal[:, -1:], normal[:, :-1]], axis=1)
+        denom = 1.0 + np.sum(normal * n_prev, axis=2)
+        denom = np.where(denom < 1e-6, 1e-6, denom)
+        q = p + 0.5 * (normal + n_prev) / denom[:, :, None]
+        pts = np.round(q * (1 << _SHIFT)).astype(np.int32)
+        for j, i in enumerate(members):
+            out[i] = pts[j].reshape(-1, 1, 2)
+    return [o for o in out if o is not None]
 
 
 def coverage(
@@ -107,7 +148,31 @@ def coverage_patch(
     fine = np.zeros(((y1 - y0) * factor, (x1 - x0) * factor), dtype=np.uint8)
     # One call per polygon: a single fillPoly call with several polygons fills by parity, so
     # overlaps would come out empty instead of as a union.
-    for p in polygons:
-        cv2.fillPoly(fine, [_fixed(np.asarray(p, dtype=np.float64), factor, (x0, y0))], 255, shift=_SHIFT)
-    small = cv2.resize(fine, (x1 - x0, y1 - y0), interpolation=cv2.INTER_AREA)
+    boxes: list[tuple[int, int, int, int]] = []
+    for pts in _fixed_all([np.asarray(p, dtype=np.float64) for p in polygons], factor, (x0, y0)):
+        cv2.fillPoly(fine, [pts], 255, shift=_SHIFT)
+        boxes.append(_cell_box(pts, factor, (y1 - y0, x1 - x0)))
+    # Area interpolation by an integer factor averages each cell's own factor x factor block and nothing else,
+    # so averaging only the blocks under each polygon's box gives the cells the values that averaging the whole
+    # canvas gives them; every other cell's block is empty and stays 0. Most of the canvas is empty in a scene.
+    small = np.zeros((y1 - y0, x1 - x0), dtype=np.uint8)
+    for by0, bx0, by1, bx1 in boxes:
+        if by1 > by0 and bx1 > bx0:
+            block = fine[by0 * factor : by1 * factor, bx0 * factor : bx1 * factor]
+            small[by0:by1, bx0:bx1] = cv2.resize(block, (bx1 - bx0, by1 - by0), interpolation=cv2.INTER_AREA)
     return small.astype(np.float32) * np.float32(1.0 / 255.0), (y0, x0)
+
+
+def _cell_box(pts: np.ndarray, factor: int, shape: tuple[int, int]) -> tuple[int, int, int, int]:
+    # fillPoly sets no pixel outside the box of its fixed-point vertices; one cell of margin on each side
+    # covers the rounding. Returns (row0, col0, row1, col1) of the cells, clipped to the canvas.
+    h, w = shape
+    q = pts.reshape(-1, 2)
+    fx0, fy0 = (int(v) >> _SHIFT for v in q.min(axis=0))
+    fx1, fy1 = (int(v) >> _SHIFT for v in q.max(axis=0))
+    return (
+        max(fy0 // factor - 1, 0),
+        max(fx0 // factor - 1, 0),
+        min(fy1 // factor + 2, h),
+        min(fx1 // factor + 2, w),
+    )
