@@ -21,7 +21,7 @@ import numpy.typing as npt
 
 __all__ = ["BLOCK", "block_bounds", "block_shape", "block_sums", "checked_quantize", "compass", "intersect_at",
            "intersect_rows", "intersect_spans", "learned_weights", "nonzero_box", "object_bounds", "pair_costs",
-           "shadow", "spans"]
+           "shadow", "spans", "type_bounds", "type_keys"]
 
 # Side of the square blocks whose sums bound |I ^ W| before any cell is read: per block,
 # sum min(I, W) <= min(sum I, sum W). 8 was the best trade between the bound's tightness and its
@@ -505,6 +505,43 @@ def _nonzero_box(bits: Any, out: Any) -> None:
         out[3] = c1
 
 
+def _type_bounds(type_act: Any, type_cnt: Any, act_total: Any, rows: Any, cols: Any, counts: Any, n: float,
+                 out: Any) -> None:
+    """``Level._type_bounds`` row by row: the same operations on each candidate, in the same order."""
+    for j in range(rows.shape[0]):
+        r = rows[j]
+        inter = 0.0
+        pairs = 0.0
+        for q in range(cols.shape[0]):
+            col = cols[q]
+            if col < 0:
+                continue
+            c = counts[q]
+            a = type_act[r, col]
+            inter += c if c < a else a
+            b = type_cnt[r, col]
+            pairs += c if c < b else b
+        total = act_total[r]
+        out[0, j] = inter / (n if n > total else total)
+        out[1, j] = 1.0 if pairs > 0.0 else 0.0
+        out[2, j] = pairs / n
+        m4 = inter / total if total > 0.0 else 0.0
+        out[3, j] = m4 if m4 < 1.0 else 1.0
+
+
+def _type_keys(bounds: Any, m_top: Any, v: Any, limit: float, out: Any) -> None:
+    """The alignment's candidate key from the type bounds, element by element in the numpy form's order:
+    r = v0 (2 s - 1) + sum_i (v_i (2 u_i - 1) if v_i >= 0 else |v_i|), key = m_top + limit r (1 - m_top) + 1e-9."""
+    for j in range(bounds.shape[1]):
+        r = v[0] * (2.0 * bounds[0, j] - 1.0)
+        for i in range(1, 4):
+            vi = v[i]
+            r = r + (vi * (2.0 * bounds[i, j] - 1.0) if vi >= 0 else abs(vi))
+        out[0, j] = r
+        m = m_top[j]
+        out[1, j] = m + limit * r * (1.0 - m) + 1e-9
+
+
 _f32_3d = numba.types.Array(numba.float32, 3, "C")
 _f32_2d = numba.types.Array(numba.float32, 2, "C")
 _f64_3d = numba.types.Array(numba.float64, 3, "C")
@@ -550,6 +587,9 @@ _compass_k = numba.njit(
             _i64_1d, _i64_2d),
     **_OPTS,
 )(_compass)
+_types_k = numba.njit(numba.void(_f64_2d, _f64_2d, _f64_1d, _i64_1d, _i64_1d, _f64_1d, _real, _f64_2d),
+                      **_OPTS)(_type_bounds)
+_keys_k = numba.njit(numba.void(_f64_2d, _f64_1d, _f64_1d, _real, _f64_2d), **_OPTS)(_type_keys)
 
 
 def intersect_rows(weights: npt.NDArray[np.float32], rows: npt.NDArray[np.int64], grid: npt.NDArray[np.float32],
@@ -704,4 +744,37 @@ def learned_weights(w: npt.NDArray[np.float32], i: npt.NDArray[np.float32], beta
     out = np.empty(w.shape, np.float32)
     _learned_k(np.ascontiguousarray(w, np.float32), np.ascontiguousarray(i, np.float32), float(beta),
                1.0 - float(beta), bool(fuzzy), out)
+    return out
+
+
+def type_bounds(level: Any, rows: npt.NDArray[np.int64], type_counts: tuple[npt.NDArray[np.int64], npt.NDArray[np.intp]]
+                ) -> npt.NDArray[np.float64]:
+    """mtoc1 and the type-count bounds of mtoc2..mtoc4 of the candidates ``rows`` of ``level``, as rows of a
+    (4, len(rows)) array: exactly what ``Level._type_bounds`` (the exhaustive search's) computes with
+    numpy, in one compiled pass instead of a dozen small array operations per input type.
+
+    ``type_counts`` is the input's ``np.unique(types, return_counts=True)``; it must count at least one object.
+    """
+    kinds, counts = type_counts
+    n = float(counts.sum())
+    if n <= 0:
+        raise ValueError("type_bounds needs at least one input object")
+    cols = np.array([level.type_cols.get(int(t), -1) for t in kinds.tolist()], np.int64)
+    out = np.empty((4, rows.shape[0]), np.float64)
+    _types_k(np.ascontiguousarray(level.type_act), np.ascontiguousarray(level.type_cnt),
+             np.ascontiguousarray(level.act_total), np.ascontiguousarray(rows, np.int64), cols,
+             counts.astype(np.float64), n, out)
+    return out
+
+
+def type_keys(bounds: npt.NDArray[np.float64], m_top: npt.NDArray[np.float64], ras_weights: tuple[float, ...],
+              limit: float) -> npt.NDArray[np.float64]:
+    """From :func:`type_bounds`' rows and the block-sum bound of m per candidate: the RAS bound r from the type
+    counts (row 0) and the alignment's key m_top + limit r (1 - m_top) + 1e-9 (row 1), each element computed with
+    the operations of the numpy form in the same order, so bit for bit the same."""
+    if len(ras_weights) != 4:
+        raise ValueError(f"expected 4 RAS weights, got {len(ras_weights)}")
+    out = np.empty((2, bounds.shape[1]), np.float64)
+    _keys_k(np.ascontiguousarray(bounds), np.ascontiguousarray(m_top, np.float64),
+            np.array(ras_weights, np.float64), float(limit), out)
     return out

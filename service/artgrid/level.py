@@ -386,6 +386,7 @@ class _Bounded:
             self.bound = m_top.copy()
         self.known: dict[int, tuple[float, float, float]] = {}  # k -> (|I ^ W|, m, bound of m' with that m)
         self.shifts: dict[int, Shift] = {}
+        self.moved: dict[Shift, Objects] = {}  # the objects at each aligned candidate's shift
 
     def resonance(self, k: int) -> tuple[float, float, float]:
         """Exact |I ^ W| and m of candidate ``k`` (at shift (0, 0) unless aligned), and m' bounded with it."""
@@ -401,7 +402,12 @@ class _Bounded:
         cfg = self.cfg
         shift = self.shifts.get(k, (0, 0))
         if len(self.objects):
-            seen = self.objects.shifted(*shift) if k in self.shifts else self.objects
+            seen = self.objects
+            if k in self.shifts:
+                moved = self.moved.get(shift)
+                if moved is None:
+                    moved = self.moved[shift] = self.objects.shifted(*shift)
+                seen = moved
             checks = mtoc(seen, self.lv.mtos[self.row_list[k]], cfg.d_min, cfg.d_max, float(self.share[k]))
             gain, score = adapted(mk, checks, cfg.ras_weights, cfg.ras_limit)
         else:
@@ -420,14 +426,14 @@ class _Bounded:
         if self.choice == "fuzzy":
             first_top = self.top / (self.choice_alpha + self.norms)
         else:
-            r_type = np.zeros(idx.size)
             if len(self.objects):
-                v = cfg.ras_weights
-                share, upper = lv._type_bounds(idx, self.objects)
-                r_type = v[0] * (2.0 * share - 1.0)
-                for vi, ub in zip(v[1:], upper, strict=True):
-                    r_type = r_type + (vi * (2.0 * ub - 1.0) if vi >= 0 else abs(vi))
-            first_top = self.m_top + limit * r_type * (1.0 - self.m_top) + 1e-9
+                # The exhaustive search's numpy form (``Level._type_bounds`` and its RAS terms), compiled.
+                keys = kernels.type_keys(kernels.type_bounds(lv, self.rows64, self.objects.type_counts()),
+                                         self.m_top, cfg.ras_weights, limit)
+                r_type, first_top = keys[0], keys[1]
+            else:
+                r_type = np.zeros(idx.size)
+                first_top = self.m_top + limit * r_type * (1.0 - self.m_top) + 1e-9
             r_list: list[float] = r_type.tolist()
         chosen: list[tuple[float, int, int]] = []  # (-first, row, k), best first
         for k in np.lexsort((idx, -first_top)).tolist():

@@ -303,3 +303,35 @@ def test_compiled_shadow_equals_the_cv2_dilations_bit_for_bit(grid: np.ndarray,
     for (alpha, lmax, k), (shadowed, _) in zip(specs, shadow_transforms(grid, specs), strict=True):
         assert shadowed.dtype == np.float32
         np.testing.assert_array_equal(shadowed.view(np.uint32), _shadow_by_cv2(grid, alpha, lmax, k).view(np.uint32))
+
+
+@settings(max_examples=10, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.lists(st.tuples(st.integers(99, 104), coord, coord), min_size=1, max_size=7))
+def test_compiled_type_bounds_equal_the_numpy_ones_bit_for_bit(seed: int,
+                                                                given_objs: list[tuple[int, float, float]]) -> None:
+    net = ARTgrid(ARTgridConfig(shape=SHAPE).with_overrides({"ga1.vigilance": 0.85, "ga2.vigilance": 0.97}))
+    for grid, objs in _family_stream(seed, 30):
+        net.learn(grid, objs)
+    # Types 99 and 104 are never stored: they have no column in the level's per-type arrays.
+    objs = Objects(np.array([o[0] for o in given_objs], np.int64), np.array([[o[1], o[2], 0.0] for o in given_objs]))
+    for level in (net._ga1, net._ga2):
+        rows = np.arange(level.size, dtype=np.int64)[::-1].copy()
+        share, upper = level._type_bounds(rows, objs)
+        got = kernels.type_bounds(level, rows, objs.type_counts())
+        assert got.shape == (4, level.size)
+        for column, expected in zip(got, (share, *upper), strict=True):
+            assert column.tobytes() == expected.tobytes()
+
+
+@settings(max_examples=60, deadline=None)
+@given(arrays(np.float64, (4, 9), elements=st.floats(0.0, 1.0)), arrays(np.float64, 9, elements=st.floats(0.0, 1.0)),
+       st.tuples(*[st.floats(-2.0, 2.0)] * 4), st.floats(0.0, 1.0))
+def test_compiled_type_keys_equal_the_numpy_form_bit_for_bit(bounds: np.ndarray, m_top: np.ndarray, v: Any,
+                                                             limit: float) -> None:
+    r = v[0] * (2.0 * bounds[0] - 1.0)
+    for vi, ub in zip(v[1:], bounds[1:], strict=True):
+        r = r + (vi * (2.0 * ub - 1.0) if vi >= 0 else abs(vi))
+    key = m_top + limit * r * (1.0 - m_top) + 1e-9
+    got = kernels.type_keys(bounds, m_top, v, limit)
+    assert got[0].tobytes() == r.tobytes()
+    assert got[1].tobytes() == key.tobytes()
