@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import signal
@@ -200,3 +201,44 @@ class Router:
         finally:
             if self.proc.stdout is not None:
                 self.proc.stdout.close()
+
+
+class CellStack:
+    """A cell's deployed topology on one machine, every piece a real process (as docker/compose.yaml wires them):
+    a Zenoh router, the simulated arm loaded with ``parts`` (``{type, x, y, rz}`` in workspace units, its world in
+    ``<root>/world.json``), ``artgrid bridge`` for ``cell`` and ``artgrid serve`` as a client of the router, each
+    started once the one before is ready. :meth:`stop` ends them all, also when starting one of them fails."""
+
+    def __init__(
+        self, root: Path, parts: list[dict[str, float]], cell: str, service_args: tuple[str, ...] = ()
+    ) -> None:
+        self.root = root
+        self.world = root / "world.json"
+        self.zenoh_router = Router()
+        self.router = self.zenoh_router.endpoint
+        self.procs = Processes(root)
+        self.service = ServiceProcess(
+            data_dir=root / "data", log=root / "serve.log", zenoh_router=self.router, extra_args=service_args
+        )
+        try:
+            (root / "parts.json").write_text(json.dumps(parts))
+            self.arm_port = self.procs.sim_arm(
+                "--time-scale", "20", "--parts", str(root / "parts.json"), "--parts-units", "workspace",
+                "--world", str(self.world),
+            )  # fmt: skip
+            self.procs.spawn("bridge", [ARTGRID, "bridge", "--connect", self.router, "--arm-port", str(self.arm_port),
+                                        "--cell", cell, "--log", str(root / "bridge.jsonl")])  # fmt: skip
+            self.procs.wait_for("bridge", r"^bridge: serving ")
+            self.started()
+            self.service.start_ready()
+        except BaseException:
+            self.stop()
+            raise
+
+    def started(self) -> None:
+        """Hook for more processes, started after the bridge and before the service."""
+
+    def stop(self) -> None:
+        self.service.stop()
+        self.procs.stop()
+        self.zenoh_router.stop()

@@ -22,7 +22,7 @@ from typing import Any
 import httpx
 import pytest
 import zenoh
-from servers import ARTGRID, Processes, Router, ServiceProcess
+from servers import ARTGRID, CellStack
 
 from robot_bridge.calibration import Calibration
 from service.perception.camera import render_image
@@ -42,44 +42,21 @@ def _image(objects: list[tuple[int, float, float, float]], seed: int) -> bytes:
     return encode_image(render_image(objects, 400, 400, seed=seed))
 
 
-class Stack:
-    def __init__(self, root: Path) -> None:
-        self.root = root
-        self.zenoh_router = Router()  # listening before anything connects to it
-        self.router = self.zenoh_router.endpoint
-        self.world = root / "world.json"
-        self.procs = Processes(root)
-        try:
-            self._start(root)
-        except BaseException:
-            self.procs.stop()
-            self.zenoh_router.stop()
-            raise
+class Stack(CellStack):
+    """The cell's topology with ``artgrid watch`` on ``artgrid/<cell>/**`` at the router, writing JSON lines."""
 
-    def _start(self, root: Path) -> None:
-        parts = [{"type": t, "x": x, "y": y, "rz": r} for t, x, y, r in SUPPLY_A + SUPPLY_B]
-        (root / "parts.json").write_text(json.dumps(parts))
-        self.arm_port = self.procs.sim_arm(
-            "--time-scale", "20", "--parts", str(root / "parts.json"), "--parts-units", "workspace",
-            "--world", str(self.world),
-        )
-        self.service = ServiceProcess(
-            data_dir=root / "data", log=root / "serve.log", zenoh_router=self.router,
-            extra_args=("--build-area", f"{BUILD_AREA[0]},{BUILD_AREA[1]}"),
-        )  # fmt: skip
-        self._spawn("bridge", [ARTGRID, "bridge", "--connect", self.router, "--arm-port", str(self.arm_port),
-                               "--cell", CELL, "--log", str(root / "bridge.jsonl")])  # fmt: skip
+    def __init__(self, root: Path) -> None:
         self.watch_out = root / "watch.jsonl"
-        self._spawn(
+        parts = [{"type": t, "x": x, "y": y, "rz": r} for t, x, y, r in SUPPLY_A + SUPPLY_B]
+        super().__init__(root, parts, cell=CELL, service_args=("--build-area", f"{BUILD_AREA[0]},{BUILD_AREA[1]}"))
+
+    def started(self) -> None:
+        self.procs.spawn(
             "watch",
             [ARTGRID, "watch", f"artgrid/{CELL}/**", "--connect", self.router, "--json", "--duration", "300"],
             stdout=self.watch_out,
         )
-        self.procs.wait_for("bridge", r"^bridge: serving ")
         self.procs.wait_for("watch", r"^watching ")  # said once its subscription is declared
-
-    def _spawn(self, name: str, cmd: list[str], stdout: Path | None = None) -> None:
-        self.procs.spawn(name, cmd, stdout)
 
     def watched(self) -> list[dict[str, Any]]:
         return [json.loads(line) for line in self.watch_out.read_text().splitlines() if line.strip()]
@@ -94,17 +71,11 @@ class Stack:
                 out.append((int(p["type"]), u, v, cal.rz_to_workspace(p["x"], p["y"], p["rz"])))
         return out
 
-    def stop(self) -> None:
-        self.service.stop()
-        self.procs.stop()
-        self.zenoh_router.stop()
-
 
 @pytest.fixture
 def stack(tmp_path: Path) -> Iterator[Stack]:
     s = Stack(tmp_path)
     try:
-        s.service.start().wait_ready()
         yield s
     finally:
         s.stop()

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from servers import ARTGRID, Processes, Router, ServiceProcess
+from servers import CellStack
 
 from client import ARTgridClient
 from schemas import BuildEvent, BuildOrder
@@ -23,51 +23,17 @@ PARTS = [("beam", 20.0, 180.0, 30.0), ("cube", 170.0, 20.0, 10.0), ("cube", 170.
 TYPE_IDS = {"cube": 100, "beam": 101}
 
 
-class Stack:
-    def __init__(self, root: Path) -> None:
-        self.zenoh_router = Router()  # listening before anything connects to it
-        self.router = self.zenoh_router.endpoint
-        self.world = root / "world.json"
-        self.procs = Processes(root)
-        try:
-            self._start(root)
-        except BaseException:
-            self.procs.stop()
-            self.zenoh_router.stop()
-            raise
-
-    def _start(self, root: Path) -> None:
-        parts = [{"type": TYPE_IDS[t], "x": x, "y": y, "rz": r} for t, x, y, r in PARTS]
-        (root / "parts.json").write_text(json.dumps(parts))
-        self.arm_port = self.procs.sim_arm(
-            "--time-scale", "20", "--parts", str(root / "parts.json"), "--parts-units", "workspace",
-            "--world", str(self.world),
-        )
-        self.service = ServiceProcess(data_dir=root / "data", log=root / "serve.log", zenoh_router=self.router)
-        self._spawn("bridge", [ARTGRID, "bridge", "--connect", self.router, "--arm-port", str(self.arm_port),
-                               "--cell", "*", "--log", str(root / "bridge.jsonl")])
-        self.procs.wait_for("bridge", r"^bridge: serving ")
-
-    def _spawn(self, name: str, cmd: list[str]) -> None:
-        self.procs.spawn(name, cmd)
-
-    def stop(self) -> None:
-        self.service.stop()
-        self.procs.stop()
-        self.zenoh_router.stop()
-
-
 @pytest.fixture
-def stack(tmp_path: Path) -> Iterator[Stack]:
-    s = Stack(tmp_path)
+def stack(tmp_path: Path) -> Iterator[CellStack]:
+    parts = [{"type": TYPE_IDS[t], "x": x, "y": y, "rz": r} for t, x, y, r in PARTS]
+    s = CellStack(tmp_path, parts, cell="*")
     try:
-        s.service.start().wait_ready()
         yield s
     finally:
         s.stop()
 
 
-def test_teach_recognize_build_over_the_router(stack: Stack) -> None:
+def test_teach_recognize_build_over_the_router(stack: CellStack) -> None:
     config = zenoh.Config()
     config.insert_json5("mode", '"client"')
     config.insert_json5("connect/endpoints", json.dumps([stack.router]))
