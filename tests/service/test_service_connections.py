@@ -33,6 +33,16 @@ def _closed_by_server(s: socket.socket, within: float) -> bool:
         return False
 
 
+def _head(s: socket.socket) -> bytes:
+    """What the server sent on ``s`` up to the end of its reply's headers (and whatever came with them)."""
+    reply = b""
+    while b"\r\n\r\n" not in reply:
+        chunk = s.recv(4096)
+        assert chunk, "closed without an answer"
+        reply += chunk
+    return reply
+
+
 def test_slow_and_numerous_sockets_are_bounded(spawn: Spawner) -> None:
     s = spawn("--header-timeout", "2", "--body-timeout", "2", "--max-client-connections", "16",
               "--max-connections", "64")
@@ -58,11 +68,7 @@ def test_slow_and_numerous_sockets_are_bounded(spawn: Spawner) -> None:
         slow.sendall(b"POST /observe HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
                      b"Content-Length: 1000\r\n\r\n{\"cell\": \"k\",")
         slow.settimeout(30)
-        reply = b""
-        while b"\r\n\r\n" not in reply:
-            chunk = slow.recv(4096)
-            assert chunk, "closed without an answer"
-            reply += chunk
+        reply = _head(slow)
         assert reply.startswith(b"HTTP/1.1 408"), reply[:200]
         assert b"connection: close" in reply.lower()
     with s.client() as c:
@@ -92,11 +98,7 @@ def test_overlong_headers_are_refused_and_the_connection_closed(server) -> None:
         s.settimeout(30)
         for _ in range(2):
             s.sendall(b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Filler: " + b"a" * 15000 + b"\r\n\r\n")
-            reply = b""
-            while b"\r\n\r\n" not in reply:
-                chunk = s.recv(4096)
-                assert chunk, "closed without an answer"
-                reply += chunk
+            reply = _head(s)
             assert reply.startswith(b"HTTP/1.1 200"), reply[:200]
             head, _, rest = reply.partition(b"\r\n\r\n")
             length = int(next(v for k, _, v in (h.partition(b":") for h in head.split(b"\r\n")[1:])
