@@ -51,6 +51,13 @@ class CellConfig(BaseModel):
     align_window: Annotated[int, Strict()] | None = Field(
         default=None, ge=0, le=48, description="Largest alignment shift in units per axis; 0 = centroid behaviour."
     )
+    align_policy: Annotated[int, Strict()] | None = Field(
+        default=None, ge=1, le=1000,
+        description=(
+            "Version of the align rules (default for new cells: the newest this build knows); a stored cell keeps "
+            "the version it learned with, so it replays the same. A version the service does not know is refused."
+        ),
+    )
     flat: StrictBool | None = None
     choice: Literal["score", "fuzzy"] | None = None
 

@@ -15,13 +15,16 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-__all__ = ["ARTgridConfig", "LevelConfig"]
+__all__ = ["ALIGN_POLICIES", "ALIGN_POLICY", "ARTgridConfig", "LevelConfig"]
 
 _LAWS = ("proportional", "fuzzy")
 _CHOICES = ("score", "fuzzy")
 _REGISTRATIONS = ("none", "centroid", "align")
 #: Largest alignment window (units per axis); the search's cost grows with it.
 MAX_ALIGN_WINDOW = 48
+#: The align policies this build knows, oldest first (see ``ARTgridConfig.align_policy``); the last is the default.
+ALIGN_POLICIES = (1,)
+ALIGN_POLICY = ALIGN_POLICIES[-1]
 _ALIASES = {
     "rho1": "ga1.vigilance",
     "rho2": "ga2.vigilance",
@@ -197,6 +200,13 @@ class ARTgridConfig:
     align_window : int
         Largest shift (units per axis, 0 to 48) of the alignment search around the centroid guess;
         0 gives exactly the centroid behaviour.
+    align_policy : int
+        Version of the rules ``registration="align"`` decides by (which candidates are aligned, how Ga2's
+        children are scored and chosen, see ``network``). A stored configuration carries it, so a memory
+        replays under the rules it learned by: every version in :data:`ALIGN_POLICIES` stays selectable, a new
+        configuration takes the newest, :meth:`from_dict` reads a configuration without this key as 1 (the
+        rules of the builds before the key existed), and a version this build does not know is refused with a
+        ValueError naming it. It has no effect with centroid registration or ``align_window=0``.
     flat : bool
         Comparison mode without Ga1: Ga2 is searched over all its categories.
     choice : {"score", "fuzzy"}
@@ -219,6 +229,7 @@ class ARTgridConfig:
     shape: tuple[int, int] = (200, 200)
     registration: Literal["none", "centroid", "align"] = "align"
     align_window: int = 12
+    align_policy: int = ALIGN_POLICY
     flat: bool = False
     choice: Literal["score", "fuzzy"] = "score"
     choice_alpha: float = 0.001
@@ -242,6 +253,11 @@ class ARTgridConfig:
         window = _integer("align_window", self.align_window)
         if not 0 <= window <= MAX_ALIGN_WINDOW:
             raise ValueError(f"align_window must lie in [0, {MAX_ALIGN_WINDOW}], got {window}")
+        policy = self.align_policy
+        if isinstance(policy, bool) or not isinstance(policy, int) or policy not in ALIGN_POLICIES:
+            raise ValueError(
+                f"align_policy {policy!r} is not known to this build (it knows {', '.join(map(str, ALIGN_POLICIES))})"
+            )
         if not isinstance(self.flat, bool):
             raise ValueError(f"flat must be a bool, got {self.flat!r}")
         if self.choice not in _CHOICES:
@@ -259,6 +275,7 @@ class ARTgridConfig:
             "shape": list(self.shape),
             "registration": self.registration,
             "align_window": self.align_window,
+            "align_policy": self.align_policy,
             "flat": self.flat,
             "choice": self.choice,
             "choice_alpha": self.choice_alpha,
@@ -268,8 +285,9 @@ class ARTgridConfig:
     def from_dict(cls, d: Mapping[str, Any]) -> ARTgridConfig:
         """Inverse of :meth:`to_dict`: unknown keys raise ValueError, missing keys take defaults.
 
-        The exception is ``registration``: a configuration without it predates alignment and was learned with
-        centroid registration, so it loads as "centroid".
+        The exceptions are ``registration``: a configuration without it predates alignment and was learned with
+        centroid registration, so it loads as "centroid"; and ``align_policy``: one without it predates the
+        versioned align rules and loads as 1.
         """
         if not isinstance(d, Mapping):
             raise ValueError(f"a config must be a mapping, got {type(d).__name__}")
@@ -287,7 +305,8 @@ class ARTgridConfig:
                     else LevelConfig.from_dict(level, base=getattr(default, name))
                 )
         values["registration"] = "centroid"
-        for name in ("shape", "registration", "align_window", "flat", "choice", "choice_alpha"):
+        values["align_policy"] = 1
+        for name in ("shape", "registration", "align_window", "align_policy", "flat", "choice", "choice_alpha"):
             if name in d:
                 values[name] = d[name]
         if "shape" in values and isinstance(values["shape"], list):

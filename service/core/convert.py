@@ -67,7 +67,7 @@ def config_from_schema(config: schemas.CellConfig | None, base: ARTgridConfig | 
         if params is not None:
             for key, value in params.model_dump(exclude_none=True).items():
                 overrides[f"{level}.{key}"] = value
-    for key in ("registration", "align_window", "flat", "choice"):
+    for key in ("registration", "align_window", "align_policy", "flat", "choice"):
         value = getattr(config, key)
         if value is not None:
             overrides[key] = value

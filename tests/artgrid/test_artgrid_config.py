@@ -7,6 +7,7 @@ import json
 import pytest
 
 from service.artgrid import ARTgridConfig, LevelConfig
+from service.artgrid.config import ALIGN_POLICIES, ALIGN_POLICY
 
 
 def test_defaults_are_the_papers() -> None:
@@ -78,3 +79,19 @@ def test_negative_ras_weights_allowed_when_abs_sum_is_one() -> None:
 def test_network_validation_names_the_field(kwargs: dict[str, object], field: str) -> None:
     with pytest.raises(ValueError, match=field):
         ARTgridConfig(**kwargs)  # type: ignore[arg-type]
+
+
+def test_align_policy_is_stored_and_a_config_without_it_keeps_the_first_rules() -> None:
+    assert max(ALIGN_POLICIES) == ALIGN_POLICY and ARTgridConfig().align_policy == ALIGN_POLICY
+    assert ARTgridConfig().to_dict()["align_policy"] == ALIGN_POLICY
+    old = ARTgridConfig().to_dict()
+    del old["align_policy"]  # written before the field existed
+    assert ARTgridConfig.from_dict(old).align_policy == 1
+    for known in ALIGN_POLICIES:
+        cfg = ARTgridConfig(align_policy=known)
+        assert ARTgridConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
+    with pytest.raises(ValueError, match=r"align_policy 99 is not known to this build"):
+        ARTgridConfig.from_dict({"align_policy": 99})
+    for bad in (0, True, 1.0, "1"):
+        with pytest.raises(ValueError, match="align_policy"):
+            ARTgridConfig(align_policy=bad)  # type: ignore[arg-type]

@@ -131,8 +131,13 @@ def test_cell_lifecycle_export_import(server, scenes) -> None:  # type: ignore[n
         r = c.post("/cells/line-3", json={"registration": "align", "align_window": 6})
         assert r.status_code == 201 and r.json()["config"]["align_window"] == 6
         assert c.delete("/cells/line-3").status_code == 204
-        for bad in ({"align_window": 49}, {"registration": "middle"}, {"align_window": -1}):
+        for bad in ({"align_window": 49}, {"registration": "middle"}, {"align_window": -1}, {"align_policy": 0},
+                    {"align_policy": 999}):
             assert c.post("/cells/line-4", json=bad).status_code == 422, bad
+        assert "align_policy 999 is not known" in c.post("/cells/line-4", json={"align_policy": 999}).text
+        r = c.post("/cells/line-5", json={"align_policy": 1})
+        assert r.status_code == 201 and r.json()["config"]["align_policy"] == 1
+        assert c.delete("/cells/line-5").status_code == 204
         for name in ("arch", "tower", "row"):
             _observe(c, "line-1", scenes[name])
         before = c.get("/cells/line-1/categories").json()
