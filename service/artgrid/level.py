@@ -14,7 +14,9 @@ returns.
 
 from __future__ import annotations
 
+import copy as _copy
 import heapq
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,6 +45,12 @@ PRUNE_ACTIVITY = 0.01
 # ``artgrid experiment paper``) Ga1 made 5.6 categories instead of 5.4 (ARI 0.971 against 0.985).
 N_ALIGNED = 3
 N_ALIGNED_CHILDREN = 1
+# What :meth:`Level.copy_rows` copies row by row: arrays indexed by row first, lists with one item per row (an
+# MTO's arrays and a children list are copied, the other items are immutable). Any other attribute is copied
+# whole.
+_ROW_ARRAYS = frozenset({"weights", "norms", "blocks", "type_act", "type_cnt", "act_total", "obj_types", "obj_x",
+                         "obj_y", "obj_act", "obj_count"})
+_ROW_LISTS = frozenset({"ids", "counts", "parents", "sequences", "mtos", "children"})
 
 
 @dataclass(frozen=True)
@@ -160,6 +168,45 @@ class Level:
         self.sequences.append(sequence)
         self._refresh_types(row)
         return row
+
+    def copy_rows(self, src: Level, rows: Iterable[int]) -> None:
+        """Make this level equal to ``src``, which differs from it only in categories ``rows`` (changed or added).
+
+        Per-category arrays and lists are copied for those rows only; an array whose shape differs (``src``
+        grew its capacity, or widened its type or object columns) is copied whole, as is every other attribute
+        (a dict of type columns, the size, an attribute this method does not know), so the two end up equal
+        attribute for attribute. Nothing of ``src`` is written; nothing of it is shared but immutable values.
+        """
+        picked = sorted(set(rows))
+        if picked and (picked[0] < 0 or picked[-1] >= src.size):
+            raise ValueError(f"rows {picked} are not categories of the source level (size {src.size})")
+        for name, value in vars(src).items():
+            if name in _ROW_ARRAYS:
+                mine = getattr(self, name)
+                if mine.shape != value.shape or mine.dtype != value.dtype:
+                    setattr(self, name, value.copy())
+                else:
+                    for r in picked:
+                        mine[r] = value[r]
+            elif name in _ROW_LISTS:
+                mine = getattr(self, name)
+                del mine[src.size:]
+                for r in picked:
+                    item = value[r]
+                    if name == "mtos":
+                        item = MTO(item.types.copy(), item.poses.copy(), item.activity.copy())
+                    elif name == "children":
+                        item = list(item)
+                    if r < len(mine):
+                        mine[r] = item
+                    else:
+                        mine.append(item)
+                if len(mine) != src.size:
+                    raise ValueError(f"level {name}: rows {len(mine)} .. {src.size - 1} are missing from the change")
+            elif isinstance(value, int | bool | tuple | str):
+                setattr(self, name, value)
+            elif name != "type_cols" or getattr(self, name) != value:
+                setattr(self, name, _copy.deepcopy(value))
 
     def set_mto(self, row: int, mto: MTO) -> None:
         self.mtos[row] = mto

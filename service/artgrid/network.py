@@ -49,7 +49,7 @@ Decisions where the paper and design are silent:
 from __future__ import annotations
 
 import copy as _copy
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, Literal, NamedTuple
 
 import numpy as np
@@ -499,6 +499,40 @@ class ARTgrid:
     def copy(self) -> ARTgrid:
         """Deep copy (independent arrays)."""
         return _copy.deepcopy(self)
+
+    @staticmethod
+    def changed_by(result: ARTgridResult) -> tuple[int, ...]:
+        """The categories a learn event changed: the ones its result names (Ga1's and Ga2's, learned or created).
+
+        A learn event changes nothing else of the memory but the id counter and the event count.
+        """
+        return tuple(c for c in (result.ga1.category, result.ga2.category) if c is not None)
+
+    def level_with(self, src: ARTgrid, categories: Iterable[int]) -> None:
+        """Make this network equal to ``src``, which was equal to it and has since changed only ``categories``.
+
+        ``categories`` is the union of :meth:`changed_by` over the learn events ``src`` took since (in any
+        order, repeats allowed). Each level copies those categories' rows (and whatever grew, see
+        :meth:`Level.copy_rows`), so this costs a few rows' copies however large the memory is, instead of
+        the learn events again; afterwards every attribute of the two equals the other's, array for array.
+        ``src`` is only read. ValueError (this network then half-changed: copy ``src`` whole instead) if an
+        id is not one of ``src``'s categories or ``src`` added categories not among them.
+        """
+        if src._config != self._config:
+            raise ValueError("level_with needs a copy of the same configuration")
+        rows: dict[int, list[int]] = {1: [], 2: []}
+        for cid in set(categories):
+            where = src._where.get(cid)
+            if where is None:
+                raise ValueError(f"category {cid} is not in the source network")
+            rows[where[0]].append(where[1])
+            self._where[cid] = where
+        self._ga1.copy_rows(src._ga1, rows[1])
+        self._ga2.copy_rows(src._ga2, rows[2])
+        if len(self._where) != len(src._where):
+            raise ValueError("the source network has categories beyond the ones given")
+        self._next_id = src._next_id
+        self._n_events = src._n_events
 
     # -- internals -------------------------------------------------------------------------
 

@@ -7,14 +7,21 @@ cell must be applied one at a time in arrival order. The cell keeps **two copies
 - the *back* takes the next learning event, under the cell's single writer lock.
 
 After the event is applied to the back and committed to the store, the two swap: new readers see the new
-memory at once, readers still running on the old front finish undisturbed. The same event is then applied to
-the old front (now the back) as soon as its last reader has left, in a background catch-up, and at the latest
-before the next event. The network is deterministic, so both copies stay bit-identical.
+memory at once, readers still running on the old front finish undisturbed. The old front (now the back) is
+then brought level as soon as its last reader has left, in a background catch-up, and at the latest before
+the next event: not by learning the event again, but by copying what it changed
+(:meth:`ARTgrid.level_with`): a learn event changes only the Ga1 and Ga2 categories its result names (learned
+or created) and the counters, so the catch-up copies those rows (weights, bounds, MTO, sequence, count) and
+whatever grew. Both copies stay equal attribute for attribute (a property test compares them, and a network
+that learned the same events itself, array for array).
 
-Copy-on-write (``ARTgrid.copy()`` per event) was the alternative. Measured at 100 categories per level on the
-development machine: a copy takes about 21 ms, one more learn about 14 ms, and the second learn runs after the
-reply instead of before it; copies also grow with the memory while a learn's cost is dominated by the search.
-The price of double buffering is twice the memory.
+Measured at 140 categories per level (200 x 200 grid): a learn event takes 5-10 ms, the catch-up's copy
+0.4-0.8 ms (about 100 ms once per doubling of a level's capacity, as the learn that grows it), a full
+``ARTgrid.copy()`` about 100 ms. Learning the event a second time, the earlier catch-up, doubled the CPU per
+event, and the CPU, not the fsync, bounds how many learns a second the service takes.
+
+Copy-on-write (``ARTgrid.copy()`` per event) was the alternative: a copy grows with the memory, while a
+learn's cost is dominated by the search. The price of double buffering is twice the memory.
 
 Group commit: learning events that queue up behind the writer are taken together (:meth:`Cell.learn_batch`):
 applied to the back copy in arrival order, committed in one transaction, then published at once; each is
@@ -118,7 +125,9 @@ class Cell:
         self.checkpoint_deferred = 0
         self.writer = asyncio.Lock()
         self._left = asyncio.Condition()
-        self._pending: list[tuple[LearnEvent, int]] = []
+        #: what the back copy lacks of the front: the categories the front's last batch changed, and the id of
+        #: its last log row (None: nothing)
+        self._pending: tuple[frozenset[int], int] | None = None
         self._tasks: set[asyncio.Task[None]] = set()
         self.deleted = False
         self.recent: deque[schemas.ObserveReply] = deque(maxlen=100)
@@ -162,29 +171,6 @@ class Cell:
 
     # -- the writer -----------------------------------------------------------------------------------------------
 
-    async def learn(
-        self, event: LearnEvent, commit: Callable[[ARTgrid], Awaitable[int]]
-    ) -> tuple[ARTgridResult, int]:
-        """Apply ``event`` to the back copy, ``await commit(back)`` (returns the log id), then publish it.
-
-        The caller holds :attr:`writer`. If the network refuses the event or the commit fails, the back copy
-        is rebuilt from the front so that memory and store never disagree.
-        """
-        await self.catch_up()
-        back = self._back
-        try:
-            result = await asyncio.to_thread(back.net.learn, event.grid, event.objects, event.sequence)
-            oid = await commit(back.net)
-        except BaseException:
-            back.net = await asyncio.to_thread(self._front.net.copy)
-            raise
-        back.last_id = oid
-        self._front, self._back = back, self._front
-        self._pending = [(event, oid)]
-        self.events += 1
-        self._schedule_catch_up()
-        return result, oid
-
     async def learn_batch(
         self, events: Sequence[LearnEvent], commit: Callable[[ARTgrid, list[int]], Awaitable[list[int]]]
     ) -> list[tuple[ARTgridResult, int] | ValueError]:
@@ -215,7 +201,8 @@ class Cell:
         if accepted:
             back.last_id = ids[-1]
             self._front, self._back = back, self._front
-            self._pending = [(events[i], oid) for i, oid in zip(accepted, ids, strict=True)]
+            changed = (ARTgrid.changed_by(a[0]) for a in answers if not isinstance(a, ValueError))
+            self._pending = (frozenset(c for cats in changed for c in cats), ids[-1])
             self.events += len(accepted)
             self._schedule_catch_up()
         return answers
@@ -225,7 +212,7 @@ class Cell:
 
         Readers of the old copies keep them (they are never mutated again).
         """
-        self._pending = []
+        self._pending = None
         self.generation = next(_generations)
         self._front = _Buffer(net, last_id)
         self._back = _Buffer(net.copy(), last_id)
@@ -243,28 +230,32 @@ class Cell:
         task.add_done_callback(self._tasks.discard)
 
     async def catch_up(self) -> None:
-        """Bring the back copy level with the front: wait for its readers, then apply the pending events.
+        """Bring the back copy level with the front: wait for its readers, then copy what the front's last batch
+        changed (:meth:`ARTgrid.level_with`: the categories it learned or created, the counters).
 
         The caller holds :attr:`writer`.
         """
-        if not self._pending:
+        if self._pending is None:
             return
-        pending = self._pending
-        oid = pending[-1][1]
-        back = self._back
+        changed, oid = self._pending
+        back, front = self._back, self._front
         async with self._left:
             await self._left.wait_for(lambda: back.readers == 0)
         try:
-            await asyncio.to_thread(_replay, back.net, [event for event, _ in pending])
+            await asyncio.to_thread(back.net.level_with, front.net, changed)
+        except ValueError:
+            # The change did not describe the difference (a fault of this code, never of the input): the
+            # front copy is the memory, so take it whole.
+            log.exception("cell %s: the back copy could not follow the front's changes; copied whole", self.name)
+            back.net = front.net.copy()
         except BaseException:
-            # The same event already succeeded on the front copy, so only a resource failure (memory, a
-            # cancelled task) gets here, and it may leave the back copy half-changed. The front copy holds the
-            # event: copy it instead of re-applying. Synchronously, since this may run under cancellation.
-            back.net = self._front.net.copy()
+            # Only a resource failure (memory, a cancelled task) gets here, and it may leave the back copy
+            # half-changed: copy the front whole. Synchronously, since this may run under cancellation.
+            back.net = front.net.copy()
             raise
         finally:
             back.last_id = oid
-            self._pending = []
+            self._pending = None
 
     async def settle(self) -> None:
         """Finish any background catch-up (used before checkpoints and shutdown)."""
@@ -281,7 +272,3 @@ def _learn_all(net: ARTgrid, events: Sequence[LearnEvent]) -> list[ARTgridResult
             out.append(exc)
     return out
 
-
-def _replay(net: ARTgrid, events: Sequence[LearnEvent]) -> None:
-    for event in events:
-        net.learn(event.grid, event.objects, event.sequence)

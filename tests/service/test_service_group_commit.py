@@ -8,7 +8,7 @@ from contextlib import closing
 from pathlib import Path
 
 import pytest
-from states import assert_same_state
+from states import assert_same_network, assert_same_state
 
 import schemas
 from service.artgrid import ARTgrid, ARTgridConfig
@@ -55,6 +55,10 @@ def test_concurrent_learns_commit_in_groups_and_replay_exactly(tmp_path: Path, c
                 hub.observe(schemas.Observation(cell=f"g{k % cells}", objects=_scene(k)), source="test")
                 for k in range(n)
             ))
+            for c in range(cells):  # the back copy, levelled with the front by copying what changed, equals it
+                cell = hub._get(f"g{c}")
+                await cell.settle()
+                assert_same_network(cell._back.net, cell._front.net)
             return {f"g{c}": hub._get(f"g{c}").front.copy() for c in range(cells)}, list(replies), hub.commits
         finally:
             await hub.close()
@@ -67,6 +71,7 @@ def test_concurrent_learns_commit_in_groups_and_replay_exactly(tmp_path: Path, c
         for name, net in live.items():
             replayed, ids = _replayed(store, name, net.config, catalog)
             _same_memory(net, replayed)  # the log, replayed one event at a time, is the memory, array for array
+            assert_same_network(net, replayed)  # and every array the search reads
             mine = [r for r in replies if r.cell == name]
             # every reply carries its own committed row, in the order of the log
             assert sorted(r.observation_id for r in mine) == ids
