@@ -164,6 +164,43 @@ class _RawClient:
         self.sock.close()
 
 
+async def _raw_clients(url: str, bodies: list[dict[str, Any]], clients: int) -> dict[str, float]:
+    """``clients`` keep-alive connections with no client library (asyncio streams), as :class:`_RawClient` speaks,
+    sharing ``bodies`` first come, first served: the server's own latency spread without the client's."""
+    host, port = url.removeprefix("http://").rsplit(":", 1)
+    queue: asyncio.Queue[bytes] = asyncio.Queue()
+    for b in bodies:
+        queue.put_nowait(json.dumps(b).encode())
+    latencies: list[float] = []
+
+    async def worker() -> None:
+        reader, writer = await asyncio.open_connection(host, int(port))
+        try:
+            while True:
+                try:
+                    data = queue.get_nowait()
+                except asyncio.QueueEmpty:
+                    return
+                t0 = time.perf_counter()
+                writer.write((f"POST /observe HTTP/1.1\r\nhost: {host}:{port}\r\ncontent-type: application/json\r\n"
+                              f"content-length: {len(data)}\r\n\r\n").encode() + data)  # fmt: skip
+                head = await reader.readuntil(b"\r\n\r\n")
+                lines = head.split(b"\r\n")
+                length = next(int(v) for k, _, v in (ln.partition(b":") for ln in lines[1:])
+                              if k.lower() == b"content-length")  # fmt: skip
+                body = await reader.readexactly(length)
+                latencies.append(time.perf_counter() - t0)
+                status = int(lines[0].split(b" ")[1])
+                if status != 200:
+                    raise RuntimeError(f"{status} {body[:200]!r}")
+        finally:
+            writer.close()
+
+    t0 = time.perf_counter()
+    await asyncio.gather(*(worker() for _ in range(clients)))
+    return _stats(latencies, time.perf_counter() - t0)
+
+
 def _raw_run(url: str, bodies: list[dict[str, Any] | None], path: str = "/observe") -> dict[str, float]:
     """One client, one request at a time, through :class:`_RawClient`."""
     client = _RawClient(url)
@@ -336,8 +373,10 @@ def main(argv: list[str]) -> int:
         asyncio.run(_http_run(url, recognize[:20], 1))  # warm up (compiled kernels load on first use)
         for c in levels:
             http[f"recognize_c{c}"] = asyncio.run(_http_run(url, recognize, c))
-        # One client again, without a client library (what the server itself costs), and a trivial route.
+        # Without a client library (what the server itself costs), and a trivial route.
         raw = {"recognize_raw_c1": _raw_run(url, list(recognize))}
+        for c in levels[1:]:
+            raw[f"recognize_raw_c{c}"] = asyncio.run(_raw_clients(url, recognize, c))
         raw["healthz_raw_c1"] = _raw_run(url, [None] * args.requests, "/healthz")
         raw["healthz_c1"] = asyncio.run(_httpx_get(url, "/healthz", args.requests))
         http.update(raw)
@@ -350,6 +389,8 @@ def main(argv: list[str]) -> int:
                 asyncio.run(_http_run(url2, recognize[:20], args.recognize_workers))
                 for c in levels:
                     http[f"recognize_workers_c{c}"] = asyncio.run(_http_run(url2, recognize, c))
+                for c in levels:
+                    http[f"recognize_workers_raw_c{c}"] = asyncio.run(_raw_clients(url2, recognize, c))
             finally:
                 pool_proc.send_signal(signal.SIGTERM)
                 pool_proc.wait(timeout=60)
@@ -412,11 +453,13 @@ def main(argv: list[str]) -> int:
           f"{h1 - r1:+.2f} ms more; GET /healthz {http['healthz_c1']['median_ms']:.2f} ms with httpx, "
           f"{http['healthz_raw_c1']['median_ms']:.2f} ms raw")
     base1 = http[f"recognize_c{levels[0]}"]
-    for design in ("recognize", "recognize_workers"):
+    for design in ("recognize", "recognize_raw", "recognize_workers", "recognize_workers_raw"):
         first = http.get(f"{design}_c{levels[0]}")
-        if first is None:
+        if first is None or any(f"{design}_c{c}" not in http for c in levels):
             continue
-        label = "in threads" if design == "recognize" else f"{args.recognize_workers} worker processes"
+        label = "in threads" if design.startswith("recognize_raw") or design == "recognize" else \
+            f"{args.recognize_workers} worker processes"  # fmt: skip
+        label += ", raw sockets" if design.endswith("raw") else ", httpx"
         grow = ", ".join(f"{c} clients {http[f'{design}_c{c}']['rps'] / first['rps']:.2f}x" for c in levels[1:])
         tail = http[f"{design}_c{levels[-1]}"]
         print(f"recognize {label}: req/s against its 1 client: {grow}; p99 / median at {levels[-1]} clients "

@@ -1,14 +1,19 @@
 """``artgrid bench zenoh``: Zenoh get->reply latency and throughput beside REST, from one run.
 
-What is measured (all against one ``artgrid serve`` subprocess on loopback, after learning ``--learn`` scenes):
+What is measured (all against ``artgrid serve`` subprocesses on loopback, after learning ``--learn`` scenes of
+the service bench's generator, about one Ga2 category each):
 
-- core: ``CellHub.observe`` in recognize mode in this process (its own hub and store with the same memory), i.e. the
-  work any transport has to wait for;
+- core: the in-process recognize of the same observations: ``CellHub.observe`` in this process (its own hub and
+  store with the same memory), and the bare network (``render`` + ``ARTgrid.recognize``), i.e. the work any
+  transport has to wait for;
 - bare zenoh: get->reply round trip to a queryable that answers at once from Zenoh's thread (two sessions of
   this process, the same client mode and loopback TCP), i.e. the transport alone;
-- zenoh / rest recognize: one request at a time, median and p99;
-- zenoh / rest throughput: ``--burst`` recognitions, pipelined puts on ``artgrid/<cell>/observe`` counted on
-  ``artgrid/<cell>/result``, against ``--workers`` threads posting to ``/observe``.
+- zenoh / rest recognize: one request at a time, median and p99, through the Python clients; "zenoh raw" sends
+  the same JSON with a bare ``Session.get`` and does not parse the reply (what the service itself costs);
+- throughput: ``--burst`` recognitions, pipelined puts on ``artgrid/<cell>/observe`` counted on
+  ``artgrid/<cell>/result``, against ``--workers`` threads posting to ``/observe``; each on a server that
+  recognizes in its own process and on one with ``--recognize-workers`` worker processes. The floor beside them
+  is what the host's cores can recognize at all: cores / median bare-network recognize time.
 
 The aim checked at the end: median Zenoh recognize latency <= 1.5 x (median core + median bare Zenoh round trip).
 """
@@ -18,7 +23,6 @@ from __future__ import annotations
 import asyncio
 import json
 import os
-import random
 import signal
 import socket
 import statistics
@@ -34,7 +38,6 @@ from typing import Any
 from schemas.cli import doc, plain_text
 from schemas.cli import parser as make_parser
 from schemas.keys import Topic, cell_key
-from schemas.parts import PART_TYPES
 from schemas.session import zenoh_config
 
 __all__ = ["main"]
@@ -49,24 +52,22 @@ def _free_port() -> int:
 
 
 def _scenes(n: int, seed: int) -> list[list[dict[str, Any]]]:
-    """``n`` structures of 3-6 blocks, each a jittered copy of one of a few families."""
-    rng = random.Random(seed)
-    types = [p.name for p in PART_TYPES]
+    """``n`` random structures of 3-6 blocks (the service bench's), most of them a Ga2 category of their own."""
+    from service.perception import random_scene
 
-    def block() -> tuple[str, float, float, int]:
-        return rng.choice(types), rng.uniform(60, 140), rng.uniform(60, 140), rng.choice([0, 90])
+    return [
+        [{"type": o.type, "x": round(o.x, 3), "y": round(o.y, 3), "rotation": round(o.rotation, 3)}
+         for o in random_scene(seed * 100_003 + k, 3 + k % 4)]
+        for k in range(n)
+    ]  # fmt: skip
 
-    families = [[block() for _ in range(rng.randint(3, 6))] for _ in range(max(1, n // 3))]
-    out = []
-    for i in range(n):
-        fam = families[i % len(families)]
-        out.append(
-            [
-                {"type": t, "x": x + rng.uniform(-2, 2), "y": y + rng.uniform(-2, 2), "rotation": float(r)}
-                for t, x, y, r in fam
-            ]
-        )
-    return out
+
+def _probes(scenes: list[list[dict[str, Any]]], n: int) -> list[list[dict[str, Any]]]:
+    """``n`` recognize observations: the learned scenes in turn, each moved by up to 1.5 mm."""
+    return [
+        [{**o, "x": o["x"] + (k % 3 - 1) * 1.5, "y": o["y"] + (k % 2) * 1.5} for o in scenes[k % len(scenes)]]
+        for k in range(n)
+    ]
 
 
 def _stats(samples: list[float]) -> dict[str, float]:
@@ -75,29 +76,29 @@ def _stats(samples: list[float]) -> dict[str, float]:
     return {"median_ms": statistics.median(ordered) * 1e3, "p99_ms": p99 * 1e3, "n": float(len(ordered))}
 
 
-def _timed(fn: Callable[[], object], n: int, warmup: int = 20) -> list[float]:
-    for _ in range(warmup):
-        fn()
+def _timed(fn: Callable[[Any], object], inputs: list[Any], warmup: int = 20) -> list[float]:
+    for k in range(warmup):
+        fn(inputs[k % len(inputs)])
     out = []
-    for _ in range(n):
+    for x in inputs:
         t0 = time.perf_counter()
-        fn()
+        fn(x)
         out.append(time.perf_counter() - t0)
     return out
 
 
 class _Server:
-    def __init__(self, tmp: Path) -> None:
+    def __init__(self, tmp: Path, data: Path, workers: int) -> None:
         import httpx
 
         self.port, zport = _free_port(), _free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.endpoint = f"tcp/127.0.0.1:{zport}"
         cmd = [
-            sys.executable, "-m", "client.cli", "serve", "--port", str(self.port), "--data-dir", str(tmp / "svc"),
-            "--zenoh-listen", self.endpoint, "--log-level", "warning",
+            sys.executable, "-m", "client.cli", "serve", "--port", str(self.port), "--data-dir", str(data),
+            "--zenoh-listen", self.endpoint, "--log-level", "warning", "--recognize-workers", str(workers),
         ]  # fmt: skip
-        self.log = (tmp / "service.log").open("wb")
+        self.log = (tmp / f"service-{workers}.log").open("wb")
         self.proc = subprocess.Popen(cmd, stdout=self.log, stderr=subprocess.STDOUT, env=dict(os.environ))
         deadline = time.monotonic() + 60
         while True:
@@ -124,26 +125,41 @@ class _Server:
         self.log.close()
 
 
-def _core_latency(tmp: Path, scenes: list[list[dict[str, Any]]], probe: list[dict[str, Any]], n: int) -> list[float]:
+def _core_latency(
+    data: Path, scenes: list[list[dict[str, Any]]], probes: list[list[dict[str, Any]]]
+) -> tuple[list[float], list[float], tuple[int, int]]:
+    """Learn ``scenes`` into a fresh store at ``data``; the in-process hub's and the bare network's recognize
+    times of ``probes``, and the memory's (Ga1, Ga2) categories."""
     import schemas
     from service.core.hub import CellHub
+    from service.core.replay import grid_for, net_objects
+    from service.perception import Catalog, SceneObject
     from service.settings import Settings
 
-    async def run() -> list[float]:
-        hub = CellHub(Settings(data_dir=tmp / "core", zenoh_enabled=False, port=0))
+    async def run() -> tuple[list[float], list[float], tuple[int, int]]:
+        hub = CellHub(Settings(data_dir=data, zenoh_enabled=False, port=0))
         await hub.start()
         try:
             for scene in scenes:
                 await hub.observe(schemas.Observation.model_validate({"cell": CELL, "objects": scene}))
-            obs = schemas.Observation.model_validate({"cell": CELL, "mode": "recognize", "objects": probe})
-            for _ in range(20):
-                await hub.observe(obs)
-            out = []
-            for _ in range(n):
+            info = await hub.cell(CELL)
+            obs = [schemas.Observation.model_validate({"cell": CELL, "mode": "recognize", "objects": p})
+                   for p in probes]  # fmt: skip
+            for o in obs[:20]:
+                await hub.observe(o)
+            hub_times = []
+            for o in obs:
                 t0 = time.perf_counter()
-                await hub.observe(obs)
-                out.append(time.perf_counter() - t0)
-            return out
+                await hub.observe(o)
+                hub_times.append(time.perf_counter() - t0)
+            net = hub._cells[CELL].front
+            catalog = Catalog.default()
+
+            def bare(probe: list[dict[str, Any]]) -> None:
+                scene = [SceneObject(catalog.resolve(o["type"]), o["x"], o["y"], o["rotation"]) for o in probe]
+                net.recognize(grid_for(scene, net.config.shape, catalog), net_objects(scene))
+
+            return hub_times, _timed(bare, probes), (info.ga1_categories, info.ga2_categories)
         finally:
             await hub.close()
 
@@ -167,15 +183,15 @@ def _bare_zenoh(n: int) -> list[float]:
         with zenoh.open(client_cfg) as client:
             body = b"x" * 400  # about the size of an observation's JSON
 
-            def once() -> None:
+            def once(_: object) -> None:
                 replies = list(client.get("bench/echo", payload=body, timeout=10))
                 if not replies or replies[0].ok is None:
                     raise RuntimeError("the echo queryable did not answer")
 
-            return _timed(once, n)
+            return _timed(once, [None] * n)
 
 
-def _zenoh_throughput(endpoint: str, probe: list[dict[str, Any]], burst: int) -> float:
+def _zenoh_throughput(endpoint: str, probes: list[list[dict[str, Any]]], burst: int) -> float:
     import zenoh
 
     from client._zenoh_client import ZenohClient
@@ -195,13 +211,13 @@ def _zenoh_throughput(endpoint: str, probe: list[dict[str, Any]], burst: int) ->
 
     with ZenohClient(endpoint, timeout=30) as zc:
         sub = zc.session.declare_subscriber(cell_key(CELL, Topic.RESULT), on_result)
-        zc.recognize(probe, cell=CELL)
+        zc.recognize(probes[0], cell=CELL)
         time.sleep(0.5)  # the subscription travels to the service asynchronously
-        body = json.dumps({"objects": probe, "mode": "recognize"})
+        bodies = [json.dumps({"objects": p, "mode": "recognize"}) for p in probes]
         t0 = time.perf_counter()
         for i in range(burst):
             zc.session.put(
-                cell_key(CELL, Topic.OBSERVE), body, attachment=f"id=b{i}",
+                cell_key(CELL, Topic.OBSERVE), bodies[i % len(bodies)], attachment=f"id=b{i}",
                 congestion_control=zenoh.CongestionControl.BLOCK,
             )
         if not done.wait(300):
@@ -211,17 +227,17 @@ def _zenoh_throughput(endpoint: str, probe: list[dict[str, Any]], burst: int) ->
     return burst / elapsed
 
 
-def _rest_throughput(url: str, probe: list[dict[str, Any]], burst: int, workers: int) -> float:
+def _rest_throughput(url: str, probes: list[list[dict[str, Any]]], burst: int, workers: int) -> float:
     import httpx
 
-    body = {"cell": CELL, "mode": "recognize", "objects": probe}
+    bodies = [{"cell": CELL, "mode": "recognize", "objects": p} for p in probes]
     per = [burst // workers + (1 if i < burst % workers else 0) for i in range(workers)]
     errors: list[str] = []
 
     def work(k: int) -> None:
         with httpx.Client(base_url=url, timeout=30) as http:
-            for _ in range(k):
-                r = http.post("/observe", json=body)
+            for j in range(k):
+                r = http.post("/observe", json=bodies[j % len(bodies)])
                 if r.status_code != 200:
                     errors.append(r.text)
 
@@ -237,64 +253,100 @@ def _rest_throughput(url: str, probe: list[dict[str, Any]], burst: int, workers:
     return burst / elapsed
 
 
+def _raw_get(session: Any, probe: list[dict[str, Any]]) -> None:
+    """One recognize get with a bare ``Session.get``: the JSON sent as is, the reply's bytes not parsed."""
+    body = json.dumps({"objects": probe})
+    replies = list(session.get(cell_key(CELL, Topic.RECOGNIZE), payload=body, timeout=30))
+    if not replies or replies[0].ok is None:
+        raise RuntimeError("the recognize queryable did not answer")
+
+
 def main(argv: list[str]) -> int:
     """Run the benchmark and print (and with ``--json``, write) the figures."""
     p = make_parser("artgrid bench zenoh", plain_text((__doc__ or "").splitlines()[0]))
     p.add_argument("-n", "--requests", type=int, default=300, help=doc("sequential requests per latency figure"))
     p.add_argument("--burst", type=int, default=1000, help=doc("observations per throughput figure"))
-    p.add_argument("--learn", type=int, default=30, help=doc("scenes learned before measuring"))
+    p.add_argument("--learn", type=int, default=100, help=doc("scenes learned before measuring (a category each)"))
     p.add_argument("--workers", type=int, default=4, help=doc("REST client threads for throughput"))
+    p.add_argument("--recognize-workers", type=int, default=os.cpu_count() or 1,
+                   help=doc("recognize worker processes of the second server (0: no such server)",
+                            default="the host's cores"))  # fmt: skip
     p.add_argument("--seed", type=int, default=7, help=doc("seed of the scenes"))
     p.add_argument("--json", dest="json_path", type=Path, metavar="PATH",
         help=doc("also write the figures as JSON", default="none")
     )
     args = p.parse_args(argv)
-    if min(args.requests, args.burst, args.learn, args.workers) < 1:
-        p.error("--requests, --burst, --learn and --workers must be at least 1")
+    if min(args.requests, args.burst, args.learn, args.workers) < 1 or args.recognize_workers < 0:
+        p.error("--requests, --burst, --learn and --workers must be at least 1, --recognize-workers at least 0")
 
-    import httpx
+    import shutil
 
     from client._zenoh_client import ZenohClient
 
     scenes = _scenes(args.learn, args.seed)
-    probe = scenes[0]
-    results: dict[str, Any] = {"requests": args.requests, "burst": args.burst, "learned": args.learn}
+    probes = _probes(scenes, args.requests)
+    cores = os.cpu_count() or 1
+    results: dict[str, Any] = {"requests": args.requests, "burst": args.burst, "learned": args.learn, "cores": cores}
     with tempfile.TemporaryDirectory(prefix="artgrid-bench-zenoh-") as tmpdir:
         tmp = Path(tmpdir)
-        print("core (in-process hub) ...", flush=True)
-        results["core"] = _stats(_core_latency(tmp, scenes, probe, args.requests))
+        print(f"learning {args.learn} scenes; core (in-process hub, bare network) ...", flush=True)
+        hub_times, bare_times, (ga1, ga2) = _core_latency(tmp / "core", scenes, probes)
+        results["memory"] = {"ga1": ga1, "ga2": ga2}
+        results["core"] = _stats(hub_times)
+        results["bare_network"] = _stats(bare_times)
+        results["floor_obs_per_s"] = cores / (results["bare_network"]["median_ms"] / 1e3)
         print("bare zenoh round trip ...", flush=True)
         results["bare_zenoh"] = _stats(_bare_zenoh(args.requests))
-        server = _Server(tmp)
-        try:
-            with httpx.Client(base_url=server.url, timeout=30) as http:
-                for scene in scenes:
-                    http.post("/observe", json={"cell": CELL, "objects": scene}).raise_for_status()
-                body = {"cell": CELL, "mode": "recognize", "objects": probe}
-                print("rest recognize ...", flush=True)
-                results["rest"] = _stats(
-                    _timed(lambda: http.post("/observe", json=body).raise_for_status(), args.requests)
-                )
-            with ZenohClient(server.endpoint, timeout=30) as zc:
-                print("zenoh recognize ...", flush=True)
-                results["zenoh"] = _stats(_timed(lambda: zc.recognize(probe, cell=CELL), args.requests))
-            print("throughput ...", flush=True)
-            results["zenoh_obs_per_s"] = _zenoh_throughput(server.endpoint, probe, args.burst)
-            results["rest_obs_per_s"] = _rest_throughput(server.url, probe, args.burst, args.workers)
-        finally:
-            server.stop()
+        designs = [("", 0)] + ([("_workers", args.recognize_workers)] if args.recognize_workers else [])
+        for suffix, workers in designs:
+            data = tmp / f"served{suffix}"
+            shutil.copytree(tmp / "core", data)  # the same memory as the in-process figures
+            server = _Server(tmp, data, workers)
+            try:
+                import httpx
+
+                with httpx.Client(base_url=server.url, timeout=30) as http:
+                    print(f"rest recognize{suffix} ...", flush=True)
+                    results[f"rest{suffix}"] = _stats(_timed(
+                        lambda b: http.post("/observe", json=b).raise_for_status(),
+                        [{"cell": CELL, "mode": "recognize", "objects": p} for p in probes],
+                    ))  # fmt: skip
+                with ZenohClient(server.endpoint, timeout=30) as zc:
+                    print(f"zenoh recognize{suffix} ...", flush=True)
+                    results[f"zenoh{suffix}"] = _stats(_timed(lambda x: zc.recognize(x, cell=CELL), probes))
+                    results[f"zenoh_raw{suffix}"] = _stats(_timed(lambda x: _raw_get(zc.session, x), probes))
+                print(f"throughput{suffix} ...", flush=True)
+                results[f"zenoh_obs_per_s{suffix}"] = _zenoh_throughput(server.endpoint, probes, args.burst)
+                results[f"rest_obs_per_s{suffix}"] = _rest_throughput(server.url, probes, args.burst, args.workers)
+            finally:
+                server.stop()
 
     budget = 1.5 * (results["core"]["median_ms"] + results["bare_zenoh"]["median_ms"])
     results["aim_ms"] = budget
     results["aim_met"] = results["zenoh"]["median_ms"] <= budget
     print()
-    print(f"{'recognize latency':<26}{'median ms':>11}{'p99 ms':>10}")
-    for name, label in [("core", "core (in-process)"), ("bare_zenoh", "bare zenoh get->reply"),
-                        ("zenoh", "zenoh get->reply"), ("rest", "REST POST /observe")]:  # fmt: skip
-        print(f"{label:<26}{results[name]['median_ms']:>11.2f}{results[name]['p99_ms']:>10.2f}")
+    print(f"memory: {ga1} Ga1 / {ga2} Ga2 categories from {args.learn} scenes; {cores} cores")
+    print(f"{'recognize latency':<34}{'median ms':>11}{'p99 ms':>10}")
+    rows = [("core", "core (in-process hub)"), ("bare_network", "bare network (render + recognize)"),
+            ("bare_zenoh", "bare zenoh get->reply")]  # fmt: skip
+    for suffix, workers in designs:
+        what = f", {workers} workers" if workers else ""
+        rows += [(f"zenoh{suffix}", f"zenoh get->reply{what}"), (f"zenoh_raw{suffix}", f"zenoh raw get{what}"),
+                 (f"rest{suffix}", f"REST POST /observe{what}")]  # fmt: skip
+    for name, label in rows:
+        print(f"{label:<34}{results[name]['median_ms']:>11.2f}{results[name]['p99_ms']:>10.2f}")
     print()
-    print(f"sustained recognitions/s: zenoh puts {results['zenoh_obs_per_s']:.0f}, "
-          f"REST ({args.workers} threads) {results['rest_obs_per_s']:.0f}")  # fmt: skip
+    core_ms = results["bare_network"]["median_ms"]
+    for suffix, workers in designs:
+        what = f"{workers} recognize workers" if workers else "in process"
+        z, r = results[f"zenoh_obs_per_s{suffix}"], results[f"rest_obs_per_s{suffix}"]
+        print(f"sustained recognitions/s, {what}: zenoh puts {z:.0f}, REST ({args.workers} threads) {r:.0f}; "
+              f"zenoh puts / floor {z / results['floor_obs_per_s']:.2f}")  # fmt: skip
+        raw = results[f"zenoh_raw{suffix}"]["median_ms"]
+        print(f"  zenoh raw get, {what}: {raw - core_ms:+.2f} ms against the bare network, "
+              f"{raw - results['core']['median_ms']:+.2f} ms against the in-process hub")  # fmt: skip
+    print(f"floor: {cores} cores / {core_ms:.2f} ms bare-network recognize = {results['floor_obs_per_s']:.0f} "
+          "recognitions/s")
     verdict = "met" if results["aim_met"] else "NOT met"
     print(f"aim: zenoh median <= 1.5 x (core + bare zenoh) = {budget:.2f} ms: {verdict}")
     if args.json_path is not None:

@@ -43,7 +43,10 @@ running whatever arrives.
 Threading: Zenoh calls the subscriber and queryables on its own threads. Those callbacks only copy the bytes
 out and hand the work to the asyncio loop (``call_soon_threadsafe`` / ``run_coroutine_threadsafe``), which calls
 the same :meth:`CellHub.observe` as REST: one writer per cell, replies only after commit. Puts go through one
-queue per cell drained by one task, so a cell sees them in arrival order. Publications (``result``, ``error``)
+queue per cell drained by one task, so a cell sees them in arrival order: consecutive recognize puts (object
+lists) run side by side, up to twice ``--recognize-workers`` at once (two without workers), since they change
+nothing; a learn put (or an image) waits until every put before it is answered, and the puts after it wait for
+its commit; ``result`` and ``error`` publications of puts leave in arrival order. Publications (``result``, ``error``)
 leave through one thread with congestion control BLOCK, so a slow subscriber slows the publisher thread, never
 the event loop, and no result is dropped.
 
@@ -64,6 +67,7 @@ import logging
 import queue
 import re
 import threading
+from collections import deque
 from collections.abc import Callable, Coroutine, Iterable
 from dataclasses import dataclass, field
 from typing import Any, Final, Literal, cast
@@ -121,11 +125,21 @@ _CLOSE_GRACE: Final = 1.0
 QueryKind = Literal["learn", "recognize", "categories", "background"]
 
 
+@dataclass(eq=False)
+class _Slot:
+    """The publications of one put on ``observe``, held until every put before it on its cell is published."""
+
+    sent: list[tuple[str, bytes, str | None]] = field(default_factory=list)
+    done: bool = False
+
+
 @dataclass(frozen=True)
 class _Request:
     """The Zenoh request the hub is serving, so its listener can mark (and pair) the ``result`` publication."""
 
     id: str | None
+    #: a put's place in its cell's order of publications (None: a get, answered and published at once)
+    slot: _Slot | None = None
 
 
 #: Set while the bus calls the hub; None means the reply came from another transport.
@@ -374,6 +388,9 @@ class ZenohBus:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._queues: dict[str, _CellQueue] = {}
         self._pending_bytes = 0
+        #: recognize puts of one cell served at once: enough to keep every recognize worker busy (in process, one
+        #: recognition overlaps the event loop's decoding and publishing of the next)
+        self._window = 2 * max(1, settings.recognize_workers)
         self._tasks: set[asyncio.Task[Any]] = set()
         self._unlisten: Callable[[], None] | None = None
         self._token: str | None = None
@@ -593,25 +610,74 @@ class ZenohBus:
             cq.task = asyncio.get_running_loop().create_task(self._drain(queue_name, cq))
 
     async def _drain(self, queue_name: str, cq: _CellQueue) -> None:
-        while not self._closing:
-            try:
-                item = cq.items.get_nowait()
-                self._pending_bytes -= len(item.payload or b"")
-            except asyncio.QueueEmpty:
-                # Everything runs on the loop thread, so no put can slip in between this check and the removal.
-                if self._queues.get(queue_name) is cq:
-                    del self._queues[queue_name]
-                return
-            await self._observe_put(item)
+        """Serve one cell's puts in arrival order.
 
-    async def _observe_put(self, item: _Inbound) -> None:
+        Recognitions do not change the memory, so consecutive recognize puts run side by side (at most
+        :attr:`_window` at once, as many as the recognize workers can take, see :mod:`service.core.readers`); a
+        learn put waits until every put before it is answered, and the puts after it until it is committed, so
+        each put sees the memory every put before it left. Publications (``result``, ``error``) leave in arrival
+        order whatever order the recognitions end in.
+        """
+        order: deque[tuple[_Slot, asyncio.Task[None] | None]] = deque()
+        try:
+            while not self._closing:
+                try:
+                    item = cq.items.get_nowait()
+                    self._pending_bytes -= len(item.payload or b"")
+                except asyncio.QueueEmpty:
+                    if order:
+                        await self._retire(order, wait=True)
+                        continue
+                    # Everything runs on the loop thread, so no put can slip in between this check and the removal.
+                    if self._queues.get(queue_name) is cq:
+                        del self._queues[queue_name]
+                    return
+                slot = _Slot()
+                decoded = self._decode_put(item, slot)
+                if decoded is None:  # refused: its error waits for the puts before it
+                    slot.done = True
+                    order.append((slot, None))
+                elif decoded[0].mode == "recognize" and decoded[0].image is None:
+                    while sum(1 for _, t in order if t is not None and not t.done()) >= self._window \
+                            or len(order) >= 4 * self._window:  # fmt: skip
+                        await self._retire(order, wait=True)
+                    task = asyncio.get_running_loop().create_task(self._observe_put(item.key, *decoded, slot))
+                    order.append((slot, task))
+                else:
+                    while order:
+                        await self._retire(order, wait=True)
+                    await self._observe_put(item.key, *decoded, slot)
+                    order.append((slot, None))
+                self._flush(order)
+        finally:
+            for _, task in order:
+                if task is not None:
+                    task.cancel()
+            if order:
+                await asyncio.gather(*(t for _, t in order if t is not None), return_exceptions=True)
+                self._flush(order)
+
+    async def _retire(self, order: deque[tuple[_Slot, asyncio.Task[None] | None]], *, wait: bool) -> None:
+        """Wait for one running put of ``order`` to end (with ``wait``), then publish the answered ones in order."""
+        running = [t for _, t in order if t is not None and not t.done()]
+        if wait and running:
+            await asyncio.wait(running, return_when=asyncio.FIRST_COMPLETED)
+        self._flush(order)
+
+    def _flush(self, order: deque[tuple[_Slot, asyncio.Task[None] | None]]) -> None:
+        outbox = self._outbox
+        while order and (order[0][1] is None or order[0][1].done()):
+            slot, _ = order.popleft()
+            slot.done = True
+            if outbox is not None:
+                for key, payload, attachment in slot.sent:
+                    outbox.send(key, payload, attachment)
+
+    def _decode_put(self, item: _Inbound, slot: _Slot) -> tuple[Observation, dict[str, str]] | None:
+        """The observation of a put and its attachment; None when refused (its error is put in ``slot``)."""
+        params: dict[str, str] | None = None
         try:
             params = parse_attachment(item.attachment)
-        except BadInput as exc:
-            self._publish_error(item.key, exc, None)
-            return
-        token = _current.set(_Request(params.get("id")))
-        try:
             if item.too_large:
                 raise PayloadTooLarge(
                     f"payload of {item.too_large} bytes is over the limit of {self.settings.max_body_bytes} bytes"
@@ -620,13 +686,23 @@ class ZenohBus:
                 item.key, item.payload, item.encoding, params, max_bytes=self.settings.max_body_bytes
             )
             self._check_token(params, write=obs.mode == "learn")
-            await self.hub.observe(obs, source="zenoh")  # the hub listener publishes the result
+        except Exception as exc:
+            if not isinstance(exc, ServiceError):
+                log.exception("zenoh observation on %s failed", item.key)
+            self._publish_error(item.key, exc, params, slot)
+            return None
+        return obs, params
+
+    async def _observe_put(self, key: str, obs: Observation, params: dict[str, str], slot: _Slot) -> None:
+        token = _current.set(_Request(params.get("id"), slot))
+        try:
+            await self.hub.observe(obs, source="zenoh")  # the hub listener puts the result in the slot
         except asyncio.CancelledError:
             raise
         except Exception as exc:
             if not isinstance(exc, ServiceError):
-                log.exception("zenoh observation on %s failed", item.key)
-            self._publish_error(item.key, exc, params)
+                log.exception("zenoh observation on %s failed", key)
+            self._publish_error(key, exc, params, slot)
         finally:
             _current.reset(token)
 
@@ -803,9 +879,18 @@ class ZenohBus:
             attachment = "source=rest"
         else:
             attachment = "source=zenoh" + (f";id={request.id}" if request.id is not None else "")
-        outbox.send(cell_key(reply.cell, Topic.RESULT), reply.model_dump_json().encode(), attachment)
+        self._send(cell_key(reply.cell, Topic.RESULT), reply.model_dump_json().encode(), attachment, request)
 
-    def _publish_error(self, key: str, exc: BaseException, params: dict[str, str] | None) -> None:
+    def _send(self, key: str, payload: bytes, attachment: str | None, request: _Request | None) -> None:
+        slot = request.slot if request is not None else None
+        if slot is not None and not slot.done:
+            slot.sent.append((key, payload, attachment))
+        elif self._outbox is not None:
+            self._outbox.send(key, payload, attachment)
+
+    def _publish_error(
+        self, key: str, exc: BaseException, params: dict[str, str] | None, slot: _Slot | None = None
+    ) -> None:
         outbox = self._outbox
         if outbox is None:
             return
@@ -815,4 +900,7 @@ class ZenohBus:
             return
         request_id = params.get("id") if params is not None else None
         attachment = f"id={request_id}" if request_id is not None else None
-        outbox.send(cell_key(parsed.cell, Topic.ERROR), error_reply(exc).model_dump_json().encode(), attachment)
+        self._send(
+            cell_key(parsed.cell, Topic.ERROR), error_reply(exc).model_dump_json().encode(), attachment,
+            _Request(request_id, slot),
+        )

@@ -201,7 +201,7 @@ class CellHub:
         try:
             await readers.warm([(c.name, c.generation, c.front_last_id) for c in self._cells.values()])
         except BaseException:
-            await asyncio.to_thread(readers.close)
+            await readers.close()
             raise
         self._readers = readers
         log.info("%d recognize worker process(es) started", readers.workers)
@@ -268,7 +268,7 @@ class CellHub:
         self.ready = False
         readers, self._readers = self._readers, None
         if readers is not None:
-            await asyncio.to_thread(readers.close)
+            await readers.close()
         store = self._store
         if store is None:
             return

@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import json
 
-from service.bench.service import _raw_run, _RawClient
+import asyncio
+
+import pytest
+
+from service.bench.service import _raw_clients, _raw_run, _RawClient
 
 ARCH = [{"type": "beam", "x": 100, "y": 110}, {"type": "cube", "x": 90, "y": 90}, {"type": "cube", "x": 110, "y": 90}]
 
@@ -33,3 +37,8 @@ def test_raw_client_reads_what_httpx_reads(server) -> None:  # type: ignore[no-u
         raw.close()
     stats = _raw_run(server.url, [body] * 4)
     assert stats["requests"] == 4 and stats["median_ms"] > 0
+    # Several connections at once, each reading whole replies; a refused request is an error, not a figure.
+    many = asyncio.run(_raw_clients(server.url, [body] * 12, 3))
+    assert many["requests"] == 12 and many["median_ms"] > 0
+    with pytest.raises(RuntimeError, match="404"):
+        asyncio.run(_raw_clients(server.url, [missing] * 2, 2))

@@ -59,6 +59,16 @@ def test_workers_answer_as_the_process_and_follow_every_commit(tmp_path: Path) -
                 got = await hub.observe(_obs(k, "recognize"))
                 assert got.recognized
                 assert _outcome(got) == _in_process(hub, k)
+            # Whole replies, a worker's against the hub's own process, field for field (a miss included).
+            for k in (0, 1, 2, 9):
+                by_worker = await hub.observe(_obs(k, "recognize"))
+                hub._readers = None
+                try:
+                    here = await hub.observe(_obs(k, "recognize"))
+                finally:
+                    hub._readers = readers
+                assert by_worker.model_dump() == here.model_dump()
+            assert readers.failures == 0
             # Learn one more structure, then recognize it at once, from several workers: every answer sees it.
             learned = await hub.observe(_obs(5, "learn"))
             assert learned.ga2.created
@@ -73,18 +83,20 @@ def test_workers_answer_as_the_process_and_follow_every_commit(tmp_path: Path) -
             again = await hub.observe(_obs(5, "learn"))
             assert (await hub.observe(_obs(5, "recognize"))).ga2.category == again.ga2.category
             assert readers.failures == 0
-            # A worker that dies costs no answer: the hub answers in process, then a fresh pool serves.
-            pids = list(readers._pool._processes)  # type: ignore[attr-defined]
-            assert pids
+            # A worker that dies costs no answer: the hub answers in process, then fresh workers serve.
+            pids = readers.pids()
+            assert len(pids) == 2
             for pid in pids:
                 os.kill(pid, signal.SIGKILL)
             await asyncio.sleep(0.5)
             reply = await hub.observe(_obs(5, "recognize"))
             assert reply.ga2.category == again.ga2.category
             assert readers.failures >= 1
+            await readers.wait_ready()
+            assert len(readers.pids()) == 2 and not set(readers.pids()) & set(pids)
             failures = readers.failures
-            reply = await hub.observe(_obs(5, "recognize"))
-            assert reply.ga2.category == again.ga2.category
+            replies = await asyncio.gather(*(hub.observe(_obs(5, "recognize")) for _ in range(4)))
+            assert all(r.ga2.category == again.ga2.category for r in replies)
             assert readers.failures == failures
         finally:
             await hub.close()
