@@ -44,8 +44,8 @@ Threading: Zenoh calls the subscriber and queryables on its own threads. Those c
 out and hand the work to the asyncio loop (``call_soon_threadsafe`` / ``run_coroutine_threadsafe``), which calls
 the same :meth:`CellHub.observe` as REST: one writer per cell, replies only after commit. Puts go through one
 queue per cell drained by one task, so a cell sees them in arrival order: consecutive recognize puts (object
-lists) run side by side, up to twice ``--recognize-workers`` at once (two without workers), since they change
-nothing; a learn put (or an image) waits until every put before it is answered, and the puts after it wait for
+lists) run side by side, up to twice ``--recognize-workers`` at once (one at a time without workers), since they
+change nothing; a learn put (or an image) waits until every put before it is answered, and the puts after it wait for
 its commit; ``result`` and ``error`` publications of puts leave in arrival order. Publications (``result``, ``error``)
 leave through one thread with congestion control BLOCK, so a slow subscriber slows the publisher thread, never
 the event loop, and no result is dropped.
@@ -129,7 +129,7 @@ QueryKind = Literal["learn", "recognize", "categories", "background"]
 class _Slot:
     """The publications of one put on ``observe``, held until every put before it on its cell is published."""
 
-    sent: list[tuple[str, bytes, str | None]] = field(default_factory=list)
+    sent: list[tuple[str, bytes | ObserveReply, str | None]] = field(default_factory=list)
     done: bool = False
 
 
@@ -388,9 +388,9 @@ class ZenohBus:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._queues: dict[str, _CellQueue] = {}
         self._pending_bytes = 0
-        #: recognize puts of one cell served at once: enough to keep every recognize worker busy (in process, one
-        #: recognition overlaps the event loop's decoding and publishing of the next)
-        self._window = 2 * max(1, settings.recognize_workers)
+        #: recognize puts of one cell served at once: enough to keep every recognize worker busy; one in process,
+        #: where recognitions in threads only take turns holding the interpreter lock
+        self._window = 2 * settings.recognize_workers or 1
         self._tasks: set[asyncio.Task[Any]] = set()
         self._unlisten: Callable[[], None] | None = None
         self._token: str | None = None
@@ -495,6 +495,7 @@ class ZenohBus:
         if self._unlisten is not None:
             self._unlisten()
             self._unlisten = None
+        await asyncio.sleep(0)  # the publications handed to the loop's next turn
         if self._outbox is not None:
             self._outbox.close(timeout=1.0)
             self._outbox = None
@@ -650,9 +651,9 @@ class ZenohBus:
                     order.append((slot, None))
                 self._flush(order)
         finally:
-            for _, task in order:
-                if task is not None:
-                    task.cancel()
+            for _, running in order:
+                if running is not None:
+                    running.cancel()
             if order:
                 await asyncio.gather(*(t for _, t in order if t is not None), return_exceptions=True)
                 self._flush(order)
@@ -671,7 +672,8 @@ class ZenohBus:
             slot.done = True
             if outbox is not None:
                 for key, payload, attachment in slot.sent:
-                    outbox.send(key, payload, attachment)
+                    data = payload if isinstance(payload, bytes) else payload.model_dump_json().encode()
+                    outbox.send(key, data, attachment)
 
     def _decode_put(self, item: _Inbound, slot: _Slot) -> tuple[Observation, dict[str, str]] | None:
         """The observation of a put and its attachment; None when refused (its error is put in ``slot``)."""
@@ -870,23 +872,33 @@ class ZenohBus:
     # --- publications -----------------------------------------------------------------------------------------
 
     def _on_reply(self, reply: ObserveReply) -> None:
-        """Hub listener (loop thread): every reply, from any transport, goes out on ``artgrid/<cell>/result``."""
-        outbox = self._outbox
-        if outbox is None:
+        """Hub listener (loop thread): every reply, from any transport, goes out on ``artgrid/<cell>/result``.
+
+        A put's reply waits in its slot for the puts before it; any other leaves once the request that made it has
+        been answered (the loop's next turn, so the REST response or the query's reply is not held up by its
+        serialisation), in the order the hub made them."""
+        if self._outbox is None:
             return
         request = _current.get()
         if request is None:
             attachment = "source=rest"
         else:
             attachment = "source=zenoh" + (f";id={request.id}" if request.id is not None else "")
-        self._send(cell_key(reply.cell, Topic.RESULT), reply.model_dump_json().encode(), attachment, request)
+        self._send(cell_key(reply.cell, Topic.RESULT), reply, attachment, request)
 
-    def _send(self, key: str, payload: bytes, attachment: str | None, request: _Request | None) -> None:
+    def _send(
+        self, key: str, payload: bytes | ObserveReply, attachment: str | None, request: _Request | None
+    ) -> None:
         slot = request.slot if request is not None else None
         if slot is not None and not slot.done:
             slot.sent.append((key, payload, attachment))
-        elif self._outbox is not None:
-            self._outbox.send(key, payload, attachment)
+        elif self._loop is not None:
+            self._loop.call_soon(self._send_now, key, payload, attachment)
+
+    def _send_now(self, key: str, payload: bytes | ObserveReply, attachment: str | None) -> None:
+        if self._outbox is not None:
+            data = payload if isinstance(payload, bytes) else payload.model_dump_json().encode()
+            self._outbox.send(key, data, attachment)
 
     def _publish_error(
         self, key: str, exc: BaseException, params: dict[str, str] | None, slot: _Slot | None = None
