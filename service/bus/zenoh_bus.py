@@ -650,6 +650,8 @@ class ZenohBus:
                     await self._observe_put(item.key, *decoded, slot)
                     order.append((slot, None))
                 self._flush(order)
+            while order:  # stopping: what already runs ends and is published (close() bounds the wait)
+                await self._retire(order, wait=True)
         finally:
             for _, running in order:
                 if running is not None:

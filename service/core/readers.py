@@ -259,7 +259,7 @@ class ReaderPool:
         self._dispatch()
 
     def _dispatch(self) -> None:
-        for proc in self._procs:
+        for proc in list(self._procs):  # a failed send removes its worker from the list
             if proc.ready and proc.job is None:
                 while self._waiting and self._waiting[0].future.done():  # its caller went away meanwhile
                     self._waiting.popleft()
