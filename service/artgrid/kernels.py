@@ -21,7 +21,7 @@ import numpy.typing as npt
 
 __all__ = ["BLOCK", "block_bounds", "block_shape", "block_sums", "checked_quantize", "compass", "intersect_at",
            "intersect_rows", "intersect_spans", "learned_weights", "nonzero_box", "object_bounds", "pair_costs",
-           "shadow", "spans", "type_bounds", "type_keys"]
+           "shadow", "spans", "type_bounds", "type_keys", "typed_pairs"]
 
 # Side of the square blocks whose sums bound |I ^ W| before any cell is read: per block,
 # sum min(I, W) <= min(sum I, sum W). 8 was the best trade between the bound's tightness and its
@@ -52,6 +52,122 @@ def _pair_costs(in_types: Any, in_poses: Any, st_types: Any, st_poses: Any, dist
     for i in range(n):
         for j in range(e):
             cost[i, j] = dist[i, j] if in_types[i] == st_types[j] else big
+
+
+def _typed_pairs(in_types: Any, in_poses: Any, st_types: Any, st_poses: Any, limit: int, dist: Any, rows: Any,
+                 cols: Any, near: Any) -> int:
+    """``dist`` as ``_pair_costs`` computes it, and the optimal same-type pairing per type by enumeration if it is
+    unambiguous (see ``typed_pairs``): its pairs in input order in ``rows``, ``cols`` and ``near`` (their distances).
+
+    Returns the number of pairs, or -1 when a type's pairings are more than ``limit``, a distance is not a number
+    or a type's best pairing is not ahead of its second by the margin.
+    """
+    n, e = in_types.shape[0], st_types.shape[0]
+    k = min(n, e)
+    top = 0.0
+    for i in range(n):
+        for j in range(e):
+            dx = in_poses[i, 0] - st_poses[j, 0]
+            dy = in_poses[i, 1] - st_poses[j, 1]
+            d = np.sqrt(dx * dx + dy * dy)
+            if d > FAR:
+                d = FAR
+            dist[i, j] = d
+            if d != d:
+                return -1
+            if d > top:
+                top = d
+    # The assignment's cross-type price times the pairs: the scale of every sum it compares.
+    margin = 1e-8 * (top + 1.0) * (k + 1) * (k + 1)
+    m = max(n, e)
+    col_of = np.full(n, -1, np.int64)
+    done = np.zeros(n, np.bool_)
+    ins = np.empty(n, np.int64)
+    ents = np.empty(e, np.int64)
+    small = np.empty(m, np.int64)
+    large = np.empty(m, np.int64)
+    choice = np.empty(m, np.int64)
+    best_choice = np.empty(m, np.int64)
+    used = np.zeros(m, np.bool_)
+    for i in range(n):
+        if done[i]:
+            continue
+        t = in_types[i]
+        a = 0
+        for q in range(i, n):
+            if in_types[q] == t:
+                ins[a] = q
+                a += 1
+                done[q] = True
+        b = 0
+        for j in range(e):
+            if st_types[j] == t:
+                ents[b] = j
+                b += 1
+        if b == 0:
+            continue
+        flip = b < a  # enumerate injections of the smaller side into the larger
+        s = b if flip else a
+        lg = a if flip else b
+        count = 1
+        for q in range(s):
+            count *= lg - q
+            if count > limit:
+                return -1
+        for q in range(s):
+            small[q] = ents[q] if flip else ins[q]
+        for q in range(lg):
+            large[q] = ins[q] if flip else ents[q]
+            used[q] = False
+        best = np.inf
+        second = np.inf
+        level = 0
+        choice[0] = -1
+        while level >= 0:
+            c = choice[level]
+            if c >= 0:
+                used[c] = False
+            c += 1
+            while c < lg and used[c]:
+                c += 1
+            if c == lg:
+                choice[level] = -1
+                level -= 1
+                continue
+            choice[level] = c
+            used[c] = True
+            if level < s - 1:
+                level += 1
+                choice[level] = -1
+                continue
+            total = 0.0
+            for q in range(s):
+                if flip:
+                    total += dist[large[choice[q]], small[q]]
+                else:
+                    total += dist[small[q], large[choice[q]]]
+            if total < best:
+                second = best
+                best = total
+                for q in range(s):
+                    best_choice[q] = choice[q]
+            elif total < second:
+                second = total
+        if second <= best + margin:
+            return -1
+        for q in range(s):
+            if flip:
+                col_of[large[best_choice[q]]] = small[q]
+            else:
+                col_of[small[q]] = large[best_choice[q]]
+    got = 0
+    for i in range(n):
+        if col_of[i] >= 0:
+            rows[got] = i
+            cols[got] = col_of[i]
+            near[got] = dist[i, col_of[i]]
+            got += 1
+    return got
 
 
 def _intersect_rows(weights: Any, rows: Any, grid: Any, r0: int, r1: int, c0: int, c1: int) -> Any:
@@ -554,6 +670,10 @@ _real = numba.float64
 
 _ins = numba.njit(numba.void(_f64_1d, _int, _real), **_OPTS)(_insert)
 _costs_k = numba.njit(numba.void(_i64_1d, _f64_2d, _i64_1d, _f64_2d, _f64_2d, _f64_2d), **_OPTS)(_pair_costs)
+_i64_any = numba.types.Array(numba.int64, 1, "A")
+_f64_2any = numba.types.Array(numba.float64, 2, "A")
+_typed_k = numba.njit(_int(_i64_any, _f64_2any, _i64_any, _f64_2any, _int, _f64_2d, _i64_1d, _i64_1d, _f64_1d),
+                      **_OPTS)(_typed_pairs)
 _intersect = numba.njit(_f64_1d(_f32_3d, _i64_1d, _f32_2d, _int, _int, _int, _int), fastmath={"reassoc"},
                         **_OPTS)(_intersect_rows)
 _at = numba.njit(_real(_f32_2d, _f32_2d, _int, _int, _int, _int, _int, _int), fastmath={"reassoc"},
@@ -648,6 +768,36 @@ def pair_costs(in_types: npt.NDArray[np.int64], in_poses: npt.NDArray[np.float64
     _costs_k(np.ascontiguousarray(in_types, np.int64), np.ascontiguousarray(in_poses, np.float64),
              np.ascontiguousarray(st_types, np.int64), np.ascontiguousarray(st_poses, np.float64), dist, cost)
     return dist, cost
+
+
+#: Pairings per object type :func:`typed_pairs` enumerates at most (7 objects of a type against 7 entries).
+PAIRINGS_LIMIT = 5040
+
+
+def typed_pairs(in_types: npt.NDArray[np.int64], in_poses: npt.NDArray[np.float64], st_types: npt.NDArray[np.int64],
+                st_poses: npt.NDArray[np.float64]
+                ) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp], npt.NDArray[np.float64]] | None:
+    """The pairs ``mto.pairing`` would take from ``linear_sum_assignment`` over :func:`pair_costs`' matrix, found by
+    enumerating each type's pairings: (input index, entry index, distance) in input order; None when that cannot be
+    sure to be the same answer.
+
+    Cross-type pairs cost more than any same-type total, so the optimum pairs ``min(inputs, entries)`` objects of
+    each type, and per type the pairing of least summed distance; the cross-type pairs it is forced into are
+    dropped. When each type's least sum is ahead of every other pairing of that type by a margin far above
+    the assignment's rounding (1e-8 of its cost scale), that pairing is the only one the assignment can return.
+    A near tie, a type with more than :data:`PAIRINGS_LIMIT` pairings, or a NaN returns None (the caller solves
+    the assignment then). The distances are :func:`pair_costs`' bit for bit.
+    """
+    n, e = in_types.shape[0], st_types.shape[0]
+    dist = np.empty((n, e), np.float64)
+    rows = np.empty(n, np.intp)
+    cols = np.empty(n, np.intp)
+    near = np.empty(n, np.float64)
+    got = _typed_k(np.asarray(in_types, np.int64), np.asarray(in_poses, np.float64), np.asarray(st_types, np.int64),
+                   np.asarray(st_poses, np.float64), PAIRINGS_LIMIT, dist, rows, cols, near)
+    if got < 0:
+        return None
+    return rows[:got], cols[:got], near[:got]
 
 
 def object_bounds(level: Any, rows: npt.NDArray[np.int64], in_types: npt.NDArray[np.int64],

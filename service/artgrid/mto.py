@@ -114,6 +114,8 @@ class MTO:
 Pairs = tuple[npt.NDArray[np.intp], npt.NDArray[np.intp], npt.NDArray[np.float64]]
 #: Whether :func:`assign` keeps its answers (off only to check that keeping them changes nothing).
 CACHE_PAIRS = True
+#: Whether :func:`pairing` tries the per-type enumeration first (off only to check it against the general solver).
+PAIR_BY_TYPE = True
 
 
 
@@ -158,6 +160,11 @@ def pairing(objects: Objects, mto: MTO) -> Pairs:
     # One assignment over all objects, cross-type pairs priced above any same-type total: the
     # optimum then pairs as many same-type objects as possible and, among those pairings, the
     # per-type optima; the cross-type pairs it is forced into are dropped afterwards.
+    if PAIR_BY_TYPE:
+        # The same pairs when they are unambiguous per type (see ``kernels.typed_pairs``), without the solver.
+        got = kernels.typed_pairs(objects.types, objects.poses, mto.types, mto.poses)
+        if got is not None:
+            return got
     dist, cost = kernels.pair_costs(objects.types, objects.poses, mto.types, mto.poses)
     r_idx, c_idx = linear_sum_assignment(cost)
     keep = objects.types[r_idx] == mto.types[c_idx]

@@ -107,3 +107,45 @@ def test_perturbed_sets_learn_alike_with_and_without_kept_assignments(
     assert kept_results == fresh_results
     assert_same_state(kept_state, fresh_state)
     assert any(r.ga2.resonance < 1.0 for r in kept_results[::2])  # not only exact repeats
+
+
+def _general(objects: Objects, mto: MTO) -> tuple[np.ndarray, ...]:
+    mto_module.PAIR_BY_TYPE = False
+    try:
+        return pairing(objects, mto)
+    finally:
+        mto_module.PAIR_BY_TYPE = True
+
+
+# Whole-cell and repeated coordinates make ties (equal pairings) common; the per-type enumeration must then
+# leave the answer to the general solver.
+tied = st.one_of(st.integers(0, 4).map(float), st.floats(-1e3, 1e3), st.sampled_from([1e300, -1e300]))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(st.integers(100, 102), tied, tied), max_size=9),
+       st.lists(st.tuples(st.integers(100, 102), tied, tied), max_size=9))
+def test_pairing_by_type_is_the_general_assignment(seen: list[tuple[int, float, float]],
+                                                   stored: list[tuple[int, float, float]]) -> None:
+    objects, mto = _objects(seen), MTO.from_objects(_objects(stored))
+    for x, y in zip(pairing(objects, mto), _general(objects, mto), strict=True):
+        assert x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
+
+
+def test_pairing_by_type_leaves_ties_and_large_types_to_the_general_solver() -> None:
+    from service.artgrid import kernels
+
+    def poses(*xs: float) -> np.ndarray:
+        return np.array([(x, 0.0, 0.0) for x in xs], np.float64)
+
+    # Two inputs of one type at equal distance from two entries (x = 0 and 2 against 1 and 1): a tie.
+    assert kernels.typed_pairs(np.array([100, 100]), poses(0, 2), np.array([100, 100]), poses(1, 1)) is None
+    # A clear optimum (input 0 -> entry 1, input 1 -> entry 0); an input without a same-type entry stays unpaired.
+    got = kernels.typed_pairs(np.array([100, 100, 101]), poses(0, 10, 50), np.array([100, 100, 102]),
+                              poses(9, 1, 50))
+    assert got is not None
+    assert [a.tolist() for a in got] == [[0, 1], [1, 0], [1.0, 1.0]]
+    # 8 objects of one type against 8 entries: 40320 pairings, beyond the enumeration's limit.
+    rng = np.random.default_rng(0)
+    spread = poses(*rng.uniform(0, 100, 8))
+    assert kernels.typed_pairs(np.full(8, 100), spread, np.full(8, 100), spread[::-1].copy()) is None
