@@ -21,7 +21,7 @@ import numpy.typing as npt
 
 __all__ = ["BLOCK", "block_bounds", "block_shape", "block_sums", "checked_quantize", "compass", "intersect_at",
            "intersect_rows", "intersect_spans", "learned_weights", "nonzero_box", "object_bounds", "pair_costs",
-           "shadow", "spans", "type_bounds", "type_keys", "typed_pairs"]
+           "shadow", "shadow_into", "spans", "type_bounds", "type_keys", "typed_pairs"]
 
 # Side of the square blocks whose sums bound |I ^ W| before any cell is read: per block,
 # sum min(I, W) <= min(sum I, sum W). 8 was the best trade between the bound's tightness and its
@@ -471,13 +471,15 @@ def _compass(weight: Any, weight_norm: float, grid: Any, runs: Any, norm: float,
     return out
 
 
-def _shadow(window: Any, coeffs: Any, out: Any) -> None:
+def _shadow(window: Any, coeffs: Any, r0: int, c0: int, out: Any, stats: Any) -> None:
     """The shadow transforms of ``window`` for several levels at once (see ``shadow.shadow_transforms``).
 
     ``coeffs[s, d]`` is level ``s``'s float32 ``b(d)`` (0 where ``d >= l_max``); ``out[s]`` receives its
-    quantised transform. The grey dilations by the cross (zero beyond the window) are computed in place,
-    one radius at a time; max and the float32 products are exact operations, so the result is bit for bit
-    that of ``cv2.dilate`` followed by ``numpy``'s maximum, where and rint.
+    quantised transform with the window's corner at (``r0``, ``c0``) (the rest of ``out`` is left as it is), and
+    ``stats[s]`` the support box of the transform in ``out``'s coordinates (all -1 if it is zero) and its sum
+    (exact in float64 in any order, see the module docstring). The grey dilations by the cross (zero beyond the
+    window) are computed in place, one radius at a time; max and the float32 products are exact operations, so
+    the result is bit for bit that of ``cv2.dilate`` followed by ``numpy``'s maximum, where and rint.
     """
     h = window.shape[0]
     w = window.shape[1]
@@ -528,15 +530,46 @@ def _shadow(window: Any, coeffs: Any, out: Any) -> None:
     for s in range(levels):
         hs = halo[s]
         os = out[s]
+        b0 = -1
+        b1 = -1
+        d0 = w
+        d1 = -1
+        total = 0.0
         for r in range(h):
             src = window[r]
             hr = hs[r]
-            dst = os[r]
+            dst = os[r0 + r, c0:c0 + w]
+            line = 0.0
             for c in range(w):
                 v = src[c]
                 if v == 0.0:
                     v = hr[c]
-                dst[c] = np.float32(np.rint(v * scale)) / scale
+                q = np.float32(np.rint(v * scale)) / scale
+                dst[c] = q
+                line += np.float64(q)
+            if line > 0.0:  # the values are >= 0: some cell of the row is nonzero
+                if b0 < 0:
+                    b0 = r
+                b1 = r + 1
+                first = 0
+                while dst[first] == 0.0:
+                    first += 1
+                last = w - 1
+                while dst[last] == 0.0:
+                    last -= 1
+                if first < d0:
+                    d0 = first
+                if last + 1 > d1:
+                    d1 = last + 1
+                total += line
+        if b0 < 0:
+            stats[s, 0] = stats[s, 1] = stats[s, 2] = stats[s, 3] = -1.0
+        else:
+            stats[s, 0] = r0 + b0
+            stats[s, 1] = r0 + b1
+            stats[s, 2] = c0 + d0
+            stats[s, 3] = c0 + d1
+        stats[s, 4] = total
 
 
 def _checked_quantize(src: Any, out: Any) -> int:
@@ -701,7 +734,7 @@ _SPAN_MATH = {"reassoc", "nnan", "ninf", "nsz"}
 _ssum = numba.njit(_real(_f32_2d, _f32_2d, _i64_2d, _int, _int), fastmath=_SPAN_MATH, **_OPTS)(_span_sum)
 _skept = numba.njit(_real(_f32_2d, _i64_2d, _int, _int), fastmath=_SPAN_MATH, **_OPTS)(_span_kept)
 _ispans = numba.njit(_f64_1d(_f32_3d, _i64_1d, _f32_2d, _i64_2d), **_OPTS)(_intersect_spans)
-_shadow_k = numba.njit(numba.void(_f32_2d, _f32_2d, _f32_3d), **_OPTS)(_shadow)
+_shadow_k = numba.njit(numba.void(_f32_2d, _f32_2d, _int, _int, _f32_3d, _f64_2d), **_OPTS)(_shadow)
 _compass_k = numba.njit(
     _f64_1d(_f32_2d, _real, _f32_2d, _i64_2d, _real, _int, _int, _int, _int, _int, _int, _real, numba.boolean,
             _i64_1d, _i64_2d),
@@ -867,8 +900,18 @@ def shadow(window: npt.NDArray[np.float32], coeffs: npt.NDArray[np.float32]) -> 
     ``window`` must hold the whole halo: cells beyond it count as 0.
     """
     out = np.empty((coeffs.shape[0], *window.shape), np.float32)
-    _shadow_k(np.ascontiguousarray(window, np.float32), np.ascontiguousarray(coeffs, np.float32), out)
+    shadow_into(window, coeffs, (0, 0), out)
     return out
+
+
+def shadow_into(window: npt.NDArray[np.float32], coeffs: npt.NDArray[np.float32], corner: tuple[int, int],
+                out: npt.NDArray[np.float32]) -> npt.NDArray[np.float64]:
+    """:func:`shadow` written into ``out[s]`` with the window's corner at ``corner`` (row, column); returns per
+    level its support box in ``out``'s coordinates (r0, r1, c0, c1; all -1 if none) and its sum."""
+    stats = np.empty((coeffs.shape[0], 5), np.float64)
+    _shadow_k(np.ascontiguousarray(window, np.float32), np.ascontiguousarray(coeffs, np.float32), int(corner[0]),
+              int(corner[1]), out, stats)
+    return stats
 
 
 def checked_quantize(src: npt.NDArray[np.floating]) -> npt.NDArray[np.float32] | None:

@@ -58,6 +58,7 @@ import numpy.typing as npt
 from .alignment import Shift, Window, window_around
 from .config import ARTgridConfig, LevelConfig
 from .inputs import InputObjects, as_grid, as_objects, as_sequence
+from .kernels import nonzero_box
 from .level import N_ALIGNED, N_ALIGNED_CHILDREN, Level, Scored, Search
 from .mto import MTO, MTOEntry, Objects
 from .partial import Partial, partial_match
@@ -66,7 +67,7 @@ from .ras import adapted, mtoc
 from .registration import register, shift_grid
 from .resonance import support_box
 from .results import ARTgridResult, Candidate, CategoryView, LevelResult
-from .shadow import shadow_transforms
+from .shadow import shadow_levels
 
 __all__ = ["ARTgrid"]
 
@@ -85,13 +86,18 @@ class _Prepared:
         raw = as_grid(grid, cfg.shape)
         objs = as_objects(objects)
         offset = (0.0, 0.0)
+        support = None
         if cfg.registration != "none":
             raw, objs, offset = register(raw, objs)
-            if not raw.any():
+            support = nonzero_box(raw)
+            if support is None:
                 raise ValueError(
                     "registration moved the whole grid off the workspace: the objects' centroid is "
                     "far from the grid's activity"
                 )
+        else:
+            support = nonzero_box(raw)
+            assert support is not None  # ``as_grid`` rejects a grid without activity
         self.objects: Objects = objs
         self.offset = offset
         self.window = cfg.align_window if cfg.registration == "align" else 0
@@ -99,13 +105,10 @@ class _Prepared:
         numbers = [n for n, _ in ((1, cfg.ga1), (2, cfg.ga2)) if not (n == 1 and cfg.flat)]
         specs = [(lc.shadow_alpha, lc.shadow_lmax, lc.shadow_k) for lc in (cfg.ga1 if n == 1 else cfg.ga2
                                                                             for n in numbers)]
-        # One set of dilations serves both levels (same input, same structuring element).
-        for number, (shadowed, (r0, r1, c0, c1)) in zip(numbers, shadow_transforms(raw, specs), strict=True):
-            window = shadowed[r0:r1, c0:c1]
-            box = support_box(window)
-            if box is not None:
-                box = (box[0] + r0, box[1] + r0, box[2] + c0, box[3] + c0)
-            self.levels[number] = (shadowed, box, float(window.sum(dtype=np.float64)))
+        # One set of dilations serves both levels (same input, same structuring element); the pass also gives each
+        # level's support box and |I|.
+        for number, level in zip(numbers, shadow_levels(raw, specs, support), strict=True):
+            self.levels[number] = level
         self._moved: dict[tuple[int, Shift], _Frame] = {}
         self._partials: dict[tuple[int, Shift], Partial | None] = {}  # Ga2 row, shift -> its partial match
 

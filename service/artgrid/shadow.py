@@ -21,7 +21,7 @@ import numpy.typing as npt
 from . import kernels
 from .quantize import quantize
 
-__all__ = ["shadow_transform", "shadow_transforms"]
+__all__ = ["shadow_levels", "shadow_transform", "shadow_transforms"]
 
 def shadow_transform(
     grid: npt.ArrayLike, alpha: float, lmax: int, k: int = 1
@@ -63,6 +63,30 @@ def shadow_transforms(
     :func:`shadow_transform` with its own parameters, bit for bit. With each copy comes a window
     ``(r0, r1, c0, c1)`` outside which it is zero.
     """
+    src = _checked(grid, specs)
+    box = kernels.nonzero_box(src)
+    if box is None:
+        whole = (0, src.shape[0], 0, src.shape[1])
+        return [(quantize(src), whole) for _ in specs]
+    full, _, window = _transforms(src, specs, box)
+    return [(full[s], window) for s in range(len(specs))]
+
+
+def shadow_levels(
+    grid: npt.NDArray[np.float32], specs: Sequence[tuple[float, int, int]], box: tuple[int, int, int, int]
+) -> list[tuple[npt.NDArray[np.float32], tuple[int, int, int, int] | None, float]]:
+    """:func:`shadow_transforms` of a grid whose nonzero cells have the bounding box ``box``, each copy with its own
+    support box and its sum |I| (float64, exact), from the same compiled pass."""
+    src = _checked(grid, specs)
+    full, stats, _ = _transforms(src, specs, box)
+    out: list[tuple[npt.NDArray[np.float32], tuple[int, int, int, int] | None, float]] = []
+    for s, row in enumerate(stats.tolist()):
+        support = None if row[0] < 0 else (int(row[0]), int(row[1]), int(row[2]), int(row[3]))
+        out.append((full[s], support, row[4]))
+    return out
+
+
+def _checked(grid: npt.ArrayLike, specs: Sequence[tuple[float, int, int]]) -> npt.NDArray[np.float32]:
     src = np.asarray(grid, dtype=np.float32)
     if src.ndim != 2:
         raise ValueError(f"grid must be 2-D, got shape {src.shape}")
@@ -71,24 +95,22 @@ def shadow_transforms(
             raise ValueError(f"k must be 1 or 2, got {k!r}")
         if not 0.0 <= alpha <= 1.0:
             raise ValueError(f"alpha must lie in [0, 1], got {alpha!r}")
-    rows = np.flatnonzero(src.any(axis=1))
-    whole = (0, src.shape[0], 0, src.shape[1])
-    if rows.size == 0:
-        return [(quantize(src), whole) for _ in specs]
-    cols = np.flatnonzero(src.any(axis=0))
+    return src
+
+
+def _transforms(src: npt.NDArray[np.float32], specs: Sequence[tuple[float, int, int]], box: tuple[int, int, int, int]
+                ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float64], tuple[int, int, int, int]]:
+    """The transforms (levels, m, n), their support boxes and sums (see ``kernels.shadow_into``) and the window."""
     # The halo reaches at most lmax - 1 cells beyond the support, so work on that window only.
     reach = max(0, max(int(lmax) for _, lmax, _ in specs) - 1)
-    r0, r1 = max(0, int(rows[0]) - reach), min(src.shape[0], int(rows[-1]) + 1 + reach)
-    c0, c1 = max(0, int(cols[0]) - reach), min(src.shape[1], int(cols[-1]) + 1 + reach)
+    r0, r1 = max(0, box[0] - reach), min(src.shape[0], box[1] + reach)
+    c0, c1 = max(0, box[2] - reach), min(src.shape[1], box[3] + reach)
     window = np.ascontiguousarray(src[r0:r1, c0:c1])
     # b(d) per level as float32 (the factor the halo is multiplied by), 0 from its l_max on.
     coeffs = np.zeros((len(specs), reach + 1), np.float32)
     for s, (alpha, lmax, k) in enumerate(specs):
         for d in range(1, int(lmax)):
             coeffs[s, d] = np.float32(alpha / d**k)
-    out = []
-    for shadowed in kernels.shadow(window, coeffs):
-        full = np.zeros_like(src)
-        full[r0:r1, c0:c1] = shadowed
-        out.append((full, (r0, r1, c0, c1)))
-    return out
+    full = np.zeros((len(specs), *src.shape), np.float32)
+    stats = kernels.shadow_into(window, coeffs, (r0, c0), full)
+    return full, stats, (r0, r1, c0, c1)

@@ -243,6 +243,29 @@ def test_shared_dilations_give_each_level_its_own_transform(grid: np.ndarray,
         assert not outside.any()
 
 
+@settings(max_examples=40, deadline=None)
+@given(arrays(np.float32, st.tuples(st.integers(1, 30), st.integers(1, 30)),
+              elements=st.one_of(st.just(0.0), st.just(0.0), st.floats(0, 1, width=32))),
+       st.lists(st.tuples(st.floats(0, 1), st.integers(1, 11), st.sampled_from([1, 2])), min_size=1, max_size=3))
+def test_shadow_levels_give_the_transforms_with_their_support_and_sum(grid: np.ndarray,
+                                                                      specs: list[tuple[float, int, int]]) -> None:
+    from service.artgrid.resonance import support_box
+    from service.artgrid.shadow import shadow_levels
+
+    grid = quantize(grid)
+    box = support_box(grid)
+    if box is None:
+        return
+    for (shadowed, window), (got, got_box, got_norm) in zip(shadow_transforms(grid, specs),
+                                                            shadow_levels(grid, specs, box), strict=True):
+        assert got.tobytes() == shadowed.tobytes()
+        r0, r1, c0, c1 = window
+        inner = support_box(shadowed[r0:r1, c0:c1])
+        assert inner is not None  # the input's own cells stay
+        assert got_box == (inner[0] + r0, inner[1] + r0, inner[2] + c0, inner[3] + c0) == support_box(shadowed)
+        assert got_norm == float(shadowed.astype(np.float64).sum())
+
+
 @FAST
 @given(quantised, quantised, st.integers(0, 6), st.integers(-4, 4), st.integers(-4, 4), st.data())
 def test_compiled_alignment_search_equals_the_python_one(weight: np.ndarray, raw: np.ndarray, radius: int,
