@@ -22,6 +22,11 @@ What it measures, honestly:
   the exhaustive reference search (``exhaustive_search = True``, the previous design: every
   candidate's prototype read, assignments bounded by type counts only), which returns the same
   results.
+- ``flat`` is the paper's single-level baseline: the flat memory searched exhaustively, every one of
+  its categories' prototypes read (what the two-level hierarchy is there to avoid). The same memory
+  with the bounded search is ``flat-bounded``: its bounds skip most categories unread, so it shows
+  how much of the hierarchy's gain the bounds alone give, but it is not the baseline the paper
+  compares with.
 - Then each model sees ``repeats`` fresh variants: first ``recognize`` on each (nothing changes),
   then ``learn`` on each, applied to a copy of the memory. The models take turns per
   observation, so load from other processes falls on all of them alike. Times are per call,
@@ -56,7 +61,8 @@ _FOOTPRINTS = {100: (20, 20), 101: (40, 20), 102: (20, 20), 103: (24, 21)}
 Obj = ObjectTuple
 EXHAUSTIVE = "exhaustive"  # the two-level memory searched by the reference search
 CENTROID = "centroid"  # a two-level memory learned and searched with centroid registration
-MODES = ("two-level", CENTROID, EXHAUSTIVE, "flat", "fuzzy-art")
+FLAT_BOUNDED = "flat-bounded"  # the flat memory with the bounded search (``flat`` searches it exhaustively)
+MODES = ("two-level", CENTROID, EXHAUSTIVE, "flat", FLAT_BOUNDED, "fuzzy-art")
 #: The learned memories: mode -> configuration overrides.
 BUILT: dict[str, dict[str, Any]] = {"two-level": {}, CENTROID: {"registration": "centroid"}, "flat": {"flat": True}}
 
@@ -172,6 +178,9 @@ def run(sizes: Sequence[int], repeats: int, seed: int = 0, out: Callable[[str], 
         tests = [probe.next() for _ in range(repeats)]
         nets[EXHAUSTIVE] = nets["two-level"].copy()
         nets[EXHAUSTIVE].exhaustive_search = True
+        nets[FLAT_BOUNDED] = nets["flat"].copy()
+        nets["flat"].exhaustive_search = True  # the paper's single-level baseline reads every category
+        nets = {mode: nets[mode] for mode in MODES[:-1]}
         learners = {mode: net.copy() for mode, net in nets.items()}
         recog: dict[str, list[float]] = {m: [] for m in MODES}
         learn: dict[str, list[float]] = {m: [] for m in MODES}
@@ -192,10 +201,10 @@ def run(sizes: Sequence[int], repeats: int, seed: int = 0, out: Callable[[str], 
 
 def _report(rows: Sequence[Row], out: Callable[[str], None]) -> None:
     out("")
-    out(f"{'mode':10s} {'categories':>10s} {'learn med':>10s} {'learn p95':>10s} {'recog med':>10s} "
+    out(f"{'mode':12s} {'categories':>10s} {'learn med':>10s} {'learn p95':>10s} {'recog med':>10s} "
         f"{'recog p95':>10s}   (ms)")
     for r in rows:
-        out(f"{r.mode:10s} {r.categories:10d} {r.learn_median_ms:10.3f} {r.learn_p95_ms:10.3f} "
+        out(f"{r.mode:12s} {r.categories:10d} {r.learn_median_ms:10.3f} {r.learn_p95_ms:10.3f} "
             f"{r.recognize_median_ms:10.3f} {r.recognize_p95_ms:10.3f}")
     out("")
     by_size: dict[int, dict[str, Row]] = {}
@@ -225,6 +234,8 @@ def _report(rows: Sequence[Row], out: Callable[[str], None]) -> None:
                     f"learn {o.learn_median_ms / two.learn_median_ms:.1f}x;"
                 )
         out(" ".join(parts))
+    out("(flat: the flat memory searched exhaustively, every category read, the paper's single-level baseline; "
+        "flat-bounded: the same memory with the bounded search)")
 
 
 def _sizes(text: str) -> list[int]:
@@ -250,7 +261,8 @@ def _positive(text: str) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark; returns the process exit code."""
     parser = make_parser(
-        "artgrid bench core", "Time ARTgrid learn/recognize (two-level, flat) against Fuzzy ART on 200 x 200 inputs."
+        "artgrid bench core", "Time ARTgrid learn/recognize (two-level, flat: exhaustive single level; flat-bounded) "
+        "against Fuzzy ART on 200 x 200 inputs."
     )
     parser.add_argument("--sizes", type=_sizes, default=[10, 100, 1000],
                         help=doc("memory sizes in Ga2 categories, comma-separated", default="10,100,1000"))

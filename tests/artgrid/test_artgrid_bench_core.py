@@ -14,7 +14,8 @@ def test_core_bench_writes_rows(tmp_path: Path, capsys: pytest.CaptureFixture[st
     out = tmp_path / "core.json"
     assert main(["--sizes", "3", "--repeats", "2", "--json", str(out)]) == 0
     rows = json.loads(out.read_text())
-    assert [r["mode"] for r in rows] == ["two-level", "centroid", "exhaustive", "flat", "fuzzy-art"]
+    assert [r["mode"] for r in rows] == ["two-level", "centroid", "exhaustive", "flat", "flat-bounded",
+                                             "fuzzy-art"]
     keys = {"mode", "categories", "learn_median_ms", "learn_p95_ms", "recognize_median_ms", "recognize_p95_ms"}
     assert all(set(r) == keys for r in rows)
     assert all(r["categories"] >= 3 for r in rows)
