@@ -203,11 +203,25 @@ def _intersect_at(sub: Any, grid: Any, r0: int, r1: int, c0: int, c1: int, y: in
 
 
 def _block_sums(grid: Any, r0: int, r1: int, c0: int, c1: int, out: Any) -> None:
+    # Each row's part of a block is summed on its own, then added (exact in any order, see the module docstring).
     out[:] = 0.0
     for r in range(r0, r1):
-        br = r // BLOCK
-        for c in range(c0, c1):
-            out[br, c // BLOCK] += np.float64(grid[r, c])
+        line = grid[r]
+        sums = out[r // BLOCK]
+        c = c0
+        while c < c1:
+            bc = c // BLOCK
+            end = min(c1, (bc + 1) * BLOCK)
+            acc = 0.0
+            if end - c == 8:  # a whole block's row as a tree of sums (short dependency chains)
+                acc += ((np.float64(line[c]) + np.float64(line[c + 1])) + (np.float64(line[c + 2])
+                       + np.float64(line[c + 3]))) + ((np.float64(line[c + 4]) + np.float64(line[c + 5]))
+                                                      + (np.float64(line[c + 6]) + np.float64(line[c + 7])))
+            else:
+                for q in range(c, end):
+                    acc += np.float64(line[q])
+            sums[bc] += acc
+            c = end
 
 
 def _block_bounds(blocks: Any, rows: Any, mine: Any, b0: int, b1: int, d0: int, d1: int) -> Any:
@@ -324,30 +338,25 @@ def _object_bounds(types: Any, xs: Any, ys: Any, acts: Any, counts: Any, totals:
 
 
 def _spans(grid: Any, r0: int, r1: int, c0: int, c1: int) -> Any:
-    count = 0
-    for r in range(r0, r1):
-        c = c0
-        while c < c1:
-            if grid[r, c] != 0.0:
-                count += 1
-                while c < c1 and grid[r, c] != 0.0:
-                    c += 1
-            c += 1
-    out = np.empty((count, 3), np.int64)
+    # One pass into room for the most runs a row can hold, then the runs found are copied out.
+    most = max(0, r1 - r0) * ((max(0, c1 - c0) + 1) // 2)
+    buf = np.empty((most, 3), np.int64)
     k = 0
     for r in range(r0, r1):
+        line = grid[r]
         c = c0
         while c < c1:
-            if grid[r, c] != 0.0:
-                start = c
-                while c < c1 and grid[r, c] != 0.0:
-                    c += 1
-                out[k, 0] = r
-                out[k, 1] = start
-                out[k, 2] = c
-                k += 1
-            c += 1
-    return out
+            if line[c] == 0.0:
+                c += 1
+                continue
+            start = c
+            while c < c1 and line[c] != 0.0:
+                c += 1
+            buf[k, 0] = r
+            buf[k, 1] = start
+            buf[k, 2] = c
+            k += 1
+    return buf[:k].copy()
 
 
 def _span_sum(weight: Any, grid: Any, runs: Any, dx: int, dy: int) -> float:
