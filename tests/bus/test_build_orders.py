@@ -58,6 +58,22 @@ def arch_cell(api: httpx.Client, request: pytest.FixtureRequest) -> tuple[str, i
     return cell, int(reply["ga2"]["category"])
 
 
+def send_when_bridged(api: httpx.Client, cell: str, body: dict[str, Any], kit: Kit) -> httpx.Response:
+    """POST a build order, again while the service answers 503 ``no_bridge``, and return the first other answer.
+
+    A liveliness token declared by the test reaches the service a moment later; until then the service rightly
+    refuses the order, and a refused order sends nothing, so asking again is safe.
+    """
+    replies: list[httpx.Response] = []
+
+    def answered() -> bool:
+        replies.append(api.post(f"/cells/{cell}/build", json=body))
+        return not (replies[-1].status_code == 503 and replies[-1].json()["error"] == "no_bridge")
+
+    kit.wait_for(answered, 30, f"the service to see a bridge of cell {cell}")
+    return replies[-1]
+
+
 def memory(api: httpx.Client, cell: str) -> tuple[Any, Any]:
     return api.get(f"/cells/{cell}/categories").json(), api.get(f"/cells/{cell}").json()["observations"]
 
@@ -172,15 +188,30 @@ def test_without_a_bridge_nothing_is_sent(
     assert f"artgrid bridge --cell {cell}" in r.json()["message"]
     raw.put(f"artgrid/{cell}/build/request", json.dumps({"category": ga2, "parts": PARTS}), attachment="id=q")
     assert json.loads(errors.wait(kit)[0][1])["error"] == "no_bridge"
-    # a bridge for another cell does not count; one for every cell does
+    # a bridge for every cell serves this one; a bridge for another cell does not
     other = raw.liveliness().declare_token("artgrid/@bridges/another-cell/x")
-    assert api.post(f"/cells/{cell}/build", json={"category": ga2, "parts": PARTS}).status_code == 503
     anywhere = raw.liveliness().declare_token("artgrid/@bridges/*/y")
-    assert api.post(f"/cells/{cell}/build", json={"category": ga2, "parts": PARTS}).status_code == 200
+    order = {"category": ga2, "parts": PARTS}
+    assert send_when_bridged(api, cell, order, kit).status_code == 200
+    # `other` was declared before `anywhere` on this session, so the service knows it by now: once the
+    # wildcard's end reaches the service, the other cell's bridge alone is left, and the order is refused
     anywhere.undeclare()
+    sent, refused = 1, []
+
+    def refused_again() -> bool:
+        r = api.post(f"/cells/{cell}/build", json=order)
+        if r.status_code == 200:  # the wildcard's end is still on its way
+            nonlocal sent
+            sent += 1
+            return False
+        refused.append(r)
+        return True
+
+    kit.wait_for(refused_again, 30, "the wildcard bridge's end to reach the service")
+    assert (refused[0].status_code, refused[0].json()["error"]) == (503, "no_bridge"), refused[0].text
     other.undeclare()
     assert api.get(f"/cells/{cell}/builds/lost-1").status_code == 404
-    assert len(orders.wait(kit)) == 1
+    assert len(orders.wait(kit, sent)) == sent
     orders.sub.undeclare()
     errors.sub.undeclare()
 
@@ -203,7 +234,7 @@ def test_a_sent_order_reaches_the_bridge_key_and_its_events_come_back(
     reader = threading.Thread(target=follow, daemon=True)
     reader.start()
     time.sleep(0.5)  # let the stream subscribe before the order is sent; the assertions below wait for data
-    r = api.post(f"/cells/{cell}/build", json={"category": ga2, "parts": PARTS, "order_id": "o-1"})
+    r = send_when_bridged(api, cell, {"category": ga2, "parts": PARTS, "order_id": "o-1"}, kit)
     assert r.status_code == 200, r.text
     key, payload, _ = orders.wait(kit)[0]
     assert key == f"artgrid/{cell}/build" and json.loads(payload) == r.json()
@@ -235,6 +266,8 @@ def test_zenoh_plan_get_and_build_request_put(
     token = raw.liveliness().declare_token(f"artgrid/@bridges/{cell}/test")
     orders = Collector(raw, f"artgrid/{cell}/build")
     errors = Collector(raw, f"artgrid/{cell}/error")
+    # a first order over REST, once the service sees the bridge, so the put below cannot race the token
+    assert send_when_bridged(api, cell, {"category": ga2, "parts": PARTS, "order_id": "z-0"}, kit).status_code == 200
     replies = list(raw.get(f"artgrid/{cell}/plan", payload=json.dumps({"category": ga2, "parts": PARTS}), timeout=30))
     assert len(replies) == 1 and replies[0].ok is not None
     planned = json.loads(replies[0].ok.payload.to_bytes())
@@ -243,12 +276,12 @@ def test_zenoh_plan_get_and_build_request_put(
     assert bad[0].err is not None and json.loads(bad[0].err.payload.to_bytes())["error"] == "parts_missing"
 
     raw.put(f"artgrid/{cell}/build/request", json.dumps({"category": ga2, "parts": PARTS, "order_id": "z-1"}))
-    assert json.loads(orders.wait(kit)[0][1])["order_id"] == "z-1"
+    assert [json.loads(payload)["order_id"] for _, payload, _ in orders.wait(kit, 2)] == ["z-0", "z-1"]
     assert api.get(f"/cells/{cell}/builds/z-1").json()["state"] == "sent"
     raw.put(f"artgrid/{cell}/build/request", json.dumps({"category": 999, "parts": PARTS}), attachment="id=r-9")
     _, body, attachment = errors.wait(kit)[0]
     assert json.loads(body)["error"] == "unknown_category" and attachment == "id=r-9"
-    assert len(orders.samples) == 1
+    assert len(orders.samples) == 2
     orders.sub.undeclare()
     errors.sub.undeclare()
     token.undeclare()
