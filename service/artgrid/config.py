@@ -23,7 +23,7 @@ _REGISTRATIONS = ("none", "centroid", "align")
 #: Largest alignment window (units per axis); the search's cost grows with it.
 MAX_ALIGN_WINDOW = 48
 #: The align policies this build knows, oldest first (see ``ARTgridConfig.align_policy``); the last is the default.
-ALIGN_POLICIES = (1,)
+ALIGN_POLICIES = (1, 2)
 ALIGN_POLICY = ALIGN_POLICIES[-1]
 _ALIASES = {
     "rho1": "ga1.vigilance",
@@ -206,7 +206,9 @@ class ARTgridConfig:
         replays under the rules it learned by: every version in :data:`ALIGN_POLICIES` stays selectable, a new
         configuration takes the newest, :meth:`from_dict` reads a configuration without this key as 1 (the
         rules of the builds before the key existed), and a version this build does not know is refused with a
-        ValueError naming it. It has no effect with centroid registration or ``align_window=0``.
+        ValueError naming it. It has no effect with centroid registration or ``align_window=0``. Version 1:
+        Ga2 takes its best passing child by score; version 2 (default): by score plus a commitment margin
+        that prefers a child learned many times over a newer sibling scoring slightly higher (see ``network``).
     flat : bool
         Comparison mode without Ga1: Ga2 is searched over all its categories.
     choice : {"score", "fuzzy"}

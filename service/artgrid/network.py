@@ -39,6 +39,18 @@ Decisions where the paper and design are silent:
   - the best child aligned only when it matches partially (chosen): clean as with no child aligned,
     perturbed 100 / 98.4 / 98.2 / 94.7 %, Ga2 0.86 / 1.29 / 0.91 / 1.23x its clean counts.
 
+- Commitment (``align_policy`` 2, the default; 1 is the choice by score alone, kept for memories learned with it):
+  Ga2 takes, among its passing reported children, the one with the highest score plus ``COMMITMENT * (1 - 1 / n)``,
+  ``n`` the times it was learned (see :func:`committed`). A prototype averaged over many members resonates with
+  each of them less than a sibling founded later as the copy of one member does: at 111 perturbed inputs 55 of the
+  59 misses of policy 1 (10 runs) were members whose test pass chose such a sibling, most by 0.01-0.05 in score.
+  Measured at 111 perturbed inputs (10 runs, both-level score; policy 1: 94.7 %): a margin of 0.02 / 0.03 / 0.045 /
+  0.05 / 0.06 / 0.07 / 0.08 gave 95.8 / 96.1 / 96.7 / 96.9 / 97.0 / 97.0 / 96.7 % (0.06 chosen); ``margin *
+  log(n)`` 0.01 / 0.015 / 0.02: 96.0 / 96.7 / 97.0 %; ``margin * (1 - (1 - beta2) ** (n - 1))`` 0.06 / 0.1: 96.2 /
+  96.6 %; a tolerance instead of a margin (among children within ``tol`` of the best, the one learned most often,
+  or the oldest) 0.005-0.05: 95.2-96.6 %; a child that passes in full preferred over one that passes only as a
+  partial match: 92.8 % (within 0.03: 94.3 %).
+
   A winner
   learns at its shift; a new Ga1 category copies the input at the centroid guess, a new Ga2 child at its
   parent's shift. The result's ``offset`` is the centroid offset plus the shift of the reported Ga2 category (the Ga1
@@ -69,9 +81,12 @@ from .resonance import support_box
 from .results import ARTgridResult, Candidate, CategoryView, LevelResult
 from .shadow import shadow_levels
 
-__all__ = ["ARTgrid"]
+__all__ = ["ARTgrid", "committed"]
 
 STATE_FORMAT = "artgrid-state/1"
+#: Largest preference (in score) of ``align_policy >= 2`` for a Ga2 child learned many times over a newer
+#: sibling (see :func:`committed` and the module docstring).
+COMMITMENT = 0.06
 
 
 class _Prepared:
@@ -327,7 +342,10 @@ class ARTgrid:
         # Ga2 scores the children where Ga1 resonated (they were learned in that frame); only a best child that
         # matches there partially is aligned (a missing or extra block moves Ga1's frame, see the module docstring).
         s2 = self._ga2.search(rows, f2.grid, f2.box, f2.norm, f2.objects, cfg.ga2, cfg.choice, cfg.choice_alpha, None)
-        return s1, self._partial(prep, self._align_partial(prep, s2, f2), f2), f2
+        s2 = self._partial(prep, self._align_partial(prep, s2, f2), f2)
+        if cfg.align_policy >= 2 and prep.window > 0 and cfg.choice == "score":
+            s2 = committed(s2, self._ga2.counts)
+        return s1, s2, f2
 
     def _align_partial(self, prep: _Prepared, s2: Search, f2: _Frame) -> Search:
         """Ga2's search with its best child aligned if that child matches ``f2`` only partially.
@@ -575,6 +593,27 @@ class ARTgrid:
         assembly = tuple(mto[i] for i in sequence) if sequence is not None else ()
         recognized = ga2.passed if self._config.flat else (ga1.passed and ga2.passed)
         return ARTgridResult(ga1, ga2, c1, c2, mto, sequence, assembly, offset, recognized)
+
+
+def committed(search: Search, counts: Sequence[int], margin: float = COMMITMENT) -> Search:
+    """``search`` with its winner chosen among its passing reported candidates by score plus commitment.
+
+    A candidate learned ``n`` times counts ``margin * (1 - 1 / n)`` above its score (ties by row); the
+    ranking and every score stay as they are, only the winner may change. Nothing changes without a winner.
+
+    Examples
+    --------
+    >>> old, new = Scored(0, 0.8, 0.1, 0.85, True), Scored(1, 0.82, 0.1, 0.87, True)
+    >>> committed(Search(new, (new, old)), [5, 1]).winner.row     # 0.85 + 0.048 against 0.87 + 0
+    0
+    >>> committed(Search(new, (new, old)), [1, 1]).winner.row     # no commitment on either side
+    1
+    """
+    if search.winner is None:
+        return search
+    passing = [s for s in search.ranked if s.passed]
+    pick = max(passing, key=lambda s: (s.score + margin * (1.0 - 1.0 / counts[s.row]), -s.row))
+    return search if pick is search.winner else Search(pick, search.ranked)
 
 
 def _empty(cfg: LevelConfig) -> LevelResult:

@@ -50,7 +50,9 @@ class ARTgridResult:
 
     In flat mode ``ga1`` is ``LevelResult(None, 0, 0, 0, rho1, False, False)`` with no candidates,
     and ``recognized`` is ``ga2.passed``. Poses in ``mto`` and ``assembly`` are in the registered
-    frame; subtract ``offset`` to return to the observation's frame.
+    frame; subtract ``offset`` to return to the observation's frame. Candidates are ranked by score; the
+    level's category is not always the first of them (Fuzzy ART choice; Ga2's commitment margin with
+    ``align_policy`` 2, see ``network``).
     """
 
     ga1: LevelResult

@@ -153,3 +153,24 @@ def test_registration_config_values_and_memories_learned_before_alignment() -> N
     for bad in ({"registration": "middle"}, {"align_window": -1}, {"align_window": 49}, {"align_window": 2.5}):
         with pytest.raises(ValueError, match=r"registration|align_window"):
             ARTgridConfig(**bad)  # type: ignore[arg-type]
+
+
+def test_align_policy_2_prefers_committed_children_and_a_config_without_the_field_replays_policy_1() -> None:
+    s = generate_set(45, n_families=5, seed=0, config=GeneratorConfig(p_drop=0.2, p_add=0.2))
+
+    def learned(config: ARTgridConfig) -> tuple[list[int | None], dict[str, object]]:
+        net = ARTgrid(config)
+        got = [net.learn(st.grid, st.mto).ga2.category for st in s.structures]
+        return got, net.state_dict()
+
+    first, state1 = learned(ARTgridConfig(align_policy=1))
+    newest, _ = learned(ARTgridConfig())
+    assert ARTgridConfig().align_policy == 2
+    # The two rules choose differently for some members of this set (a committed child over a newer sibling).
+    assert first != newest
+    # A stored configuration written before the field existed replays as it learned: policy 1, event for event.
+    stored = dict(state1["config"])  # type: ignore[call-overload]
+    del stored["align_policy"]
+    replayed, state = learned(ARTgridConfig.from_dict(stored))
+    assert replayed == first
+    assert all(np.array_equal(np.asarray(state[k]), np.asarray(v)) for k, v in state1.items() if k != "config")
