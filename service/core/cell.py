@@ -84,6 +84,9 @@ class QueuedLearn:
     created: bool
     reply: asyncio.Future[schemas.ObserveReply]
     context: contextvars.Context
+    #: the scene rendered on a grid of ``shape`` while it waited (None: not rendered, the writer renders it)
+    grid: npt.NDArray[np.float32] | None = None
+    shape: tuple[int, int] | None = None
 
 
 class _Buffer:

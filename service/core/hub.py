@@ -20,6 +20,7 @@ Decisions where the contract is silent:
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import contextvars
 import dataclasses
 import fnmatch
@@ -624,6 +625,11 @@ class CellHub:
             cell, created = await self._get_or_create(name, client)
             item = QueuedLearn(scene, objs, sequence, source, logged, seen, disappeared, created,
                            asyncio.get_running_loop().create_future(), contextvars.copy_context())
+            # Rendered here, beside whatever the writer is learning (the renderer releases the interpreter lock
+            # for most of its time), not by the writer in turn; a failure is left to the writer, which answers it.
+            shape = cell.front.config.shape
+            with contextlib.suppress(Exception):
+                item.grid, item.shape = await asyncio.to_thread(grid_for, scene, shape, self.catalog), shape
             cell.queue.append(item)
             async with cell.writer:
                 # A batch holds at most --learn-batch events: learn batches until this event has its answer.
@@ -665,13 +671,17 @@ class CellHub:
         def grids() -> list[npt.NDArray[np.float32] | Exception]:
             out: list[npt.NDArray[np.float32] | Exception] = []
             for it in batch:
+                if it.grid is not None and it.shape == shape:
+                    out.append(it.grid)
+                    continue
                 try:
                     out.append(grid_for(it.scene, shape, self.catalog))
                 except Exception as exc:  # this event's own failure, answered alone
                     out.append(exc)
             return out
 
-        rendered = await asyncio.to_thread(grids)
+        ready = all(it.grid is not None and it.shape == shape for it in batch)
+        rendered = grids() if ready else await asyncio.to_thread(grids)
         for it, g in zip(batch, rendered, strict=True):
             if isinstance(g, Exception):
                 it.reply.set_exception(g)
