@@ -276,6 +276,36 @@ async def _in_process(data_dir: Path, recognize: list[dict[str, Any]], learn: li
     return out
 
 
+def _learn_label(key: str) -> str:
+    """``learn_single_16cells_c16`` -> ``--learn-batch 1, 16cells, clients 16`` (group commit: ``learn_c16``)."""
+    design, _, rest = key.removeprefix("learn").rpartition("_c")
+    single = design.startswith("_single")
+    where = design.removeprefix("_single").strip("_")
+    return ", ".join(p for p in ("--learn-batch 1" if single else "group commit", where, f"clients {rest}") if p)
+
+
+def _cpu_seconds(pid: int) -> float | None:
+    """User + system CPU time of process ``pid`` so far (None where /proc is not there)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _with_server_cpu(
+    proc: subprocess.Popen[bytes], url: str, bodies: list[dict[str, Any]], clients: int
+) -> dict[str, float]:
+    """:func:`_http_run`'s figures, with the server's CPU time per request during it (``server_cpu_ms``) where
+    known."""
+    before = _cpu_seconds(proc.pid)
+    got = asyncio.run(_http_run(url, bodies, clients))
+    after = _cpu_seconds(proc.pid)
+    if before is not None and after is not None and got["requests"]:
+        got["server_cpu_ms"] = (after - before) / got["requests"] * 1e3
+    return got
+
+
 def _start_server(data_dir: Path, port: int, log: Path, extra: tuple[str, ...] = ()) -> subprocess.Popen[bytes]:
     import httpx
 
@@ -406,9 +436,9 @@ def main(argv: list[str]) -> int:
                 url = f"http://127.0.0.1:{port}"
             for i, c in enumerate(levels):
                 chunk = learn_all[i * args.learn_requests : (i + 1) * args.learn_requests]
-                http[f"learn{design}_c{c}"] = asyncio.run(_http_run(url, chunk, c))
+                http[f"learn{design}_c{c}"] = _with_server_cpu(proc, url, chunk, c)
             asyncio.run(_http_run(url, warm, many))
-            http[f"learn{design}_{many}cells_c{many}"] = asyncio.run(_http_run(url, spread, many))
+            http[f"learn{design}_{many}cells_c{many}"] = _with_server_cpu(proc, url, spread, many)
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=60)
         proc = None
@@ -471,6 +501,10 @@ def main(argv: list[str]) -> int:
         if before:
             print(f"{key.replace('learn_', 'learn, ').replace('_c', ', clients ')}: group commit / one transaction "
                   f"per event {http[key]['rps'] / before['rps']:.1f}x req/s")
+    cpu = [(k, v["server_cpu_ms"]) for k, v in http.items() if k.startswith("learn") and "server_cpu_ms" in v]
+    if cpu:
+        print("learn, the server's CPU time per request (user + system, its process): " + ", ".join(
+            f"{_learn_label(k)} {ms:.1f} ms" for k, ms in cpu))
     if args.store:
         from service.bench.store import store_figures
 

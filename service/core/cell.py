@@ -18,7 +18,9 @@ that learned the same events itself, array for array).
 Measured at 140 categories per level (200 x 200 grid): a learn event takes 5-10 ms, the catch-up's copy
 0.4-0.8 ms (about 100 ms once per doubling of a level's capacity, as the learn that grows it), a full
 ``ARTgrid.copy()`` about 100 ms. Learning the event a second time, the earlier catch-up, doubled the CPU per
-event, and the CPU, not the fsync, bounds how many learns a second the service takes.
+event, and the CPU, not the fsync, bounds how many learns a second the service takes: with 16 clients on one
+cell (``artgrid bench service``, 100 categories at the start, shared machine) 79.7 learns/s and 12.7 ms of the
+server's CPU per learn against 55.1 and 17.5 ms with the second learn.
 
 Copy-on-write (``ARTgrid.copy()`` per event) was the alternative: a copy grows with the memory, while a
 learn's cost is dominated by the search. The price of double buffering is twice the memory.
