@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import threading
-import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -13,16 +12,6 @@ import pytest
 import zenoh
 
 from schemas import ErrorReply, ObserveReply
-
-SCENE = [
-    {"type": "beam", "x": 100.0, "y": 110.0, "rotation": 0.0},
-    {"type": "cube", "x": 90.0, "y": 90.0, "rotation": 0.0},
-    {"type": "cube", "x": 110.0, "y": 90.0, "rotation": 0.0},
-]
-OTHER_SCENE = [
-    {"type": "cylinder", "x": 60.0, "y": 60.0, "rotation": 0.0},
-    {"type": "prism", "x": 140.0, "y": 150.0, "rotation": 30.0},
-]
 
 
 @pytest.fixture(scope="module")
@@ -32,14 +21,6 @@ def pooled(tmp_path_factory: pytest.TempPathFactory, kit: Any) -> Iterator[Any]:
         yield svc
     finally:
         svc.stop()
-
-
-def _wait(predicate: Any, timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}")
-        time.sleep(0.02)
 
 
 def test_puts_are_answered_in_arrival_order_around_a_learn(pooled: Any, kit: Any) -> None:
@@ -61,23 +42,23 @@ def test_puts_are_answered_in_arrival_order_around_a_learn(pooled: Any, kit: Any
 
     sub = session.declare_subscriber(f"artgrid/{cell}/*", record)
     try:
-        replies = list(session.get(f"artgrid/{cell}/learn", payload=json.dumps({"objects": SCENE}), timeout=30))
+        replies = list(session.get(f"artgrid/{cell}/learn", payload=json.dumps({"objects": kit.SCENE}), timeout=30))
         assert replies and replies[0].ok is not None
 
         def probe() -> bool:
             session.put(f"artgrid/{cell}/observe", b"not json", attachment="id=probe")
             return "probe" in ids()
 
-        _wait(probe, 20.0, "the subscription")
+        kit.wait_for(probe, 20.0, "the subscription")
         with lock:
             seen.clear()
-        recognize = json.dumps({"objects": OTHER_SCENE, "mode": "recognize"})
-        plan = [("r", recognize)] * 12 + [("l", json.dumps({"objects": OTHER_SCENE}))] + [("r", recognize)] * 12
+        recognize = json.dumps({"objects": kit.OTHER_SCENE, "mode": "recognize"})
+        plan = [("r", recognize)] * 12 + [("l", json.dumps({"objects": kit.OTHER_SCENE}))] + [("r", recognize)] * 12
         plan.insert(5, ("bad", json.dumps({"objects": [], "mode": "recognize"})))
         for i, (_, body) in enumerate(plan):
             session.put(f"artgrid/{cell}/observe", body, attachment=f"id={i}",
                         congestion_control=zenoh.CongestionControl.BLOCK)  # fmt: skip
-        _wait(lambda: len([i for i in ids() if i.isdigit()]) >= len(plan), 60.0, "every publication")
+        kit.wait_for(lambda: len([i for i in ids() if i.isdigit()]) >= len(plan), 60.0, "every publication")
         got = [(topic, payload, i) for (topic, payload, _), i in zip(seen, ids(), strict=True) if i.isdigit()]
         assert [int(i) for _, _, i in got] == list(range(len(plan)))  # one each, in arrival order
         learned_at = next(k for k, (kind, _) in enumerate(plan) if kind == "l")
