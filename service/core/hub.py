@@ -625,12 +625,14 @@ class CellHub:
             cell, created = await self._get_or_create(name, client)
             item = QueuedLearn(scene, objs, sequence, source, logged, seen, disappeared, created,
                            asyncio.get_running_loop().create_future(), contextvars.copy_context())
-            # Rendered here, beside whatever the writer is learning (the renderer releases the interpreter lock
-            # for most of its time), not by the writer in turn; a failure is left to the writer, which answers it.
+            # Queued first, so the cell learns its events in arrival order whichever renders first. Then rendered
+            # here, beside whatever the writer is learning (the renderer releases the interpreter lock for most of
+            # its time), not by the writer in turn; a writer that takes the event before its grid is ready renders
+            # it itself, and a failure is left to the writer, which answers it.
+            cell.queue.append(item)
             shape = cell.front.config.shape
             with contextlib.suppress(Exception):
                 item.grid, item.shape = await asyncio.to_thread(grid_for, scene, shape, self.catalog), shape
-            cell.queue.append(item)
             async with cell.writer:
                 # A batch holds at most --learn-batch events: learn batches until this event has its answer.
                 while not item.reply.done():
