@@ -29,7 +29,9 @@ What it measures, honestly:
   compares with.
 - Then each model sees ``repeats`` fresh variants: first ``recognize`` on each (nothing changes),
   then ``learn`` on each, applied to a copy of the memory. The models take turns per
-  observation, so load from other processes falls on all of them alike. Times are per call,
+  observation, so load from other processes falls on all of them alike; the order of the turns
+  rotates from one observation to the next, so that no model always follows the one that has just
+  emptied the caches (Fuzzy ART's or the flat search's sweep of its whole memory). Times are per call,
   wall clock (``time.perf_counter``), and include validation, registration and the shadow
   transform. Rendering the inputs is not timed.
 """
@@ -130,13 +132,27 @@ def _build(n: int, overrides: dict[str, Any], seed: int, registration: str = "al
     return net
 
 
-def _times(fn: Callable[[Any], Any], items: Sequence[Any]) -> list[float]:
+def _times(fn: Callable[..., Any], items: Sequence[Any], star: bool = False) -> list[float]:
     out = []
     for item in items:
         t0 = time.perf_counter()
-        fn(item)
+        if star:
+            fn(*item)
+        else:
+            fn(item)
         out.append((time.perf_counter() - t0) * 1e3)
     return out
+
+
+def _turns(i: int) -> tuple[str, ...]:
+    """The order the models are timed in on observation ``i``: :data:`MODES` rotated by ``i``.
+
+    Whichever model runs right after Fuzzy ART (which reads its whole ~640 MB memory at 1000 categories) or
+    the exhaustive flat search meets cold caches; in a fixed order that was always the two-level network.
+    Rotating the start gives every model each place equally often.
+    """
+    k = i % len(MODES)
+    return MODES[k:] + MODES[:k]
 
 
 def _p95(values: Sequence[float]) -> float:
@@ -160,8 +176,8 @@ def run(sizes: Sequence[int], repeats: int, seed: int = 0, out: Callable[[str], 
         registration: str = "align") -> list[Row]:
     """Build the memories, time them and return one row per (mode, size).
 
-    The models are timed in turn on each observation (two-level, centroid, ..., Fuzzy ART, then
-    the next observation), so that a change of load on a shared machine affects them alike.
+    The models are timed in turn on each observation, the order rotated by one from each observation
+    to the next (see :func:`_turns`), so that a change of load on a shared machine affects them alike.
     """
     rows: list[Row] = []
     for n in sizes:
@@ -184,14 +200,18 @@ def run(sizes: Sequence[int], repeats: int, seed: int = 0, out: Callable[[str], 
         learners = {mode: net.copy() for mode, net in nets.items()}
         recog: dict[str, list[float]] = {m: [] for m in MODES}
         learn: dict[str, list[float]] = {m: [] for m in MODES}
-        for grid, objs in tests:
-            for mode, net in nets.items():
-                recog[mode] += _times(lambda t: net.recognize(t[0], t[1]), [(grid, objs)])  # noqa: B023
-            recog["fuzzy-art"] += _times(art.recognize, [grid])
-        for grid, objs in tests:
-            for mode, net in learners.items():
-                learn[mode] += _times(lambda t: net.learn(t[0], t[1]), [(grid, objs)])  # noqa: B023
-            learn["fuzzy-art"] += _times(art.learn, [grid])
+        for i, (grid, objs) in enumerate(tests):
+            for mode in _turns(i):
+                if mode == "fuzzy-art":
+                    recog[mode] += _times(art.recognize, [grid])
+                else:
+                    recog[mode] += _times(nets[mode].recognize, [(grid, objs)], star=True)
+        for i, (grid, objs) in enumerate(tests):
+            for mode in _turns(i):
+                if mode == "fuzzy-art":
+                    learn[mode] += _times(art.learn, [grid])
+                else:
+                    learn[mode] += _times(learners[mode].learn, [(grid, objs)], star=True)
         for mode in MODES[:-1]:
             rows.append(_row(mode, nets[mode].n_ga2, learn[mode], recog[mode]))
         rows.append(_row("fuzzy-art", n, learn["fuzzy-art"], recog["fuzzy-art"]))
