@@ -433,7 +433,6 @@ class _Bounded:
             self.bound = m_top.copy()
         self.known: dict[int, tuple[float, float, float]] = {}  # k -> (|I ^ W|, m, bound of m' with that m)
         self.shifts: dict[int, Shift] = {}
-        self.moved: dict[Shift, Objects] = {}  # the objects at each aligned candidate's shift
 
     def resonance(self, k: int) -> tuple[float, float, float]:
         """Exact |I ^ W| and m of candidate ``k`` (at shift (0, 0) unless aligned), and m' bounded with it."""
@@ -449,12 +448,7 @@ class _Bounded:
         cfg = self.cfg
         shift = self.shifts.get(k, (0, 0))
         if len(self.objects):
-            seen = self.objects
-            if k in self.shifts:
-                moved = self.moved.get(shift)
-                if moved is None:
-                    moved = self.moved[shift] = self.objects.shifted(*shift)
-                seen = moved
+            seen = self.objects.shifted(*shift) if k in self.shifts else self.objects
             checks = mtoc(seen, self.lv.mtos[self.row_list[k]], cfg.d_min, cfg.d_max, float(self.share[k]))
             gain, score = adapted(mk, checks, cfg.ras_weights, cfg.ras_limit)
         else:

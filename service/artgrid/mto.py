@@ -51,6 +51,9 @@ class Objects:
     # ``np.unique(types, return_counts=True)``, once (the bounds and checks of every candidate ask for it).
     _counts: list[tuple[npt.NDArray[np.int64], npt.NDArray[np.intp]]] = field(
         default_factory=list, init=False, repr=False, compare=False)
+    # The inputs :meth:`shifted` made, by shift: an event scores, aligns and learns at a few shifts, several times
+    # each, and one object per shift also lets :func:`assign` keep its answers across them.
+    _moved: dict[tuple[float, float], Objects] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @classmethod
     def empty(cls) -> Objects:
@@ -70,11 +73,17 @@ class Objects:
         return self._counts[0]
 
     def shifted(self, dx: float, dy: float) -> Objects:
-        poses = self.poses.copy()
-        poses[:, 0] += dx
-        poses[:, 1] += dy
-        out = Objects(self.types.copy(), poses)
-        out._counts.extend(self._counts)  # the same types
+        """The objects moved by ``(dx, dy)``, kept: the same shift returns the same object (never written, like
+        every ``Objects``; see :func:`assign`)."""
+        key = (dx, dy)
+        out = self._moved.get(key)
+        if out is None:
+            poses = self.poses.copy()
+            poses[:, 0] += dx
+            poses[:, 1] += dy
+            out = Objects(self.types.copy(), poses)
+            out._counts.extend(self._counts)  # the same types
+            self._moved[key] = out
         return out
 
 
