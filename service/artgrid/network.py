@@ -136,7 +136,7 @@ class _Prepared:
             if shift != (0, 0):
                 moved = None if box is None else (box[0] + shift[1], box[1] + shift[1], box[2] + shift[0],
                                                   box[3] + shift[0])
-                grid = shift_grid(grid, *shift)
+                grid = shift_grid(grid, shift[0], shift[1], box)
                 if moved is not None and moved[0] >= 0 and moved[2] >= 0 and moved[1] <= grid.shape[0] \
                         and moved[3] <= grid.shape[1]:
                     # Nothing left the grid: the support moved whole and its sum is the same sum (exact, see

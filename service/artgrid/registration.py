@@ -23,23 +23,27 @@ def _round(value: float) -> int:
     return math.floor(value + 0.5)
 
 
-def shift_grid(grid: npt.NDArray[np.float32], dx: int, dy: int) -> npt.NDArray[np.float32]:
+def shift_grid(grid: npt.NDArray[np.float32], dx: int, dy: int, box: tuple[int, int, int, int] | None = None
+               ) -> npt.NDArray[np.float32]:
     """Return ``grid`` moved by ``dx`` columns and ``dy`` rows; content leaving the grid is dropped.
+
+    ``box`` = (r0, r1, c0, c1), when given, holds every nonzero cell of ``grid``: only it is copied.
 
     Examples
     --------
     >>> shift_grid(np.array([[1.0, 0.0, 0.0]], np.float32), 2, 0).tolist()
     [[0.0, 0.0, 1.0]]
+    >>> shift_grid(np.array([[0.0, 1.0, 0.0]], np.float32), -1, 0, (0, 1, 1, 2)).tolist()
+    [[1.0, 0.0, 0.0]]
     """
     rows, cols = grid.shape
     out = np.zeros_like(grid)
-    if abs(dx) >= cols or abs(dy) >= rows:
-        return out
-    src_r = slice(max(0, -dy), rows - max(0, dy))
-    dst_r = slice(max(0, dy), rows - max(0, -dy))
-    src_c = slice(max(0, -dx), cols - max(0, dx))
-    dst_c = slice(max(0, dx), cols - max(0, -dx))
-    out[dst_r, dst_c] = grid[src_r, src_c]
+    r0, r1, c0, c1 = (0, rows, 0, cols) if box is None else box
+    # Source cells whose destination is on the grid, within the box.
+    sr0, sr1 = max(r0, -dy), min(r1, rows - dy)
+    sc0, sc1 = max(c0, -dx), min(c1, cols - dx)
+    if sr0 < sr1 and sc0 < sc1:
+        out[sr0 + dy:sr1 + dy, sc0 + dx:sc1 + dx] = grid[sr0:sr1, sc0:sc1]
     return out
 
 
