@@ -21,7 +21,7 @@ import numpy.typing as npt
 
 __all__ = ["BLOCK", "block_bounds", "block_shape", "block_sums", "checked_quantize", "compass", "intersect_at",
            "intersect_rows", "intersect_spans", "learned_weights", "nonzero_box", "object_bounds", "pair_costs",
-           "shadow", "shadow_into", "spans", "type_bounds", "type_keys", "typed_pairs"]
+           "partial_cut", "shadow", "shadow_into", "spans", "type_bounds", "type_keys", "typed_pairs"]
 
 # Side of the square blocks whose sums bound |I ^ W| before any cell is read: per block,
 # sum min(I, W) <= min(sum I, sum W). 8 was the best trade between the bound's tightness and its
@@ -480,6 +480,84 @@ def _compass(weight: Any, weight_norm: float, grid: Any, runs: Any, norm: float,
     return out
 
 
+def _cut_mask(region: Any, lone: Any, kept: Any, reach2: float, mask: Any) -> None:
+    """``mask[i, j]`` (region r0..r1 x c0..c1): the cell centre's squared distance to the nearest ``lone`` centre
+    is below ``reach2`` and below that to the nearest ``kept`` centre.
+
+    Each squared distance is rounded as numpy rounds ``(x - cx) ** 2 + (y - cy) ** 2`` (the row's
+    ``(y - cy) ** 2`` once, as numpy's broadcast computes it once); compiled without fast-math flags, so the
+    comparisons are numpy's.
+    """
+    r0 = region[0]
+    c0 = region[2]
+    w = mask.shape[1]
+    xs = np.empty(w, np.float64)
+    for j in range(w):
+        xs[j] = (c0 + j) + 0.5
+    near = np.empty(w, np.float64)
+    other = np.empty(w, np.float64)
+    for i in range(mask.shape[0]):
+        y = (r0 + i) + 0.5
+        near[:] = np.inf
+        other[:] = np.inf
+        for q in range(lone.shape[0]):
+            cx = lone[q, 0]
+            dy = y - lone[q, 1]
+            dy2 = dy * dy
+            for j in range(w):
+                dx = xs[j] - cx
+                d = dx * dx + dy2
+                near[j] = d if d < near[j] else near[j]
+        for q in range(kept.shape[0]):
+            cx = kept[q, 0]
+            dy = y - kept[q, 1]
+            dy2 = dy * dy
+            for j in range(w):
+                dx = xs[j] - cx
+                d = dx * dx + dy2
+                other[j] = d if d < other[j] else other[j]
+        for j in range(w):
+            mask[i, j] = near[j] < reach2 and near[j] < other[j]
+
+
+def _cut_sums(weight: Any, grid: Any, box: Any, region: Any, mask: Any, out: Any) -> None:
+    """Into ``out``: the cells of ``mask`` set, sum min(W, I) over ``box``, and over the cells of ``mask`` (at
+    ``region``'s corner) sum min(W, I), sum I and sum W (exact in any order, see the module docstring)."""
+    r0 = region[0]
+    c0 = region[2]
+    count = 0
+    cut_inter = 0.0
+    cut_i = 0.0
+    cut_w = 0.0
+    for i in range(mask.shape[0]):
+        wr = weight[r0 + i, c0:c0 + mask.shape[1]]
+        gr = grid[r0 + i, c0:c0 + mask.shape[1]]
+        mr = mask[i]
+        for j in range(mask.shape[1]):
+            on = mr[j]
+            u = np.float64(wr[j]) if on else 0.0
+            v = np.float64(gr[j]) if on else 0.0
+            count += 1 if on else 0
+            cut_inter += u if u < v else v
+            cut_i += v
+            cut_w += u
+    inter = 0.0
+    for r in range(box[0], box[1]):
+        wr = weight[r, box[2]:box[3]]
+        gr = grid[r, box[2]:box[3]]
+        line = 0.0
+        for c in range(box[3] - box[2]):
+            u = wr[c]
+            v = gr[c]
+            line += np.float64(u if u < v else v)
+        inter += line
+    out[0] = count
+    out[1] = inter
+    out[2] = cut_inter
+    out[3] = cut_i
+    out[4] = cut_w
+
+
 def _shadow(window: Any, coeffs: Any, r0: int, c0: int, out: Any, stats: Any) -> None:
     """The shadow transforms of ``window`` for several levels at once (see ``shadow.shadow_transforms``).
 
@@ -743,6 +821,10 @@ _SPAN_MATH = {"reassoc", "nnan", "ninf", "nsz"}
 _ssum = numba.njit(_real(_f32_2d, _f32_2d, _i64_2d, _int, _int), fastmath=_SPAN_MATH, **_OPTS)(_span_sum)
 _skept = numba.njit(_real(_f32_2d, _i64_2d, _int, _int), fastmath=_SPAN_MATH, **_OPTS)(_span_kept)
 _ispans = numba.njit(_f64_1d(_f32_3d, _i64_1d, _f32_2d, _i64_2d), **_OPTS)(_intersect_spans)
+_bool_2d = numba.types.Array(numba.boolean, 2, "C")
+_cut_mask_k = numba.njit(numba.void(_i64_1d, _f64_2d, _f64_2d, _real, _bool_2d), **_OPTS)(_cut_mask)
+_cut_sums_k = numba.njit(numba.void(_f32_2d, _f32_2d, _i64_1d, _i64_1d, _bool_2d, _f64_1d), fastmath=_SPAN_MATH,
+                         **_OPTS)(_cut_sums)
 _shadow_k = numba.njit(numba.void(_f32_2d, _f32_2d, _int, _int, _f32_3d, _f64_2d), **_OPTS)(_shadow)
 _compass_k = numba.njit(
     _f64_1d(_f32_2d, _real, _f32_2d, _i64_2d, _real, _int, _int, _int, _int, _int, _int, _real, numba.boolean,
@@ -901,6 +983,24 @@ def compass(weight: npt.NDArray[np.float32], weight_norm: float, grid: npt.NDArr
     got = _compass_k(weight, float(weight_norm), grid, runs, float(norm), x0, x1, y0, y1, start[0], start[1],
                      float(start_inter), bool(inside), steps, moves)
     return (int(got[0]), int(got[1])), float(got[2]), float(got[3])
+
+
+def partial_cut(weight: npt.NDArray[np.float32], grid: npt.NDArray[np.float32], box: tuple[int, int, int, int],
+                region: tuple[int, int, int, int], lone: npt.NDArray[np.float64], kept: npt.NDArray[np.float64],
+                reach: float) -> tuple[npt.NDArray[np.bool_], int, float, float, float, float]:
+    """The left-out cells of a partial match in ``region`` and its sums (see :func:`_cut_mask`, :func:`_cut_sums`).
+
+    Returns ``(mask, cells left out, |I ^ W| over box, |I ^ W| left out, |I| left out, |W| left out)``: what
+    ``partial.cut_reference`` computes with numpy, bit for bit.
+    """
+    r0, r1, c0, c1 = region
+    mask = np.empty((r1 - r0, c1 - c0), np.bool_)
+    out = np.empty(5, np.float64)
+    where = np.array(region, np.int64)
+    _cut_mask_k(where, np.ascontiguousarray(lone, np.float64), np.ascontiguousarray(kept, np.float64),
+                float(reach * reach), mask)
+    _cut_sums_k(weight, grid, np.array(box, np.int64), where, mask, out)
+    return mask, int(out[0]), float(out[1]), float(out[2]), float(out[3]), float(out[4])
 
 
 def shadow(window: npt.NDArray[np.float32], coeffs: npt.NDArray[np.float32]) -> npt.NDArray[np.float32]:

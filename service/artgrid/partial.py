@@ -37,10 +37,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from . import kernels
 from .mto import MTO, Objects, assign
 from .resonance import Box
 
-__all__ = ["MIN_PAIRED", "SOLID", "Partial", "partial_match"]
+__all__ = ["MIN_PAIRED", "SOLID", "Partial", "cut_reference", "partial_match"]
 
 #: Stored entries below this activity are not counted as blocks that could be missing (a block another
 #: input brought once starts at beta and fades).
@@ -86,18 +87,21 @@ def partial_match(
     True
     """
     i_idx, e_idx, dist = assign(objects, mto)
-    ok = dist < d_max
-    paired_in, paired_st = i_idx[ok], e_idx[ok]
-    if paired_in.size < MIN_PAIRED:
+    # A handful of objects: plain lists and sets beat numpy's per-call overhead here.
+    pairs = [(i, e) for i, e, d in zip(i_idx.tolist(), e_idx.tolist(), dist.tolist(), strict=True) if d < d_max]
+    if len(pairs) < MIN_PAIRED:
         return None
-    # A handful of objects: plain sets beat numpy's set routines here.
-    taken_in, taken_st = set(paired_in.tolist()), set(paired_st.tolist())
-    lone_in = np.array([k for k in range(len(objects)) if k not in taken_in], np.intp)
-    lone_st = np.array([k for k, a in enumerate(mto.activity.tolist()) if a >= SOLID and k not in taken_st], np.intp)
-    if lone_in.size + lone_st.size == 0 or lone_in.size > 1 or lone_st.size > 1:
+    taken_in, taken_st = {i for i, _ in pairs}, {e for _, e in pairs}
+    lone_in = [k for k in range(len(objects)) if k not in taken_in]
+    if len(lone_in) > 1:
         return None
+    lone_st = [k for k, a in enumerate(mto.activity.tolist()) if a >= SOLID and k not in taken_st]
+    if not (lone_in or lone_st) or len(lone_st) > 1:
+        return None
+    paired_in = np.array([i for i, _ in pairs], np.intp)
+    paired_st = np.array([e for _, e in pairs], np.intp)
     kept = np.concatenate([objects.poses[paired_in, :2], mto.poses[paired_st, :2]])
-    lone = np.concatenate([objects.poses[lone_in, :2], mto.poses[lone_st, :2]])
+    lone = np.concatenate([objects.poses[np.array(lone_in, np.intp), :2], mto.poses[np.array(lone_st, np.intp), :2]])
     rows, cols = grid.shape
     reach = 2.0 * d_max
     # The cells any unpaired block can own: within ``reach`` of its centre.
@@ -107,6 +111,25 @@ def partial_match(
     c1 = min(cols, int(np.ceil(lone[:, 0].max() + reach)) + 1)
     if r0 >= r1 or c0 >= c1:
         return None
+    mask, cells, inter, cut_inter, cut_i, cut_w = kernels.partial_cut(weight, grid, box, (r0, r1, c0, c1), lone,
+                                                                      kept, reach)
+    if cells == 0:
+        return None
+    inter -= cut_inter
+    i_norm = norm - cut_i
+    w_norm = weight_norm - cut_w
+    union = i_norm + w_norm - inter
+    if union <= 0:
+        return None
+    return Partial(inter / union, (r0, r1, c0, c1), mask, tuple(lone_in), tuple(lone_st))
+
+
+def cut_reference(
+    weight: npt.NDArray[np.float32], grid: npt.NDArray[np.float32], box: Box, region: Box,
+    lone: npt.NDArray[np.float64], kept: npt.NDArray[np.float64], reach: float,
+) -> tuple[npt.NDArray[np.bool_], int, float, float, float, float]:
+    """:func:`~service.artgrid.kernels.partial_cut` in numpy: the form the compiled pass is tested against."""
+    r0, r1, c0, c1 = region
     ys = np.arange(r0, r1, dtype=np.float64)[:, None] + 0.5
     xs = np.arange(c0, c1, dtype=np.float64)[None, :] + 0.5
 
@@ -118,16 +141,9 @@ def partial_match(
 
     to_lone = nearest(lone)
     mask = (to_lone < reach * reach) & (to_lone < nearest(kept))
-    if not mask.any():
-        return None
-    r0b, r1b, c0b, c1b = box
-    inter = float(np.minimum(weight[r0b:r1b, c0b:c1b], grid[r0b:r1b, c0b:c1b]).sum(dtype=np.float64))
+    b0, b1, b2, b3 = box
+    inter = float(np.minimum(weight[b0:b1, b2:b3], grid[b0:b1, b2:b3]).sum(dtype=np.float64))
     w_cut = weight[r0:r1, c0:c1][mask]
     i_cut = grid[r0:r1, c0:c1][mask]
-    inter -= float(np.minimum(w_cut, i_cut).sum(dtype=np.float64))
-    i_norm = norm - float(i_cut.sum(dtype=np.float64))
-    w_norm = weight_norm - float(w_cut.sum(dtype=np.float64))
-    union = i_norm + w_norm - inter
-    if union <= 0:
-        return None
-    return Partial(inter / union, (r0, r1, c0, c1), mask, tuple(lone_in.tolist()), tuple(lone_st.tolist()))
+    return (mask, int(mask.sum()), inter, float(np.minimum(w_cut, i_cut).sum(dtype=np.float64)),
+            float(i_cut.sum(dtype=np.float64)), float(w_cut.sum(dtype=np.float64)))

@@ -8,10 +8,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as hs
 
-from service.artgrid import ARTgrid, ARTgridConfig
+from service.artgrid import ARTgrid, ARTgridConfig, kernels
 from service.artgrid.mto import MTO, Objects
-from service.artgrid.partial import partial_match
+from service.artgrid.partial import cut_reference, partial_match
+from service.artgrid.quantize import quantize
 from service.artgrid.resonance import support_box
 from service.core.convert import reply_from_result
 from service.perception.grid import render
@@ -163,3 +166,25 @@ def test_centroid_cells_never_match_partially() -> None:
         net.learn(*as_input(list(blocks)))
         got = net.learn(*as_input([o for k, o in enumerate(blocks) if k != hidden]))
         assert got.ga2.created
+
+
+# Centres on and off the half-cell lattice, so that ties between a lone and a kept centre occur.
+centres = hs.lists(hs.tuples(hs.integers(-20, 80).map(lambda v: v / 2), hs.integers(-20, 80).map(lambda v: v / 2)),
+                   min_size=1, max_size=6)
+
+
+@settings(max_examples=150, deadline=None)
+@given(centres, centres, hs.integers(0, 2**32 - 1), hs.sampled_from([2.0, 7.5, 15.0]))
+def test_the_compiled_cut_is_numpys_bit_for_bit(lone: list[tuple[float, float]], kept: list[tuple[float, float]],
+                                                seed: int, d_max: float) -> None:
+    rng = np.random.default_rng(seed)
+    weight = quantize(rng.random((40, 40)) * (rng.random((40, 40)) < 0.6))
+    grid = quantize(rng.random((40, 40)) * (rng.random((40, 40)) < 0.6))
+    r0, c0 = (int(v) for v in rng.integers(0, 20, 2))
+    region = (r0, r0 + int(rng.integers(1, 21)), c0, c0 + int(rng.integers(1, 21)))
+    box = (int(rng.integers(0, 10)), int(rng.integers(30, 41)), int(rng.integers(0, 10)), int(rng.integers(30, 41)))
+    args = (weight, grid, box, region, np.array(lone), np.array(kept), 2.0 * d_max)
+    mask, *sums = kernels.partial_cut(*args)
+    ref_mask, *ref_sums = cut_reference(*args)
+    assert mask.dtype == ref_mask.dtype and np.array_equal(mask, ref_mask)
+    assert sums == ref_sums
