@@ -393,6 +393,50 @@ def _span_sum(weight: Any, grid: Any, runs: Any, dx: int, dy: int) -> float:
     return acc
 
 
+def _span_sums4(weight: Any, grid: Any, runs: Any, dxs: Any, dys: Any, out: Any) -> None:
+    """:func:`_span_sum` at the four shifts ``(dxs[q], dys[q])`` in one pass over the runs, into ``out[q]``.
+
+    Every run must stay on the grid at each of the shifts. Each input row is read once for the four (about a
+    tenth less time for the compass search than four passes); each sum is the exact sum :func:`_span_sum`
+    gives.
+    """
+    a0 = 0.0
+    a1 = 0.0
+    a2 = 0.0
+    a3 = 0.0
+    for k in range(runs.shape[0]):
+        r = runs[k, 0]
+        a = runs[k, 1]
+        b = runs[k, 2]
+        gv = grid[r, a:b]
+        w0 = weight[r + dys[0], a + dxs[0]:b + dxs[0]]
+        w1 = weight[r + dys[1], a + dxs[1]:b + dxs[1]]
+        w2 = weight[r + dys[2], a + dxs[2]:b + dxs[2]]
+        w3 = weight[r + dys[3], a + dxs[3]:b + dxs[3]]
+        l0 = 0.0
+        l1 = 0.0
+        l2 = 0.0
+        l3 = 0.0
+        for i in range(b - a):
+            v = gv[i]
+            u = w0[i]
+            l0 += np.float64(u if u < v else v)
+            u = w1[i]
+            l1 += np.float64(u if u < v else v)
+            u = w2[i]
+            l2 += np.float64(u if u < v else v)
+            u = w3[i]
+            l3 += np.float64(u if u < v else v)
+        a0 += l0
+        a1 += l1
+        a2 += l2
+        a3 += l3
+    out[0] = a0
+    out[1] = a1
+    out[2] = a2
+    out[3] = a3
+
+
 def _span_kept(grid: Any, runs: Any, dx: int, dy: int) -> float:
     """|I| of the runs' cells that stay on the grid when moved by (dx, dy)."""
     rows = grid.shape[0]
@@ -443,12 +487,45 @@ def _compass(weight: Any, weight_norm: float, grid: Any, runs: Any, norm: float,
         k_at[sy - y0, sx - x0] = kept
     hx = sx
     hy = sy
+    dxs = np.zeros(4, np.int64)
+    dys = np.zeros(4, np.int64)
+    sums = np.zeros(4, np.float64)
     for s in range(steps.shape[0] + 1):
         step = 0 if s == 0 else steps[s - 1]
         while True:
             moved = False
             bx = hx
             by = hy
+            if inside and s > 0 and moves.shape[0] <= 4:
+                # The neighbours not seen yet in one pass over the runs (up to four; a shorter list is padded
+                # with its first shift, read and not kept): the same exact sums, and with every run on the grid
+                # at every shift of the window, |I| kept is ``norm`` at each. The comparisons below then find
+                # them seen, in the same order as before.
+                n = 0
+                for q in range(moves.shape[0]):
+                    cx = hx + moves[q, 0] * step
+                    cy = hy + moves[q, 1] * step
+                    if cx < x0 or cx > x1 or cy < y0 or cy > y1 or seen[cy - y0, cx - x0]:
+                        continue
+                    dxs[n] = cx
+                    dys[n] = cy
+                    n += 1
+                if n == 1:
+                    sums[0] = _ssum(weight, grid, runs, dxs[0], dys[0])
+                elif n > 1:
+                    for p in range(n, 4):
+                        dxs[p] = dxs[0]
+                        dys[p] = dys[0]
+                    _sums4(weight, grid, runs, dxs, dys, sums)
+                for p in range(n):
+                    iy = dys[p] - y0
+                    ix = dxs[p] - x0
+                    inter = sums[p]
+                    union = norm + weight_norm - inter
+                    seen[iy, ix] = True
+                    m_at[iy, ix] = (inter / union if union > 0 else 1.0) if norm > 0 else 0.0
+                    i_at[iy, ix] = inter
+                    k_at[iy, ix] = norm
             for q in range(1 if s == 0 else moves.shape[0]):
                 cx = hx + (moves[q, 0] * step if s > 0 else 0)
                 cy = hy + (moves[q, 1] * step if s > 0 else 0)
@@ -820,6 +897,8 @@ _spans_k = numba.njit(_i64_2d(_f32_2d, _int, _int, _int, _int), **_OPTS)(_spans)
 _SPAN_MATH = {"reassoc", "nnan", "ninf", "nsz"}
 _ssum = numba.njit(_real(_f32_2d, _f32_2d, _i64_2d, _int, _int), fastmath=_SPAN_MATH, **_OPTS)(_span_sum)
 _skept = numba.njit(_real(_f32_2d, _i64_2d, _int, _int), fastmath=_SPAN_MATH, **_OPTS)(_span_kept)
+_sums4 = numba.njit(numba.void(_f32_2d, _f32_2d, _i64_2d, _i64_1d, _i64_1d, _f64_1d), fastmath=_SPAN_MATH,
+                    **_OPTS)(_span_sums4)
 _ispans = numba.njit(_f64_1d(_f32_3d, _i64_1d, _f32_2d, _i64_2d), **_OPTS)(_intersect_spans)
 _bool_2d = numba.types.Array(numba.boolean, 2, "C")
 _cut_mask_k = numba.njit(numba.void(_i64_1d, _f64_2d, _f64_2d, _real, _bool_2d), **_OPTS)(_cut_mask)
