@@ -27,11 +27,11 @@ What it measures, honestly:
   with the bounded search is ``flat-bounded``: its bounds skip most categories unread, so it shows
   how much of the hierarchy's gain the bounds alone give, but it is not the baseline the paper
   compares with.
-- Then each model sees ``repeats`` fresh variants: first ``recognize`` on each (nothing changes),
-  then ``learn`` on each, applied to a copy of the memory. The models take turns per
-  observation, so load from other processes falls on all of them alike; the order of the turns
-  rotates from one observation to the next, so that no model always follows the one that has just
-  emptied the caches (Fuzzy ART's or the flat search's sweep of its whole memory). Times are per call,
+- Then each model sees ``repeats`` fresh variants (Fuzzy ART the first ``FUZZY_REPEATS`` = 20 of them): first
+  ``recognize`` on each (nothing changes), then ``learn`` on each, applied to a copy of the memory. The models
+  take turns per observation, so load from other processes falls on all of them alike; the order of the turns
+  rotates from one observation to the next, so that no model always follows the one that has just emptied the
+  caches (Fuzzy ART's or the flat search's sweep of its whole memory). Times are per call,
   wall clock (``time.perf_counter``), and include validation, registration and the shadow
   transform. Rendering the inputs is not timed.
 """
@@ -65,6 +65,9 @@ EXHAUSTIVE = "exhaustive"  # the two-level memory searched by the reference sear
 CENTROID = "centroid"  # a two-level memory learned and searched with centroid registration
 FLAT_BOUNDED = "flat-bounded"  # the flat memory with the bounded search (``flat`` searches it exhaustively)
 MODES = ("two-level", CENTROID, EXHAUSTIVE, "flat", FLAT_BOUNDED, "fuzzy-art")
+#: Fuzzy ART is timed on at most this many of the observations: about a second a call at 1000 categories, it would
+#: otherwise take most of a run with many repeats, and its median is steady long before.
+FUZZY_REPEATS = 20
 #: The learned memories: mode -> configuration overrides.
 BUILT: dict[str, dict[str, Any]] = {"two-level": {}, CENTROID: {"registration": "centroid"}, "flat": {"flat": True}}
 
@@ -202,16 +205,16 @@ def run(sizes: Sequence[int], repeats: int, seed: int = 0, out: Callable[[str], 
         learn: dict[str, list[float]] = {m: [] for m in MODES}
         for i, (grid, objs) in enumerate(tests):
             for mode in _turns(i):
-                if mode == "fuzzy-art":
-                    recog[mode] += _times(art.recognize, [grid])
-                else:
+                if mode != "fuzzy-art":
                     recog[mode] += _times(nets[mode].recognize, [(grid, objs)], star=True)
+                elif i < FUZZY_REPEATS:
+                    recog[mode] += _times(art.recognize, [grid])
         for i, (grid, objs) in enumerate(tests):
             for mode in _turns(i):
-                if mode == "fuzzy-art":
-                    learn[mode] += _times(art.learn, [grid])
-                else:
+                if mode != "fuzzy-art":
                     learn[mode] += _times(learners[mode].learn, [(grid, objs)], star=True)
+                elif i < FUZZY_REPEATS:
+                    learn[mode] += _times(art.learn, [grid])
         for mode in MODES[:-1]:
             rows.append(_row(mode, nets[mode].n_ga2, learn[mode], recog[mode]))
         rows.append(_row("fuzzy-art", n, learn["fuzzy-art"], recog["fuzzy-art"]))
@@ -287,7 +290,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sizes", type=_sizes, default=[10, 100, 1000],
                         help=doc("memory sizes in Ga2 categories, comma-separated", default="10,100,1000"))
     parser.add_argument("--repeats", type=_positive, default=30,
-                        help=doc("timed calls per model and operation"))
+                        help=doc("timed calls per model and operation (Fuzzy ART: at most 20)"))
     parser.add_argument("--seed", type=int, default=0, help=doc("seed of the synthetic structures"))
     parser.add_argument("--registration", choices=("align", "centroid", "none"), default="align",
                         help=doc("registration of the two-level, exhaustive and flat memories (the centroid row always "
