@@ -7,7 +7,9 @@
    p99 latency. Recognize is measured twice, each on a server of its own started from the same memory: in the
    server's own process (threads, the previous design) and with ``--recognize-workers`` worker processes.
    One client's recognize (and ``GET /healthz``) is also timed through a bare keep-alive socket with no client
-   library, so the figures split what the server adds from what the httpx client adds.
+   library, so the figures split what the server adds from what the httpx client adds; and once more in turn with
+   the in-process hub and the bare network on each observation (step 3's two, from copies of the same memory),
+   so that what the server adds to the network is measured in the same moments.
 3. The same observations go through ``CellHub.observe`` in process (one caller), and through the bare network
    (``render`` + ``ARTgrid.recognize`` / ``learn``), so the HTTP cost shows as a ratio.
 
@@ -276,6 +278,49 @@ async def _in_process(data_dir: Path, recognize: list[dict[str, Any]], learn: li
     return out
 
 
+async def _paired(url: str, data_dir: Path, bodies: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """One client's recognize three ways in turn on each observation: a bare socket to the server
+    (:class:`_RawClient`), the in-process hub, and the bare network (``render`` + ``ARTgrid.recognize``), the order
+    rotated from one observation to the next. Timed in the same moments, so a change of load on the machine falls
+    on all three alike (the sections timed one after another can be minutes apart)."""
+    from schemas import Observation
+    from service.core import CellHub
+    from service.core.replay import grid_for, net_objects
+    from service.perception import Catalog, SceneObject
+    from service.settings import Settings
+
+    hub = CellHub(Settings(data_dir=data_dir, zenoh_enabled=False))
+    await hub.start()
+    client = _RawClient(url)
+    catalog = Catalog.default()
+    net = hub._cells[bodies[0]["cell"]].front.copy()
+    lat: dict[str, list[float]] = {"raw": [], "hub": [], "core": []}
+
+    async def raw(b: dict[str, Any]) -> None:
+        status, text = client.request("POST", "/observe", b)
+        if status != 200:
+            raise RuntimeError(f"{status} {text[:200]!r}")
+
+    async def in_hub(b: dict[str, Any]) -> None:
+        await hub.observe(Observation.model_validate(b))
+
+    async def core(b: dict[str, Any]) -> None:
+        scene = [SceneObject(catalog.resolve(o["type"]), o["x"], o["y"], o["rotation"]) for o in b["objects"]]
+        net.recognize(grid_for(scene, net.config.shape, catalog), net_objects(scene))
+
+    ways = [("raw", raw), ("hub", in_hub), ("core", core)]
+    try:
+        for i, b in enumerate(bodies):
+            for name, way in ways[i % 3:] + ways[: i % 3]:
+                t0 = time.perf_counter()
+                await way(b)
+                lat[name].append(time.perf_counter() - t0)
+    finally:
+        client.close()
+        await hub.close()
+    return {name: _stats(v, sum(v)) for name, v in lat.items()}
+
+
 def _learn_label(key: str) -> str:
     """``learn_single_16cells_c16`` -> ``--learn-batch 1, 16cells, clients 16`` (group commit: ``learn_c16``)."""
     design, _, rest = key.removeprefix("learn").rpartition("_c")
@@ -383,6 +428,7 @@ def main(argv: list[str]) -> int:
         print(f"building a memory of {args.categories} Ga2 categories ...", flush=True)
         n1, n2, seeds = asyncio.run(_build_memory(served, cell, args.categories))
         shutil.copytree(served, local)
+        shutil.copytree(served, work / "paired")
         single, pooled = work / "single", work / "pooled"
         shutil.copytree(served, single)
         shutil.copytree(served, pooled)
@@ -407,6 +453,7 @@ def main(argv: list[str]) -> int:
         raw = {"recognize_raw_c1": _raw_run(url, list(recognize))}
         for c in levels[1:]:
             raw[f"recognize_raw_c{c}"] = asyncio.run(_raw_clients(url, recognize, c))
+        paired = asyncio.run(_paired(url, work / "paired", recognize))
         raw["healthz_raw_c1"] = _raw_run(url, [None] * args.requests, "/healthz")
         raw["healthz_c1"] = asyncio.run(_httpx_get(url, "/healthz", args.requests))
         http.update(raw)
@@ -482,6 +529,11 @@ def main(argv: list[str]) -> int:
           f"{r1 - core1:+.2f} ms to the network (HTTP stack, validation, serialisation, hub), httpx "
           f"{h1 - r1:+.2f} ms more; GET /healthz {http['healthz_c1']['median_ms']:.2f} ms with httpx, "
           f"{http['healthz_raw_c1']['median_ms']:.2f} ms raw")
+    pr, ph, pc = (paired[k]["median_ms"] for k in ("raw", "hub", "core"))
+    print(f"one client's recognize, the three in turn on each observation: raw socket {pr:.2f} ms, in-process hub "
+          f"{ph:.2f} ms, bare network {pc:.2f} ms: the server adds {pr - pc:+.2f} ms to the network (the hub "
+          f"{ph - pc:+.2f} ms of it)")
+    figures["paired_recognize_c1"] = paired
     base1 = http[f"recognize_c{levels[0]}"]
     for design in ("recognize", "recognize_raw", "recognize_workers", "recognize_workers_raw"):
         first = http.get(f"{design}_c{levels[0]}")
