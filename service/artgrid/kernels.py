@@ -575,26 +575,23 @@ def _cut_mask(region: Any, lone: Any, kept: Any, reach2: float, mask: Any) -> No
     other = np.empty(w, np.float64)
     for i in range(mask.shape[0]):
         y = (r0 + i) + 0.5
-        near[:] = np.inf
-        other[:] = np.inf
-        for q in range(lone.shape[0]):
-            cx = lone[q, 0]
-            dy = y - lone[q, 1]
-            dy2 = dy * dy
-            for j in range(w):
-                dx = xs[j] - cx
-                d = dx * dx + dy2
-                near[j] = d if d < near[j] else near[j]
-        for q in range(kept.shape[0]):
-            cx = kept[q, 0]
-            dy = y - kept[q, 1]
-            dy2 = dy * dy
-            for j in range(w):
-                dx = xs[j] - cx
-                d = dx * dx + dy2
-                other[j] = d if d < other[j] else other[j]
+        _nearest_k(near, lone, xs, y)
+        _nearest_k(other, kept, xs, y)
         for j in range(w):
             mask[i, j] = near[j] < reach2 and near[j] < other[j]
+
+
+def _nearest(out: Any, centres: Any, xs: Any, y: float) -> None:
+    """``out[j]``: the squared distance from (``xs[j]``, ``y``) to the nearest of ``centres`` (inf if none)."""
+    out[:] = np.inf
+    for q in range(centres.shape[0]):
+        cx = centres[q, 0]
+        dy = y - centres[q, 1]
+        dy2 = dy * dy
+        for j in range(xs.shape[0]):
+            dx = xs[j] - cx
+            d = dx * dx + dy2
+            out[j] = d if d < out[j] else out[j]
 
 
 def _cut_sums(weight: Any, grid: Any, box: Any, region: Any, mask: Any, out: Any) -> None:
@@ -901,6 +898,7 @@ _sums4 = numba.njit(numba.void(_f32_2d, _f32_2d, _i64_2d, _i64_1d, _i64_1d, _f64
                     **_OPTS)(_span_sums4)
 _ispans = numba.njit(_f64_1d(_f32_3d, _i64_1d, _f32_2d, _i64_2d), **_OPTS)(_intersect_spans)
 _bool_2d = numba.types.Array(numba.boolean, 2, "C")
+_nearest_k = numba.njit(numba.void(_f64_1d, _f64_2d, _f64_1d, _real), **_OPTS)(_nearest)
 _cut_mask_k = numba.njit(numba.void(_i64_1d, _f64_2d, _f64_2d, _real, _bool_2d), **_OPTS)(_cut_mask)
 _cut_sums_k = numba.njit(numba.void(_f32_2d, _f32_2d, _i64_1d, _i64_1d, _bool_2d, _f64_1d), fastmath=_SPAN_MATH,
                          **_OPTS)(_cut_sums)

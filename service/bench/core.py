@@ -203,18 +203,13 @@ def run(sizes: Sequence[int], repeats: int, seed: int = 0, out: Callable[[str], 
         learners = {mode: net.copy() for mode, net in nets.items()}
         recog: dict[str, list[float]] = {m: [] for m in MODES}
         learn: dict[str, list[float]] = {m: [] for m in MODES}
-        for i, (grid, objs) in enumerate(tests):
-            for mode in _turns(i):
-                if mode != "fuzzy-art":
-                    recog[mode] += _times(nets[mode].recognize, [(grid, objs)], star=True)
-                elif i < FUZZY_REPEATS:
-                    recog[mode] += _times(art.recognize, [grid])
-        for i, (grid, objs) in enumerate(tests):
-            for mode in _turns(i):
-                if mode != "fuzzy-art":
-                    learn[mode] += _times(learners[mode].learn, [(grid, objs)], star=True)
-                elif i < FUZZY_REPEATS:
-                    learn[mode] += _times(art.learn, [grid])
+        for verb, models, times in (("recognize", nets, recog), ("learn", learners, learn)):
+            for i, (grid, objs) in enumerate(tests):
+                for mode in _turns(i):
+                    if mode != "fuzzy-art":
+                        times[mode] += _times(getattr(models[mode], verb), [(grid, objs)], star=True)
+                    elif i < FUZZY_REPEATS:
+                        times[mode] += _times(getattr(art, verb), [grid])
         for mode in MODES[:-1]:
             rows.append(_row(mode, nets[mode].n_ga2, learn[mode], recog[mode]))
         rows.append(_row("fuzzy-art", n, learn["fuzzy-art"], recog["fuzzy-art"]))
