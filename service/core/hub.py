@@ -70,7 +70,13 @@ from service.perception.imageio import ImageLimits
 from service.perception.objects import Scene
 from service.settings import Settings
 from service.store import Append, LeaseConflict, LogRow, Store, StoreUnavailableError, encode, open_store
-from service.store.snapshot import ImportLimits, ImportRefused, ImportTooLarge, read_cell_snapshot
+from service.store.snapshot import (
+    CHECKPOINT_LEVEL,
+    ImportLimits,
+    ImportRefused,
+    ImportTooLarge,
+    read_cell_snapshot,
+)
 
 __all__ = ["CellHub", "Listener"]
 
@@ -101,8 +107,9 @@ async def _read(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
     return await _in_store(fn, *args, failed="could not be read ({exc}); try again", **kwargs)
 
 
-def _state_bytes(net: ARTgrid, extra: dict[str, Any] | None = None, *, compress: bool = False) -> bytes:
-    return encode(net.state_dict(), extra, compress=compress)
+def _state_bytes(net: ARTgrid) -> bytes:
+    """A checkpoint of ``net`` (compressed at :data:`~service.store.snapshot.CHECKPOINT_LEVEL`)."""
+    return encode(net.state_dict(), compress=CHECKPOINT_LEVEL)
 
 
 class CellHub:

@@ -7,9 +7,13 @@ Layout of the archive (one format for checkpoints and exports):
 - ``__meta__`` : a uint8 array holding UTF-8 JSON ``{"format": "artgrid-state", "version": 1,
   "arrays": {"a0": key, ...}, "state": {the JSON-able rest of the state}, ...extra}``.
 
+Members are stored or deflated (:func:`encode`: exports at zlib's default level, checkpoints at
+:data:`CHECKPOINT_LEVEL`; checkpoints written before that are stored, and read the same way).
+
 Exports add ``cell``, ``config``, ``categories`` (metadata only), ``events`` and ``log`` (the observation log,
 so the imported cell can itself be replayed) to the JSON member. Reading uses ``allow_pickle=False``, checks the
-declared uncompressed sizes and every member's ``.npy`` header against the bytes it holds, and lets the caller
+declared uncompressed sizes (a member never inflates past its declared size: a zip bomb ends at it and fails its
+CRC) and every member's ``.npy`` header against the bytes it holds, and lets the caller
 check the declared shapes against its limits, all before inflating any array, so a crafted archive can neither
 run code nor exhaust memory.
 
@@ -38,8 +42,9 @@ if TYPE_CHECKING:
     from service.artgrid import ARTgrid
 
 __all__ = [
-    "FORMAT", "MAX_MEMBERS", "MAX_META_BYTES", "MAX_STATE_BYTES", "VERSION", "ImportLimits", "ImportRefused",
-    "ImportTooLarge", "Inspect", "Snapshot", "SnapshotError", "decode", "encode", "log_row", "read_cell_snapshot",
+    "CHECKPOINT_LEVEL", "FORMAT", "MAX_MEMBERS", "MAX_META_BYTES", "MAX_STATE_BYTES", "VERSION", "ImportLimits",
+    "ImportRefused", "ImportTooLarge", "Inspect", "Snapshot", "SnapshotError", "decode", "encode", "log_row",
+    "read_cell_snapshot",
 ]
 
 FORMAT = "artgrid-state"
@@ -51,6 +56,10 @@ _META = "__meta__"
 MAX_META_BYTES = 32 * 1024 * 1024
 #: Most members an archive may have (a state has 16 arrays and the JSON member).
 MAX_MEMBERS = 64
+#: The zlib level of checkpoints (:func:`encode`); archives written stored (before it) read as well.
+CHECKPOINT_LEVEL = 1
+#: How members may be compressed: stored or deflated, what :func:`encode` writes.
+_METHODS = {zipfile.ZIP_STORED: "stored", zipfile.ZIP_DEFLATED: "deflated"}
 
 
 class SnapshotError(ValueError):
@@ -65,11 +74,19 @@ class Snapshot:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
-def encode(state: Mapping[str, Any], extra: Mapping[str, Any] | None = None, *, compress: bool = False) -> bytes:
+def encode(
+    state: Mapping[str, Any], extra: Mapping[str, Any] | None = None, *, compress: bool | int = False
+) -> bytes:
     """Write ``state`` (arrays + JSON-able values) and ``extra`` JSON into ``.npz`` bytes.
 
-    Checkpoints are written uncompressed (speed), exports compressed (size).
+    ``compress``: False stores the members as they are, True deflates them at zlib's default level (6, what
+    ``np.savez_compressed`` does; exports), an int 1-9 at that level. Checkpoints use :data:`CHECKPOINT_LEVEL`:
+    most weights are zero, so level 1 is about 28x smaller than the raw state at 200 categories per level and
+    takes about as long as its own write would (see the README's durability section).
     """
+    level = 6 if compress is True else int(compress)
+    if not 0 <= level <= 9:
+        raise ValueError(f"compression level {level} is not in 0..9")
     arrays: dict[str, np.ndarray] = {}
     names: dict[str, str] = {}
     rest: dict[str, Any] = {}
@@ -87,10 +104,14 @@ def encode(state: Mapping[str, Any], extra: Mapping[str, Any] | None = None, *, 
     blob = json.dumps(meta, allow_nan=False, separators=(",", ":")).encode("utf-8")
     arrays[_META] = np.frombuffer(blob, dtype=np.uint8)
     buf = io.BytesIO()
-    if compress:
-        np.savez_compressed(buf, allow_pickle=False, **arrays)
-    else:
+    if not level:
         np.savez(buf, allow_pickle=False, **arrays)
+        return buf.getvalue()
+    # np.savez_compressed has no level: the same archive (zip64 members of .npy bytes), written here.
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=level) as zf:
+        for name, value in arrays.items():
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.ascontiguousarray(value), allow_pickle=False)
     return buf.getvalue()
 
 
@@ -159,8 +180,13 @@ def _decode(zf: zipfile.ZipFile, max_bytes: int, inspect: Inspect | None) -> Sna
         raise SnapshotError(f"the snapshot has {len(infos)} members, more than the limit of {MAX_MEMBERS}")
     by_name: dict[str, zipfile.ZipInfo] = {}
     for info in infos:
-        if not info.filename.endswith(".npy") or info.filename in by_name:
+        if not info.filename.endswith(".npy") or info.filename[: -len(".npy")] in by_name:
             raise SnapshotError(f"the snapshot has an unexpected member {info.filename[:80]!r}")
+        if info.compress_type not in _METHODS:
+            raise SnapshotError(
+                f"the snapshot member {info.filename[:80]!r} uses compression method {info.compress_type}; only "
+                "stored and deflated members are read"
+            )
         by_name[info.filename[: -len(".npy")]] = info
     total = sum(info.file_size for info in infos)
     if total > max_bytes:

@@ -1,6 +1,7 @@
 """On a nearly full disk a cell whose checkpoint is due still learns when its log row fits.
 
-The checkpoint is a shortcut for replaying the log, so it waits (logged once) while the learning event commits.
+The checkpoint is a shortcut for replaying the log, written after the events it covers are answered: it waits (logged
+once) while the learning events commit.
 The disk is real: a small tmpfs mounted for the test (root only; skipped elsewhere), filled up to a little
 less room than one checkpoint needs.
 """
@@ -14,11 +15,16 @@ from pathlib import Path
 
 import pytest
 
+from service.perception import random_scene
+
 from .conftest import SCENES, memory_of, shifted, start_server
 
 #: Room left on the disk: a dozen log rows fit (a row costs a few WAL pages of 4 KB); a checkpoint of the network
-#: (200 x 200 float32 weights, 160 KB, per category of either level, stored uncompressed) does not.
+#: of :data:`KNOWN` scenes (about 11 KB compressed per scene: 200 x 200 float32 weights per category of either
+#: level, mostly zeros) does not.
 ROOM = 256 * 1024
+#: Distinct scenes learned before the disk fills up.
+KNOWN = 40
 
 
 @pytest.fixture
@@ -56,9 +62,15 @@ def test_a_due_checkpoint_waits_while_the_log_row_fits(small_disk: Path) -> None
     learned = 0
     try:
         with server.client() as c:
-            for scene in (SCENES["arch"], SCENES["tower"]):
+            for seed in range(KNOWN):
+                scene = [{"type": o.type, "x": o.x, "y": o.y, "rotation": o.rotation} for o in random_scene(seed, 4)]
                 assert c.post("/observe", json={"cell": "full", "objects": scene}).status_code == 200
                 learned += 1
+    finally:
+        server.stop()  # a clean stop writes the last checkpoint: nothing is being written when the disk fills
+    server = start_server(data, "--checkpoint-every", "3")
+    try:
+        with server.client() as c:
             filler = _fill(small_disk, ROOM)
             # Events 3..9: a checkpoint is due at the 3rd and tried again every 3 events; none fits.
             for k in range(7):
@@ -71,7 +83,7 @@ def test_a_due_checkpoint_waits_while_the_log_row_fits(small_disk: Path) -> None
     finally:
         server.stop()
     log = server.log()
-    deferred = [line for line in log.splitlines() if "checkpoint deferred" in line]
+    deferred = [line for line in log.splitlines() if "checkpoint deferred, the disk is full" in line]
     assert len(deferred) == 1, log[-3000:]
     assert "Traceback" not in log, log[-3000:]
     # With room again, a restart brings every acknowledged event back (the log is the memory).
