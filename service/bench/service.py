@@ -391,6 +391,9 @@ def main(argv: list[str]) -> int:
     p.add_argument("--recognize-workers", type=int, default=os.cpu_count() or 1,
                    help=doc("recognize worker processes of the second recognize server (0: no such run)",
                             default="the host's cores"))
+    p.add_argument("--checkpoint-every", type=int, metavar="N",
+                   help=doc("the learn servers' --checkpoint-every (a small N puts checkpoints in the learn runs)",
+                            default="the server's default"))  # fmt: skip
     p.add_argument("--lease-seconds", type=float, default=2.0, help=doc("lease time of the hand-over run"))
     p.add_argument("--handovers", type=int, default=6,
                    help=doc("hand-overs measured with --store postgresql://..., in turn: the owner killed with "
@@ -405,7 +408,7 @@ def main(argv: list[str]) -> int:
     except ValueError:
         levels = []
     if not levels or min(levels) < 1 or args.requests < 1 or args.learn_requests < 1 or args.categories < 1 \
-            or args.handovers < 0:  # fmt: skip
+            or args.handovers < 0 or (args.checkpoint_every is not None and args.checkpoint_every < 1):  # fmt: skip
         print("artgrid bench service: counts must be positive", file=sys.stderr)
         return 2
     if args.store_only:
@@ -442,8 +445,9 @@ def main(argv: list[str]) -> int:
             for k in range(args.learn_requests * len(levels))
         ]
 
+        every = () if args.checkpoint_every is None else ("--checkpoint-every", str(args.checkpoint_every))
         port = _free_port()
-        proc = _start_server(served, port, work / "server.log")
+        proc = _start_server(served, port, work / "server.log", every)
         url = f"http://127.0.0.1:{port}"
         http: dict[str, Any] = {}
         asyncio.run(_http_run(url, recognize[:20], 1))  # warm up (compiled kernels load on first use)
@@ -474,7 +478,7 @@ def main(argv: list[str]) -> int:
         many = max(1, args.learn_cells)
         spread = [{**body, "cell": f"{cell}-{k % many}"} for k, body in enumerate(learn_all[: args.learn_requests])]
         warm = [{**body, "cell": f"{cell}-{k}"} for k, body in enumerate(learn_all[:many])]  # create the cells
-        for design, data, extra in (("", served, ()), ("_single", single, ("--learn-batch", "1"))):
+        for design, data, extra in (("", served, ()), ("_single", single, ("--learn-batch", "1", *every))):
             if extra:
                 proc.send_signal(signal.SIGTERM)
                 proc.wait(timeout=60)

@@ -31,7 +31,9 @@ answered only after that commit, so durability is as with one event per transact
 refuses changes nothing and is answered alone; the others of its batch go on.
 
 Readers only count themselves in and out on the event-loop thread (no locks); the network calls run in worker
-threads.
+threads. A checkpoint, written after the events it covers are answered, takes its state from the front copy as a
+reader (:meth:`Cell.read_counted`), with the copy's last log id and number of events: the copy cannot change while
+it is read, so the state is exactly the memory after that log row.
 """
 
 from __future__ import annotations
@@ -128,6 +130,8 @@ class Cell:
         #: events beyond ``checkpoint_every`` before the next checkpoint is tried, after one was deferred for
         #: want of disk space (0: none deferred)
         self.checkpoint_deferred = 0
+        #: the background task writing this cell's checkpoint (``CellHub._checkpoint``), at most one at a time
+        self.checkpointer: asyncio.Task[None] | None = None
         self.writer = asyncio.Lock()
         self._left = asyncio.Condition()
         #: what the back copy lacks of the front: the categories the front's last batch changed, and the id of
@@ -169,6 +173,19 @@ class Cell:
         buf.readers += 1
         try:
             return await asyncio.to_thread(fn, buf.net), last
+        finally:
+            buf.readers -= 1
+            async with self._left:
+                self._left.notify_all()
+
+    async def read_counted(self, fn: Callable[[ARTgrid], T]) -> tuple[T, int, int]:
+        """Like :meth:`read`, also giving the id of the last log row and the number of events that copy includes
+        (taken with the copy, so they describe exactly the network ``fn`` saw)."""
+        buf = self._front
+        last, events = buf.last_id, self.events
+        buf.readers += 1
+        try:
+            return await asyncio.to_thread(fn, buf.net), last, events
         finally:
             buf.readers -= 1
             async with self._left:

@@ -159,6 +159,8 @@ class CellHub:
         self._camera_lock = asyncio.Lock()
         #: the recognize worker processes (``--recognize-workers``), started with the hub
         self._readers: ReaderPool | None = None
+        #: the cells' background checkpoints being written (:meth:`_checkpoint`)
+        self._checkpointers: set[asyncio.Task[None]] = set()
 
     # -- life cycle -----------------------------------------------------------------------------------------------
 
@@ -281,18 +283,21 @@ class CellHub:
         if store is None:
             return
         try:
+            # The background checkpoints end with the one they are writing (ready is False: none starts again).
+            await asyncio.gather(*list(self._checkpointers), return_exceptions=True)
             for cell in list(self._cells.values()):
                 await cell.settle()
                 if cell.events_since_checkpoint and not cell.deleted:
                     net, last = cell.front, cell.front_last_id
                     blob = await asyncio.to_thread(_state_bytes, net)
                     try:
-                        await asyncio.to_thread(store.write_checkpoint, cell.name, last, cell.events, blob)
+                        written = await asyncio.to_thread(store.offer_checkpoint, cell.name, last, cell.events, blob)
                     except StoreUnavailableError as exc:
                         # Nothing is lost: the log has every event, the next start replays them.
                         log.error("cell %s: checkpoint at shutdown refused (%s); its log is replayed", cell.name, exc)
                         continue
-                    cell.events_since_checkpoint = 0
+                    if written:
+                        cell.events_since_checkpoint = 0
         finally:
             await asyncio.to_thread(store.close)
             self._store = None
@@ -674,7 +679,6 @@ class CellHub:
         store = self._require_ready()
         if cell.name in self._unsure:
             await self._reload(store, cell)
-        every = self.settings.checkpoint_every
         shape = cell.front.config.shape
 
         def grids() -> list[npt.NDArray[np.float32] | Exception]:
@@ -699,40 +703,22 @@ class CellHub:
             return
 
         async def commit(net: ARTgrid, accepted: list[int]) -> list[int]:
-            k = len(accepted)
-            due = cell.events_since_checkpoint + k >= every + cell.checkpoint_deferred
-            blob = await asyncio.to_thread(_state_bytes, net) if due else None
             entries = [
-                Append(cell.name, batch[i].logged, batch[i].sequence, batch[i].source, cell.events + j + 1,
-                       blob if due and j == k - 1 else None)
+                Append(cell.name, batch[i].logged, batch[i].sequence, batch[i].source, cell.events + j + 1)
                 for j, i in enumerate(accepted)
             ]
             try:
                 if self.settings.learn_batch == 1:  # a transaction per event, nothing shared
-                    ids, checkpointed = await asyncio.to_thread(append_deferring, store, entries)
+                    ids, _ = await asyncio.to_thread(append_deferring, store, entries)
                 else:
-                    ids, checkpointed = await self._group_commit(store).commit(entries)
+                    ids, _ = await self._group_commit(store).commit(entries)
             except StoreUnavailableError as exc:
                 log.error("the memory store refused a write: %s", exc)
                 if store.shared:  # the commit may have landed although its answer was lost: reload first
                     self._unsure.add(cell.name)
                 raise StoreUnavailable(
                     f"the memory store could not commit the change ({exc}); nothing was changed") from None
-            if not due:
-                cell.events_since_checkpoint += k
-            elif checkpointed or blob is None:
-                if cell.checkpoint_deferred:
-                    log.warning("cell %s: checkpoint written again after %d events", cell.name,
-                                cell.events_since_checkpoint + k)
-                cell.events_since_checkpoint = cell.checkpoint_deferred = 0
-            else:
-                # The disk had room for the log rows but not for the checkpoint: the events are committed (the
-                # log is the memory), the checkpoint waits --checkpoint-every more events. Said once.
-                if not cell.checkpoint_deferred:
-                    log.warning("cell %s: checkpoint deferred, the disk is full (the learning events were "
-                                "committed; a start replays the log since the last checkpoint)", cell.name)
-                cell.events_since_checkpoint += k
-                cell.checkpoint_deferred = cell.events_since_checkpoint
+            cell.events_since_checkpoint += len(accepted)
             return ids
 
         try:
@@ -760,6 +746,68 @@ class CellHub:
             it.reply.set_result(reply)
         if any(it.created for it in batch) and not cell.events:
             await self._drop_unused(cell)
+        self._checkpoint_soon(cell)
+
+    def _checkpoint_soon(self, cell: Cell) -> None:
+        """Start the cell's background checkpoint when one is due and none is being written (that one looks
+        again when it ends, so checkpoints due meanwhile coalesce into one of the newest memory)."""
+        if cell.deleted or not self.ready or self._store is None:
+            return
+        if cell.events_since_checkpoint < self.settings.checkpoint_every + cell.checkpoint_deferred:
+            return
+        if cell.checkpointer is not None and not cell.checkpointer.done():
+            return
+        task = asyncio.get_running_loop().create_task(self._checkpoint(cell, self._store))
+        cell.checkpointer = task
+        self._checkpointers.add(task)
+        task.add_done_callback(self._checkpointers.discard)
+
+    async def _checkpoint(self, cell: Cell, store: Store) -> None:
+        """Write checkpoints of ``cell`` while one is due, off the learning path.
+
+        The learning events are committed and answered already (the log is the memory; a checkpoint only
+        shortens a start). The state is the front copy's, read while the copy is held like any reader's (the
+        writer does not change a copy with readers), with the id of its last log row and its number of events;
+        encoded and written after that, :meth:`Store.offer_checkpoint` stores it only if that row is still the
+        cell's, so a reset, delete or import in between drops it. A refusal of the store (a full disk) defers
+        the next try by ``--checkpoint-every`` events, as before.
+        """
+        every = self.settings.checkpoint_every
+        while (not cell.deleted and self.ready and self._store is store
+               and cell.events_since_checkpoint >= every + cell.checkpoint_deferred):  # fmt: skip
+            generation = cell.generation
+            try:
+                state, last, events = await cell.read_counted(ARTgrid.state_dict)
+                blob = await asyncio.to_thread(encode, state, compress=CHECKPOINT_LEVEL)
+                del state
+                written = await asyncio.to_thread(store.offer_checkpoint, cell.name, last, events, blob)
+            except StoreUnavailableError as exc:
+                if cell.generation != generation:
+                    continue  # the memory was replaced meanwhile: what is due is counted afresh
+                # The learning events are committed (the log is the memory); the checkpoint waits
+                # --checkpoint-every more events. Said once.
+                if not cell.checkpoint_deferred:
+                    reason = "the disk is full" if exc.disk_full else f"the store refused it: {exc}"
+                    log.warning("cell %s: checkpoint deferred, %s (the learning events were committed; a start "
+                                "replays the log since the last checkpoint)", cell.name, reason)
+                cell.checkpoint_deferred = cell.events_since_checkpoint
+                return
+            except Exception:
+                log.exception("cell %s: checkpoint failed (the log has every event)", cell.name)
+                cell.checkpoint_deferred = cell.events_since_checkpoint
+                return
+            if cell.generation != generation or cell.deleted:
+                continue
+            if written:
+                if cell.checkpoint_deferred:
+                    log.warning("cell %s: checkpoint written again after %d events", cell.name,
+                                cell.events_since_checkpoint)
+                cell.events_since_checkpoint = cell.events - events
+                cell.checkpoint_deferred = 0
+            else:
+                # Its row is gone or no longer the cell's: the memory changed under it, and is counted afresh.
+                log.info("cell %s: a checkpoint of log row %d was dropped (the log changed)", cell.name, last)
+                return
 
     @property
     def commits(self) -> tuple[int, int]:

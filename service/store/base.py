@@ -208,6 +208,18 @@ class Store(ABC):
         """Store the state of ``cell`` covering log rows up to ``event_id``."""
 
     @abstractmethod
+    def offer_checkpoint(self, cell: str, event_id: int, events: int, state: bytes) -> bool:
+        """Store the state of ``cell`` covering log rows up to ``event_id`` if it still describes the log; True if
+        stored.
+
+        Checked in the transaction that writes it: log row ``event_id`` is still ``cell``'s and the cell has
+        exactly ``events`` rows up to it (a reset, delete or import since removed that row, and ids are never
+        reused), and no stored checkpoint of the cell covers a later row. A checkpoint taken before such a
+        change is dropped, so it can never bring an old memory back. The hub writes its checkpoints this way,
+        after the learning events they cover have been committed and answered.
+        """
+
+    @abstractmethod
     def checkpoint(self, cell: str) -> Checkpoint | None:
         """The latest checkpoint of ``cell``, or None."""
 

@@ -438,6 +438,29 @@ class PostgresStore(Store):
         with self._tx() as conn:
             self._put_checkpoint(conn, cell, event_id, events, state)
 
+    def offer_checkpoint(self, cell: str, event_id: int, events: int, state: bytes) -> bool:
+        """Store the checkpoint if row ``event_id`` is still the cell's ``events``-th (see :class:`Store`)."""
+        with self._tx() as conn:
+            # FOR SHARE: a reset, delete or import deletes this row first, so it waits for this transaction (and
+            # then deletes the checkpoint too), or this one waits for it and finds the row gone.
+            own = conn.execute(
+                "SELECT 1 FROM observations WHERE id = %s AND cell = %s FOR SHARE", (event_id, cell)
+            ).fetchone()
+            if own is None:
+                return False
+            row = conn.execute(
+                "SELECT count(*) FROM observations WHERE cell = %s AND id <= %s", (cell, event_id)
+            ).fetchone()
+            if row is None or int(row[0]) != events:
+                return False
+            cur = conn.execute(
+                "INSERT INTO checkpoints (cell, event_id, events, ts, state) VALUES (%s, %s, %s, %s, %s) "
+                "ON CONFLICT (cell) DO UPDATE SET event_id = EXCLUDED.event_id, events = EXCLUDED.events, "
+                "ts = EXCLUDED.ts, state = EXCLUDED.state WHERE EXCLUDED.event_id > checkpoints.event_id",
+                (cell, event_id, events, time.time(), state),
+            )
+            return cur.rowcount == 1
+
     def checkpoint(self, cell: str) -> Checkpoint | None:
         with self._conn() as conn:
             r = conn.execute("SELECT event_id, events, state FROM checkpoints WHERE cell = %s", (cell,)).fetchone()

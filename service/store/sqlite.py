@@ -9,9 +9,11 @@ Design (decided): writing every category's weights on every learning event would
   (``rest``, ``zenoh``, ``import``, ...). Recognitions change nothing and are not logged.
 - ``checkpoints`` keeps, per cell, the latest whole network state (an ``.npz`` blob, see
   :mod:`service.store.snapshot`) together with the id of the last log row it includes.
-- Each learning event is **one transaction**: its log row and, every ``checkpoint_every`` events, the new
-  checkpoint, committed together; the service replies only after the commit returns. A clean shutdown writes a
-  checkpoint of every cell.
+- Each learning event is **one transaction** (its log row; a group commit puts several in one); the service
+  replies only after the commit returns. Every ``checkpoint_every`` events the hub writes a new checkpoint in a
+  transaction of its own, afterwards and off the learning path, with :meth:`SQLiteStore.offer_checkpoint`, which
+  keeps it only while the log row it covers is still the cell's. A clean shutdown writes a checkpoint of every
+  cell.
 - On start a cell is the latest checkpoint plus the log rows after it, applied in order. The network is
   deterministic, so the loaded memory equals a replay of the whole log by construction (and a test kills the
   server with SIGKILL to check it).
@@ -403,6 +405,26 @@ class SQLiteStore(Store):
                 "INSERT OR REPLACE INTO checkpoints (cell, event_id, events, ts, state) VALUES (?, ?, ?, ?, ?)",
                 (cell, event_id, events, time.time(), state),
             )
+
+    def offer_checkpoint(self, cell: str, event_id: int, events: int, state: bytes) -> bool:
+        """Store the checkpoint if row ``event_id`` is still the cell's ``events``-th (see :class:`Store`)."""
+        with self._tx() as db:
+            # BEGIN IMMEDIATE: no other write (a reset, an import) can come between this check and the write.
+            own = db.execute("SELECT 1 FROM observations WHERE id = ? AND cell = ?", (event_id, cell)).fetchone()
+            if own is None:
+                return False
+            count = db.execute(
+                "SELECT count(*) FROM observations WHERE cell = ? AND id <= ?", (cell, event_id)
+            ).fetchone()[0]
+            if int(count) != events:
+                return False
+            cur = db.execute(
+                "INSERT INTO checkpoints (cell, event_id, events, ts, state) VALUES (?, ?, ?, ?, ?) "
+                "ON CONFLICT (cell) DO UPDATE SET event_id = excluded.event_id, events = excluded.events, "
+                "ts = excluded.ts, state = excluded.state WHERE excluded.event_id > checkpoints.event_id",
+                (cell, event_id, events, time.time(), state),
+            )
+            return cur.rowcount == 1
 
     def checkpoint(self, cell: str) -> Checkpoint | None:
         """The latest checkpoint of ``cell``, or None."""
