@@ -18,47 +18,20 @@ from typing import Any
 import numpy as np
 import pytest
 
-from service.artgrid import ARTgrid, ARTgridConfig
-from service.core.replay import load, replay, same_state
-from service.perception import Catalog, random_scene
-from service.store import LogRow, SnapshotError, SQLiteStore, Store, decode, encode
+from service.artgrid import ARTgridConfig
+from service.core.replay import load, same_state
+from service.store import SnapshotError, SQLiteStore, decode, encode
 from service.store.snapshot import MAX_STATE_BYTES
 
-CATALOG = Catalog.default()
-
-
-def _objects(seed: int) -> tuple[tuple[int, float, float, float, float], ...]:
-    return tuple((o.type, o.x, o.y, o.rotation, o.scale) for o in random_scene(seed, 3 + seed % 3))
-
-
-def _replayed(store: Store, cell: str, upto: int | None = None) -> ARTgrid:
-    """A fresh network that learned the cell's log (rows up to id ``upto``)."""
-    net = ARTgrid(ARTgridConfig())
-    replay(net, [r for r in store.log(cell) if upto is None or r.id <= upto], CATALOG)
-    return net
-
-
-def _members(blob: bytes) -> set[int]:
-    with zipfile.ZipFile(io.BytesIO(blob)) as zf:
-        return {info.compress_type for info in zf.infolist()}
-
-
-def _fill(store: Store, cell: str, n: int) -> tuple[ARTgrid, list[int]]:
-    store.create_cell(cell, ARTgridConfig().to_dict())
-    net = ARTgrid(ARTgridConfig())
-    ids = []
-    for seed in range(n):
-        replay(net, [LogRow(0, cell, 0.0, "t", "learn", _objects(seed), None)], CATALOG)
-        ids.append(store.append(cell, _objects(seed), None, source="t", events=seed + 1))
-    return net, ids
+from .checkpoint_kit import CATALOG, fill, members, replayed
 
 
 def test_an_old_uncompressed_checkpoint_still_loads(tmp_path: Path) -> None:
     store = SQLiteStore(tmp_path)
     try:
-        net, ids = _fill(store, "a", 5)
-        old = encode(_replayed(store, "a", upto=ids[2]).state_dict())  # stored members, as checkpoints were
-        assert _members(old) == {zipfile.ZIP_STORED}
+        net, ids = fill(store, "a", 5)
+        old = encode(replayed(store, "a", upto=ids[2]).state_dict())  # stored members, as checkpoints were
+        assert members(old) == {zipfile.ZIP_STORED}
         store.write_checkpoint("a", ids[2], 3, old)
         loaded, events, last = load(store, "a", ARTgridConfig().to_dict(), CATALOG)
         assert (events, last) == (5, ids[-1])
@@ -70,13 +43,13 @@ def test_an_old_uncompressed_checkpoint_still_loads(tmp_path: Path) -> None:
 def test_compressed_and_stored_archives_hold_the_same_state(tmp_path: Path) -> None:
     store = SQLiteStore(tmp_path)
     try:
-        net, _ = _fill(store, "a", 6)
+        net, _ = fill(store, "a", 6)
     finally:
         store.close()
     state = net.state_dict()
     blobs = {level: encode(state, {"x": level}, compress=level) for level in (False, True, 1, 9)}
-    assert _members(blobs[False]) == {zipfile.ZIP_STORED}
-    assert all(_members(blobs[level]) == {zipfile.ZIP_DEFLATED} for level in (True, 1, 9))
+    assert members(blobs[False]) == {zipfile.ZIP_STORED}
+    assert all(members(blobs[level]) == {zipfile.ZIP_DEFLATED} for level in (True, 1, 9))
     assert len(blobs[1]) < len(blobs[False]) / 5
     for level, blob in blobs.items():
         snap = decode(blob)

@@ -9,7 +9,6 @@ between a learn and its checkpoint, a full disk.
 from __future__ import annotations
 
 import asyncio
-import io
 import threading
 import zipfile
 from pathlib import Path
@@ -19,33 +18,16 @@ import pytest
 import schemas
 from service.artgrid import ARTgrid, ARTgridConfig
 from service.core import CellHub
-from service.core.replay import load, replay, same_state
-from service.perception import Catalog, random_scene
+from service.core.replay import load, same_state
 from service.settings import Settings
 from service.store import LogRow, SQLiteStore, Store, decode, encode, open_store
 
-CATALOG = Catalog.default()
-
-
-def _objects(seed: int) -> tuple[tuple[int, float, float, float, float], ...]:
-    return tuple((o.type, o.x, o.y, o.rotation, o.scale) for o in random_scene(seed, 3 + seed % 3))
+from .checkpoint_kit import CATALOG, fill, members, objects_of, replayed
 
 
 def _observation(cell: str, seed: int) -> schemas.Observation:
-    objects = [{"type": t, "x": x, "y": y, "rotation": r} for t, x, y, r, _ in _objects(seed)]
+    objects = [{"type": t, "x": x, "y": y, "rotation": r} for t, x, y, r, _ in objects_of(seed)]
     return schemas.Observation(cell=cell, mode="learn", objects=objects)  # type: ignore[arg-type]
-
-
-def _replayed(store: Store, cell: str, upto: int | None = None) -> ARTgrid:
-    """A fresh network that learned the cell's log (rows up to id ``upto``)."""
-    net = ARTgrid(ARTgridConfig())
-    replay(net, [r for r in store.log(cell) if upto is None or r.id <= upto], CATALOG)
-    return net
-
-
-def _members(blob: bytes) -> set[int]:
-    with zipfile.ZipFile(io.BytesIO(blob)) as zf:
-        return {info.compress_type for info in zf.infolist()}
 
 
 @pytest.fixture(params=["sqlite", "postgresql"])
@@ -56,16 +38,6 @@ def store(request: pytest.FixtureRequest, tmp_path: Path) -> Store:
         s = open_store(request.getfixturevalue("pg_url"))
     request.addfinalizer(s.close)
     return s
-
-
-def _fill(store: Store, cell: str, n: int) -> tuple[ARTgrid, list[int]]:
-    store.create_cell(cell, ARTgridConfig().to_dict())
-    net = ARTgrid(ARTgridConfig())
-    ids = []
-    for seed in range(n):
-        replay(net, [LogRow(0, cell, 0.0, "t", "learn", _objects(seed), None)], CATALOG)
-        ids.append(store.append(cell, _objects(seed), None, source="t", events=seed + 1))
-    return net, ids
 
 
 # -- the hub writes them after the learns -----------------------------------------------------------------------
@@ -84,22 +56,22 @@ def test_a_background_checkpoint_loads_to_the_memory_of_a_full_replay(tmp_path: 
             cp = store.checkpoint("c")
             # Of the front copy when the background write took it: at the 3rd event or later.
             assert cp is not None and 3 <= cp.events <= 7
-            assert _members(cp.state) == {zipfile.ZIP_DEFLATED}
+            assert members(cp.state) == {zipfile.ZIP_DEFLATED}
             ids = [r.id for r in store.log("c")]
             assert cp.event_id == ids[cp.events - 1]
             stored = ARTgrid.from_state(decode(cp.state).state)
-            assert same_state(stored.state_dict(), _replayed(store, "c", upto=cp.event_id).state_dict())
+            assert same_state(stored.state_dict(), replayed(store, "c", upto=cp.event_id).state_dict())
             loaded, events, last = load(store, "c", ARTgridConfig().to_dict(), CATALOG)
             assert (events, last) == (7, ids[-1])
-            assert same_state(loaded.state_dict(), _replayed(store, "c").state_dict())
+            assert same_state(loaded.state_dict(), replayed(store, "c").state_dict())
         finally:
             await hub.close()
         reader = SQLiteStore(tmp_path, reader=True)
         try:
             cp = reader.checkpoint("c")  # the clean stop checkpointed the 7th event too
-            assert cp is not None and cp.events == 7 and _members(cp.state) == {zipfile.ZIP_DEFLATED}
+            assert cp is not None and cp.events == 7 and members(cp.state) == {zipfile.ZIP_DEFLATED}
             stored = ARTgrid.from_state(decode(cp.state).state)
-            assert same_state(stored.state_dict(), _replayed(reader, "c").state_dict())
+            assert same_state(stored.state_dict(), replayed(reader, "c").state_dict())
         finally:
             reader.close()
 
@@ -167,7 +139,7 @@ def test_a_change_between_a_learn_and_its_checkpoint_never_brings_the_old_memory
             assert await again.categories("c") == live
             assert again._store is not None
             loaded, _, _ = load(again._store, "c", ARTgridConfig().to_dict(), CATALOG)
-            assert same_state(loaded.state_dict(), _replayed(again._store, "c").state_dict())
+            assert same_state(loaded.state_dict(), replayed(again._store, "c").state_dict())
         finally:
             await again.close()
 
@@ -209,7 +181,7 @@ def test_a_full_disk_defers_the_background_checkpoint_and_the_learns_go_on(tmp_p
 
 
 def test_the_store_keeps_a_checkpoint_only_while_its_row_is_the_cells(store: Store) -> None:
-    net, ids = _fill(store, "a", 4)
+    net, ids = fill(store, "a", 4)
     blob = encode(net.state_dict(), compress=1)
     assert not store.offer_checkpoint("a", ids[3], 3, blob)  # the wrong count of events
     assert not store.offer_checkpoint("b", ids[3], 4, blob)  # another cell's row
@@ -221,13 +193,13 @@ def test_the_store_keeps_a_checkpoint_only_while_its_row_is_the_cells(store: Sto
 
     store.reset_cell("a")
     assert not store.offer_checkpoint("a", ids[3], 4, blob) and store.checkpoint("a") is None
-    _, again = _fill(store, "a", 4)  # the same count of events, new rows
+    _, again = fill(store, "a", 4)  # the same count of events, new rows
     assert not store.offer_checkpoint("a", ids[3], 4, blob) and store.checkpoint("a") is None
     last = store.replace_cell("a", ARTgridConfig().to_dict(), [LogRow(0, "", 1.0, "import", "learn",
-                                                                      _objects(0), None)], b"imported")
+                                                                      objects_of(0), None)], b"imported")
     assert not store.offer_checkpoint("a", again[3], 4, blob)
     cp = store.checkpoint("a")
     assert cp is not None and (cp.event_id, cp.state) == (last, b"imported")
     store.delete_cell("a")
-    _fill(store, "a", 1)
+    fill(store, "a", 1)
     assert not store.offer_checkpoint("a", last, 1, blob) and store.checkpoint("a") is None
