@@ -157,30 +157,17 @@ class Cell:
 
     async def read(self, fn: Callable[[ARTgrid], T]) -> T:
         """Run ``fn(front network)`` in a worker thread; the copy stays unchanged until it returns."""
-        buf = self._front
-        buf.readers += 1
-        try:
-            return await asyncio.to_thread(fn, buf.net)
-        finally:
-            buf.readers -= 1
-            async with self._left:
-                self._left.notify_all()
+        return (await self.read_counted(fn))[0]
 
     async def read_with_id(self, fn: Callable[[ARTgrid], T]) -> tuple[T, int]:
         """Like :meth:`read`, also giving the id of the last log row that copy includes."""
-        buf = self._front
-        last = buf.last_id
-        buf.readers += 1
-        try:
-            return await asyncio.to_thread(fn, buf.net), last
-        finally:
-            buf.readers -= 1
-            async with self._left:
-                self._left.notify_all()
+        got, last, _ = await self.read_counted(fn)
+        return got, last
 
     async def read_counted(self, fn: Callable[[ARTgrid], T]) -> tuple[T, int, int]:
         """Like :meth:`read`, also giving the id of the last log row and the number of events that copy includes
-        (taken with the copy, so they describe exactly the network ``fn`` saw)."""
+        (taken with the copy, so they describe exactly the network ``fn`` saw). The copy is held as every reader
+        holds it: the writer does not change a copy while it has readers."""
         buf = self._front
         last, events = buf.last_id, self.events
         buf.readers += 1
