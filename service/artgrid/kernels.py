@@ -33,21 +33,33 @@ _OPTS: dict[str, Any] = {"nogil": True, "cache": True, "boundscheck": False}
 FAR = 1e150
 
 
-def _pair_costs(in_types: Any, in_poses: Any, st_types: Any, st_poses: Any, dist: Any, cost: Any) -> None:
-    # The operations of numpy's vectorised form, element by element: each product, sum and square root
-    # is rounded once (no contraction into fused multiply-adds), so ``dist`` is bit for bit numpy's.
-    n, e = in_types.shape[0], st_types.shape[0]
+def _distances(in_poses: Any, st_poses: Any, dist: Any) -> float:
+    """``dist[i, j]``: the distance of input centre ``i`` from stored centre ``j``, capped at :data:`FAR`; returns
+    the largest (NaN if one is NaN, -inf if there are none).
+
+    The operations of numpy's vectorised form, element by element: each product, sum and square root is rounded
+    once (no contraction into fused multiply-adds), so ``dist`` is bit for bit numpy's.
+    """
     top = -np.inf
-    for i in range(n):
-        for j in range(e):
+    nan = False
+    for i in range(in_poses.shape[0]):
+        for j in range(st_poses.shape[0]):
             dx = in_poses[i, 0] - st_poses[j, 0]
             dy = in_poses[i, 1] - st_poses[j, 1]
             d = np.sqrt(dx * dx + dy * dy)
             if d > FAR:
                 d = FAR
             dist[i, j] = d
-            if d > top or d != d:
+            if d != d:
+                nan = True
+            elif d > top:
                 top = d
+    return np.nan if nan else top
+
+
+def _pair_costs(in_types: Any, in_poses: Any, st_types: Any, st_poses: Any, dist: Any, cost: Any) -> None:
+    n, e = in_types.shape[0], st_types.shape[0]
+    top = _dist_k(in_poses, st_poses, dist)
     big = (top + 1.0) * (min(n, e) + 1)
     for i in range(n):
         for j in range(e):
@@ -64,19 +76,11 @@ def _typed_pairs(in_types: Any, in_poses: Any, st_types: Any, st_poses: Any, lim
     """
     n, e = in_types.shape[0], st_types.shape[0]
     k = min(n, e)
-    top = 0.0
-    for i in range(n):
-        for j in range(e):
-            dx = in_poses[i, 0] - st_poses[j, 0]
-            dy = in_poses[i, 1] - st_poses[j, 1]
-            d = np.sqrt(dx * dx + dy * dy)
-            if d > FAR:
-                d = FAR
-            dist[i, j] = d
-            if d != d:
-                return -1
-            if d > top:
-                top = d
+    top = _dist_k(in_poses, st_poses, dist)
+    if top != top:
+        return -1
+    if top < 0.0:
+        top = 0.0
     # The assignment's cross-type price times the pairs: the scale of every sum it compares.
     margin = 1e-8 * (top + 1.0) * (k + 1) * (k + 1)
     m = max(n, e)
@@ -863,6 +867,7 @@ _int = numba.int64
 _real = numba.float64
 
 _ins = numba.njit(numba.void(_f64_1d, _int, _real), **_OPTS)(_insert)
+_dist_k = numba.njit(**_OPTS)(_distances)  # compiled for the layouts of the two kernels that call it
 _costs_k = numba.njit(numba.void(_i64_1d, _f64_2d, _i64_1d, _f64_2d, _f64_2d, _f64_2d), **_OPTS)(_pair_costs)
 _i64_any = numba.types.Array(numba.int64, 1, "A")
 _f64_2any = numba.types.Array(numba.float64, 2, "A")
