@@ -20,8 +20,9 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = ["BLOCK", "block_bounds", "block_shape", "block_sums", "checked_quantize", "compass", "intersect_at",
-           "intersect_rows", "intersect_spans", "learned_weights", "nonzero_box", "object_bounds", "pair_costs",
-           "partial_cut", "shadow", "shadow_into", "spans", "type_bounds", "type_keys", "typed_pairs"]
+           "intersect_rows", "intersect_spans", "learned_weights", "nonzero_box", "object_bounds", "pair_checks",
+           "pair_costs", "partial_cut", "shadow", "shadow_into", "spans", "type_bounds", "type_keys", "typed_checks",
+           "typed_pairs"]
 
 # Side of the square blocks whose sums bound |I ^ W| before any cell is read: per block,
 # sum min(I, W) <= min(sum I, sum W). 8 was the best trade between the bound's tightness and its
@@ -171,6 +172,42 @@ def _typed_pairs(in_types: Any, in_poses: Any, st_types: Any, st_poses: Any, lim
             cols[got] = col_of[i]
             near[got] = dist[i, col_of[i]]
             got += 1
+    return got
+
+
+def _pair_checks(activity: Any, cols: Any, near: Any, got: int, n: int, d_min: float, d_max: float, total: float,
+                 out: Any) -> None:
+    """mtoc2, mtoc3, mtoc4 of ``ras.mtoc`` from its ``got`` pairs (entry ``cols[p]`` at distance ``near[p]``, in
+    input order) into ``out[1:4]``, with the reference's float operations in its order: each product, quotient
+    and sum rounded once (no fused multiply-add), ``max(0.0, x)`` and ``min(1.0, x)`` as Python picks them."""
+    span = d_max - d_min
+    weight = 0.0
+    elastic = 0.0
+    matched_act = 0.0
+    matched = 0
+    for p in range(got):
+        a = activity[cols[p]]
+        d = near[p]
+        weight += a
+        x = (d_max - d) / span
+        x = x if x > 0.0 else 0.0
+        x = x if x < 1.0 else 1.0
+        elastic += a * x
+        if d < d_max:
+            matched += 1
+            matched_act += a
+    out[1] = elastic / weight if weight > 0.0 else 0.0
+    out[2] = matched / n if n != 0 else 0.0
+    out[3] = matched_act / total if total > 0.0 else 0.0
+
+
+def _typed_checks(in_types: Any, in_poses: Any, st_types: Any, st_poses: Any, activity: Any, limit: int,
+                  d_min: float, d_max: float, total: float, dist: Any, rows: Any, cols: Any, near: Any,
+                  out: Any) -> int:
+    """:func:`_typed_pairs` and, when it finds the pairs, their checks (:func:`_pair_checks`) in the same call."""
+    got = _typed_k(in_types, in_poses, st_types, st_poses, limit, dist, rows, cols, near)
+    if got >= 0:
+        _checks_k(activity, cols, near, got, in_types.shape[0], d_min, d_max, total, out)
     return got
 
 
@@ -636,6 +673,14 @@ def _cut_sums(weight: Any, grid: Any, box: Any, region: Any, mask: Any, out: Any
     out[4] = cut_w
 
 
+def _row_total(line: Any) -> float:
+    """The float64 sum of a row of multiples of 2**-24 (exact in any order: compiled to reorder and vectorise)."""
+    acc = 0.0
+    for c in range(line.shape[0]):
+        acc += np.float64(line[c])
+    return acc
+
+
 def _shadow(window: Any, coeffs: Any, r0: int, c0: int, out: Any, stats: Any) -> None:
     """The shadow transforms of ``window`` for several levels at once (see ``shadow.shadow_transforms``).
 
@@ -643,8 +688,13 @@ def _shadow(window: Any, coeffs: Any, r0: int, c0: int, out: Any, stats: Any) ->
     quantised transform with the window's corner at (``r0``, ``c0``) (the rest of ``out`` is left as it is), and
     ``stats[s]`` the support box of the transform in ``out``'s coordinates (all -1 if it is zero) and its sum
     (exact in float64 in any order, see the module docstring). The grey dilations by the cross (zero beyond the
-    window) are computed in place, one radius at a time; max and the float32 products are exact operations, so
-    the result is bit for bit that of ``cv2.dilate`` followed by ``numpy``'s maximum, where and rint.
+    window) are computed one radius at a time, each row raising the halos of that row as soon as it is made; max
+    and the float32 products are exact operations, so the result is bit for bit that of ``cv2.dilate`` followed
+    by ``numpy``'s maximum, where and rint.
+
+    Each max is a select in a fixed order, ``a if a > v else v`` (the first of equals kept, as a conditional
+    update keeps it), so the row loops vectorise. A neighbour beyond the window is zero and the values are >= 0:
+    taking the cell itself there instead changes no select.
     """
     h = window.shape[0]
     w = window.shape[1]
@@ -652,48 +702,45 @@ def _shadow(window: Any, coeffs: Any, r0: int, c0: int, out: Any, stats: Any) ->
     reach = coeffs.shape[1] - 1
     cur = window.copy()
     nxt = np.empty_like(window)
-    up = np.zeros(w, np.float32)
     halo = np.zeros((levels, h, w), np.float32)
+    last = w - 1
     for d in range(1, reach + 1):
         for r in range(h):
-            row = cur[r]
-            above = cur[r - 1] if r > 0 else up
-            below = cur[r + 1] if r + 1 < h else up
-            dst = nxt[r]
-            for c in range(w):
-                v = row[c]
-                a = above[c]
-                if a > v:
-                    v = a
-                a = below[c]
-                if a > v:
-                    v = a
-                dst[c] = v
-            # Horizontal neighbours, from the unmodified row.
-            for c in range(1, w):
-                a = row[c - 1]
-                if a > dst[c]:
-                    dst[c] = a
-            for c in range(w - 1):
-                a = row[c + 1]
-                if a > dst[c]:
-                    dst[c] = a
+            ra = r - 1 if r > 0 else r
+            rb = r + 1 if r + 1 < h else r
+            # The first and last columns on their own, the inner ones in a loop without edge tests.
+            for c in (0, last):
+                cl = c - 1 if c > 0 else c
+                cr = c + 1 if c < last else c
+                v = cur[r, c]
+                a = cur[ra, c]
+                v = a if a > v else v
+                a = cur[rb, c]
+                v = a if a > v else v
+                a = cur[r, cl]
+                v = a if a > v else v
+                a = cur[r, cr]
+                nxt[r, c] = a if a > v else v
+            for c in range(1, last):
+                v = cur[r, c]
+                a = cur[ra, c]
+                v = a if a > v else v
+                a = cur[rb, c]
+                v = a if a > v else v
+                a = cur[r, c - 1]
+                v = a if a > v else v
+                a = cur[r, c + 1]
+                nxt[r, c] = a if a > v else v
+            for s in range(levels):
+                b = coeffs[s, d]
+                if b != 0.0:
+                    for c in range(w):
+                        u = b * nxt[r, c]
+                        g = halo[s, r, c]
+                        halo[s, r, c] = u if u > g else g
         cur, nxt = nxt, cur
-        for s in range(levels):
-            b = coeffs[s, d]
-            if b == 0.0:
-                continue
-            hs = halo[s]
-            for r in range(h):
-                src = cur[r]
-                dst = hs[r]
-                for c in range(w):
-                    v = b * src[c]
-                    if v > dst[c]:
-                        dst[c] = v
     scale = np.float32(2.0**24)
     for s in range(levels):
-        hs = halo[s]
         os = out[s]
         b0 = -1
         b1 = -1
@@ -701,17 +748,12 @@ def _shadow(window: Any, coeffs: Any, r0: int, c0: int, out: Any, stats: Any) ->
         d1 = -1
         total = 0.0
         for r in range(h):
-            src = window[r]
-            hr = hs[r]
             dst = os[r0 + r, c0:c0 + w]
-            line = 0.0
             for c in range(w):
-                v = src[c]
-                if v == 0.0:
-                    v = hr[c]
-                q = np.float32(np.rint(v * scale)) / scale
-                dst[c] = q
-                line += np.float64(q)
+                v = window[r, c]
+                v = halo[s, r, c] if v == 0.0 else v
+                dst[c] = np.float32(np.rint(v * scale)) / scale
+            line = _total_k(dst)
             if line > 0.0:  # the values are >= 0: some cell of the row is nonzero
                 if b0 < 0:
                     b0 = r
@@ -719,13 +761,13 @@ def _shadow(window: Any, coeffs: Any, r0: int, c0: int, out: Any, stats: Any) ->
                 first = 0
                 while dst[first] == 0.0:
                     first += 1
-                last = w - 1
-                while dst[last] == 0.0:
-                    last -= 1
+                end = w - 1
+                while dst[end] == 0.0:
+                    end -= 1
                 if first < d0:
                     d0 = first
-                if last + 1 > d1:
-                    d1 = last + 1
+                if end + 1 > d1:
+                    d1 = end + 1
                 total += line
         if b0 < 0:
             stats[s, 0] = stats[s, 1] = stats[s, 2] = stats[s, 3] = -1.0
@@ -873,6 +915,17 @@ _i64_any = numba.types.Array(numba.int64, 1, "A")
 _f64_2any = numba.types.Array(numba.float64, 2, "A")
 _typed_k = numba.njit(_int(_i64_any, _f64_2any, _i64_any, _f64_2any, _int, _f64_2d, _i64_1d, _i64_1d, _f64_1d),
                       **_OPTS)(_typed_pairs)
+_f64_any = numba.types.Array(numba.float64, 1, "A")
+# Read-only operands (kept pairs are read-only; a writable array converts).
+_f64_ro = numba.types.Array(numba.float64, 1, "A", readonly=True)
+_i64_ro = numba.types.Array(numba.int64, 1, "A", readonly=True)
+_checks_k = numba.njit(numba.void(_f64_ro, _i64_ro, _f64_ro, _int, _int, _real, _real, _real, _f64_1d),
+                       **_OPTS)(_pair_checks)
+_typed_checks_k = numba.njit(
+    _int(_i64_any, _f64_2any, _i64_any, _f64_2any, _f64_any, _int, _real, _real, _real, _f64_2d, _i64_1d, _i64_1d,
+         _f64_1d, _f64_1d),
+    **_OPTS,
+)(_typed_checks)
 _intersect = numba.njit(_f64_1d(_f32_3d, _i64_1d, _f32_2d, _int, _int, _int, _int), fastmath={"reassoc"},
                         **_OPTS)(_intersect_rows)
 _at = numba.njit(_real(_f32_2d, _f32_2d, _int, _int, _int, _int, _int, _int), fastmath={"reassoc"},
@@ -907,6 +960,8 @@ _nearest_k = numba.njit(numba.void(_f64_1d, _f64_2d, _f64_1d, _real), **_OPTS)(_
 _cut_mask_k = numba.njit(numba.void(_i64_1d, _f64_2d, _f64_2d, _real, _bool_2d), **_OPTS)(_cut_mask)
 _cut_sums_k = numba.njit(numba.void(_f32_2d, _f32_2d, _i64_1d, _i64_1d, _bool_2d, _f64_1d), fastmath=_SPAN_MATH,
                          **_OPTS)(_cut_sums)
+# The shadow kernel's row sums, compiled for the layout it calls it with.
+_total_k = numba.njit(fastmath={"reassoc"}, **_OPTS)(_row_total)
 _shadow_k = numba.njit(numba.void(_f32_2d, _f32_2d, _int, _int, _f32_3d, _f64_2d), **_OPTS)(_shadow)
 _compass_k = numba.njit(
     _f64_1d(_f32_2d, _real, _f32_2d, _i64_2d, _real, _int, _int, _int, _int, _int, _int, _real, numba.boolean,
@@ -1004,6 +1059,36 @@ def typed_pairs(in_types: npt.NDArray[np.int64], in_poses: npt.NDArray[np.float6
     if got < 0:
         return None
     return rows[:got], cols[:got], near[:got]
+
+
+def pair_checks(activity: npt.NDArray[np.float64], cols: npt.NDArray[np.intp], near: npt.NDArray[np.float64], n: int,
+                d_min: float, d_max: float, total: float) -> tuple[float, float, float]:
+    """mtoc2, mtoc3, mtoc4 of ``ras.mtoc`` from the pairs' entries ``cols`` and distances ``near`` (bit for bit its
+    values), for ``n`` input objects and stored activity ``total`` (``float(activity.sum())``)."""
+    out = np.zeros(4, np.float64)
+    _checks_k(activity, np.asarray(cols, np.int64), np.asarray(near, np.float64), int(cols.shape[0]), int(n),
+              float(d_min), float(d_max), float(total), out)
+    return float(out[1]), float(out[2]), float(out[3])
+
+
+def typed_checks(in_types: npt.NDArray[np.int64], in_poses: npt.NDArray[np.float64], st_types: npt.NDArray[np.int64],
+                 st_poses: npt.NDArray[np.float64], activity: npt.NDArray[np.float64], d_min: float, d_max: float,
+                 total: float
+                 ) -> tuple[tuple[npt.NDArray[np.intp], npt.NDArray[np.intp], npt.NDArray[np.float64]],
+                            tuple[float, float, float]] | None:
+    """:func:`typed_pairs` and :func:`pair_checks` of its pairs in one compiled call; None when :func:`typed_pairs`
+    declines (the same cases)."""
+    n, e = in_types.shape[0], st_types.shape[0]
+    dist = np.empty((n, e), np.float64)
+    rows = np.empty(n, np.intp)
+    cols = np.empty(n, np.intp)
+    near = np.empty(n, np.float64)
+    out = np.zeros(4, np.float64)
+    got = _typed_checks_k(in_types, in_poses, st_types, st_poses, activity, PAIRINGS_LIMIT, float(d_min),
+                          float(d_max), float(total), dist, rows, cols, near, out)
+    if got < 0:
+        return None
+    return (rows[:got], cols[:got], near[:got]), (float(out[1]), float(out[2]), float(out[3]))
 
 
 def object_bounds(level: Any, rows: npt.NDArray[np.int64], in_types: npt.NDArray[np.int64],

@@ -27,7 +27,7 @@ from .alignment import Shift, Window, best_shift, best_shift_compiled
 from .config import LevelConfig
 from .mto import MTO, Objects, learn_mto
 from .partial import Partial
-from .ras import adapted, mtoc
+from .ras import adapted, mtoc, mtoc_compiled
 from .resonance import Box, intersections, kernel
 
 __all__ = ["Level", "Scored", "Search"]
@@ -449,7 +449,9 @@ class _Bounded:
         shift = self.shifts.get(k, (0, 0))
         if len(self.objects):
             seen = self.objects.shifted(*shift) if k in self.shifts else self.objects
-            checks = mtoc(seen, self.lv.mtos[self.row_list[k]], cfg.d_min, cfg.d_max, float(self.share[k]))
+            row = self.row_list[k]
+            checks = mtoc_compiled(seen, self.lv.mtos[row], cfg.d_min, cfg.d_max, float(self.share[k]),
+                                   float(self.lv.act_total[row]))
             gain, score = adapted(mk, checks, cfg.ras_weights, cfg.ras_limit)
         else:
             gain, score = 0.0, mk

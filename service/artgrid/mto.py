@@ -26,7 +26,7 @@ from scipy.optimize import linear_sum_assignment
 
 from . import kernels
 
-__all__ = ["MTO", "MTOEntry", "Objects", "assign", "learn_mto"]
+__all__ = ["MTO", "MTOEntry", "Objects", "assign", "keep_pairs", "kept_pairs", "learn_mto"]
 
 
 @dataclass(frozen=True)
@@ -148,10 +148,19 @@ def assign(objects: Objects, mto: MTO) -> Pairs:
     """
     if not CACHE_PAIRS:
         return pairing(objects, mto)
+    got = kept_pairs(objects, mto)
+    return keep_pairs(objects, mto, pairing(objects, mto)) if got is None else got
+
+
+def kept_pairs(objects: Objects, mto: MTO) -> Pairs | None:
+    """The assignment of ``objects`` with ``mto`` that :func:`assign` kept, None if there is none yet."""
     kept = objects._pairs.get(id(mto))
-    if kept is not None and kept[0] is mto:
-        return kept[1]
-    got = pairing(objects, mto)
+    return kept[1] if kept is not None and kept[0] is mto else None
+
+
+def keep_pairs(objects: Objects, mto: MTO, got: Pairs) -> Pairs:
+    """Keep ``got``, which must be :func:`pairing`'s answer for ``objects`` and ``mto``, for :func:`assign` (its
+    arrays made read-only); returns it."""
     for a in got:
         a.flags.writeable = False
     objects._pairs[id(mto)] = (mto, got)

@@ -75,7 +75,7 @@ from .level import N_ALIGNED, N_ALIGNED_CHILDREN, Level, Scored, Search
 from .mto import MTO, MTOEntry, Objects
 from .partial import Partial, partial_match
 from .quantize import quantize
-from .ras import adapted, mtoc
+from .ras import adapted, mtoc_compiled
 from .registration import register, shift_grid
 from .resonance import support_box
 from .results import ARTgridResult, Candidate, CategoryView, LevelResult
@@ -395,7 +395,7 @@ class ARTgrid:
             f = prep.frame(2, _plus(f2.shift, s.shift))
             part = prep.partial(lv, s.row, f, lc.d_max)
             if part is not None:
-                checks = mtoc(f.objects, lv.mtos[s.row], lc.d_min, lc.d_max)
+                checks = mtoc_compiled(f.objects, lv.mtos[s.row], lc.d_min, lc.d_max, None, float(lv.act_total[s.row]))
                 gain, score = adapted(part.resonance, checks, lc.ras_weights, lc.ras_limit)
                 if score > s.score:
                     s = Scored(s.row, part.resonance, gain, score, score >= lc.vigilance, s.shift, part)

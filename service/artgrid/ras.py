@@ -22,9 +22,11 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from . import kernels
+from . import mto as _mto
 from .mto import MTO, Objects, assign
 
-__all__ = ["adapted", "elasticity", "mtoc", "type_share"]
+__all__ = ["adapted", "elasticity", "mtoc", "mtoc_compiled", "type_share"]
 
 
 def elasticity(distance: npt.ArrayLike, d_min: float, d_max: float) -> npt.NDArray[np.float64]:
@@ -83,6 +85,35 @@ def mtoc(
     total = float(mto.activity.sum())
     m4 = matched_act / total if total > 0 else 0.0
     return m1, m2, m3, m4
+
+
+def mtoc_compiled(objects: Objects, mto: MTO, d_min: float, d_max: float, share: float | None = None,
+                  total: float | None = None) -> tuple[float, float, float, float]:
+    """:func:`mtoc`, bit for bit, with the pairing and the checks in one compiled call when the per-type
+    pairing is unambiguous (see ``kernels.typed_pairs``); the pairs are kept on ``objects`` as :func:`assign`
+    keeps them. ``total`` supplies ``float(mto.activity.sum())`` (a level keeps it per category).
+    :func:`mtoc` stays the reference.
+
+    Examples
+    --------
+    >>> mto = MTO(np.array([1, 2]), np.array([[0.0, 0, 0], [50, 0, 0]]), np.array([1.0, 1.0]))
+    >>> obj = Objects(np.array([1, 3]), np.array([[11.5, 0, 0], [50, 0, 0]]))
+    >>> mtoc_compiled(obj, mto, 8.0, 15.0)
+    (0.5, 0.5, 0.5, 0.5)
+    """
+    m1 = type_share(objects, mto) if share is None else share
+    tot = float(mto.activity.sum()) if total is None else total
+    pairs = _mto.kept_pairs(objects, mto) if _mto.CACHE_PAIRS else None
+    if pairs is None and _mto.PAIR_BY_TYPE and len(objects) and len(mto):
+        got = kernels.typed_checks(objects.types, objects.poses, mto.types, mto.poses, mto.activity, d_min, d_max,
+                                   tot)
+        if got is not None:
+            if _mto.CACHE_PAIRS:
+                _mto.keep_pairs(objects, mto, got[0])
+            return (m1, *got[1])
+    if pairs is None:
+        pairs = assign(objects, mto)
+    return (m1, *kernels.pair_checks(mto.activity, pairs[1], pairs[2], len(objects), d_min, d_max, tot))
 
 
 def adapted(m: float, checks: tuple[float, float, float, float], v: tuple[float, ...], limit: float

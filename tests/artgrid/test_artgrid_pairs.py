@@ -18,6 +18,7 @@ from states import assert_same_state
 from service.artgrid import ARTgrid, ARTgridConfig
 from service.artgrid import mto as mto_module
 from service.artgrid.mto import MTO, Objects, assign, pairing
+from service.artgrid.ras import mtoc, mtoc_compiled
 from service.perception.grid import render
 from service.simulation.generator import GeneratorConfig, generate_set
 
@@ -149,3 +150,33 @@ def test_pairing_by_type_leaves_ties_and_large_types_to_the_general_solver() -> 
     rng = np.random.default_rng(0)
     spread = poses(*rng.uniform(0, 100, 8))
     assert kernels.typed_pairs(np.full(8, 100), spread, np.full(8, 100), spread[::-1].copy()) is None
+
+
+activities = st.one_of(st.floats(0.0, 1.0), st.sampled_from([0.0, 1.0, 0.01, 0.1]))
+ramps = st.sampled_from([(8.0, 15.0), (0.0, 1.0), (5.0, 5.5), (2.0, 400.0)])
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(st.integers(100, 102), tied, tied), max_size=9),
+       st.lists(st.tuples(st.integers(100, 102), tied, tied, activities), max_size=9), ramps, st.booleans())
+def test_compiled_checks_are_the_reference_checks_bit_for_bit(
+    seen: list[tuple[int, float, float]], stored: list[tuple[int, float, float, float]],
+    ramp: tuple[float, float], by_type: bool
+) -> None:
+    # Ties (left to the general solver), distances capped at FAR, activities of zero: mtoc_compiled must give
+    # mtoc's four floats exactly, keep the pairs assign keeps, and give the same again from the kept pairs.
+    mto = MTO(np.array([s[0] for s in stored], np.int64),
+              np.array([(x, y, 0.0) for _, x, y, _ in stored], np.float64).reshape(-1, 3),
+              np.array([s[3] for s in stored], np.float64))
+    reference = mtoc(_objects(seen), mto, *ramp)
+    objects = _objects(seen)
+    mto_module.PAIR_BY_TYPE = by_type
+    try:
+        got = mtoc_compiled(objects, mto, *ramp, None, float(mto.activity.sum()))
+        again = mtoc_compiled(objects, mto, *ramp, reference[0])
+    finally:
+        mto_module.PAIR_BY_TYPE = True
+    assert np.array(got).tobytes() == np.array(reference).tobytes()
+    assert np.array(again).tobytes() == np.array(reference).tobytes()
+    for x, y in zip(assign(objects, mto), pairing(objects, mto), strict=True):
+        assert x.dtype == y.dtype and x.tobytes() == y.tobytes()
