@@ -16,7 +16,9 @@
 Learn figures include the fsync of each commit (SQLite ``synchronous=FULL``), over HTTP and in process alike.
 Learning is measured twice, each on a server of its own started from the same memory: with group commit (the
 default) and with ``--learn-batch 1`` (one transaction per event, the previous design); each at 1, 4 and 16
-clients on one cell, and with as many clients as cells on ``--learn-cells`` cells (default 16).
+clients on one cell, and with as many clients as cells on ``--learn-cells`` cells (default 16); the most clients on one
+cell and the many-cell run are repeated through bare keep-alive sockets (fresh scenes), which take the client
+library's CPU (6-10 ms a request, on the same cores) out of the learn throughput.
 
 With ``--store ADDRESS`` (e.g. ``postgresql://user@host/db``) the run adds learn figures on that store beside
 SQLite, and for PostgreSQL the hand-over time after SIGKILL (:mod:`service.bench.store`).
@@ -322,11 +324,14 @@ async def _paired(url: str, data_dir: Path, bodies: list[dict[str, Any]]) -> dic
 
 
 def _learn_label(key: str) -> str:
-    """``learn_single_16cells_c16`` -> ``--learn-batch 1, 16cells, clients 16`` (group commit: ``learn_c16``)."""
+    """``learn_single_16cells_c16`` -> ``--learn-batch 1, 16cells, clients 16`` (group commit: ``learn_c16``; bare
+    sockets: ``learn_raw_c16``)."""
     design, _, rest = key.removeprefix("learn").rpartition("_c")
     single = design.startswith("_single")
-    where = design.removeprefix("_single").strip("_")
-    return ", ".join(p for p in ("--learn-batch 1" if single else "group commit", where, f"clients {rest}") if p)
+    raw = "_raw" in design
+    where = design.removeprefix("_single").removeprefix("_raw").strip("_")
+    return ", ".join(p for p in ("--learn-batch 1" if single else "group commit", "bare sockets" if raw else "",
+                                 where, f"clients {rest}") if p)
 
 
 def _cpu_seconds(pid: int) -> float | None:
@@ -339,12 +344,12 @@ def _cpu_seconds(pid: int) -> float | None:
 
 
 def _with_server_cpu(
-    proc: subprocess.Popen[bytes], url: str, bodies: list[dict[str, Any]], clients: int
+    proc: subprocess.Popen[bytes], url: str, bodies: list[dict[str, Any]], clients: int, raw: bool = False
 ) -> dict[str, float]:
-    """:func:`_http_run`'s figures, with the server's CPU time per request during it (``server_cpu_ms``) where
-    known."""
+    """:func:`_http_run`'s figures (:func:`_raw_clients`' with ``raw``), with the server's CPU time per request
+    during it (``server_cpu_ms``) where known."""
     before = _cpu_seconds(proc.pid)
-    got = asyncio.run(_http_run(url, bodies, clients))
+    got = asyncio.run((_raw_clients if raw else _http_run)(url, bodies, clients))
     after = _cpu_seconds(proc.pid)
     if before is not None and after is not None and got["requests"]:
         got["server_cpu_ms"] = (after - before) / got["requests"] * 1e3
@@ -478,6 +483,10 @@ def main(argv: list[str]) -> int:
         many = max(1, args.learn_cells)
         spread = [{**body, "cell": f"{cell}-{k % many}"} for k, body in enumerate(learn_all[: args.learn_requests])]
         warm = [{**body, "cell": f"{cell}-{k}"} for k, body in enumerate(learn_all[:many])]  # create the cells
+        top = levels[-1]
+        learn_raw = [{"cell": cell, "mode": "learn", "objects": _scene(20_000 + k)} for k in range(args.learn_requests)]
+        spread_raw = [{"cell": f"{cell}-{k % many}", "mode": "learn", "objects": _scene(30_000 + k)}
+                      for k in range(args.learn_requests)]
         for design, data, extra in (("", served, ()), ("_single", single, ("--learn-batch", "1", *every))):
             if extra:
                 proc.send_signal(signal.SIGTERM)
@@ -488,8 +497,11 @@ def main(argv: list[str]) -> int:
             for i, c in enumerate(levels):
                 chunk = learn_all[i * args.learn_requests : (i + 1) * args.learn_requests]
                 http[f"learn{design}_c{c}"] = _with_server_cpu(proc, url, chunk, c)
+            # The most clients again through bare sockets (fresh scenes): what the server takes without httpx's CPU.
+            http[f"learn{design}_raw_c{top}"] = _with_server_cpu(proc, url, learn_raw, top, raw=True)
             asyncio.run(_http_run(url, warm, many))
             http[f"learn{design}_{many}cells_c{many}"] = _with_server_cpu(proc, url, spread, many)
+            http[f"learn{design}_raw_{many}cells_c{many}"] = _with_server_cpu(proc, url, spread_raw, many, raw=True)
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=60)
         proc = None
@@ -557,6 +569,9 @@ def main(argv: list[str]) -> int:
         if before:
             print(f"{key.replace('learn_', 'learn, ').replace('_c', ', clients ')}: group commit / one transaction "
                   f"per event {http[key]['rps'] / before['rps']:.1f}x req/s")
+    for key in [k for k in http if k.startswith("learn") and "_raw" in k]:
+        v = http[key]
+        print(f"learn, {_learn_label(key)}: {v['rps']:.1f} learns/s, p99 / median {v['p99_ms'] / v['median_ms']:.1f}x")
     cpu = [(k, v["server_cpu_ms"]) for k, v in http.items() if k.startswith("learn") and "server_cpu_ms" in v]
     if cpu:
         print("learn, the server's CPU time per request (user + system, its process): " + ", ".join(
