@@ -147,9 +147,11 @@ class Level:
         self.obj_act[row, :e] = mto.activity
 
     def _refresh_weights(self, row: int) -> None:
+        # The norm is the sum of the block sums: every weight is a multiple of 2**-24 (``quantize``), so both are
+        # exact and equal to the prototype's own sum in any order of addition (one pass over the prototype, not two).
         w = self.weights[row]
-        self.norms[row] = float(w.sum(dtype=np.float64))
         kernels.block_sums(w, (0, w.shape[0], 0, w.shape[1]), self.blocks[row])
+        self.norms[row] = float(self.blocks[row].sum())
 
     def add(self, cid: int, grid: npt.NDArray[np.float32], mto: MTO, parent: int,
             sequence: tuple[int, ...] | None, count: int = 1) -> int:
