@@ -19,7 +19,8 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["BLOCK", "block_bounds", "block_shape", "block_sums", "checked_quantize", "compass", "intersect_at",
+__all__ = ["BLOCK", "block_bounds", "block_shape", "block_sums", "checked_quantize",
+           "checked_quantize_shifted", "compass", "intersect_at",
            "intersect_rows", "intersect_spans", "learned_weights", "nonzero_box", "object_bounds", "pair_checks",
            "pair_costs", "partial_cut", "shadow", "shadow_into", "spans", "type_bounds", "type_keys", "typed_checks",
            "typed_pairs"]
@@ -785,18 +786,93 @@ def _checked_quantize(src: Any, out: Any) -> int:
     and a quotient by a power of two (exact) and ``rint`` (half to even), as numpy computes them."""
     scale = np.float32(2.0**24)
     rows, cols = src.shape
-    bad = False
-    any_nonzero = False
+    bad = 0
+    nonzero = 0
     for r in range(rows):
+        # Counts instead of flags set in branches, so that the loop vectorises.
         for c in range(cols):
             v = src[r, c]
-            if not (v >= 0.0 and v <= 1.0):  # also NaN
-                bad = True
+            bad += 0 if v >= 0.0 else 1  # also NaN
+            bad += 0 if v <= 1.0 else 1
             q = np.float32(np.rint(np.float32(v) * scale)) / scale
             out[r, c] = q
-            if q != 0.0:
-                any_nonzero = True
-    return 1 if bad or not any_nonzero else 0
+            nonzero += 0 if q == 0.0 else 1
+    return 1 if bad > 0 or nonzero == 0 else 0
+
+
+def _quantize_check(src: Any, a: int, b: int) -> tuple[int, int]:
+    """The cells ``a:b`` of a source row, quantised and discarded: (cells outside [0, 1] or NaN, nonzero cells)."""
+    scale = np.float32(2.0**24)
+    bad = 0
+    nonzero = 0
+    for c in range(a, b):
+        v = src[c]
+        bad += 0 if v >= 0.0 else 1
+        bad += 0 if v <= 1.0 else 1
+        q = np.float32(np.rint(np.float32(v) * scale)) / scale
+        nonzero += 0 if q == 0.0 else 1
+    return bad, nonzero
+
+
+def _checked_quantize_shifted(src: Any, dx: int, dy: int, out: Any, box: Any) -> int:
+    """:func:`_checked_quantize` of ``src`` written moved by ``dx`` columns and ``dy`` rows into ``out`` (zeros on
+    entry, same shape; what leaves it is dropped, as ``registration.shift_grid`` drops it), and the bounding box of
+    the nonzero cells written into ``box`` (as :func:`_nonzero_box` gives it, all -1 if none), in the one pass.
+    Returns 0, or 1 where :func:`_checked_quantize` returns 1 (every cell of ``src`` is checked, on the grid after
+    the move or not). Counts, minima and maxima instead of flags and early exits, so the row loops vectorise."""
+    scale = np.float32(2.0**24)
+    rows, cols = src.shape
+    bad = 0
+    nonzero = 0
+    # Source columns whose destination is on the grid.
+    a = max(0, -dx)
+    b = min(cols, cols - dx)
+    r0 = -1
+    r1 = -1
+    c0 = cols
+    c1 = -1
+    for r in range(rows):
+        line = src[r]
+        rr = r + dy
+        if rr < 0 or rr >= rows or a >= b:
+            got = _qcheck_k(line, 0, cols)
+            bad += got[0]
+            nonzero += got[1]
+            continue
+        left = _qcheck_k(line, 0, a)
+        right = _qcheck_k(line, b, cols)
+        bad += left[0] + right[0]
+        nonzero += left[1] + right[1]
+        # Slices indexed from 0: no negative-index guard in the loop.
+        dst = out[rr, a + dx:b + dx]
+        part = line[a:b]
+        first = cols
+        last = -1
+        for c in range(b - a):
+            v = part[c]
+            bad += 0 if v >= 0.0 else 1  # also NaN
+            bad += 0 if v <= 1.0 else 1
+            q = np.float32(np.rint(np.float32(v) * scale)) / scale
+            dst[c] = q
+            on = q != 0.0
+            nonzero += 1 if on else 0
+            first = min(first, c if on else cols)
+            last = max(last, c if on else -1)
+        if last < 0:
+            continue
+        if r0 < 0:
+            r0 = rr
+        r1 = rr + 1
+        c0 = min(c0, first + a + dx)
+        c1 = max(c1, last + a + dx + 1)
+    if r0 < 0:
+        box[0] = box[1] = box[2] = box[3] = -1
+    else:
+        box[0] = r0
+        box[1] = r1
+        box[2] = c0
+        box[3] = c1
+    return 1 if bad > 0 or nonzero == 0 else 0
 
 
 def _learned(w: Any, i: Any, beta: float, keep: float, fuzzy: bool, out: Any) -> None:
@@ -943,6 +1019,12 @@ _quant_k = numba.njit(
     [_int(numba.types.Array(t, 2, layout), _f32_2d) for t in (numba.float32, numba.float64) for layout in ("C", "A")],
     **_OPTS
 )(_checked_quantize)
+_qcheck_k = numba.njit(**_OPTS)(_quantize_check)  # compiled for the rows the kernel below hands it
+_quant_shift_k = numba.njit(
+    [_int(numba.types.Array(t, 2, layout), _int, _int, _f32_2d, _i64_1d) for t in (numba.float32, numba.float64)
+     for layout in ("C", "A")],
+    **_OPTS
+)(_checked_quantize_shifted)
 _box_k = numba.njit([numba.void(numba.types.Array(numba.uint32, 2, layout), _i64_1d) for layout in ("C", "A")],
                     **_OPTS)(_nonzero_box)
 _runs_t = numba.types.Array(numba.int64, 2, "C")
@@ -1195,6 +1277,19 @@ def checked_quantize(src: npt.NDArray[np.floating]) -> npt.NDArray[np.float32] |
     and not all zero, else None (nothing is said about why: see ``inputs.as_grid``)."""
     out = np.empty(src.shape, np.float32)
     return out if _quant_k(src, out) == 0 else None
+
+
+def checked_quantize_shifted(src: npt.NDArray[np.floating], dx: int, dy: int
+                             ) -> tuple[npt.NDArray[np.float32], tuple[int, int, int, int] | None] | None:
+    """``shift_grid(checked_quantize(src), dx, dy)`` (bit for bit) and its :func:`nonzero_box`, in one pass without
+    the unshifted copy; None where :func:`checked_quantize` gives None."""
+    out = np.zeros(src.shape, np.float32)
+    box = np.empty(4, np.int64)
+    if _quant_shift_k(src, int(dx), int(dy), out, box) != 0:
+        return None
+    if box[0] < 0:
+        return out, None
+    return out, (int(box[0]), int(box[1]), int(box[2]), int(box[3]))
 
 
 def nonzero_box(grid: npt.NDArray[np.float32]) -> tuple[int, int, int, int] | None:

@@ -67,6 +67,7 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 import numpy.typing as npt
 
+from . import kernels
 from .alignment import Shift, Window, window_around
 from .config import ARTgridConfig, LevelConfig
 from .inputs import InputObjects, as_grid, as_objects, as_sequence
@@ -76,14 +77,15 @@ from .mto import MTO, MTOEntry, Objects
 from .partial import Partial, partial_match
 from .quantize import quantize
 from .ras import adapted, mtoc_compiled
-from .registration import register, shift_grid
-from .resonance import support_box
+from .registration import centroid_shift, register, shift_grid
+from .resonance import Box, support_box
 from .results import ARTgridResult, Candidate, CategoryView, LevelResult
 from .shadow import shadow_levels
 
 __all__ = ["ARTgrid", "committed"]
 
 STATE_FORMAT = "artgrid-state/1"
+_FAST_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 #: Largest preference (in score) of ``align_policy >= 2`` for a Ga2 child learned many times over a newer
 #: sibling (see :func:`committed` and the module docstring).
 COMMITMENT = 0.06
@@ -98,11 +100,17 @@ class _Prepared:
 
     def __init__(self, net: ARTgrid, grid: npt.ArrayLike, objects: InputObjects) -> None:
         cfg = net.config
-        raw = as_grid(grid, cfg.shape)
-        objs = as_objects(objects)
-        offset = (0.0, 0.0)
-        support = None
-        if cfg.registration != "none":
+        fast = _registered(grid, objects, cfg.shape) if cfg.registration != "none" else None
+        if fast is not None:
+            raw, objs, offset, support = fast
+            if support is None:
+                raise ValueError(
+                    "registration moved the whole grid off the workspace: the objects' centroid is "
+                    "far from the grid's activity"
+                )
+        elif cfg.registration != "none":
+            raw = as_grid(grid, cfg.shape)
+            objs = as_objects(objects)
             raw, objs, offset = register(raw, objs)
             support = nonzero_box(raw)
             if support is None:
@@ -111,6 +119,9 @@ class _Prepared:
                     "far from the grid's activity"
                 )
         else:
+            raw = as_grid(grid, cfg.shape)
+            objs = as_objects(objects)
+            offset = (0.0, 0.0)
             support = nonzero_box(raw)
             assert support is not None  # ``as_grid`` rejects a grid without activity
         self.objects: Objects = objs
@@ -167,6 +178,30 @@ class _Prepared:
 
     def total_offset(self, shift: Shift) -> tuple[float, float]:
         return (self.offset[0] + shift[0], self.offset[1] + shift[1])
+
+
+def _registered(grid: npt.ArrayLike, objects: InputObjects, shape: tuple[int, int]
+                ) -> tuple[npt.NDArray[np.float32], Objects, tuple[float, float], Box | None] | None:
+    """What ``as_grid``, ``as_objects``, ``register`` and ``nonzero_box`` give a float array of ``shape`` with
+    objects, the grid quantised straight into its registered place (one copy, its support box from the same
+    pass); None (the caller takes those steps, which name any problem in their order) for another input, an
+    invalid one, or one without objects."""
+    if not (isinstance(grid, np.ndarray) and grid.dtype in _FAST_DTYPES and grid.shape == shape):
+        return None
+    try:
+        objs = as_objects(objects)
+    except ValueError:
+        return None
+    if not len(objs):
+        return None
+    try:
+        dx, dy = centroid_shift(objs, shape)
+    except ValueError:
+        return None
+    got = kernels.checked_quantize_shifted(grid, dx, dy)
+    if got is None:
+        return None
+    return got[0], objs.shifted(dx, dy), (float(dx), float(dy)), got[1]
 
 
 class _Frame(NamedTuple):

@@ -1,5 +1,5 @@
-"""The compiled input checks equal the numpy reference bit for bit: quantising a grid, its support box,
-and the plain-tuple path of the object parser."""
+"""The compiled input checks equal the numpy reference bit for bit: quantising a grid (also straight into its
+registered place), its support box, the plain-float centroid and the plain-tuple path of the object parser."""
 
 from __future__ import annotations
 
@@ -13,7 +13,9 @@ from hypothesis.extra import numpy as hnp
 
 from service.artgrid import kernels
 from service.artgrid.inputs import as_grid, as_objects
+from service.artgrid.mto import Objects
 from service.artgrid.quantize import quantize
+from service.artgrid.registration import centroid, centroid_reference, shift_grid
 
 # Values that exercise the rounding: ties at half a quantum, subnormals, both zeros, the ends of [0, 1], and
 # values just outside it or not finite (the compiled pass must hand those to the checks that name them).
@@ -130,3 +132,31 @@ def test_learned_weights_are_the_numpy_law_bit_for_bit(rows: int, cols: int, dat
     i = data.draw(hnp.arrays(np.float32, shape, elements=_QUANTA))
     got = kernels.learned_weights(w, i, beta, fuzzy)
     assert got.tobytes() == _reference_learned(w, i, beta, fuzzy).tobytes()
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.one_of(_grids(np.float32), _grids(np.float64)), st.booleans(), st.integers(-10, 10), st.integers(-10, 10))
+def test_quantising_into_the_registered_place_is_quantise_then_shift_bit_for_bit(arr: np.ndarray, strided: bool,
+                                                                                  dx: int, dy: int) -> None:
+    src = arr[:, ::2] if strided else arr
+    got = kernels.checked_quantize_shifted(src, dx, dy)
+    if not _valid(src):
+        assert got is None
+        return
+    assert got is not None
+    want = shift_grid(_reference_grid(src), dx, dy)
+    assert got[0].dtype == np.float32 and got[0].tobytes() == want.tobytes()  # sign of zero included
+    assert got[1] == _reference_box(want)
+
+
+# Centroids of many magnitudes (cancellations, sums beyond float64 range) and counts on both sides of numpy's
+# blocks of 8 and of the plain-float limit of 128.
+_coord = st.one_of(st.floats(-1e3, 1e3), st.floats(-1e308, 1e308), st.sampled_from([1e16, 1.0, -1e16, 0.5, -0.0]))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(_coord, _coord), min_size=1, max_size=140))
+def test_plain_float_centroid_is_numpys_mean_bit_for_bit(points: list[tuple[float, float]]) -> None:
+    objs = Objects(np.zeros(len(points), np.int64), np.array([(x, y, 0.0) for x, y in points], np.float64))
+    got, want = centroid(objs), centroid_reference(objs)
+    assert np.array(got).tobytes() == np.array(want).tobytes()  # NaN and inf included
