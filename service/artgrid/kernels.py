@@ -19,11 +19,10 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["BLOCK", "block_bounds", "block_shape", "block_sums", "checked_quantize",
-           "checked_quantize_shifted", "compass", "intersect_at",
-           "intersect_rows", "intersect_spans", "learned_weights", "nonzero_box", "object_bounds", "pair_checks",
-           "pair_costs", "partial_cut", "shadow", "shadow_into", "spans", "type_bounds", "type_keys", "typed_checks",
-           "typed_pairs"]
+__all__ = ["BLOCK", "block_bounds", "block_shape", "block_sums", "checked_quantize", "checked_quantize_shifted",
+           "compass", "intersect_at", "intersect_rows", "intersect_spans", "learned_weights", "nonzero_box",
+           "object_bounds", "pair_checks", "pair_costs", "partial_cut", "search_bounds", "shadow", "shadow_into",
+           "spans", "type_bounds", "type_keys", "typed_checks", "typed_pairs"]
 
 # Side of the square blocks whose sums bound |I ^ W| before any cell is read: per block,
 # sum min(I, W) <= min(sum I, sum W). 8 was the best trade between the bound's tightness and its
@@ -278,6 +277,34 @@ def _block_bounds(blocks: Any, rows: Any, mine: Any, b0: int, b1: int, d0: int, 
                 acc += a if a < b else b
         out[j] = acc
     return out
+
+
+def _search_bounds(blocks: Any, norms: Any, rows: Any, grid: Any, r0: int, r1: int, c0: int, c1: int, norm: float,
+                   checks: Any, v: Any, limit: float, objects: bool, mine: Any, out: Any) -> None:
+    """``_Bounded``'s bounds of its candidates ``rows`` in one pass (see ``level.search_bounds_reference``, the numpy
+    form): into ``out`` the rows |I ^ W| bound from block sums, |W|, m bound, the RAS gain bound ``limit r`` and the
+    m' bound, each element with the numpy form's operations in its order (no fused multiply-add), so bit for bit
+    the same. ``checks`` is ``object_bounds``' answer when ``objects``; ``mine`` is room for the block sums."""
+    _blocks(grid, r0, r1, c0, c1, mine)
+    top = _bounds(blocks, rows, mine, r0 // BLOCK, (r1 - 1) // BLOCK + 1, c0 // BLOCK, (c1 - 1) // BLOCK + 1)
+    for j in range(rows.shape[0]):
+        t = top[j]
+        w = norms[rows[j]]
+        m = t / ((norm + w) - t)
+        out[0, j] = t
+        out[1, j] = w
+        out[2, j] = m
+        if objects:
+            r = v[0] * (2.0 * checks[j, 0] - 1.0)
+            for i in range(1, 4):
+                vi = v[i]
+                r = r + (vi * (2.0 * checks[j, i] - 1.0) if vi >= 0 else abs(vi))
+            g = limit * r
+            out[3, j] = g
+            out[4, j] = (m + g * (1.0 - m)) + 1e-9
+        else:
+            out[3, j] = 0.0
+            out[4, j] = m
 
 
 def _insert(buf: Any, size: int, value: float) -> None:
@@ -1008,6 +1035,11 @@ _at = numba.njit(_real(_f32_2d, _f32_2d, _int, _int, _int, _int, _int, _int), fa
                  **_OPTS)(_intersect_at)
 _blocks = numba.njit(numba.void(_f32_2d, _int, _int, _int, _int, _f64_2d), **_OPTS)(_block_sums)
 _bounds = numba.njit(_f64_1d(_f64_3d, _i64_1d, _f64_2d, _int, _int, _int, _int), **_OPTS)(_block_bounds)
+_search_k = numba.njit(
+    numba.void(_f64_3d, _f64_1d, _i64_1d, _f32_2d, _int, _int, _int, _int, _real, _f64_2d, _f64_1d, _real,
+               numba.boolean, _f64_2d, _f64_2d),
+    **_OPTS,
+)(_search_bounds)
 _objects = numba.njit(
     numba.void(_i64_2d, _f64_2d, _f64_2d, _f64_2d, _i64_1d, _f64_1d, _f64_2d, _i64_1d, _i64_1d, _f64_1d,
                _f64_1d, _i64_1d, _i64_1d, _i64_1d, _real, _real, _f64_2d),
@@ -1094,6 +1126,24 @@ def block_bounds(blocks: npt.NDArray[np.float64], rows: npt.NDArray[np.int64], m
     r0, r1, c0, c1 = box
     out: npt.NDArray[np.float64] = _bounds(blocks, rows, mine, r0 // BLOCK, (r1 - 1) // BLOCK + 1,
                                            c0 // BLOCK, (c1 - 1) // BLOCK + 1)
+    return out
+
+
+def search_bounds(blocks: npt.NDArray[np.float64], norms: npt.NDArray[np.float64], rows: npt.NDArray[np.int64],
+                  grid: npt.NDArray[np.float32], box: tuple[int, int, int, int], norm: float,
+                  checks: npt.NDArray[np.float64] | None, ras_weights: tuple[float, ...], limit: float
+                  ) -> npt.NDArray[np.float64]:
+    """The bounds a bounded search starts from, as a (5, len(rows)) array: |I ^ W| bounded by block sums, |W|,
+    the bound of m, of the RAS gain ``limit r`` and of m' (see :func:`_search_bounds`); ``checks`` is
+    :func:`object_bounds`' answer, None for an input without objects."""
+    if len(ras_weights) != 4:
+        raise ValueError(f"expected 4 RAS weights, got {len(ras_weights)}")
+    r0, r1, c0, c1 = box
+    out = np.empty((5, rows.shape[0]), np.float64)
+    mine = np.empty(block_shape((grid.shape[0], grid.shape[1])), np.float64)
+    empty = np.zeros((0, 4), np.float64)
+    _search_k(blocks, norms, rows, grid, r0, r1, c0, c1, float(norm), empty if checks is None else checks,
+              np.array(ras_weights, np.float64), float(limit), checks is not None, mine, out)
     return out
 
 

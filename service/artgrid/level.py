@@ -30,7 +30,7 @@ from .partial import Partial
 from .ras import adapted, mtoc, mtoc_compiled
 from .resonance import Box, intersections, kernel
 
-__all__ = ["Level", "Scored", "Search"]
+__all__ = ["Level", "Scored", "Search", "search_bounds_reference"]
 
 # Ranked candidates reported per level. Each reported candidate needs its exact RAS gain (an object
 # assignment), so this is a cost on the hot path: at 1000 Ga2 categories, 5 instead of 3 made a recognize
@@ -401,6 +401,28 @@ class Level:
         return share, (m2, m3, np.minimum(m4, 1.0))
 
 
+def search_bounds_reference(lv: Level, idx: npt.NDArray[np.intp], grid: npt.NDArray[np.float32], box: Box,
+                            norm: float, objects: Objects, cfg: LevelConfig
+                            ) -> tuple[npt.NDArray[np.float64], ...]:
+    """The numpy form of the bounds a bounded search starts from (``kernels.search_bounds`` computes them in one
+    pass, bit for bit): |I ^ W| bounded by block sums, |W|, m bounded, mtoc1, the RAS gain bound ``limit r`` and
+    the m' bound, per candidate."""
+    rows64 = idx.astype(np.int64, copy=False)
+    top = kernels.block_bounds(lv.blocks, rows64, kernels.block_sums(grid, box), box)
+    norms = lv.norms[idx]
+    m_top = top / (norm + norms - top)
+    v, limit = cfg.ras_weights, cfg.ras_limit
+    if len(objects):
+        checks = kernels.object_bounds(lv, rows64, objects.types, objects.poses, cfg.d_min, cfg.d_max,
+                                       objects.type_counts())
+        share = checks[:, 0]
+        r_top = v[0] * (2.0 * share - 1.0)
+        for i, vi in enumerate(v[1:], start=1):
+            r_top = r_top + (vi * (2.0 * checks[:, i] - 1.0) if vi >= 0 else abs(vi))
+        return top, norms, m_top, share, limit * r_top, m_top + limit * r_top * (1.0 - m_top) + 1e-9
+    return top, norms, m_top, np.zeros(idx.size), np.zeros(idx.size), m_top.copy()
+
+
 _UNBOUNDED = 2.0  # above any m' (m' <= 1): "evaluate exactly"
 
 
@@ -413,26 +435,19 @@ class _Bounded:
         self.objects, self.cfg, self.choice, self.choice_alpha = objects, cfg, choice, choice_alpha
         self.rows64 = idx.astype(np.int64, copy=False)
         self.runs = kernels.spans(grid, box)  # the input's nonzero runs: all |I ^ W| reads only these cells
-        self.top = kernels.block_bounds(lv.blocks, self.rows64, kernels.block_sums(grid, box), box)
-        self.norms = lv.norms[idx]
-        self.norm_list: list[float] = self.norms.tolist()
-        self.row_list: list[int] = idx.tolist()
-        m_top = self.top / (norm + self.norms - self.top)
-        self.m_top = m_top
-        v, limit = cfg.ras_weights, cfg.ras_limit
+        checks = None
         if len(objects):
             checks = kernels.object_bounds(lv, self.rows64, objects.types, objects.poses, cfg.d_min, cfg.d_max,
                                             objects.type_counts())
-            self.share = checks[:, 0]
-            r_top = v[0] * (2.0 * self.share - 1.0)
-            for i, vi in enumerate(v[1:], start=1):
-                r_top = r_top + (vi * (2.0 * checks[:, i] - 1.0) if vi >= 0 else abs(vi))
-            self.gain_top: list[float] = (limit * r_top).tolist()
-            self.bound = m_top + limit * r_top * (1.0 - m_top) + 1e-9
-        else:
-            self.share = np.zeros(idx.size)
-            self.gain_top = [0.0] * idx.size
-            self.bound = m_top.copy()
+        # The numpy form is ``search_bounds_reference``.
+        got = kernels.search_bounds(lv.blocks, lv.norms, self.rows64, grid, box, norm, checks, cfg.ras_weights,
+                                    cfg.ras_limit)
+        self.top, self.norms, self.m_top = got[0], got[1], got[2]
+        self.norm_list: list[float] = self.norms.tolist()
+        self.row_list: list[int] = idx.tolist()
+        self.share = np.zeros(idx.size) if checks is None else checks[:, 0]
+        self.gain_top: list[float] = got[3].tolist()
+        self.bound = got[4]
         self.known: dict[int, tuple[float, float, float]] = {}  # k -> (|I ^ W|, m, bound of m' with that m)
         self.shifts: dict[int, Shift] = {}
 

@@ -8,10 +8,11 @@ the same memory, learn after learn, in every configuration that changes the sear
 from __future__ import annotations
 
 import itertools
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from states import assert_same_state
@@ -358,3 +359,33 @@ def test_compiled_type_keys_equal_the_numpy_form_bit_for_bit(bounds: np.ndarray,
     got = kernels.type_keys(bounds, m_top, v, limit)
     assert got[0].tobytes() == r.tobytes()
     assert got[1].tobytes() == key.tobytes()
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.tuples(*[st.floats(-2.0, 2.0)] * 4), st.floats(0.0, 1.0), st.booleans())
+def test_compiled_search_bounds_equal_the_numpy_form_bit_for_bit(seed: int, v: Any, limit: float,
+                                                                 with_objects: bool) -> None:
+    from service.artgrid.level import _Bounded, search_bounds_reference
+    from service.artgrid.network import _Prepared
+
+    # RAS weights of either sign (a negative one adds |v_i|), scaled to sum |v_i| = 1 as a level takes them.
+    scale = sum(abs(x) for x in v)
+    assume(scale > 1e-3)
+    v = tuple(x / scale for x in v)
+    net = ARTgrid(ARTgridConfig(shape=SHAPE).with_overrides({"ga1.vigilance": 0.85, "ga2.vigilance": 0.97}))
+    stream = _family_stream(seed, 30)
+    for grid, objs in stream:
+        net.learn(grid, objs)
+    cfg = net.config
+    for grid, objs in stream[::7]:
+        prep = _Prepared(net, grid, objs if with_objects else [])
+        for number, level, lc in ((1, net._ga1, cfg.ga1), (2, net._ga2, cfg.ga2)):
+            lc = replace(lc, ras_weights=v, ras_limit=limit)
+            f = prep.frame(number, (1, -2))
+            rows = np.arange(level.size, dtype=np.intp)[::-1].copy()
+            top, norms, m_top, share, gain, bound = search_bounds_reference(level, rows, f.grid, f.box, f.norm,
+                                                                            f.objects, lc)
+            got = _Bounded(level, rows, f.grid, f.box, f.norm, f.objects, lc, cfg.choice, cfg.choice_alpha)
+            for mine, want in ((got.top, top), (got.norms, norms), (got.m_top, m_top), (got.share, share),
+                               (np.array(got.gain_top), gain), (got.bound, bound)):
+                assert mine.tobytes() == want.tobytes()
