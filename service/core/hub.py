@@ -71,7 +71,7 @@ from service.perception.objects import Scene
 from service.settings import Settings
 from service.store import Append, LeaseConflict, LogRow, Store, StoreUnavailableError, encode, open_store
 from service.store.snapshot import (
-    CHECKPOINT_LEVEL,
+    CHECKPOINT_COMPRESSION,
     ImportLimits,
     ImportRefused,
     ImportTooLarge,
@@ -108,8 +108,8 @@ async def _read(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
 
 
 def _state_bytes(net: ARTgrid) -> bytes:
-    """A checkpoint of ``net`` (compressed at :data:`~service.store.snapshot.CHECKPOINT_LEVEL`)."""
-    return encode(net.state_dict(), compress=CHECKPOINT_LEVEL)
+    """A checkpoint of ``net`` (compressed as :data:`~service.store.snapshot.CHECKPOINT_COMPRESSION` says)."""
+    return encode(net.state_dict(), compress=CHECKPOINT_COMPRESSION)
 
 
 class CellHub:
@@ -778,7 +778,7 @@ class CellHub:
             generation = cell.generation
             try:
                 state, last, events = await cell.read_counted(ARTgrid.state_dict)
-                blob = await asyncio.to_thread(encode, state, compress=CHECKPOINT_LEVEL)
+                blob = await asyncio.to_thread(encode, state, compress=CHECKPOINT_COMPRESSION)
                 del state
                 written = await asyncio.to_thread(store.offer_checkpoint, cell.name, last, events, blob)
             except StoreUnavailableError as exc:

@@ -7,8 +7,11 @@ Layout of the archive (one format for checkpoints and exports):
 - ``__meta__`` : a uint8 array holding UTF-8 JSON ``{"format": "artgrid-state", "version": 1,
   "arrays": {"a0": key, ...}, "state": {the JSON-able rest of the state}, ...extra}``.
 
-Members are stored or deflated (:func:`encode`: exports at zlib's default level, checkpoints at
-:data:`CHECKPOINT_LEVEL`; checkpoints written before that are stored, and read the same way).
+Members are stored or deflated (:func:`encode`: exports at zlib's default level, so that ``numpy.load`` reads
+them), or, in checkpoints (:data:`CHECKPOINT_COMPRESSION`), stored members ``aN.npy.lz4`` each holding its
+``.npy`` bytes as one LZ4 frame that declares its size and carries a checksum of its content: about as small as
+zlib's fastest level for these mostly-zero weights and several times faster to write and read. Checkpoints
+written before (stored or deflated ``.npy`` members) read the same way.
 
 Exports add ``cell``, ``config``, ``categories`` (metadata only), ``events`` and ``log`` (the observation log,
 so the imported cell can itself be replayed) to the JSON member. Reading uses ``allow_pickle=False``, checks the
@@ -33,6 +36,7 @@ from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
+import lz4.frame
 import numpy as np
 
 from schemas import MAX_ANGLE, MAX_COORD, MAX_OBJECTS, MAX_SCALE, MIN_SCALE
@@ -42,7 +46,7 @@ if TYPE_CHECKING:
     from service.artgrid import ARTgrid
 
 __all__ = [
-    "CHECKPOINT_LEVEL", "FORMAT", "MAX_MEMBERS", "MAX_META_BYTES", "MAX_STATE_BYTES", "VERSION", "ImportLimits",
+    "CHECKPOINT_COMPRESSION", "FORMAT", "MAX_MEMBERS", "MAX_META_BYTES", "MAX_STATE_BYTES", "VERSION", "ImportLimits",
     "ImportRefused", "ImportTooLarge", "Inspect", "Snapshot", "SnapshotError", "decode", "encode", "log_row",
     "read_cell_snapshot",
 ]
@@ -56,8 +60,11 @@ _META = "__meta__"
 MAX_META_BYTES = 32 * 1024 * 1024
 #: Most members an archive may have (a state has 16 arrays and the JSON member).
 MAX_MEMBERS = 64
-#: The zlib level of checkpoints (:func:`encode`); archives written stored (before it) read as well.
-CHECKPOINT_LEVEL = 1
+#: How checkpoints are compressed (:func:`encode`); archives written stored or deflated (before it) read as well.
+CHECKPOINT_COMPRESSION = "lz4"
+_LZ4 = ".npy.lz4"  # the name ending of an LZ4-framed member
+#: Bytes inflated to read an LZ4 member's ``.npy`` header (numpy reads headers of at most 10000 bytes).
+_HEAD_BYTES = 16384
 #: How members may be compressed: stored or deflated, what :func:`encode` writes.
 _METHODS = {zipfile.ZIP_STORED: "stored", zipfile.ZIP_DEFLATED: "deflated"}
 
@@ -75,18 +82,38 @@ class Snapshot:
 
 
 def encode(
-    state: Mapping[str, Any], extra: Mapping[str, Any] | None = None, *, compress: bool | int = False
+    state: Mapping[str, Any], extra: Mapping[str, Any] | None = None, *, compress: bool | int | str = False
 ) -> bytes:
     """Write ``state`` (arrays + JSON-able values) and ``extra`` JSON into ``.npz`` bytes.
 
     ``compress``: False stores the members as they are, True deflates them at zlib's default level (6, what
-    ``np.savez_compressed`` does; exports), an int 1-9 at that level. Checkpoints use :data:`CHECKPOINT_LEVEL`:
-    most weights are zero, so level 1 is about 28x smaller than the raw state at 200 categories per level and
-    takes about as long as its own write would (see the README's durability section).
+    ``np.savez_compressed`` does; exports), an int 1-9 at that level, ``"lz4"`` stores each array as an LZ4 frame
+    (:data:`CHECKPOINT_COMPRESSION`, checkpoints: most weights are zero, so at 200 categories per level the frames
+    are about 25x smaller than the raw state, within 10 % of zlib's level 1, and written about 6x faster; see the
+    README's durability section). An archive with LZ4 members is read by :func:`decode`, not by ``numpy.load``.
     """
+    if compress == "lz4":
+        return _encode_lz4(state, extra)
+    if isinstance(compress, str):
+        raise ValueError(f"compression {compress!r} is not one of False, True, 1..9, 'lz4'")
     level = 6 if compress is True else int(compress)
     if not 0 <= level <= 9:
         raise ValueError(f"compression level {level} is not in 0..9")
+    arrays = _arrays(state, extra)
+    buf = io.BytesIO()
+    if not level:
+        np.savez(buf, allow_pickle=False, **arrays)
+        return buf.getvalue()
+    # np.savez_compressed has no level: the same archive (zip64 members of .npy bytes), written here.
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=level) as zf:
+        for name, value in arrays.items():
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.ascontiguousarray(value), allow_pickle=False)
+    return buf.getvalue()
+
+
+def _arrays(state: Mapping[str, Any], extra: Mapping[str, Any] | None) -> dict[str, np.ndarray]:
+    """The archive's members by name: ``a0``, ``a1``, ... for the state's arrays, then the JSON member."""
     arrays: dict[str, np.ndarray] = {}
     names: dict[str, str] = {}
     rest: dict[str, Any] = {}
@@ -103,16 +130,64 @@ def encode(
     meta.update({"format": FORMAT, "version": VERSION, "arrays": names, "state": rest})
     blob = json.dumps(meta, allow_nan=False, separators=(",", ":")).encode("utf-8")
     arrays[_META] = np.frombuffer(blob, dtype=np.uint8)
+    return arrays
+
+
+def _encode_lz4(state: Mapping[str, Any], extra: Mapping[str, Any] | None) -> bytes:
+    # A stored zip: the JSON member as plain ``.npy``, every array as ``aN.npy.lz4``, one LZ4 frame of its ``.npy``
+    # bytes with their size and a content checksum.
     buf = io.BytesIO()
-    if not level:
-        np.savez(buf, allow_pickle=False, **arrays)
-        return buf.getvalue()
-    # np.savez_compressed has no level: the same archive (zip64 members of .npy bytes), written here.
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=level) as zf:
-        for name, value in arrays.items():
-            with zf.open(f"{name}.npy", "w", force_zip64=True) as f:
-                np.lib.format.write_array(f, np.ascontiguousarray(value), allow_pickle=False)
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as zf:
+        for name, value in _arrays(state, extra).items():
+            f = io.BytesIO()
+            np.lib.format.write_array(f, np.ascontiguousarray(value), allow_pickle=False)
+            if name == _META:
+                zf.writestr(f"{name}.npy", f.getbuffer())
+                continue
+            with f.getbuffer() as raw:
+                frame = lz4.frame.compress(raw, compression_level=0, content_checksum=True, store_size=True)
+            with zf.open(f"{name}{_LZ4}", "w", force_zip64=True) as out:
+                out.write(frame)
     return buf.getvalue()
+
+
+def _lz4_size(zf: zipfile.ZipFile, info: zipfile.ZipInfo) -> int:
+    """The size an LZ4 member's frame declares for its content (read from the frame's header alone)."""
+    with zf.open(info) as f:
+        head = f.read(32)
+    try:
+        size = int(lz4.frame.get_frame_info(head)["content_size"])
+    except (RuntimeError, KeyError, ValueError) as exc:
+        raise SnapshotError(f"the snapshot member {info.filename!r} is not an LZ4 frame ({exc})") from None
+    if size <= 0:
+        raise SnapshotError(f"the snapshot member {info.filename!r} is an LZ4 frame that does not declare its size")
+    return size
+
+
+def _lz4_bytes(zf: zipfile.ZipFile, info: zipfile.ZipInfo, limit: int) -> bytes:
+    """At most ``limit`` bytes of an LZ4 member's content, never inflating more than that."""
+    d = lz4.frame.LZ4FrameDecompressor()
+    try:
+        return bytes(d.decompress(zf.read(info), max_length=limit))
+    except RuntimeError as exc:
+        raise SnapshotError(f"the snapshot has an unreadable member {info.filename!r} ({exc})") from None
+
+
+def _lz4_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo, size: int) -> np.ndarray:
+    """An LZ4 member's array: its frame inflated to exactly the ``size`` it declares and checked to end there (its
+    content checksum verified at that end)."""
+    d = lz4.frame.LZ4FrameDecompressor()
+    try:
+        raw = d.decompress(zf.read(info), max_length=size)
+        if len(raw) == size and not d.eof:
+            raw_more = d.decompress(b"", max_length=1)
+            if raw_more:
+                raise SnapshotError(f"the snapshot member {info.filename!r} inflates past the {size} bytes it declares")
+    except RuntimeError as exc:
+        raise SnapshotError(f"the snapshot has an unreadable member {info.filename!r} ({exc})") from None
+    if len(raw) != size or not d.eof:
+        raise SnapshotError(f"the snapshot member {info.filename!r} does not inflate to the {size} bytes it declares")
+    return np.lib.format.read_array(io.BytesIO(raw), allow_pickle=False)
 
 
 def _member(zf: zipfile.ZipFile, info: zipfile.ZipInfo) -> np.ndarray:
@@ -120,9 +195,11 @@ def _member(zf: zipfile.ZipFile, info: zipfile.ZipInfo) -> np.ndarray:
         return np.lib.format.read_array(f, allow_pickle=False)
 
 
-def _header(zf: zipfile.ZipFile, info: zipfile.ZipInfo) -> tuple[tuple[int, ...], np.dtype[Any]]:
-    """The shape and dtype an ``.npy`` member declares, checked against the bytes the member holds."""
-    with zf.open(info) as f:
+def _header(zf: zipfile.ZipFile, info: zipfile.ZipInfo, lz4_size: int | None = None
+            ) -> tuple[tuple[int, ...], np.dtype[Any]]:
+    """The shape and dtype an ``.npy`` member declares, checked against the bytes the member holds (an LZ4
+    member's: the ``lz4_size`` its frame declares, the header read from the frame's first bytes)."""
+    with io.BytesIO(_lz4_bytes(zf, info, _HEAD_BYTES)) if lz4_size is not None else zf.open(info) as f:
         version = np.lib.format.read_magic(f)
         if version == (1, 0):
             shape, _, dtype = np.lib.format.read_array_header_1_0(f)
@@ -134,10 +211,11 @@ def _header(zf: zipfile.ZipFile, info: zipfile.ZipInfo) -> tuple[tuple[int, ...]
     if dtype.hasobject:
         raise SnapshotError(f"the snapshot member {info.filename!r} is an object (pickled) array; refused")
     body = math.prod(shape) * dtype.itemsize
-    if start + body != info.file_size:
+    holds = info.file_size if lz4_size is None else lz4_size
+    if start + body != holds:
         raise SnapshotError(
             f"the snapshot member {info.filename!r} declares shape {tuple(shape)} of {dtype} ({body} bytes) but "
-            f"holds {info.file_size - start} bytes"
+            f"holds {holds - start} bytes"
         )
     return tuple(int(n) for n in shape), dtype
 
@@ -179,16 +257,21 @@ def _decode(zf: zipfile.ZipFile, max_bytes: int, inspect: Inspect | None) -> Sna
     if len(infos) > MAX_MEMBERS:
         raise SnapshotError(f"the snapshot has {len(infos)} members, more than the limit of {MAX_MEMBERS}")
     by_name: dict[str, zipfile.ZipInfo] = {}
+    framed: dict[str, int] = {}  # LZ4 members: name -> the size their frame declares
     for info in infos:
-        if not info.filename.endswith(".npy") or info.filename[: -len(".npy")] in by_name:
+        ending = _LZ4 if info.filename.endswith(_LZ4) else ".npy"
+        name = info.filename[: -len(ending)]
+        if not info.filename.endswith(ending) or name in by_name or (ending == _LZ4 and name == _META):
             raise SnapshotError(f"the snapshot has an unexpected member {info.filename[:80]!r}")
-        if info.compress_type not in _METHODS:
+        if info.compress_type not in _METHODS or (ending == _LZ4 and info.compress_type != zipfile.ZIP_STORED):
             raise SnapshotError(
                 f"the snapshot member {info.filename[:80]!r} uses compression method {info.compress_type}; only "
-                "stored and deflated members are read"
+                "stored and deflated members (LZ4 frames stored) are read"
             )
-        by_name[info.filename[: -len(".npy")]] = info
-    total = sum(info.file_size for info in infos)
+        by_name[name] = info
+        if ending == _LZ4:
+            framed[name] = _lz4_size(zf, info)
+    total = sum(framed.get(name, info.file_size) for name, info in by_name.items())
     if total > max_bytes:
         raise SnapshotError(f"the snapshot inflates to {total} bytes, more than the limit of {max_bytes}")
     meta_info = by_name.pop(_META, None)
@@ -224,13 +307,16 @@ def _decode(zf: zipfile.ZipFile, max_bytes: int, inspect: Inspect | None) -> Sna
     for name, key in names.items():
         if not isinstance(key, str) or key in rest or key in declared:
             raise SnapshotError(f"the snapshot's array index has a bad key {key!r}")
-        declared[key] = _header(zf, by_name[name])
+        declared[key] = _header(zf, by_name[name], framed.get(name))
     if inspect is not None:
         inspect(rest, declared)
     state: dict[str, Any] = dict(rest)
     for name, key in names.items():
         try:
-            state[key] = _member(zf, by_name[name])
+            size = framed.get(name)
+            state[key] = _member(zf, by_name[name]) if size is None else _lz4_member(zf, by_name[name], size)
+        except SnapshotError:
+            raise
         except ValueError as exc:
             raise SnapshotError(f"the snapshot has an unreadable member {name!r} ({exc})") from None
     meta.pop("format")

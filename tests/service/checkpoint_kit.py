@@ -31,6 +31,15 @@ def members(blob: bytes) -> set[int]:
         return {info.compress_type for info in zf.infolist()}
 
 
+def lz4_framed(blob: bytes) -> bool:
+    """Whether an archive is a checkpoint as they are now written: stored members, every array an LZ4 frame."""
+    with zipfile.ZipFile(io.BytesIO(blob)) as zf:
+        infos = zf.infolist()
+    arrays = [i for i in infos if i.filename != "__meta__.npy"]
+    return bool(arrays) and all(i.compress_type == zipfile.ZIP_STORED for i in infos) and all(
+        i.filename.endswith(".npy.lz4") for i in arrays)
+
+
 def fill(store: Store, cell: str, n: int) -> tuple[ARTgrid, list[int]]:
     """Create ``cell`` and log ``n`` learning events; returns the network that learned them and their row ids."""
     store.create_cell(cell, ARTgridConfig().to_dict())

@@ -1,20 +1,22 @@
-"""Checkpoint archives: deflated at a fast level, old stored ones still read, crafted ones refused clearly.
+"""Checkpoint archives: LZ4 frames of the arrays, old stored and deflated ones still read, crafted ones refused.
 
-A checkpoint is the ``.npz`` archive of :mod:`service.store.snapshot`, its members now deflated
-(``CHECKPOINT_LEVEL``); :func:`decode` reads stored and deflated members alike, with the same checks: declared
-sizes before anything is inflated, never more inflated than a member declares, every ``.npy`` header against its
-bytes.
+A checkpoint is the ``.npz``-style archive of :mod:`service.store.snapshot`, its arrays now stored as LZ4 frames
+(``CHECKPOINT_COMPRESSION``); :func:`decode` reads stored, deflated and LZ4 members alike, with the same checks:
+declared sizes before anything is inflated, never more inflated than a member declares, every ``.npy`` header
+against its bytes.
 """
 
 from __future__ import annotations
 
 import io
 import json
+import struct
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import lz4.frame
 import numpy as np
 import pytest
 
@@ -40,6 +42,20 @@ def test_an_old_uncompressed_checkpoint_still_loads(tmp_path: Path) -> None:
         store.close()
 
 
+def test_an_old_deflated_checkpoint_still_loads(tmp_path: Path) -> None:
+    store = SQLiteStore(tmp_path)
+    try:
+        net, ids = fill(store, "a", 5)
+        old = encode(replayed(store, "a", upto=ids[2]).state_dict(), compress=1)  # as checkpoints were deflated
+        assert members(old) == {zipfile.ZIP_DEFLATED}
+        store.write_checkpoint("a", ids[2], 3, old)
+        loaded, events, last = load(store, "a", ARTgridConfig().to_dict(), CATALOG)
+        assert (events, last) == (5, ids[-1])
+        assert same_state(loaded.state_dict(), net.state_dict())
+    finally:
+        store.close()
+
+
 def test_compressed_and_stored_archives_hold_the_same_state(tmp_path: Path) -> None:
     store = SQLiteStore(tmp_path)
     try:
@@ -47,15 +63,21 @@ def test_compressed_and_stored_archives_hold_the_same_state(tmp_path: Path) -> N
     finally:
         store.close()
     state = net.state_dict()
-    blobs = {level: encode(state, {"x": level}, compress=level) for level in (False, True, 1, 9)}
+    blobs = {level: encode(state, {"x": level}, compress=level) for level in (False, True, 1, 9, "lz4")}
     assert members(blobs[False]) == {zipfile.ZIP_STORED}
     assert all(members(blobs[level]) == {zipfile.ZIP_DEFLATED} for level in (True, 1, 9))
-    assert len(blobs[1]) < len(blobs[False]) / 5
+    with zipfile.ZipFile(io.BytesIO(blobs["lz4"])) as zf:
+        names = zf.namelist()
+    assert members(blobs["lz4"]) == {zipfile.ZIP_STORED} and "__meta__.npy" in names
+    assert all(n.endswith(".npy.lz4") for n in names if n != "__meta__.npy") and len(names) > 10
+    assert len(blobs[1]) < len(blobs[False]) / 5 and len(blobs["lz4"]) < len(blobs[False]) / 5
     for level, blob in blobs.items():
         snap = decode(blob)
         assert same_state(snap.state, state) and snap.extra == {"x": level}
     with pytest.raises(ValueError, match="level 10"):
         encode(state, compress=10)
+    with pytest.raises(ValueError, match="'zstd' is not one of"):
+        encode(state, compress="zstd")
 
 
 # -- crafted archives --------------------------------------------------------------------------------------------
@@ -123,3 +145,90 @@ def test_a_member_compressed_another_way_is_refused() -> None:
         zf.writestr("__meta__.npy", _meta({}))
     with pytest.raises(SnapshotError, match="compression method 14; only stored and deflated"):
         decode(buf.getvalue())
+
+
+# -- crafted LZ4 members -----------------------------------------------------------------------------------------
+
+
+def _stored(members: dict[str, bytes], method: int = zipfile.ZIP_STORED) -> bytes:
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=method) as zf:
+        for name, data in members.items():
+            zf.writestr(name, data)
+    return buf.getvalue()
+
+
+def _xxh32(data: bytes) -> int:
+    """XXH32 (seed 0) of fewer than 16 bytes: what an LZ4 frame's header checksum is taken from."""
+    p1, p2, p3, p4, p5, mask = 2654435761, 2246822519, 3266489917, 668265263, 374761393, 0xFFFFFFFF
+    h = (p5 + len(data)) & mask
+    for i in range(0, len(data) - len(data) % 4, 4):
+        h = (h + int.from_bytes(data[i : i + 4], "little") * p3) & mask
+        h = (((h << 17) | (h >> 15)) & mask) * p4 & mask
+    for b in data[len(data) - len(data) % 4 :]:
+        h = (h + b * p5) & mask
+        h = (((h << 11) | (h >> 21)) & mask) * p1 & mask
+    h ^= h >> 15
+    h = h * p2 & mask
+    h ^= h >> 13
+    h = h * p3 & mask
+    return h ^ (h >> 16)
+
+
+def _claiming(frame: bytes, size: int) -> bytes:
+    """``frame`` (an LZ4 frame declaring its content size) with its header declaring ``size`` instead, the header's
+    checksum made to match, so only the content itself can show the lie."""
+    header = bytearray(frame[:15])
+    header[6:14] = struct.pack("<Q", size)
+    header[14] = (_xxh32(bytes(header[4:14])) >> 8) & 0xFF
+    return bytes(header) + frame[15:]
+
+
+def test_a_well_made_crafted_lz4_archive_reads() -> None:
+    # The helpers below craft archives the way encode writes them: this one is honest and reads.
+    frame = lz4.frame.compress(_npy(np.arange(10, dtype=np.float32)), content_checksum=True)
+    assert _claiming(frame, len(_npy(np.arange(10, dtype=np.float32)))) == frame
+    snap = decode(_stored({"__meta__.npy": _meta({"a0": "w"}), "a0.npy.lz4": frame}))
+    assert snap.state["w"].tolist() == list(range(10))
+
+
+def test_an_lz4_member_declaring_a_huge_size_is_refused_before_anything_is_inflated() -> None:
+    frame = _claiming(lz4.frame.compress(_npy(np.zeros(10, np.float32)), content_checksum=True), 1 << 40)
+    blob = _stored({"__meta__.npy": _meta({"a0": "w"}), "a0.npy.lz4": frame})
+    meta = len(_meta({"a0": "w"}))
+    with pytest.raises(SnapshotError, match=f"inflates to {(1 << 40) + meta} bytes, more than the limit"):
+        decode(blob)
+
+
+def test_an_lz4_bomb_is_refused_and_inflates_no_more_than_it_declares() -> None:
+    # 64 MB of zeros after a 10-float array, the frame's header claiming just the array's bytes.
+    small = _npy(np.zeros(10, np.float32))
+    frame = _claiming(lz4.frame.compress(small + b"\0" * (64 << 20), content_checksum=True), len(small))
+    blob = _stored({"__meta__.npy": _meta({"a0": "w"}), "a0.npy.lz4": frame})
+    assert len(blob) < 1 << 20
+    with pytest.raises(SnapshotError, match=f"inflates past the {len(small)} bytes it declares"):
+        decode(blob)
+
+
+def test_lz4_members_that_are_not_what_they_claim_are_refused() -> None:
+    array = _npy(np.zeros(10, np.float32))
+    frame = lz4.frame.compress(array, content_checksum=True)
+    meta = _meta({"a0": "w"})
+    unsized = lz4.frame.compress(array, content_checksum=True, store_size=False)
+    with pytest.raises(SnapshotError, match="an LZ4 frame that does not declare its size"):
+        decode(_stored({"__meta__.npy": meta, "a0.npy.lz4": unsized}))
+    with pytest.raises(SnapshotError, match="is not an LZ4 frame"):
+        decode(_stored({"__meta__.npy": meta, "a0.npy.lz4": array}))
+    with pytest.raises(SnapshotError, match="only stored and deflated members \\(LZ4 frames stored\\)"):
+        decode(_stored({"__meta__.npy": meta, "a0.npy.lz4": frame}, zipfile.ZIP_DEFLATED))
+    with pytest.raises(SnapshotError, match=r"unexpected member '__meta__\.npy\.lz4'"):
+        decode(_stored({"__meta__.npy.lz4": lz4.frame.compress(meta)}))
+    # A frame whose content was changed after it was written fails its content checksum.
+    bad = bytearray(frame)
+    bad[len(bad) // 2] ^= 0xFF
+    with pytest.raises(SnapshotError, match="unreadable member"):
+        decode(_stored({"__meta__.npy": meta, "a0.npy.lz4": bytes(bad)}))
+    # A header that promises more than the frame declares is refused from the header alone.
+    short = lz4.frame.compress(array[:-40], content_checksum=True)
+    with pytest.raises(SnapshotError, match=r"declares shape \(10,\) of float32 \(40 bytes\) but holds 0 bytes"):
+        decode(_stored({"__meta__.npy": meta, "a0.npy.lz4": short}))

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import asyncio
 import threading
-import zipfile
 from pathlib import Path
 
 import pytest
@@ -22,7 +21,7 @@ from service.core.replay import load, same_state
 from service.settings import Settings
 from service.store import LogRow, SQLiteStore, Store, decode, encode, open_store
 
-from .checkpoint_kit import CATALOG, fill, members, objects_of, replayed
+from .checkpoint_kit import CATALOG, fill, lz4_framed, objects_of, replayed
 
 
 def _observation(cell: str, seed: int) -> schemas.Observation:
@@ -56,7 +55,7 @@ def test_a_background_checkpoint_loads_to_the_memory_of_a_full_replay(tmp_path: 
             cp = store.checkpoint("c")
             # Of the front copy when the background write took it: at the 3rd event or later.
             assert cp is not None and 3 <= cp.events <= 7
-            assert members(cp.state) == {zipfile.ZIP_DEFLATED}
+            assert lz4_framed(cp.state)
             ids = [r.id for r in store.log("c")]
             assert cp.event_id == ids[cp.events - 1]
             stored = ARTgrid.from_state(decode(cp.state).state)
@@ -69,7 +68,7 @@ def test_a_background_checkpoint_loads_to_the_memory_of_a_full_replay(tmp_path: 
         reader = SQLiteStore(tmp_path, reader=True)
         try:
             cp = reader.checkpoint("c")  # the clean stop checkpointed the 7th event too
-            assert cp is not None and cp.events == 7 and members(cp.state) == {zipfile.ZIP_DEFLATED}
+            assert cp is not None and cp.events == 7 and lz4_framed(cp.state)
             stored = ARTgrid.from_state(decode(cp.state).state)
             assert same_state(stored.state_dict(), replayed(reader, "c").state_dict())
         finally:
