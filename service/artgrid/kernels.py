@@ -244,25 +244,31 @@ def _intersect_at(sub: Any, grid: Any, r0: int, r1: int, c0: int, c1: int, y: in
 
 
 def _block_sums(grid: Any, r0: int, r1: int, c0: int, c1: int, out: Any) -> None:
-    # Each row's part of a block is summed on its own, then added (exact in any order, see the module docstring).
+    # Each band of up to BLOCK rows is first added column by column (a loop that vectorises), then each block's
+    # columns of that sum; exact in any order (see the module docstring), so the same sums as any other order.
     out[:] = 0.0
-    for r in range(r0, r1):
-        line = grid[r]
-        sums = out[r // BLOCK]
+    w = c1 - c0
+    col = np.empty(max(w, 0), np.float64)
+    r = r0
+    while r < r1:
+        br = r // BLOCK
+        stop = min(r1, (br + 1) * BLOCK)
+        col[:] = 0.0
+        for q in range(r, stop):
+            line = grid[q, c0:c1]
+            for i in range(w):
+                col[i] += np.float64(line[i])
+        sums = out[br]
         c = c0
         while c < c1:
             bc = c // BLOCK
             end = min(c1, (bc + 1) * BLOCK)
             acc = 0.0
-            if end - c == 8:  # a whole block's row as a tree of sums (short dependency chains)
-                acc += ((np.float64(line[c]) + np.float64(line[c + 1])) + (np.float64(line[c + 2])
-                       + np.float64(line[c + 3]))) + ((np.float64(line[c + 4]) + np.float64(line[c + 5]))
-                                                      + (np.float64(line[c + 6]) + np.float64(line[c + 7])))
-            else:
-                for q in range(c, end):
-                    acc += np.float64(line[q])
+            for i in range(c - c0, end - c0):
+                acc += col[i]
             sums[bc] += acc
             c = end
+        r = stop
 
 
 def _block_bounds(blocks: Any, rows: Any, mine: Any, b0: int, b1: int, d0: int, d1: int) -> Any:

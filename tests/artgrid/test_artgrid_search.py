@@ -389,3 +389,23 @@ def test_compiled_search_bounds_equal_the_numpy_form_bit_for_bit(seed: int, v: A
             for mine, want in ((got.top, top), (got.norms, norms), (got.m_top, m_top), (got.share, share),
                                (np.array(got.gain_top), gain), (got.bound, bound)):
                 assert mine.tobytes() == want.tobytes()
+
+
+@settings(max_examples=200, deadline=None)
+@given(arrays(np.float32, st.tuples(st.integers(1, 30), st.integers(1, 30)),
+              elements=st.one_of(st.just(0.0), st.integers(0, 2**24).map(lambda k: k * 2.0**-24))),
+       st.data())
+def test_block_sums_are_the_numpy_block_sums(grid: np.ndarray, data: st.DataObject) -> None:
+    rows, cols = grid.shape
+    r0 = data.draw(st.integers(0, rows - 1))
+    r1 = data.draw(st.integers(r0 + 1, rows))
+    c0 = data.draw(st.integers(0, cols - 1))
+    c1 = data.draw(st.integers(c0 + 1, cols))
+    inside = np.zeros_like(grid)
+    inside[r0:r1, c0:c1] = grid[r0:r1, c0:c1]
+    # The numpy form: pad to whole blocks, then sum each block in float64.
+    br, bc = kernels.block_shape(grid.shape)
+    padded = np.zeros((br * kernels.BLOCK, bc * kernels.BLOCK), np.float64)
+    padded[:rows, :cols] = inside
+    want = padded.reshape(br, kernels.BLOCK, bc, kernels.BLOCK).sum(axis=(1, 3))
+    assert kernels.block_sums(grid, (r0, r1, c0, c1)).tobytes() == want.tobytes()
