@@ -111,9 +111,18 @@ class ObjectType:
         scale : float
             Uniform size factor.
         """
-        p = _local_polygon(self.shape, self.size) * scale
         t = math.radians(rotation)
         c, s = math.cos(t), math.sin(t)
+        local = _local_polygon(self.shape, self.size)
+        if len(local) <= _SHORT:
+            # The same operations on plain floats, vertex by vertex (each product and sum rounded once, as numpy
+            # rounds them): bit for bit the array form below, without its per-call cost for a handful of vertices.
+            out = []
+            for lx, ly in _local_vertices(self.shape, self.size):
+                px, py = lx * scale, ly * scale
+                out.append((px * c + py * s + x, -px * s + py * c + y))
+            return np.array(out, dtype=np.float64)
+        p = local * scale
         # With y pointing down, a visually counter-clockwise turn maps local (1, 0) to (c, -s).
         rx = p[:, 0] * c + p[:, 1] * s
         ry = -p[:, 0] * s + p[:, 1] * c
@@ -135,6 +144,15 @@ class ObjectType:
             return 0.0
         d = abs(math.fmod(a - b, self.symmetry_deg))
         return min(d, self.symmetry_deg - d)
+
+
+#: Polygons of at most this many vertices are turned on plain floats (:meth:`ObjectType.footprint`).
+_SHORT = 8
+
+
+@functools.lru_cache(maxsize=256)
+def _local_vertices(shape: str, size: tuple[float, float]) -> tuple[tuple[float, float], ...]:
+    return tuple((float(a), float(b)) for a, b in _local_polygon(shape, size).tolist())
 
 
 @functools.lru_cache(maxsize=256)
