@@ -20,9 +20,9 @@ import numpy as np
 import numpy.typing as npt
 
 __all__ = ["BLOCK", "block_bounds", "block_shape", "block_sums", "checked_quantize", "checked_quantize_shifted",
-           "compass", "intersect_at", "intersect_rows", "intersect_spans", "learned_weights", "nonzero_box",
-           "object_bounds", "pair_checks", "pair_costs", "partial_cut", "search_bounds", "shadow", "shadow_into",
-           "spans", "type_bounds", "type_keys", "typed_checks", "typed_pairs"]
+           "compass", "intersect_at", "intersect_rows", "intersect_span", "intersect_spans", "learned_weights",
+           "nonzero_box", "object_bounds", "pair_checks", "pair_costs", "partial_cut", "search_bounds", "shadow",
+           "shadow_into", "spans", "type_bounds", "type_keys", "typed_checks", "typed_pairs"]
 
 # Side of the square blocks whose sums bound |I ^ W| before any cell is read: per block,
 # sum min(I, W) <= min(sum I, sum W). 8 was the best trade between the bound's tightness and its
@@ -1271,6 +1271,13 @@ def intersect_spans(weights: npt.NDArray[np.float32], rows: npt.NDArray[np.int64
     """|I ^ W_j| for the prototypes ``weights[rows]``, read only on the runs of :func:`spans` (exact)."""
     out: npt.NDArray[np.float64] = _ispans(weights, rows, grid, runs)
     return out
+
+
+def intersect_span(weight: npt.NDArray[np.float32], grid: npt.NDArray[np.float32], runs: npt.NDArray[np.int64]
+                   ) -> float:
+    """|I ^ W| of one prototype ``weight``, read only on the runs of :func:`spans` (exact: :func:`intersect_spans`
+    for one row, without the row array and the answer's)."""
+    return float(_ssum(weight, grid, runs, 0, 0))
 
 
 def compass(weight: npt.NDArray[np.float32], weight_norm: float, grid: npt.NDArray[np.float32],

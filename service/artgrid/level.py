@@ -455,7 +455,7 @@ class _Bounded:
         """Exact |I ^ W| and m of candidate ``k`` (at shift (0, 0) unless aligned), and m' bounded with it."""
         got = self.known.get(k)
         if got is None:
-            inter = float(kernels.intersect_spans(self.lv.weights, self.rows64[k:k + 1], self.grid, self.runs)[0])
+            inter = kernels.intersect_span(self.lv.weights[self.row_list[k]], self.grid, self.runs)
             mk = inter / (self.norm + self.norm_list[k] - inter)
             got = (inter, mk, mk + self.gain_top[k] * (1.0 - mk) + 1e-9 if len(self.objects) else mk)
             self.known[k] = got

@@ -40,6 +40,10 @@ class MTOEntry:
     activity: float
 
 
+#: Most objects :meth:`Objects.type_counts` counts in plain Python.
+_TALLY = 64
+
+
 @dataclass(frozen=True)
 class Objects:
     """The objects of one input: ``types`` (N,) int64 and ``poses`` (N, 3) float64 as x, y, rotation."""
@@ -66,7 +70,16 @@ class Objects:
         """The distinct types in ascending order and how many objects have each (``np.unique``'s answer, kept;
         read-only arrays)."""
         if not self._counts:
-            kinds, counts = np.unique(self.types, return_counts=True)
+            if len(self) <= _TALLY:
+                # A handful of objects: a plain tally, sorted, is np.unique's answer without its overhead.
+                tally: dict[int, int] = {}
+                for t in self.types.tolist():
+                    tally[t] = tally.get(t, 0) + 1
+                order = sorted(tally)
+                kinds = np.array(order, np.int64)
+                counts = np.array([tally[t] for t in order], np.intp)
+            else:
+                kinds, counts = np.unique(self.types, return_counts=True)
             kinds.flags.writeable = False
             counts.flags.writeable = False
             self._counts.append((kinds, counts))
@@ -79,9 +92,8 @@ class Objects:
         out = self._moved.get(key)
         if out is None:
             poses = self.poses.copy()
-            poses[:, 0] += dx
-            poses[:, 1] += dy
-            out = Objects(self.types.copy(), poses)
+            poses[:, :2] += (dx, dy)  # each column plus its shift, as two column additions give it
+            out = Objects(self.types, poses)  # the same types, never written
             out._counts.extend(self._counts)  # the same types
             self._moved[key] = out
         return out

@@ -180,3 +180,14 @@ def test_compiled_checks_are_the_reference_checks_bit_for_bit(
     assert np.array(again).tobytes() == np.array(reference).tobytes()
     for x, y in zip(assign(objects, mto), pairing(objects, mto), strict=True):
         assert x.dtype == y.dtype and x.tobytes() == y.tobytes()
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.integers(-3, 3), max_size=80))
+def test_type_counts_are_numpys_unique(types: list[int]) -> None:
+    objects = Objects(np.array(types, np.int64), np.zeros((len(types), 3), np.float64))
+    kinds, counts = objects.type_counts()
+    want_kinds, want_counts = np.unique(np.array(types, np.int64), return_counts=True)
+    assert kinds.dtype == want_kinds.dtype and kinds.tobytes() == want_kinds.tobytes()
+    assert counts.dtype == want_counts.dtype and counts.tobytes() == want_counts.tobytes()
+    assert not kinds.flags.writeable and not counts.flags.writeable

@@ -296,6 +296,7 @@ def test_compiled_alignment_search_equals_the_python_one(weight: np.ndarray, raw
     assert best_shift_compiled(weight, w_norm, grid, box, runs, norm, window) == expected
     start = float(np.minimum(weight.astype(np.float64), grid.astype(np.float64)).sum())
     assert kernels.intersect_spans(weight[None], np.zeros(1, np.int64), grid, runs).tolist() == [start]
+    assert kernels.intersect_span(weight, grid, runs) == start
     assert best_shift_compiled(weight, w_norm, grid, box, runs, norm, window, start) == expected
 
 
