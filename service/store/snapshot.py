@@ -135,19 +135,22 @@ def _arrays(state: Mapping[str, Any], extra: Mapping[str, Any] | None) -> dict[s
 
 def _encode_lz4(state: Mapping[str, Any], extra: Mapping[str, Any] | None) -> bytes:
     # A stored zip: the JSON member as plain ``.npy``, every array as ``aN.npy.lz4``, one LZ4 frame of its ``.npy``
-    # bytes with their size and a content checksum.
+    # bytes (header, then the array's own buffer: no copy of the array is made) with their size and a content
+    # checksum. The compressor releases the interpreter lock, so a background checkpoint barely holds it.
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as zf:
         for name, value in _arrays(state, extra).items():
-            f = io.BytesIO()
-            np.lib.format.write_array(f, np.ascontiguousarray(value), allow_pickle=False)
+            array = np.ascontiguousarray(value)
+            head = io.BytesIO()
+            np.lib.format.write_array_header_2_0(head, np.lib.format.header_data_from_array_1_0(array))
             if name == _META:
-                zf.writestr(f"{name}.npy", f.getbuffer())
+                zf.writestr(f"{name}.npy", head.getvalue() + array.tobytes())
                 continue
-            with f.getbuffer() as raw:
-                frame = lz4.frame.compress(raw, compression_level=0, content_checksum=True, store_size=True)
+            body = array.reshape(-1).view(np.uint8).data  # the array's own bytes, not a copy
+            packer = lz4.frame.LZ4FrameCompressor(compression_level=0, content_checksum=True)
+            frame = packer.begin(head.tell() + body.nbytes) + packer.compress(head.getvalue()) + packer.compress(body)
             with zf.open(f"{name}{_LZ4}", "w", force_zip64=True) as out:
-                out.write(frame)
+                out.write(frame + packer.flush())
     return buf.getvalue()
 
 
