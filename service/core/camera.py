@@ -25,7 +25,7 @@ import schemas
 from service.perception.calibration import Calibration
 from service.perception.imageio import ImageLimits, load_image
 
-__all__ = ["DEFAULT_MIN_CONFIDENCE", "CameraSetup"]
+__all__ = ["DEFAULT_MIN_CONFIDENCE", "NO_CAMERA", "CameraSetup"]
 
 DEFAULT_MIN_CONFIDENCE = 0.5
 """Objects detected with a lower confidence are doubtful: a learn observation containing one is refused."""
@@ -98,3 +98,7 @@ class CameraSetup:
             background_size=None if bg is None else [int(bg.shape[1]), int(bg.shape[0])],
             min_confidence=self.min_confidence,
         )
+
+
+#: The setup of a cell without a camera configured (immutable, so one instance serves every such lookup).
+NO_CAMERA = CameraSetup()

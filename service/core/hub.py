@@ -40,7 +40,7 @@ from schemas import CELL_PATTERN, MAX_OBJECTS
 from service.artgrid import ARTgrid, ARTgridConfig, ARTgridResult, ObjectTuple
 from service.core import convert
 from service.core.build import BuildBook, Part, plan_order, where_it_stands
-from service.core.camera import CameraSetup
+from service.core.camera import NO_CAMERA, CameraSetup
 from service.core.cell import Cell, LearnEvent, QueuedLearn
 from service.core.errors import (
     AmbiguousScene,
@@ -423,7 +423,7 @@ class CellHub:
         decoding budgets (slots, queue, the request's CPU time)."""
         from service.perception.detection import detect
 
-        camera = self._cameras.get(cell, CameraSetup())
+        camera = self._cameras.get(cell, NO_CAMERA)
         budget = budget or _CpuBudget(self.settings.image_cpu_seconds)
         budget.check()
         if self._decode_slots.locked() and self._decode_waiting >= self.settings.max_decode_waiting:
@@ -468,7 +468,7 @@ class CellHub:
 
     def _doubtful(self, cell: str, objects: Sequence[Any]) -> list[int]:
         """Indices of detected objects below the cell's confidence threshold."""
-        threshold = self._cameras.get(cell, CameraSetup()).min_confidence
+        threshold = self._cameras.get(cell, NO_CAMERA).min_confidence
         return [i for i, o in enumerate(objects) if getattr(o, "confidence", 1.0) < threshold]
 
     def _seen(self, cell: str, scene: Sequence[Any]) -> list[schemas.SeenObject]:
@@ -482,7 +482,7 @@ class CellHub:
         bad = self._doubtful(cell, scene)
         if not bad:
             return
-        threshold = self._cameras.get(cell, CameraSetup()).min_confidence
+        threshold = self._cameras.get(cell, NO_CAMERA).min_confidence
         detail = [
             {
                 "object": str(i), "type": self.catalog[int(scene[i].type)].name, "x": f"{scene[i].x:.1f}",
@@ -923,7 +923,7 @@ class CellHub:
         """The cell's camera setup; CellNotFound if the cell is missing."""
         self._require_ready()
         self._get(name)
-        return self._cameras.get(name, CameraSetup()).info(name)
+        return self._cameras.get(name, NO_CAMERA).info(name)
 
     async def _set_camera(
         self, name: str, change: Callable[[CameraSetup], CameraSetup], client: str = ""
@@ -934,7 +934,7 @@ class CellHub:
         async def run() -> schemas.CameraInfo:
             await self._get_or_create(name, client)
             async with self._camera_lock:
-                new = change(self._cameras.get(name, CameraSetup()))
+                new = change(self._cameras.get(name, NO_CAMERA))
                 await _write(store.set_camera, name, new.to_bytes())
                 self._cameras[name] = new
                 return new.info(name)
@@ -966,7 +966,7 @@ class CellHub:
             )
 
         if dry_run:
-            return change(self._cameras.get(name, CameraSetup())).info(name)
+            return change(self._cameras.get(name, NO_CAMERA)).info(name)
         return await self._set_camera(name, change, client)
 
     async def set_background(self, name: str, image: bytes, *, client: str = "") -> schemas.CameraInfo:
@@ -975,7 +975,7 @@ class CellHub:
 
         self._require_ready()
         self._check_name(name)
-        camera = self._cameras.get(name, CameraSetup())
+        camera = self._cameras.get(name, NO_CAMERA)
         try:
             candidate = await asyncio.to_thread(camera.with_background, image, self._image_limits)
             found = await asyncio.to_thread(detect, image, camera.calibration, self.catalog, limits=self._image_limits)
