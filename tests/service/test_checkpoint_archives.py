@@ -28,26 +28,15 @@ from service.store.snapshot import MAX_STATE_BYTES
 from .checkpoint_kit import CATALOG, fill, members, replayed
 
 
-def test_an_old_uncompressed_checkpoint_still_loads(tmp_path: Path) -> None:
+@pytest.mark.parametrize(("compress", "method"), [(False, zipfile.ZIP_STORED), (1, zipfile.ZIP_DEFLATED)],
+                         ids=["stored", "deflated"])
+def test_an_old_checkpoint_still_loads(tmp_path: Path, compress: int, method: int) -> None:
+    # Checkpoints were written with stored members, then deflated at level 1, before they were LZ4 frames.
     store = SQLiteStore(tmp_path)
     try:
         net, ids = fill(store, "a", 5)
-        old = encode(replayed(store, "a", upto=ids[2]).state_dict())  # stored members, as checkpoints were
-        assert members(old) == {zipfile.ZIP_STORED}
-        store.write_checkpoint("a", ids[2], 3, old)
-        loaded, events, last = load(store, "a", ARTgridConfig().to_dict(), CATALOG)
-        assert (events, last) == (5, ids[-1])
-        assert same_state(loaded.state_dict(), net.state_dict())
-    finally:
-        store.close()
-
-
-def test_an_old_deflated_checkpoint_still_loads(tmp_path: Path) -> None:
-    store = SQLiteStore(tmp_path)
-    try:
-        net, ids = fill(store, "a", 5)
-        old = encode(replayed(store, "a", upto=ids[2]).state_dict(), compress=1)  # as checkpoints were deflated
-        assert members(old) == {zipfile.ZIP_DEFLATED}
+        old = encode(replayed(store, "a", upto=ids[2]).state_dict(), compress=compress)
+        assert members(old) == {method}
         store.write_checkpoint("a", ids[2], 3, old)
         loaded, events, last = load(store, "a", ARTgridConfig().to_dict(), CATALOG)
         assert (events, last) == (5, ids[-1])
