@@ -89,8 +89,9 @@ def encode(
     ``compress``: False stores the members as they are, True deflates them at zlib's default level (6, what
     ``np.savez_compressed`` does; exports), an int 1-9 at that level, ``"lz4"`` stores each array as an LZ4 frame
     (:data:`CHECKPOINT_COMPRESSION`, checkpoints: most weights are zero, so at 200 categories per level the frames
-    are about 25x smaller than the raw state, within 10 % of zlib's level 1, and written about 6x faster; see the
-    README's durability section). An archive with LZ4 members is read by :func:`decode`, not by ``numpy.load``.
+    are about 25x smaller than the raw state, 11 % larger than zlib's level 1 gives, and encoded about 4x faster;
+    see the README's durability section). An archive with LZ4 members is read by :func:`decode`, not by
+    ``numpy.load``.
     """
     if compress == "lz4":
         return _encode_lz4(state, extra)
