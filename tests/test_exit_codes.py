@@ -127,35 +127,40 @@ def test_3_the_service_is_unreachable(name: str, inputs: dict[str, Path], monkey
 
 
 def test_130_ctrl_c_interrupts_every_client_command(inputs: dict[str, Path]) -> None:
-    """Each client command waits on a service that accepts the connection and never answers; SIGINT stops it."""
-    with socket.socket() as silent:
-        silent.bind(("127.0.0.1", 0))
-        silent.listen(64)
-        url = f"http://127.0.0.1:{silent.getsockname()[1]}"
-        env = {k: v for k, v in os.environ.items() if not k.startswith("ARTGRID_")}
-        procs = [
-            subprocess.Popen([sys.executable, "-m", "client.cli", name, *_client_argv(name, inputs), "--url", url,
-                              "--token", "t"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
-            for name in CLIENT
-        ]
-        held = []
-        try:
-            silent.settimeout(60)
-            while len(held) < len(procs):  # one connection per command, each now waiting for a reply
-                held.append(silent.accept()[0])
-            for p in procs:
-                p.send_signal(signal.SIGINT)
-            for name, p in zip(CLIENT, procs, strict=True):
-                _, err = p.communicate(timeout=60)
-                assert p.returncode == 130, (name, err)
-                assert err.strip().endswith("interrupted") and "Traceback" not in err, (name, err)
-        finally:
-            for conn in held:
-                conn.close()
-            for p in procs:
-                if p.poll() is None:
-                    p.kill()
-                    p.communicate()
+    """Each client command waits on a service that accepts the connection and never answers; SIGINT stops it.
+
+    Every command has a silent listener of its own, so the signal goes to each only once its own connection is
+    there (it is then waiting for a reply), however slowly the commands start on a loaded machine.
+    """
+    env = {k: v for k, v in os.environ.items() if not k.startswith("ARTGRID_")}
+    silent = [socket.socket() for _ in CLIENT]
+    procs: list[subprocess.Popen[str]] = []
+    held: list[socket.socket] = []
+    try:
+        for sock in silent:
+            sock.bind(("127.0.0.1", 0))
+            sock.listen(8)
+            sock.settimeout(120)
+        for name, sock in zip(CLIENT, silent, strict=True):
+            url = f"http://127.0.0.1:{sock.getsockname()[1]}"
+            procs.append(subprocess.Popen(
+                [sys.executable, "-m", "client.cli", name, *_client_argv(name, inputs), "--url", url, "--token", "t"],
+                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env))
+        for sock in silent:  # each command's own connection: it is now waiting for a reply
+            held.append(sock.accept()[0])
+        for p in procs:
+            p.send_signal(signal.SIGINT)
+        for name, p in zip(CLIENT, procs, strict=True):
+            _, err = p.communicate(timeout=60)
+            assert p.returncode == 130, (name, err)
+            assert err.strip().endswith("interrupted") and "Traceback" not in err, (name, err)
+    finally:
+        for conn in [*held, *silent]:
+            conn.close()
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+            p.communicate()  # closes its pipe, whichever way the test ends
 
 
 def test_1_replay_bridge_and_demo_on_unusable_inputs(inputs: dict[str, Path], tmp_path: Path,
