@@ -126,6 +126,12 @@ def test_3_the_service_is_unreachable(name: str, inputs: dict[str, Path], monkey
     assert len(capsys.readouterr().err.strip().splitlines()) == 1
 
 
+#: ``python -m client.cli`` with Ctrl-C handled as Python handles it in a terminal, also where the suite itself was
+#: started with SIGINT ignored (a background job of a non-interactive shell), which its children would inherit.
+_WITH_CTRL_C = ("import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+                "sys.argv = sys.argv[1:]; runpy.run_module('client.cli', run_name='__main__', alter_sys=True)")
+
+
 def test_130_ctrl_c_interrupts_every_client_command(inputs: dict[str, Path]) -> None:
     """Each client command waits on a service that accepts the connection and never answers; SIGINT stops it.
 
@@ -143,9 +149,9 @@ def test_130_ctrl_c_interrupts_every_client_command(inputs: dict[str, Path]) -> 
             sock.settimeout(120)
         for name, sock in zip(CLIENT, silent, strict=True):
             url = f"http://127.0.0.1:{sock.getsockname()[1]}"
-            procs.append(subprocess.Popen(
-                [sys.executable, "-m", "client.cli", name, *_client_argv(name, inputs), "--url", url, "--token", "t"],
-                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env))
+            argv = ["artgrid", name, *_client_argv(name, inputs), "--url", url, "--token", "t"]
+            procs.append(subprocess.Popen([sys.executable, "-c", _WITH_CTRL_C, *argv], stdout=subprocess.DEVNULL,
+                                          stderr=subprocess.PIPE, text=True, env=env))
         for sock in silent:  # each command's own connection: it is now waiting for a reply
             held.append(sock.accept()[0])
         for p in procs:
