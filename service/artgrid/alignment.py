@@ -43,7 +43,7 @@ from . import kernels
 from .kernels import intersect_at
 from .resonance import Box, kernel
 
-__all__ = ["Shift", "Window", "best_shift", "best_shift_compiled", "window_around"]
+__all__ = ["Shift", "Window", "align_candidates", "best_shift", "best_shift_compiled", "window_around"]
 
 Shift = tuple[int, int]  # (dx, dy) in whole cells
 # Step lengths of the pattern search, coarse to fine (see the module docstring for the measurements).
@@ -198,3 +198,25 @@ def best_shift_compiled(
     inside = r0 + window.y0 >= 0 and r1 + window.y1 <= rows and c0 + window.x0 >= 0 and c1 + window.x1 <= cols
     return kernels.compass(weight, weight_norm, grid, runs, norm, (window.x0, window.x1, window.y0, window.y1),
                            (0, 0), start_inter, inside, _STEPS_ARRAY, _NEIGHBOURS_ARRAY)
+
+
+def align_candidates(
+    weights: npt.NDArray[np.float32], rows: npt.NDArray[np.int64], first_top: npt.NDArray[np.float64],
+    r_type: npt.NDArray[np.float64], norms: npt.NDArray[np.float64], fuzzy: bool, alpha: float, limit: float,
+    grid: npt.NDArray[np.float32], box: Box, runs: npt.NDArray[np.int64], norm: float, window: Window,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """The ``window.candidates`` best of a level's candidates by the alignment's key, each aligned by
+    :func:`best_shift_compiled` (one compiled call: :func:`~service.artgrid.kernels.align_pick`, where the choice is
+    described).
+
+    Returns the candidates read at (0, 0), rows ``(k, |I ^ W|)``, and the aligned ones, rows
+    ``(k, dx, dy, |I ^ W|, |I| kept)``, best key first (``k`` indexes ``rows``).
+    """
+    if (0, 0) not in window:
+        raise ValueError(f"start shift (0, 0) lies outside the window {window}")
+    rows_n, cols = grid.shape
+    r0, r1, c0, c1 = box
+    inside = r0 + window.y0 >= 0 and r1 + window.y1 <= rows_n and c0 + window.x0 >= 0 and c1 + window.x1 <= cols
+    return kernels.align_pick(weights, rows, first_top, r_type, norms, fuzzy, alpha, limit, grid, runs, norm,
+                              window.candidates, (window.x0, window.x1, window.y0, window.y1), inside, _STEPS_ARRAY,
+                              _NEIGHBOURS_ARRAY)

@@ -19,10 +19,10 @@ import numba
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["BLOCK", "block_bounds", "block_shape", "block_sums", "checked_quantize", "checked_quantize_shifted",
-           "compass", "intersect_at", "intersect_rows", "intersect_span", "intersect_spans", "learned_weights",
-           "nonzero_box", "object_bounds", "pair_checks", "pair_costs", "partial_cut", "search_bounds", "shadow",
-           "shadow_into", "spans", "type_bounds", "type_keys", "typed_checks", "typed_pairs"]
+__all__ = ["BLOCK", "align_pick", "block_bounds", "block_shape", "block_sums", "checked_quantize",
+           "checked_quantize_shifted", "compass", "intersect_at", "intersect_rows", "intersect_span", "intersect_spans",
+           "learned_weights", "nonzero_box", "object_bounds", "pair_checks", "pair_costs", "partial_cut",
+           "search_bounds", "shadow", "shadow_into", "spans", "type_bounds", "type_keys", "typed_checks", "typed_pairs"]
 
 # Side of the square blocks whose sums bound |I ^ W| before any cell is read: per block,
 # sum min(I, W) <= min(sum I, sum W). 8 was the best trade between the bound's tightness and its
@@ -632,6 +632,75 @@ def _compass(weight: Any, weight_norm: float, grid: Any, runs: Any, norm: float,
     return out
 
 
+def _align_pick(weights: Any, rows: Any, first_top: Any, r_type: Any, norms: Any, fuzzy: bool, alpha: float,
+                limit: float, grid: Any, runs: Any, norm: float, want: int, x0: int, x1: int, y0: int, y1: int,
+                inside: bool, steps: Any, moves: Any, read: Any, picked: Any) -> Any:
+    """The candidates ``level._Bounded.align`` aligns, chosen and aligned in one call (its Python form, step by step).
+
+    Candidates are visited in the order of ``np.lexsort((rows, -first_top))`` (``first_top`` falling, ties by row);
+    each is read at (0, 0) (|I ^ W| into ``read[i] = (k, |I ^ W|)``) and enters a list of the ``want`` best by its
+    key ``first`` (the choice value, or m' bounded by ``r_type``), ties by row, until the next one's ``first_top``
+    falls below the last kept key. Each kept candidate is then aligned by the compass search from (0, 0):
+    ``picked[q] = (k, dx, dy, |I ^ W|, |I| kept)``, best key first. Returns (candidates read, candidates kept).
+    """
+    n = rows.shape[0]
+    visited = np.zeros(n, np.bool_)
+    keep_k = np.zeros(max(want, 1), np.int64)
+    keep_key = np.zeros(max(want, 1), np.float64)  # -first, rising
+    start = np.zeros(max(want, 1), np.float64)
+    kept = 0
+    seen = 0
+    for _ in range(n):
+        k = -1
+        for j in range(n):
+            if visited[j]:
+                continue
+            if k < 0 or first_top[j] > first_top[k] or (first_top[j] == first_top[k] and rows[j] < rows[k]):
+                k = j
+        visited[k] = True
+        if kept == want and first_top[k] < -keep_key[kept - 1]:
+            break
+        inter = _ssum(weights[rows[k]], grid, runs, 0, 0)
+        read[seen, 0] = k
+        read[seen, 1] = inter
+        seen += 1
+        nk = norms[k]
+        if fuzzy:
+            first = inter / (alpha + nk)
+        else:
+            m0 = inter / (norm + nk - inter)
+            first = m0 + limit * r_type[k] * (1.0 - m0)
+        key = -first
+        pos = kept
+        while pos > 0 and (keep_key[pos - 1] > key or (keep_key[pos - 1] == key and rows[keep_k[pos - 1]] > rows[k])):
+            pos -= 1
+        if pos >= want:
+            continue
+        last = kept if kept < want else want - 1
+        for q in range(last, pos, -1):
+            keep_k[q] = keep_k[q - 1]
+            keep_key[q] = keep_key[q - 1]
+            start[q] = start[q - 1]
+        keep_k[pos] = k
+        keep_key[pos] = key
+        start[pos] = inter
+        if kept < want:
+            kept += 1
+    for q in range(kept):
+        k = keep_k[q]
+        got = _compass_k(weights[rows[k]], norms[k], grid, runs, norm, x0, x1, y0, y1, 0, 0, start[q], inside,
+                         steps, moves)
+        picked[q, 0] = k
+        picked[q, 1] = got[0]
+        picked[q, 2] = got[1]
+        picked[q, 3] = got[2]
+        picked[q, 4] = got[3]
+    out = np.empty(2, np.int64)
+    out[0] = seen
+    out[1] = kept
+    return out
+
+
 def _cut_mask(region: Any, lone: Any, kept: Any, reach2: float, mask: Any) -> None:
     """``mask[i, j]`` (region r0..r1 x c0..c1): the cell centre's squared distance to the nearest ``lone`` centre
     is below ``reach2`` and below that to the nearest ``kept`` centre.
@@ -1088,6 +1157,11 @@ _compass_k = numba.njit(
             _i64_1d, _i64_2d),
     **_OPTS,
 )(_compass)
+_pick_k = numba.njit(
+    _i64_1d(_f32_3d, _i64_1d, _f64_1d, _f64_1d, _f64_1d, numba.boolean, _real, _real, _f32_2d, _i64_2d, _real, _int,
+            _int, _int, _int, _int, numba.boolean, _i64_1d, _i64_2d, _f64_2d, _f64_2d),
+    **_OPTS,
+)(_align_pick)
 _types_k = numba.njit(numba.void(_f64_2d, _f64_2d, _f64_1d, _i64_1d, _i64_1d, _f64_1d, _real, _f64_2d),
                       **_OPTS)(_type_bounds)
 _keys_k = numba.njit(numba.void(_f64_2d, _f64_1d, _f64_1d, _real, _f64_2d), **_OPTS)(_type_keys)
@@ -1295,6 +1369,30 @@ def compass(weight: npt.NDArray[np.float32], weight_norm: float, grid: npt.NDArr
     got = _compass_k(weight, float(weight_norm), grid, runs, float(norm), x0, x1, y0, y1, start[0], start[1],
                      float(start_inter), bool(inside), steps, moves)
     return (int(got[0]), int(got[1])), float(got[2]), float(got[3])
+
+
+def align_pick(weights: npt.NDArray[np.float32], rows: npt.NDArray[np.int64], first_top: npt.NDArray[np.float64],
+               r_type: npt.NDArray[np.float64], norms: npt.NDArray[np.float64], fuzzy: bool, alpha: float,
+               limit: float, grid: npt.NDArray[np.float32], runs: npt.NDArray[np.int64], norm: float, want: int,
+               window: tuple[int, int, int, int], inside: bool, steps: npt.NDArray[np.int64],
+               moves: npt.NDArray[np.int64]) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """The alignment's choice of candidates and their compass searches in one call (see :func:`_align_pick`).
+
+    ``window`` is ``(x0, x1, y0, y1)`` and must hold (0, 0); ``want`` >= 1. Returns the candidates read at (0, 0),
+    rows ``(k, |I ^ W|)`` in the order read, and the aligned ones, rows ``(k, dx, dy, |I ^ W|, |I| kept)``, best
+    key first.
+    """
+    if want < 1:
+        raise ValueError(f"align_pick needs at least one candidate to align, got {want}")
+    n = int(rows.shape[0])
+    read = np.empty((n, 2), np.float64)
+    picked = np.empty((min(n, want), 5), np.float64)
+    x0, x1, y0, y1 = window
+    got = _pick_k(weights, np.ascontiguousarray(rows, np.int64), np.ascontiguousarray(first_top, np.float64),
+                  np.ascontiguousarray(r_type, np.float64), np.ascontiguousarray(norms, np.float64), bool(fuzzy),
+                  float(alpha), float(limit), grid, runs, float(norm), int(want), int(x0), int(x1), int(y0), int(y1),
+                  bool(inside), steps, moves, read, picked)
+    return read[:got[0]], picked[:got[1]]
 
 
 def partial_cut(weight: npt.NDArray[np.float32], grid: npt.NDArray[np.float32], box: tuple[int, int, int, int],

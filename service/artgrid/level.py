@@ -23,7 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from . import kernels
-from .alignment import Shift, Window, best_shift, best_shift_compiled
+from .alignment import Shift, Window, align_candidates, best_shift
 from .config import LevelConfig
 from .mto import MTO, Objects, learn_mto
 from .partial import Partial
@@ -455,10 +455,14 @@ class _Bounded:
         """Exact |I ^ W| and m of candidate ``k`` (at shift (0, 0) unless aligned), and m' bounded with it."""
         got = self.known.get(k)
         if got is None:
-            inter = kernels.intersect_span(self.lv.weights[self.row_list[k]], self.grid, self.runs)
-            mk = inter / (self.norm + self.norm_list[k] - inter)
-            got = (inter, mk, mk + self.gain_top[k] * (1.0 - mk) + 1e-9 if len(self.objects) else mk)
-            self.known[k] = got
+            got = self._remember(k, kernels.intersect_span(self.lv.weights[self.row_list[k]], self.grid, self.runs))
+        return got
+
+    def _remember(self, k: int, inter: float) -> tuple[float, float, float]:
+        """Keep candidate ``k``'s exact |I ^ W| at (0, 0), its m and m' bounded with it; returns them."""
+        mk = inter / (self.norm + self.norm_list[k] - inter)
+        got = (inter, mk, mk + self.gain_top[k] * (1.0 - mk) + 1e-9 if len(self.objects) else mk)
+        self.known[k] = got
         return got
 
     def exact(self, k: int, mk: float) -> Scored:
@@ -481,40 +485,32 @@ class _Bounded:
         they are made exact in the order of their block-sum bounds until no further one can enter.
         An aligned candidate is then scored exactly (its m at its shift is not bounded by the blocks).
         """
-        cfg, lv, idx = self.cfg, self.lv, self.idx
+        cfg, lv = self.cfg, self.lv
         limit = cfg.ras_limit
+        r_type = np.zeros(self.idx.size)
         if self.choice == "fuzzy":
             first_top = self.top / (self.choice_alpha + self.norms)
+        elif len(self.objects):
+            # The exhaustive search's numpy form (``Level._type_bounds`` and its RAS terms), compiled.
+            keys = kernels.type_keys(kernels.type_bounds(lv, self.rows64, self.objects.type_counts()),
+                                     self.m_top, cfg.ras_weights, limit)
+            r_type, first_top = keys[0], keys[1]
         else:
-            if len(self.objects):
-                # The exhaustive search's numpy form (``Level._type_bounds`` and its RAS terms), compiled.
-                keys = kernels.type_keys(kernels.type_bounds(lv, self.rows64, self.objects.type_counts()),
-                                         self.m_top, cfg.ras_weights, limit)
-                r_type, first_top = keys[0], keys[1]
-            else:
-                r_type = np.zeros(idx.size)
-                first_top = self.m_top + limit * r_type * (1.0 - self.m_top) + 1e-9
-            r_list: list[float] = r_type.tolist()
-        chosen: list[tuple[float, int, int]] = []  # (-first, row, k), best first
-        for k in np.lexsort((idx, -first_top)).tolist():
-            if len(chosen) == window.candidates and first_top[k] < -chosen[-1][0]:
-                break
-            inter, m0, _ = self.resonance(k)
-            if self.choice == "fuzzy":
-                first = inter / (self.choice_alpha + self.norm_list[k])
-            else:
-                first = m0 + limit * r_list[k] * (1.0 - m0)
-            chosen.append((-first, self.row_list[k], k))
-            chosen.sort()
-            del chosen[window.candidates:]
-        for _, row, k in chosen:
-            shift, inter, kept = best_shift_compiled(lv.weights[row], self.norm_list[k], self.grid, self.box,
-                                                     self.runs, self.norm, window, self.known[k][0])
-            mk = inter / (kept + self.norm_list[k] - inter)
-            self.known[k] = (inter, mk, _UNBOUNDED)
-            self.bound[k] = _UNBOUNDED
-            if shift != (0, 0):
-                self.shifts[k] = shift
+            first_top = self.m_top + limit * r_type * (1.0 - self.m_top) + 1e-9
+        # The choice and the compass searches in one compiled call: read at (0, 0) in the order of ``first_top``,
+        # keep the best by the exact key until no further one can enter (the exhaustive search's choice), align those.
+        read, picked = align_candidates(lv.weights, self.rows64, first_top, r_type, self.norms,
+                                        self.choice == "fuzzy", self.choice_alpha, limit, self.grid, self.box,
+                                        self.runs, self.norm, window)
+        for k, inter in read.tolist():
+            self._remember(int(k), inter)
+        for k, dx, dy, inter, kept in picked.tolist():
+            kk = int(k)
+            mk = inter / (kept + self.norm_list[kk] - inter)
+            self.known[kk] = (inter, mk, _UNBOUNDED)
+            self.bound[kk] = _UNBOUNDED
+            if dx != 0 or dy != 0:
+                self.shifts[kk] = (int(dx), int(dy))
 
     def run(self, window: Window | None) -> Search:
         if window is not None:

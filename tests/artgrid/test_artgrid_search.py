@@ -300,6 +300,52 @@ def test_compiled_alignment_search_equals_the_python_one(weight: np.ndarray, raw
     assert best_shift_compiled(weight, w_norm, grid, box, runs, norm, window, start) == expected
 
 
+@FAST
+@given(st.lists(quantised, min_size=1, max_size=7), quantised, st.integers(1, 4), st.booleans(), st.data())
+def test_compiled_choice_of_candidates_to_align_equals_its_python_form(stack: list[np.ndarray], grid: np.ndarray,
+                                                                       want: int, fuzzy: bool, data: Any) -> None:
+    # The alignment's choice, step by step as the bounded search made it in Python: candidates in the order of
+    # np.lexsort((rows, -first_top)), each read at (0, 0), kept by (-key, row) until the next one's first_top falls
+    # below the last kept key; then each kept one aligned by the compass search. Keys drawn from few values, so
+    # that ties (broken by row) happen; rows in any order.
+    from service.artgrid.alignment import align_candidates, best_shift, window_around
+    from service.artgrid.resonance import support_box
+
+    box = support_box(grid)
+    if box is None:
+        return
+    n = len(stack)
+    weights = np.stack(stack)
+    rows = np.array(data.draw(st.permutations(range(n))), np.int64)
+    norms = np.array([float(weights[r].astype(np.float64).sum()) for r in rows.tolist()])
+    first_top = np.array(data.draw(st.lists(st.sampled_from([0.2, 0.5, 0.5, 0.9, 2.0]), min_size=n, max_size=n)))
+    r_type = np.array(data.draw(st.lists(st.sampled_from([-0.5, 0.0, 0.25]), min_size=n, max_size=n)))
+    alpha, limit = 0.001, 0.3
+    norm = float(grid.astype(np.float64).sum())
+    window = window_around(data.draw(st.integers(0, 3)), candidates=want)
+    read, picked = align_candidates(weights, rows, first_top, r_type, norms, fuzzy, alpha, limit, grid, box,
+                                    kernels.spans(grid, box), norm, window)
+
+    expect_read: list[list[float]] = []
+    chosen: list[tuple[float, int, int]] = []
+    for k in np.lexsort((rows, -first_top)).tolist():
+        if len(chosen) == want and first_top[k] < -chosen[-1][0]:
+            break
+        inter = float(np.minimum(weights[rows[k]].astype(np.float64), grid.astype(np.float64)).sum())
+        expect_read.append([k, inter])
+        m0 = inter / (norm + norms[k] - inter)
+        first = inter / (alpha + norms[k]) if fuzzy else m0 + limit * r_type[k] * (1.0 - m0)
+        chosen.append((-first, int(rows[k]), k))
+        chosen.sort()
+        del chosen[want:]
+    expect_picked = []
+    for _, row, k in chosen:
+        (dx, dy), inter, kept = best_shift(weights[row], norms[k], grid, box, norm, window)
+        expect_picked.append([k, dx, dy, inter, kept])
+    assert read.tolist() == expect_read
+    assert picked.tolist() == expect_picked
+
+
 def _shadow_by_cv2(grid: np.ndarray, alpha: float, lmax: int, k: int) -> np.ndarray:
     """The previous implementation: ``lmax - 1`` cv2 dilations by the cross, then numpy max / where / quantise."""
     import cv2
