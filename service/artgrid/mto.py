@@ -26,7 +26,7 @@ from scipy.optimize import linear_sum_assignment
 
 from . import kernels
 
-__all__ = ["MTO", "MTOEntry", "Objects", "assign", "keep_pairs", "kept_pairs", "learn_mto"]
+__all__ = ["MTO", "MTOEntry", "Objects", "assign", "keep_pairs", "kept_pairs", "learn_mto", "learn_mto_reference"]
 
 
 @dataclass(frozen=True)
@@ -215,6 +215,11 @@ def learn_mto(
     Returns the new MTO and, for each input object, the index of the entry that now stands for it
     (its matched entry, or the entry appended for it; -1 when ``beta == 0`` left it out).
 
+    The update runs on Python floats, entry by entry: the same IEEE double operations, one rounding each, as
+    :func:`learn_mto_reference` (numpy, kept to test this against), whose dozen array operations on a handful of
+    entries took four times as long (134 against 34 us for five entries and five objects). ``x % 360.0`` is
+    ``np.mod``'s remainder: both take ``fmod`` and add the divisor to a remainder of the other sign.
+
     Examples
     --------
     >>> mto = MTO(np.array([100]), np.array([[10.0, 10.0, 350.0]]), np.ones(1))
@@ -223,6 +228,38 @@ def learn_mto(
     >>> new.poses.tolist(), where.tolist()
     ([[11.0, 10.0, 360.0]], [0])
     """
+    i_idx, e_idx, dist = assign(objects, mto)
+    stay = 1.0 - beta
+    activity = [a * stay for a in mto.activity.tolist()]
+    old_activity = mto.activity.tolist()
+    poses = mto.poses.tolist()
+    inputs = objects.poses.tolist()
+    where = [-1] * len(objects)
+    for i, e, d in zip(i_idx.tolist(), e_idx.tolist(), dist.tolist(), strict=True):
+        if not d < d_max:
+            continue
+        a = old_activity[e]
+        activity[e] = a + beta * (1.0 - a)
+        tx, ty, tr = inputs[i]
+        px, py, pr = poses[e]
+        poses[e] = [px + beta * (tx - px), py + beta * (ty - py), pr + beta * (((tr - pr) + 180.0) % 360.0 - 180.0)]
+        where[i] = e
+    types = mto.types.tolist()
+    if beta > 0.0:
+        for i, w in enumerate(where):
+            if w < 0:
+                where[i] = len(types)
+                types.append(int(objects.types[i]))
+                poses.append(list(inputs[i]))
+                activity.append(beta)
+    return MTO(np.array(types, np.int64), np.array(poses, np.float64).reshape(-1, 3),
+               np.array(activity, np.float64)), np.array(where, np.intp)
+
+
+def learn_mto_reference(
+    mto: MTO, objects: Objects, beta: float, d_max: float
+) -> tuple[MTO, npt.NDArray[np.intp]]:
+    """:func:`learn_mto` in numpy, array by array (the reference it is tested against)."""
     i_idx, e_idx, dist = assign(objects, mto)
     ok = dist < d_max
     i_idx, e_idx = i_idx[ok], e_idx[ok]

@@ -17,7 +17,7 @@ from states import assert_same_state
 
 from service.artgrid import ARTgrid, ARTgridConfig
 from service.artgrid import mto as mto_module
-from service.artgrid.mto import MTO, Objects, assign, pairing
+from service.artgrid.mto import MTO, Objects, assign, learn_mto, learn_mto_reference, pairing
 from service.artgrid.ras import mtoc, mtoc_compiled
 from service.perception.grid import render
 from service.simulation.generator import GeneratorConfig, generate_set
@@ -191,3 +191,29 @@ def test_type_counts_are_numpys_unique(types: list[int]) -> None:
     assert kinds.dtype == want_kinds.dtype and kinds.tobytes() == want_kinds.tobytes()
     assert counts.dtype == want_counts.dtype and counts.tobytes() == want_counts.tobytes()
     assert not kinds.flags.writeable and not counts.flags.writeable
+
+
+rotations = st.one_of(st.floats(-720.0, 720.0), st.sampled_from([0.0, -0.0, 180.0, -180.0, 359.5]))
+# Coordinates with full mantissas too (integer multiples of 2**-30 around 0): products and differences round.
+coords = st.one_of(tied, st.integers(0, 2**40).map(lambda k: k * 2.0**-30 - 512.0))
+poses = st.tuples(st.integers(100, 102), coords, coords, rotations)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(poses, max_size=8), st.lists(st.tuples(poses, activities), max_size=8),
+       st.sampled_from([0.0, 0.3, 0.5, 1.0]), st.sampled_from([0.0, 1.0, 15.0, 1e300]))
+def test_learning_an_mto_on_floats_is_the_numpy_update_bit_for_bit(
+    seen: list[tuple[int, float, float, float]], stored: list[tuple[tuple[int, float, float, float], float]],
+    beta: float, d_max: float
+) -> None:
+    # Ties, unmatched and appended objects, rotations across the fold and signed zeros: every array of the new
+    # MTO and the index of each input object's entry, byte for byte the numpy form's.
+    objects = Objects(np.array([s[0] for s in seen], np.int64),
+                      np.array([s[1:] for s in seen], np.float64).reshape(-1, 3))
+    mto = MTO(np.array([s[0][0] for s in stored], np.int64),
+              np.array([s[0][1:] for s in stored], np.float64).reshape(-1, 3),
+              np.array([s[1] for s in stored], np.float64))
+    got, where = learn_mto(mto, objects, beta, d_max)
+    want, want_where = learn_mto_reference(mto, objects, beta, d_max)
+    for a, b in ((got.types, want.types), (got.poses, want.poses), (got.activity, want.activity), (where, want_where)):
+        assert a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
