@@ -37,7 +37,7 @@ def shift_grid(grid: npt.NDArray[np.float32], dx: int, dy: int, box: tuple[int, 
     [[1.0, 0.0, 0.0]]
     """
     rows, cols = grid.shape
-    out = np.zeros_like(grid)
+    out = np.zeros(grid.shape, grid.dtype)  # (np.zeros_like took twice as long on a 200 x 200 grid)
     r0, r1, c0, c1 = (0, rows, 0, cols) if box is None else box
     # Source cells whose destination is on the grid, within the box.
     sr0, sr1 = max(r0, -dy), min(r1, rows - dy)
