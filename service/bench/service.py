@@ -7,7 +7,8 @@
    p99 latency. Recognize is measured twice, each on a server of its own started from the same memory: in the
    server's own process (threads, the previous design) and with ``--recognize-workers`` worker processes.
    One client's recognize (and ``GET /healthz``) is also timed through a bare keep-alive socket with no client
-   library, so the figures split what the server adds from what the httpx client adds; and once more in turn with
+   library (with the server's CPU time per request), so the figures split what the server adds from what the
+   httpx client adds; and once more in turn with
    the in-process hub and the bare network on each observation (step 3's two, from copies of the same memory),
    so that what the server adds to the network is measured in the same moments.
 3. The same observations go through ``CellHub.observe`` in process (one caller), and through the bare network
@@ -459,7 +460,11 @@ def main(argv: list[str]) -> int:
         for c in levels:
             http[f"recognize_c{c}"] = asyncio.run(_http_run(url, recognize, c))
         # Without a client library (what the server itself costs), and a trivial route.
+        before = _cpu_seconds(proc.pid)
         raw = {"recognize_raw_c1": _raw_run(url, list(recognize))}
+        after = _cpu_seconds(proc.pid)
+        if before is not None and after is not None:
+            raw["recognize_raw_c1"]["server_cpu_ms"] = (after - before) / len(recognize) * 1e3
         for c in levels[1:]:
             raw[f"recognize_raw_c{c}"] = asyncio.run(_raw_clients(url, recognize, c))
         paired = asyncio.run(_paired(url, work / "paired", recognize))
@@ -545,6 +550,10 @@ def main(argv: list[str]) -> int:
           f"{r1 - core1:+.2f} ms to the network (HTTP stack, validation, serialisation, hub), httpx "
           f"{h1 - r1:+.2f} ms more; GET /healthz {http['healthz_c1']['median_ms']:.2f} ms with httpx, "
           f"{http['healthz_raw_c1']['median_ms']:.2f} ms raw")
+    cpu1 = http["recognize_raw_c1"].get("server_cpu_ms")
+    if cpu1 is not None:
+        print(f"one client's recognize through a bare socket: the server's CPU time per request {cpu1:.2f} ms (user + "
+              f"system, its process), {cpu1 - core1:+.2f} ms against the bare network's median")
     pr, ph, pc = (paired[k]["median_ms"] for k in ("raw", "hub", "core"))
     print(f"one client's recognize, the three in turn on each observation: raw socket {pr:.2f} ms, in-process hub "
           f"{ph:.2f} ms, bare network {pc:.2f} ms: the server adds {pr - pc:+.2f} ms to the network (the hub "

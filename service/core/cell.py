@@ -159,6 +159,11 @@ class Cell:
         """Run ``fn(front network)`` in a worker thread; the copy stays unchanged until it returns."""
         return (await self.read_counted(fn))[0]
 
+    def read_here(self, fn: Callable[[ARTgrid], T]) -> T:
+        """Run ``fn(front network)`` on the calling (event-loop) thread: nothing can swap or change the copy before
+        it returns, so no reader count is needed and no writer waits for it."""
+        return fn(self._front.net)
+
     async def read_with_id(self, fn: Callable[[ARTgrid], T]) -> tuple[T, int]:
         """Like :meth:`read`, also giving the id of the last log row that copy includes."""
         got, last, _ = await self.read_counted(fn)

@@ -84,6 +84,8 @@ log = logging.getLogger(__name__)
 T = TypeVar("T")
 Listener = Callable[[schemas.ObserveReply], None]
 _CELL_RE = re.compile(CELL_PATTERN)
+#: How many checked cell names the hub remembers (any name may be asked for, so the set is bounded).
+_NAMES_KEPT = 4096
 EXPORT_KIND = "artgrid-cell-export"
 class _Retry(Exception):
     """The cell was deleted while the event queued: the request starts over (and creates the cell afresh)."""
@@ -161,6 +163,10 @@ class CellHub:
         self._readers: ReaderPool | None = None
         #: the cells' background checkpoints being written (:meth:`_checkpoint`)
         self._checkpointers: set[asyncio.Task[None]] = set()
+        #: observations and demonstrations being answered now (a recognition alone runs on the event loop)
+        self._observing = 0
+        #: names that passed :meth:`_check_name` (its pattern and the instance's ``cells``), at most ``_NAMES_KEPT``
+        self._names_ok: set[str] = set()
 
     # -- life cycle -----------------------------------------------------------------------------------------------
 
@@ -343,12 +349,17 @@ class CellHub:
     # -- helpers --------------------------------------------------------------------------------------------------
 
     def _check_name(self, name: str) -> None:
+        if name in self._names_ok:
+            return
         if not isinstance(name, str) or not _CELL_RE.match(name):
             raise BadInput(
                 f"bad cell name {name!r}: use 1-64 of A-Z a-z 0-9 _ -, starting with a letter or digit"
             )
         if not any(fnmatch.fnmatchcase(name, p) for p in self.settings.cells):
             raise CellNotFound(f"cell {name!r} is not served by instance {self.settings.instance_name!r}")
+        if len(self._names_ok) >= _NAMES_KEPT:
+            self._names_ok.clear()
+        self._names_ok.add(name)
 
     def _check_quarantine(self, name: str) -> None:
         reason = self._quarantined.get(name)
@@ -519,6 +530,13 @@ class CellHub:
         self, obs: schemas.Observation, *, source: str = "rest", client: str = ""
     ) -> schemas.ObserveReply:
         """Learn from or recognize one observation; learn replies only after the event is committed."""
+        self._observing += 1
+        try:
+            return await self._observe(obs, source, client)
+        finally:
+            self._observing -= 1
+
+    async def _observe(self, obs: schemas.Observation, source: str, client: str) -> schemas.ObserveReply:
         self._require_ready()
         self._check_name(obs.cell)
         if obs.mode == "recognize":
@@ -534,6 +552,13 @@ class CellHub:
         self, demo: schemas.Demonstration, *, source: str = "rest", client: str = ""
     ) -> schemas.ObserveReply:
         """Turn ordered frames into (final scene, order of appearance) and learn or recognize it."""
+        self._observing += 1
+        try:
+            return await self._demonstrate(demo, source, client)
+        finally:
+            self._observing -= 1
+
+    async def _demonstrate(self, demo: schemas.Demonstration, source: str, client: str) -> schemas.ObserveReply:
         self._require_ready()
         self._check_name(demo.cell)
         if demo.mode == "recognize":
@@ -609,13 +634,23 @@ class CellHub:
         return await self._shielded(self._learn(name, scene, objs, seen, sequence, source, disappeared, client))
 
     async def _recognize(self, cell: Cell, scene: Scene, here: Callable[[ARTgrid], ARTgridResult]) -> ARTgridResult:
-        """A recognize worker's answer from the memory of the front copy now (or later), else ``here(front)``."""
+        """A recognize worker's answer from the memory of the front copy now (or later), else ``here(front)``.
+
+        In this process, a recognition that is the only observation being answered runs ``here`` on the event
+        loop, not in a worker thread: on this 2-core machine the hop to a thread and back cost 0.6-0.9 ms of CPU
+        per recognize (``artgrid bench service``: one client's recognize through a bare socket, the server's CPU
+        per request), a sixth of the recognize itself at 100 categories. With other observations in flight it
+        keeps the thread, so the loop goes on reading, answering and committing theirs meanwhile; a request
+        that arrives during an inline recognition waits for it (at most one recognition, a few ms).
+        """
         readers = self._readers
         if readers is not None:
             try:
                 return await readers.recognize(cell.name, cell.generation, cell.front_last_id, scene)
             except WorkerFailed:
                 pass  # logged by the pool; this process holds the memory too
+        if self._observing <= 1:
+            return cell.read_here(here)
         return await cell.read(here)
 
     async def _learn(
