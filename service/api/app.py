@@ -153,6 +153,9 @@ def create_app(settings: Settings | None = None, hub: CellHub | None = None) -> 
         lifespan=lifespan,
         static_url=DOCS_ASSETS,
         swagger_ui_parameters={"validatorUrl": None},
+        # The service's metrics are its own (Prometheus, /metrics); FastAPI's OpenTelemetry hooks would only ask
+        # on every request whether a provider has been configured, reading the environment each time.
+        telemetry={"tracing": False, "metrics": False, "logs": False},
     )
     app.state.hub = hub
     app.state.settings = settings
