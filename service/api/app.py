@@ -20,9 +20,11 @@ from fastapi.encoders import jsonable_encoder
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.utils import get_openapi
 from fastapi.responses import JSONResponse, Response
+from fastapi.routing import APIRoute
 from fastapi_offline import FastAPIOffline
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.requests import ClientDisconnect
+from starlette.routing import Route
 
 import schemas
 from schemas import errors as codes
@@ -166,6 +168,8 @@ def create_app(settings: Settings | None = None, hub: CellHub | None = None) -> 
     app.state.metrics = metrics
 
     app.include_router(observe.router)
+    # Ahead of every other route: the observation routes (every recognize takes one) dispatched as plain routes.
+    app.router.routes[0:0] = [_DirectRoute(route) for route in observe.router.routes if isinstance(route, APIRoute)]
     app.include_router(cells.router)
     app.include_router(camera.router)
     app.include_router(build.router)
@@ -231,6 +235,27 @@ def create_app(settings: Settings | None = None, hub: CellHub | None = None) -> 
         allowed_origins=settings.allowed_origins,
     )
     return app
+
+
+class _DirectRoute(Route):
+    """An ``APIRoute`` whose endpoint takes only the request, served without FastAPI's request handler.
+
+    FastAPI's router matches an included router's routes twice and its handler solves the endpoint's (empty)
+    dependencies before calling it: about half a millisecond of a recognize's CPU in the server, measured with
+    the recognitions in between. Starlette's plain route calls the same endpoint with the same ``Request``
+    inside the same exception handlers (``wrap_app_handling_exceptions``), so replies and errors are the same; the
+    ``APIRoute`` itself stays in the schema and is set as the request's ``route``, so the metrics name its
+    template. Only for endpoints that return a ``Response`` themselves (no response model to apply).
+    """
+
+    def __init__(self, route: APIRoute) -> None:
+        super().__init__(route.path, route.endpoint, methods=sorted(route.methods or ()), name=route.name,
+                         include_in_schema=False)
+        self.api_route = route
+
+    async def handle(self, scope: Any, receive: Any, send: Any) -> None:
+        scope["route"] = self.api_route
+        await super().handle(scope, receive, send)
 
 
 class _DocsPolicyMiddleware:
