@@ -125,16 +125,19 @@ async def observe(request: Request) -> Response:
     credentials = bearer(request)
     if _is_multipart(request):
         form = await _form(request)
-        if "image" not in form:
-            raise BadInput("multipart observation needs a file field 'image'")
-        data, kind = await _upload_bytes(form["image"], "image")
-        try:
-            obs = schemas.Observation(
-                cell=str(form.get("cell", "default")), mode=str(form.get("mode", "learn")),  # type: ignore[arg-type]
-                image=_image(data, kind),
-            )
-        except ValidationError as exc:
-            raise _bad(exc) from None
+        try:  # the uploads' spooled files are closed whatever happens (the bytes are read by then)
+            if "image" not in form:
+                raise BadInput("multipart observation needs a file field 'image'")
+            data, kind = await _upload_bytes(form["image"], "image")
+            try:
+                obs = schemas.Observation(
+                    cell=str(form.get("cell", "default")), mode=str(form.get("mode", "learn")),  # type: ignore[arg-type]
+                    image=_image(data, kind),
+                )
+            except ValidationError as exc:
+                raise _bad(exc) from None
+        finally:
+            await form.close()
     else:
         obs = await _json_body(request, schemas.Observation)
     if (obs.mode == "learn" or request.app.state.protect_reads) and not forwarded(request, obs.cell):
@@ -158,20 +161,23 @@ async def demonstrate(request: Request) -> Response:
     credentials = bearer(request)
     if _is_multipart(request):
         form = await _form(request)
-        uploads = form.getlist("frames")
-        if not uploads:
-            raise BadInput("multipart demonstration needs one or more file fields 'frames', in order")
-        frames = []
-        for i, item in enumerate(uploads):
-            data, kind = await _upload_bytes(item, f"frames[{i}]")
-            frames.append(schemas.Frame.model_construct(objects=None, image=_image(data, kind)))
         try:
-            demo = schemas.Demonstration(
-                cell=str(form.get("cell", "default")), mode=str(form.get("mode", "learn")),  # type: ignore[arg-type]
-                frames=frames,
-            )
-        except ValidationError as exc:
-            raise _bad(exc) from None
+            uploads = form.getlist("frames")
+            if not uploads:
+                raise BadInput("multipart demonstration needs one or more file fields 'frames', in order")
+            frames = []
+            for i, item in enumerate(uploads):
+                data, kind = await _upload_bytes(item, f"frames[{i}]")
+                frames.append(schemas.Frame.model_construct(objects=None, image=_image(data, kind)))
+            try:
+                demo = schemas.Demonstration(
+                    cell=str(form.get("cell", "default")), mode=str(form.get("mode", "learn")),  # type: ignore[arg-type]
+                    frames=frames,
+                )
+            except ValidationError as exc:
+                raise _bad(exc) from None
+        finally:
+            await form.close()
     else:
         demo = await _json_body(request, schemas.Demonstration)
     if (demo.mode == "learn" or request.app.state.protect_reads) and not forwarded(request, demo.cell):
