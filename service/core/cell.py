@@ -31,9 +31,11 @@ answered only after that commit, so durability is as with one event per transact
 refuses changes nothing and is answered alone; the others of its batch go on.
 
 Readers only count themselves in and out on the event-loop thread (no locks); the network calls run in worker
-threads. A checkpoint, written after the events it covers are answered, takes its state from the front copy as a
-reader (:meth:`Cell.read_counted`), with the copy's last log id and number of events: the copy cannot change while
-it is read, so the state is exactly the memory after that log row.
+threads, except a read that runs to its end on the event-loop thread itself (:meth:`Cell.read_here`, which the hub
+uses for a recognition answered alone): nothing can swap the copies before it returns. A checkpoint, written
+after the events it covers are answered, takes its state from the front copy as a reader
+(:meth:`Cell.read_counted`), with the copy's last log id and number of events: the copy cannot change while it is
+read, so the state is exactly the memory after that log row.
 """
 
 from __future__ import annotations
