@@ -249,6 +249,11 @@ class _DirectRoute(Route):
     """
 
     def __init__(self, route: APIRoute) -> None:
+        needs = route.dependant
+        if needs.dependencies or needs.path_params or needs.query_params or needs.header_params \
+                or needs.cookie_params or needs.body_params:
+            # FastAPI would solve these before calling the endpoint; a plain route would silently skip them.
+            raise ValueError(f"route {route.path} takes more than the request: it must stay FastAPI's")
         super().__init__(route.path, route.endpoint, methods=sorted(route.methods or ()), name=route.name,
                          include_in_schema=False)
         self.api_route = route

@@ -349,7 +349,7 @@ class CellHub:
     # -- helpers --------------------------------------------------------------------------------------------------
 
     def _check_name(self, name: str) -> None:
-        if name in self._names_ok:
+        if isinstance(name, str) and name in self._names_ok:
             return
         if not isinstance(name, str) or not _CELL_RE.match(name):
             raise BadInput(

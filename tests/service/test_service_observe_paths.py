@@ -16,6 +16,8 @@ from typing import Any
 
 import httpx
 import pytest
+from fastapi import Depends, FastAPI, Request
+from fastapi.routing import APIRoute
 
 import schemas
 from service.api import app as app_module
@@ -119,3 +121,29 @@ def test_direct_observation_routes_answer_as_the_fastapi_routes(tmp_path: Path, 
             await hub.close()
 
     asyncio.run(scenario())
+
+
+def test_a_route_that_needs_more_than_the_request_is_never_served_directly() -> None:
+    # A plain route would skip what FastAPI solves before the endpoint (a dependency, a parameter): refused.
+    async def token(request: Request) -> str:
+        return "t"
+
+    api = FastAPI()
+
+    @api.post("/with-dependency")
+    async def needs_dependency(request: Request, got: str = Depends(token)) -> dict[str, str]:
+        return {"got": got}
+
+    @api.post("/with-query")
+    async def needs_query(request: Request, limit: int = 3) -> dict[str, int]:
+        return {"limit": limit}
+
+    @api.post("/request-only")
+    async def request_only(request: Request) -> dict[str, str]:
+        return {}
+
+    routes = {r.path: r for r in api.routes if isinstance(r, APIRoute)}
+    for path in ("/with-dependency", "/with-query"):
+        with pytest.raises(ValueError, match="must stay FastAPI's"):
+            app_module._DirectRoute(routes[path])
+    assert app_module._DirectRoute(routes["/request-only"]).api_route is routes["/request-only"]
