@@ -29,7 +29,7 @@ import re
 import time
 import uuid
 from collections import Counter
-from collections.abc import Awaitable, Callable, Sequence
+from collections.abc import Awaitable, Callable, Iterator, Sequence
 from typing import Any, TypeVar
 
 import numpy as np
@@ -526,15 +526,21 @@ class CellHub:
 
     # -- observations ---------------------------------------------------------------------------------------------
 
+    @contextlib.contextmanager
+    def _answering(self) -> Iterator[None]:
+        """Count an observation or demonstration as being answered while the block runs (see :meth:`_recognize`)."""
+        self._observing += 1
+        try:
+            yield
+        finally:
+            self._observing -= 1
+
     async def observe(
         self, obs: schemas.Observation, *, source: str = "rest", client: str = ""
     ) -> schemas.ObserveReply:
         """Learn from or recognize one observation; learn replies only after the event is committed."""
-        self._observing += 1
-        try:
+        with self._answering():
             return await self._observe(obs, source, client)
-        finally:
-            self._observing -= 1
 
     async def _observe(self, obs: schemas.Observation, source: str, client: str) -> schemas.ObserveReply:
         self._require_ready()
@@ -552,11 +558,8 @@ class CellHub:
         self, demo: schemas.Demonstration, *, source: str = "rest", client: str = ""
     ) -> schemas.ObserveReply:
         """Turn ordered frames into (final scene, order of appearance) and learn or recognize it."""
-        self._observing += 1
-        try:
+        with self._answering():
             return await self._demonstrate(demo, source, client)
-        finally:
-            self._observing -= 1
 
     async def _demonstrate(self, demo: schemas.Demonstration, source: str, client: str) -> schemas.ObserveReply:
         self._require_ready()
