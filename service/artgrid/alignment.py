@@ -191,13 +191,19 @@ def best_shift_compiled(
     known, is |I ^ W| at (0, 0) and saves that evaluation. The network's bounded search uses this; the
     exhaustive reference search keeps :func:`best_shift`, and the tests check that both agree.
     """
+    inside = _from_origin(grid, box, window)
+    return kernels.compass(weight, weight_norm, grid, runs, norm, (window.x0, window.x1, window.y0, window.y1),
+                           (0, 0), start_inter, inside, _STEPS_ARRAY, _NEIGHBOURS_ARRAY)
+
+
+def _from_origin(grid: npt.NDArray[np.float32], box: Box, window: Window) -> bool:
+    """Check that a compiled search may start at (0, 0) of ``window``; returns whether every shift of the window
+    keeps all of ``box`` on the grid."""
     if (0, 0) not in window:
         raise ValueError(f"start shift (0, 0) lies outside the window {window}")
     rows, cols = grid.shape
     r0, r1, c0, c1 = box
-    inside = r0 + window.y0 >= 0 and r1 + window.y1 <= rows and c0 + window.x0 >= 0 and c1 + window.x1 <= cols
-    return kernels.compass(weight, weight_norm, grid, runs, norm, (window.x0, window.x1, window.y0, window.y1),
-                           (0, 0), start_inter, inside, _STEPS_ARRAY, _NEIGHBOURS_ARRAY)
+    return r0 + window.y0 >= 0 and r1 + window.y1 <= rows and c0 + window.x0 >= 0 and c1 + window.x1 <= cols
 
 
 def align_candidates(
@@ -212,11 +218,7 @@ def align_candidates(
     Returns the candidates read at (0, 0), rows ``(k, |I ^ W|)``, and the aligned ones, rows
     ``(k, dx, dy, |I ^ W|, |I| kept)``, best key first (``k`` indexes ``rows``).
     """
-    if (0, 0) not in window:
-        raise ValueError(f"start shift (0, 0) lies outside the window {window}")
-    rows_n, cols = grid.shape
-    r0, r1, c0, c1 = box
-    inside = r0 + window.y0 >= 0 and r1 + window.y1 <= rows_n and c0 + window.x0 >= 0 and c1 + window.x1 <= cols
+    inside = _from_origin(grid, box, window)
     return kernels.align_pick(weights, rows, first_top, r_type, norms, fuzzy, alpha, limit, grid, runs, norm,
                               window.candidates, (window.x0, window.x1, window.y0, window.y1), inside, _STEPS_ARRAY,
                               _NEIGHBOURS_ARRAY)
