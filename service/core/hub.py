@@ -361,6 +361,10 @@ class CellHub:
             self._names_ok.clear()
         self._names_ok.add(name)
 
+    def _camera(self, name: str) -> CameraSetup:
+        """The cell's camera setup, the shared default for a cell without one."""
+        return self._cameras.get(name, NO_CAMERA)
+
     def _check_quarantine(self, name: str) -> None:
         reason = self._quarantined.get(name)
         if reason is not None:
@@ -434,7 +438,7 @@ class CellHub:
         decoding budgets (slots, queue, the request's CPU time)."""
         from service.perception.detection import detect
 
-        camera = self._cameras.get(cell, NO_CAMERA)
+        camera = self._camera(cell)
         budget = budget or _CpuBudget(self.settings.image_cpu_seconds)
         budget.check()
         if self._decode_slots.locked() and self._decode_waiting >= self.settings.max_decode_waiting:
@@ -479,7 +483,7 @@ class CellHub:
 
     def _doubtful(self, cell: str, objects: Sequence[Any]) -> list[int]:
         """Indices of detected objects below the cell's confidence threshold."""
-        threshold = self._cameras.get(cell, NO_CAMERA).min_confidence
+        threshold = self._camera(cell).min_confidence
         return [i for i, o in enumerate(objects) if getattr(o, "confidence", 1.0) < threshold]
 
     def _seen(self, cell: str, scene: Sequence[Any]) -> list[schemas.SeenObject]:
@@ -493,7 +497,7 @@ class CellHub:
         bad = self._doubtful(cell, scene)
         if not bad:
             return
-        threshold = self._cameras.get(cell, NO_CAMERA).min_confidence
+        threshold = self._camera(cell).min_confidence
         detail = [
             {
                 "object": str(i), "type": self.catalog[int(scene[i].type)].name, "x": f"{scene[i].x:.1f}",
@@ -961,7 +965,7 @@ class CellHub:
         """The cell's camera setup; CellNotFound if the cell is missing."""
         self._require_ready()
         self._get(name)
-        return self._cameras.get(name, NO_CAMERA).info(name)
+        return self._camera(name).info(name)
 
     async def _set_camera(
         self, name: str, change: Callable[[CameraSetup], CameraSetup], client: str = ""
@@ -972,7 +976,7 @@ class CellHub:
         async def run() -> schemas.CameraInfo:
             await self._get_or_create(name, client)
             async with self._camera_lock:
-                new = change(self._cameras.get(name, NO_CAMERA))
+                new = change(self._camera(name))
                 await _write(store.set_camera, name, new.to_bytes())
                 self._cameras[name] = new
                 return new.info(name)
@@ -1004,7 +1008,7 @@ class CellHub:
             )
 
         if dry_run:
-            return change(self._cameras.get(name, NO_CAMERA)).info(name)
+            return change(self._camera(name)).info(name)
         return await self._set_camera(name, change, client)
 
     async def set_background(self, name: str, image: bytes, *, client: str = "") -> schemas.CameraInfo:
@@ -1013,7 +1017,7 @@ class CellHub:
 
         self._require_ready()
         self._check_name(name)
-        camera = self._cameras.get(name, NO_CAMERA)
+        camera = self._camera(name)
         try:
             candidate = await asyncio.to_thread(camera.with_background, image, self._image_limits)
             found = await asyncio.to_thread(detect, image, camera.calibration, self.catalog, limits=self._image_limits)
