@@ -2,7 +2,9 @@
 
 Weights are one contiguous float32 array of shape (capacity, m, n); rows ``[0, size)`` are the
 categories in creation order, so a row index orders like the category id. The capacity doubles
-when full, which keeps creation amortised O(1) without per-category arrays.
+when full, which keeps creation amortised O(1) without per-category arrays. Rows from ``size`` on are
+zero in every per-category array: a level only appends rows (:meth:`Level.add`, which a loaded state goes
+through too), and a grown or widened array starts as zeros.
 
 Beside the weights a level keeps what its search bounds need, updated with every change of a
 category: per-block sums of each prototype (``kernels.BLOCK`` cells square) and the MTOs padded
@@ -186,7 +188,13 @@ class Level:
             if name in _ROW_ARRAYS:
                 mine = getattr(self, name)
                 if mine.shape != value.shape or mine.dtype != value.dtype:
-                    setattr(self, name, value.copy())
+                    # Only the filled rows are copied, into zeros (the rows beyond are zero, see the module
+                    # docstring): a grown capacity stays untouched zero pages, as ``_grow`` leaves it, instead of
+                    # a whole copy (at 1024 categories of 200 x 200 a copy of 2048 rows took 0.16-0.62 s, this
+                    # 0.08 s).
+                    fresh = np.zeros(value.shape, value.dtype)
+                    fresh[: src.size] = value[: src.size]
+                    setattr(self, name, fresh)
                 else:
                     for r in picked:
                         mine[r] = value[r]

@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from states import assert_same_network
 
 from service.artgrid import ARTgrid, ARTgridConfig, ARTgridResult
+from service.artgrid.level import _ROW_ARRAYS
 
 SHAPE = (16, 16)
 Event = tuple[np.ndarray, list[tuple[int, float, float, float]], list[int] | None]
@@ -85,9 +86,17 @@ def test_a_copy_levelled_by_the_changed_categories_equals_a_network_that_learned
             if got is not None:
                 assert got == want
                 changed += ARTgrid.changed_by(got)
+        _assert_zero_beyond_size(learner)
         follower.level_with(learner, changed)
         assert_same_network(follower, reference)
         assert_same_network(learner, reference)
+
+
+def _assert_zero_beyond_size(net: ARTgrid) -> None:
+    # What level_with relies on to copy only the filled rows of an array that grew (service.artgrid.level).
+    for lv in (net._ga1, net._ga2):
+        for name in _ROW_ARRAYS:
+            assert not getattr(lv, name)[lv.size:].any(), name
 
 
 def test_level_with_refuses_a_change_that_does_not_cover_the_difference() -> None:
