@@ -20,6 +20,7 @@ import copy as _copy
 import heapq
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -53,6 +54,18 @@ N_ALIGNED_CHILDREN = 1
 _ROW_ARRAYS = frozenset({"weights", "norms", "blocks", "type_act", "type_cnt", "act_total", "obj_types", "obj_x",
                          "obj_y", "obj_act", "obj_count"})
 _ROW_LISTS = frozenset({"ids", "counts", "parents", "sequences", "mtos", "children"})
+
+
+def _filled_copy(value: npt.NDArray[Any], size: int) -> npt.NDArray[Any]:
+    """A per-category array copied by its filled rows ``[0, size)`` into zeros: equal to ``value``, since its rows
+    beyond are zero (see the module docstring), while the rest of a fresh array stays untouched zero pages.
+
+    A whole copy writes every row: at 1024 categories of 200 x 200 grown to 2048 rows, the catch-up copy of the
+    weights took 0.16-0.62 s against 0.08 s this way (the catch-up after that growth 664-673 -> 99-106 ms).
+    """
+    fresh = np.zeros(value.shape, value.dtype)
+    fresh[:size] = value[:size]
+    return fresh
 
 
 @dataclass(frozen=True)
@@ -102,6 +115,15 @@ class Level:
         self.obj_count = np.zeros(capacity, np.int64)
 
     # -- storage ---------------------------------------------------------------------------
+
+    def __deepcopy__(self, memo: dict[int, object]) -> Level:
+        # As deepcopy would copy it, but each per-category array through `_filled_copy`: the copy's spare capacity
+        # stays untouched zero pages (as the original's does), not resident memory.
+        out = object.__new__(Level)
+        memo[id(self)] = out
+        for name, value in vars(self).items():
+            setattr(out, name, _filled_copy(value, self.size) if name in _ROW_ARRAYS else _copy.deepcopy(value, memo))
+        return out
 
     def _grow(self) -> None:
         cap = max(8, 2 * self.weights.shape[0])
@@ -188,13 +210,7 @@ class Level:
             if name in _ROW_ARRAYS:
                 mine = getattr(self, name)
                 if mine.shape != value.shape or mine.dtype != value.dtype:
-                    # Only the filled rows are copied, into zeros (the rows beyond are zero, see the module
-                    # docstring): a grown capacity stays untouched zero pages, as ``_grow`` leaves it, instead of
-                    # a whole copy (at 1024 categories of 200 x 200 a copy of 2048 rows took 0.16-0.62 s, this
-                    # 0.08 s).
-                    fresh = np.zeros(value.shape, value.dtype)
-                    fresh[: src.size] = value[: src.size]
-                    setattr(self, name, fresh)
+                    setattr(self, name, _filled_copy(value, src.size))
                 else:
                     for r in picked:
                         mine[r] = value[r]

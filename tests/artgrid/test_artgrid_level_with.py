@@ -90,6 +90,7 @@ def test_a_copy_levelled_by_the_changed_categories_equals_a_network_that_learned
         follower.level_with(learner, changed)
         assert_same_network(follower, reference)
         assert_same_network(learner, reference)
+        assert_same_network(learner.copy(), reference)  # a copy (filled rows only, into zeros) as well
 
 
 def _assert_zero_beyond_size(net: ARTgrid) -> None:
