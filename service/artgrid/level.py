@@ -119,7 +119,7 @@ class Level:
     def __deepcopy__(self, memo: dict[int, object]) -> Level:
         # As deepcopy would copy it, but each per-category array through `_filled_copy`: the copy's spare capacity
         # stays untouched zero pages (as the original's does), not resident memory.
-        out = object.__new__(Level)
+        out = object.__new__(type(self))
         memo[id(self)] = out
         for name, value in vars(self).items():
             setattr(out, name, _filled_copy(value, self.size) if name in _ROW_ARRAYS else _copy.deepcopy(value, memo))
@@ -199,9 +199,10 @@ class Level:
         """Make this level equal to ``src``, which differs from it only in categories ``rows`` (changed or added).
 
         Per-category arrays and lists are copied for those rows only; an array whose shape differs (``src``
-        grew its capacity, or widened its type or object columns) is copied whole, as is every other attribute
-        (a dict of type columns, the size, an attribute this method does not know), so the two end up equal
-        attribute for attribute. Nothing of ``src`` is written; nothing of it is shared but immutable values.
+        grew its capacity, or widened its type or object columns) is copied by all its filled rows, and every
+        other attribute whole (a dict of type columns, the size, an attribute this method does not know), so the
+        two end up equal attribute for attribute. Nothing of ``src`` is written; nothing of it is shared but
+        immutable values.
         """
         picked = sorted(set(rows))
         if picked and (picked[0] < 0 or picked[-1] >= src.size):
