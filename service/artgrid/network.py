@@ -480,8 +480,13 @@ class ARTgrid:
 
     # -- state -----------------------------------------------------------------------------
 
-    def state_dict(self) -> dict[str, Any]:
+    def state_dict(self, *, copy: bool = True) -> dict[str, Any]:
         """The whole memory as plain values.
+
+        With ``copy=False`` the weight arrays are views of this network's own (every other array is new
+        anyway): for a caller that encodes the state at once while nothing can change the network, such as a
+        checkpoint read from a cell's front copy. At 1000 Ga2 categories of 200 x 200 the copies are 154 MB,
+        0.08-0.48 s to make (warm or fresh memory), against 0.16-0.29 s to LZ4-encode the whole state.
 
         Arrays (numpy, fixed dtypes) are, for ``L`` in ``ga1``, ``ga2``: ``L.weights`` float32
         (K, m, n), ``L.ids`` int64 (K,), ``L.counts`` int64 (K,), ``L.parents`` int64 (K,) (row of
@@ -499,7 +504,7 @@ class ARTgrid:
         }
         for name, lv in (("ga1", self._ga1), ("ga2", self._ga2)):
             k = lv.size
-            out[f"{name}.weights"] = lv.weights[:k].copy()
+            out[f"{name}.weights"] = lv.weights[:k].copy() if copy else lv.weights[:k]
             out[f"{name}.ids"] = np.array(lv.ids, np.int64)
             out[f"{name}.counts"] = np.array(lv.counts, np.int64)
             out[f"{name}.parents"] = np.array(lv.parents, np.int64)

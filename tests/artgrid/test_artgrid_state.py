@@ -41,6 +41,21 @@ def test_state_splits_into_npz_arrays_and_json() -> None:
     assert net.n_events == 2 and net.n_ga1 == 2
 
 
+def test_a_state_without_copies_holds_the_networks_own_weights_and_the_same_values() -> None:
+    net = _net()
+    copied, held = net.state_dict(), net.state_dict(copy=False)
+    assert copied.keys() == held.keys()
+    for key, value in copied.items():
+        if isinstance(value, np.ndarray):
+            assert value.dtype == held[key].dtype and np.array_equal(value, held[key]), key
+        else:
+            assert value == held[key], key
+    for name in ("ga1", "ga2"):
+        own = getattr(net, f"_{name}").weights
+        assert np.shares_memory(held[f"{name}.weights"], own)
+        assert not np.shares_memory(copied[f"{name}.weights"], own)
+
+
 @pytest.mark.parametrize(
     ("change", "message"),
     [
