@@ -126,12 +126,19 @@ class Level:
         return out
 
     def _grow(self) -> None:
-        cap = max(8, 2 * self.weights.shape[0])
-        weights = np.zeros((cap, *self.shape), np.float32)
-        weights[: self.size] = self.weights[: self.size]
-        self.weights = weights
-        for name in ("norms", "act_total", "obj_count", "blocks", "type_act", "type_cnt",
-                     "obj_types", "obj_x", "obj_y", "obj_act"):
+        self._resize(max(8, 2 * self.weights.shape[0]))
+
+    def reserve(self, n: int) -> None:
+        """Room for ``n`` categories: the capacity that adding them one by one would leave (doubling), reached at
+        once, so loading a state does not copy its rows again at every doubling."""
+        cap = self.weights.shape[0]
+        while cap < n:
+            cap = max(8, 2 * cap)
+        if cap != self.weights.shape[0]:
+            self._resize(cap)
+
+    def _resize(self, cap: int) -> None:
+        for name in _ROW_ARRAYS:
             old = getattr(self, name)
             new = np.zeros((cap, *old.shape[1:]), old.dtype)
             new[: self.size] = old[: self.size]

@@ -685,7 +685,8 @@ def _load_level(net: ARTgrid, number: int, name: str, state: Mapping[str, Any], 
     k = weights.shape[0]
     if weights.shape[1:] != shape:
         raise ValueError(f"state {name}.weights must have shape (K, {shape[0]}, {shape[1]}), got {weights.shape}")
-    if not np.isfinite(weights).all() or (weights < 0).any() or (weights > 1).any():
+    # Two passes without temporaries: a NaN fails both comparisons, an infinity one of them.
+    if k and not (float(weights.min()) >= 0.0 and float(weights.max()) <= 1.0):
         raise ValueError(f"state {name}.weights must lie in [0, 1]")
     ids = _array(state, f"{name}.ids", np.int64, 1)
     counts = _array(state, f"{name}.counts", np.int64, 1)
@@ -713,6 +714,7 @@ def _load_level(net: ARTgrid, number: int, name: str, state: Mapping[str, Any], 
     if number == 1 and (parents != -1).any():
         raise ValueError("state ga1.parents must all be -1")
     lv = net._ga1 if number == 1 else net._ga2
+    lv.reserve(k)
     for row in range(k):
         cid = int(ids[row])
         if cid in ids_seen or cid < 0:

@@ -94,6 +94,8 @@ def test_save_load_round_trip_is_exact(seq: Inputs, probe: np.ndarray) -> None:
         net.learn(grid, o, sequence=list(range(len(o))) or None)
     loaded = ARTgrid.from_state(net.state_dict())
     assert _same_state(net.state_dict(), loaded.state_dict())
+    for lv, mine in ((loaded._ga1, net._ga1), (loaded._ga2, net._ga2)):
+        assert lv.weights.shape == mine.weights.shape  # the capacity learning left, reserved at once
     assert net.recognize(probe) == loaded.recognize(probe)
     assert net.learn(probe) == loaded.learn(probe)
     assert _same_state(net.state_dict(), loaded.state_dict())

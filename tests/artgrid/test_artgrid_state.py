@@ -7,8 +7,11 @@ import json
 
 import numpy as np
 import pytest
+from states import assert_same_network
 
 from service.artgrid import ARTgrid, ARTgridConfig
+from service.artgrid.level import Level
+from service.artgrid.mto import MTO
 
 SHAPE = (16, 16)
 
@@ -63,6 +66,10 @@ def test_a_state_without_copies_holds_the_networks_own_weights_and_the_same_valu
         (lambda s: s.update({"format": "other"}), "format"),
         (lambda s: s.update({"ga2.weights": s["ga2.weights"][:1]}), "disagree in length"),
         (lambda s: s.update({"ga2.weights": s["ga2.weights"] * 2}), r"\[0, 1\]"),
+        (lambda s: s["ga2.weights"].__setitem__((0, 0, 0), np.nan), r"ga2.weights must lie in \[0, 1\]"),
+        (lambda s: s["ga1.weights"].__setitem__((1, 3, 3), np.inf), r"ga1.weights must lie in \[0, 1\]"),
+        (lambda s: s["ga2.weights"].__setitem__((1, 15, 15), -np.inf), r"ga2.weights must lie in \[0, 1\]"),
+        (lambda s: s["ga1.weights"].__setitem__((0, 5, 5), -1e-30), r"ga1.weights must lie in \[0, 1\]"),
         (lambda s: s.update({"ga2.parents": np.array([0, 0])}), "at least one Ga2 child"),
         (lambda s: s.update({"ga2.ids": np.array([1, 1])}), "duplicate"),
         (lambda s: s.update({"next_id": 7}), "next_id"),
@@ -76,3 +83,16 @@ def test_from_state_rejects_inconsistent_state(change: object, message: str) -> 
     change(state)  # type: ignore[operator]
     with pytest.raises(ValueError, match=message):
         ARTgrid.from_state(state)
+
+
+@pytest.mark.parametrize("n", [0, 1, 7, 8, 9, 16, 17, 40])
+def test_a_loaded_level_has_the_capacity_that_learning_its_categories_leaves(n: int) -> None:
+    # Level.reserve (used by from_state) against growing one category at a time, the way learning grows a level.
+    grown, reserved = Level(SHAPE), Level(SHAPE)
+    reserved.reserve(n)
+    for k in range(n):
+        grid = np.zeros(SHAPE, np.float32)
+        grid[k % SHAPE[0], (k * 7) % SHAPE[1]] = 1.0
+        for lv in (grown, reserved):
+            lv.add(k, grid, MTO(np.array([100]), np.array([[1.0, 2.0, 0.0]]), np.array([1.0])), -1, None)
+    assert_same_network(reserved, grown)
