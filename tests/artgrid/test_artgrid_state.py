@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 import pytest
-from states import assert_same_network
+from states import assert_same_network, assert_same_state
 
 from service.artgrid import ARTgrid, ARTgridConfig
 from service.artgrid.level import Level
@@ -47,12 +47,7 @@ def test_state_splits_into_npz_arrays_and_json() -> None:
 def test_a_state_without_copies_holds_the_networks_own_weights_and_the_same_values() -> None:
     net = _net()
     copied, held = net.state_dict(), net.state_dict(copy=False)
-    assert copied.keys() == held.keys()
-    for key, value in copied.items():
-        if isinstance(value, np.ndarray):
-            assert value.dtype == held[key].dtype and np.array_equal(value, held[key]), key
-        else:
-            assert value == held[key], key
+    assert_same_state(held, copied)
     for name in ("ga1", "ga2"):
         own = getattr(net, f"_{name}").weights
         assert np.shares_memory(held[f"{name}.weights"], own)
