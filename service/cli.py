@@ -691,7 +691,11 @@ def _router(argv: list[str]) -> int:
     try:
         print("ready", flush=True)
         print(f"artgrid router: listening on {', '.join(listen)}", file=sys.stderr, flush=True)
-        stop.wait()
+        # Woken twice a second: Python runs a signal's handler on the main thread, but the kernel may deliver
+        # SIGTERM to one of Zenoh's threads, and a wait without a timeout would then never return to run it (a
+        # router that ignored SIGTERM now and then).
+        while not stop.wait(0.5):
+            pass
     finally:
         session.close()  # type: ignore[no-untyped-call]
     return int(Exit.OK)
