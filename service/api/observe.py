@@ -6,11 +6,13 @@ schema. Learn mode needs the token when one is configured; recognize only with `
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import AsyncIterator
 from typing import Any, TypeVar
 
 from fastapi import APIRouter, Request, Response
 from pydantic import BaseModel, ValidationError
-from starlette.datastructures import UploadFile
+from starlette.datastructures import FormData, UploadFile
 from starlette.requests import ClientDisconnect
 
 import schemas
@@ -75,13 +77,20 @@ def _image(data: bytes, kind: str) -> schemas.ImageData:
     return schemas.ImageData.model_construct(encoding=kind, data=data)
 
 
-async def _form(request: Request) -> Any:
+@contextlib.asynccontextmanager
+async def _form(request: Request) -> AsyncIterator[FormData]:
+    """The request's multipart form; its uploads' spooled files are closed when the block ends, whatever happens
+    (their bytes are read by then)."""
     try:
-        return await request.form(max_files=MAX_FRAMES, max_fields=16)
+        form = await request.form(max_files=MAX_FRAMES, max_fields=16)
     except ClientDisconnect:
         raise  # the client went away: not a malformed body (see service.api.app)
     except Exception as exc:  # multipart parse errors come in several classes
         raise BadInput(f"malformed multipart body: {exc}") from None
+    try:
+        yield form
+    finally:
+        await form.close()
 
 
 def _json(reply: schemas.ObserveReply) -> Response:
@@ -124,8 +133,7 @@ async def observe(request: Request) -> Response:
     """
     credentials = bearer(request)
     if _is_multipart(request):
-        form = await _form(request)
-        try:  # the uploads' spooled files are closed whatever happens (the bytes are read by then)
+        async with _form(request) as form:
             if "image" not in form:
                 raise BadInput("multipart observation needs a file field 'image'")
             data, kind = await _upload_bytes(form["image"], "image")
@@ -136,8 +144,6 @@ async def observe(request: Request) -> Response:
                 )
             except ValidationError as exc:
                 raise _bad(exc) from None
-        finally:
-            await form.close()
     else:
         obs = await _json_body(request, schemas.Observation)
     if (obs.mode == "learn" or request.app.state.protect_reads) and not forwarded(request, obs.cell):
@@ -160,8 +166,7 @@ async def demonstrate(request: Request) -> Response:
     """A demonstration: JSON ``schemas.Demonstration``, or multipart ``cell``, ``mode`` and files ``frames``."""
     credentials = bearer(request)
     if _is_multipart(request):
-        form = await _form(request)
-        try:
+        async with _form(request) as form:
             uploads = form.getlist("frames")
             if not uploads:
                 raise BadInput("multipart demonstration needs one or more file fields 'frames', in order")
@@ -176,8 +181,6 @@ async def demonstrate(request: Request) -> Response:
                 )
             except ValidationError as exc:
                 raise _bad(exc) from None
-        finally:
-            await form.close()
     else:
         demo = await _json_body(request, schemas.Demonstration)
     if (demo.mode == "learn" or request.app.state.protect_reads) and not forwarded(request, demo.cell):
