@@ -819,10 +819,9 @@ class CellHub:
         encoded from the copy's own weight arrays, not from copies of them. At 1000 Ga2 categories the copies were
         154 MB of transient memory and 0.08-0.48 s (warm or fresh memory) with the copy held, then 0.16 s of
         encoding; now the copy is held for the encoding alone, 0.16-0.29 s, and the checkpoint's bytes cost 156
-        against 234 ms of CPU (in turn in one process). Written after that,
-        :meth:`Store.offer_checkpoint` stores it only if that row is still the cell's, so a reset, delete or import
-        in between drops it. A refusal of the store (a full disk) defers
-        the next try by ``--checkpoint-every`` events, as before.
+        against 234 ms of CPU (in turn in one process). Written after that, :meth:`Store.offer_checkpoint` stores
+        it only if that row is still the cell's, so a reset, delete or import in between drops it. A refusal of the
+        store (a full disk) defers the next try by ``--checkpoint-every`` events, as before.
         """
         every = self.settings.checkpoint_every
         while (not cell.deleted and self.ready and self._store is store
