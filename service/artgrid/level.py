@@ -56,14 +56,15 @@ _ROW_ARRAYS = frozenset({"weights", "norms", "blocks", "type_act", "type_cnt", "
 _ROW_LISTS = frozenset({"ids", "counts", "parents", "sequences", "mtos", "children"})
 
 
-def _filled_copy(value: npt.NDArray[Any], size: int) -> npt.NDArray[Any]:
-    """A per-category array copied by its filled rows ``[0, size)`` into zeros: equal to ``value``, since its rows
-    beyond are zero (see the module docstring), while the rest of a fresh array stays untouched zero pages.
+def _filled_copy(value: npt.NDArray[Any], size: int, capacity: int | None = None) -> npt.NDArray[Any]:
+    """A per-category array copied by its filled rows ``[0, size)`` into zeros of ``capacity`` rows (default its
+    own): equal to ``value`` at its own capacity, since its rows beyond are zero (see the module docstring), while
+    the rest of a fresh array stays untouched zero pages.
 
     A whole copy writes every row: at 1024 categories of 200 x 200 grown to 2048 rows, the catch-up copy of the
     weights took 0.16-0.62 s against 0.08 s this way (the catch-up after that growth 664-673 -> 99-106 ms).
     """
-    fresh = np.zeros(value.shape, value.dtype)
+    fresh = np.zeros((value.shape[0] if capacity is None else capacity, *value.shape[1:]), value.dtype)
     fresh[:size] = value[:size]
     return fresh
 
@@ -139,10 +140,7 @@ class Level:
 
     def _resize(self, cap: int) -> None:
         for name in _ROW_ARRAYS:
-            old = getattr(self, name)
-            new = np.zeros((cap, *old.shape[1:]), old.dtype)
-            new[: self.size] = old[: self.size]
-            setattr(self, name, new)
+            setattr(self, name, _filled_copy(getattr(self, name), self.size, cap))
 
     def _refresh_types(self, row: int) -> None:
         per_type = self.mtos[row].type_activity()
