@@ -14,6 +14,12 @@ parser is compiled: a trivial request costs about 0.5 ms less than with h11, mea
 - ``max_header_bytes`` (16 KiB, h11's bound, which uvicorn applies only to h11) for a request line and headers: a
   request whose headers run longer is answered 400 and its connection closed.
 
+Every 400 that ends a connection (those headers, or a request the parser refuses) closes it the way HTTP servers
+have long had to: the answer, then the end of the server's side of the stream, then whatever the client still sends
+read and dropped until it ends its side, for ``LINGER_SECONDS`` and ``LINGER_BYTES`` at most. Closing at once with
+the client still sending (its bytes cross the answer on the wire) makes the kernel answer those bytes with a reset,
+and a reset can throw the 400 away in the client's buffers before it is read.
+
 The request body's own deadline (``--body-timeout``, answered 408) is the ASGI middleware's:
 :class:`service.api.limits.BodyLimitMiddleware`.
 """
@@ -27,12 +33,17 @@ import time
 from collections import Counter
 from typing import Any
 
-from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
+from uvicorn.protocols.http.httptools_impl import STATUS_LINE, HttpToolsProtocol
 
-__all__ = ["MAX_HEADER_BYTES", "RefusalLog", "guarded_protocol", "raise_open_file_limit"]
+__all__ = [
+    "LINGER_BYTES", "LINGER_SECONDS", "MAX_HEADER_BYTES", "RefusalLog", "guarded_protocol", "raise_open_file_limit",
+]
 
 #: The request line and headers of one request may take this many bytes at most (h11's default bound).
 MAX_HEADER_BYTES = 16 * 1024
+#: After a 400 that ends a connection, what the client still sends is dropped for this long and this much at most.
+LINGER_SECONDS = 2.0
+LINGER_BYTES = 64 * 1024
 
 log = logging.getLogger(__name__)
 
@@ -101,6 +112,9 @@ def guarded_protocol(
             # Bytes received since the current request began while its headers are incomplete.
             self._awaiting_headers = True
             self._header_bytes = 0
+            # After a 400 that ends the connection: the bytes still to drop before closing (None: not lingering).
+            self._linger_left: int | None = None
+            self._linger_timer: asyncio.TimerHandle | None = None
 
         def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
             peer = transport.get_extra_info("peername")
@@ -126,6 +140,9 @@ def guarded_protocol(
             if self._refused:
                 return
             self._cancel_header_timer()
+            if self._linger_timer is not None:
+                self._linger_timer.cancel()
+                self._linger_timer = None
             if self._address is not None:
                 per_client[self._address] -= 1
                 if per_client[self._address] <= 0:
@@ -136,10 +153,16 @@ def guarded_protocol(
         def data_received(self, data: bytes) -> None:
             if self._refused:
                 return
+            if self._linger_left is not None:
+                self._linger_left -= len(data)
+                if self._linger_left < 0:
+                    self.transport.close()
+                return
             if self._awaiting_headers:
                 self._header_bytes += len(data)
             super().data_received(data)
-            if self._awaiting_headers and self._header_bytes > max_header_bytes and not self.transport.is_closing():
+            if (self._awaiting_headers and self._header_bytes > max_header_bytes and self._linger_left is None
+                    and not self.transport.is_closing()):
                 # Still no end of the headers after this many bytes: all of them were request line and headers.
                 log.debug("closing a connection from %s: request headers beyond %d bytes", self._address,
                           max_header_bytes)
@@ -149,7 +172,27 @@ def guarded_protocol(
         def eof_received(self) -> None:
             if self._refused:
                 return
+            if self._linger_left is not None:
+                self.transport.close()  # the client has ended its side too
+                return
             super().eof_received()
+
+        def send_400_response(self, msg: str) -> None:
+            # uvicorn's answer (and its parser's), the connection then closed as the module docstring says.
+            body = msg.encode("ascii")
+            head = [STATUS_LINE[400]]
+            for name, value in self.server_state.default_headers:
+                head += [name, b": ", value, b"\r\n"]
+            head += [b"content-type: text/plain; charset=utf-8\r\n", b"content-length: %d\r\n" % len(body),
+                     b"connection: close\r\n\r\n"]
+            self.transport.write(b"".join(head) + body)
+            self._cancel_header_timer()
+            if not self.transport.can_write_eof():
+                self.transport.close()
+                return
+            self.transport.write_eof()
+            self._linger_left = LINGER_BYTES
+            self._linger_timer = self.loop.call_later(LINGER_SECONDS, self.transport.close)
 
         def on_headers_complete(self) -> None:
             self._awaiting_headers = False

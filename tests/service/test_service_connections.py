@@ -7,6 +7,8 @@ import time
 
 import httpx
 
+from service.api.server import LINGER_SECONDS
+
 from .conftest import SCENES, Spawner, memory_of
 
 ATTACKER = "127.0.0.3"  # any 127/8 address is this host: the attacker's sockets come from another address
@@ -93,6 +95,44 @@ def test_overlong_headers_are_refused_and_the_connection_closed(server) -> None:
                 break
             reply += chunk
         assert reply.startswith(b"HTTP/1.1 400"), reply[:200]
+    # A client still sending when the 400 comes (its slices cross the answer on the wire) reads the whole answer
+    # and then the end of the stream, not a reset that can throw the answer away unread.
+    with socket.create_connection(("127.0.0.1", server.port)) as s:
+        s.settimeout(30)
+        s.sendall(b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Filler: " + b"a" * 17000)
+        reply = _head(s)
+        assert reply.startswith(b"HTTP/1.1 400"), reply[:200]
+        for _ in range(4):
+            s.sendall(b"a" * 1000)
+        while chunk := s.recv(4096):
+            reply += chunk
+        assert reply.endswith(b"Invalid HTTP request received."), reply[-200:]
+    # So does a request the parser refuses (here its request line) with more of it on the way.
+    with socket.create_connection(("127.0.0.1", server.port)) as s:
+        s.settimeout(30)
+        s.sendall(b"GET /healthz HTTP/1.1 and more\r\n")
+        reply = _head(s)
+        assert reply.startswith(b"HTTP/1.1 400"), reply[:200]
+        s.sendall(b"Host: 127.0.0.1\r\n" * 100)
+        while chunk := s.recv(4096):
+            reply += chunk
+        assert reply.endswith(b"Invalid HTTP request received."), reply[-200:]
+    # What a refused client may still send is bounded, by bytes and by time: its sends then fail.
+    for size, pause in ((4096, 0.0), (1, 0.2)):
+        with socket.create_connection(("127.0.0.1", server.port)) as s:
+            s.sendall(b"\x00 / HTTP/1.1\r\n\r\n")
+            assert _head(s).startswith(b"HTTP/1.1 400")
+            start = time.monotonic()
+            try:
+                while time.monotonic() - start < 30:
+                    s.sendall(b"a" * size)
+                    time.sleep(pause)
+                raise AssertionError(f"still accepting {size}-byte sends after 30 s")
+            except (BrokenPipeError, ConnectionResetError):
+                pass
+            # A trickle is closed by the time bound, a flood by the byte bound well before it (64 KiB: milliseconds).
+            took = time.monotonic() - start
+            assert took >= LINGER_SECONDS if pause else took < LINGER_SECONDS, (size, pause, took)
     # Headers just under the bound are served, on a connection that stays open for the next request.
     with socket.create_connection(("127.0.0.1", server.port)) as s:
         s.settimeout(30)
