@@ -9,9 +9,14 @@ Layout of the archive (one format for checkpoints and exports):
 
 Members are stored or deflated (:func:`encode`: exports at zlib's default level, so that ``numpy.load`` reads
 them), or, in checkpoints (:data:`CHECKPOINT_COMPRESSION`), stored members ``aN.npy.lz4`` each holding its
-``.npy`` bytes as one LZ4 frame that declares its size and carries a checksum of its content: about as small as
-zlib's fastest level for these mostly-zero weights and several times faster to write and read. Checkpoints
-written before (stored or deflated ``.npy`` members) read the same way.
+``.npy`` bytes as one LZ4 frame that declares its size: about as small as zlib's fastest level for these
+mostly-zero weights and several times faster to write and read. The content of each frame is checksummed with
+XXH3-64, kept in the JSON member (``"checksums": {"aN": "xxh3-64:<16 hex digits>"}``) and checked once the frame
+is inflated, so a fault anywhere between the weights and the disk and back is caught as the LZ4 frame's own content
+checksum (XXH32) would catch it, at a quarter of its cost: at 1000 Ga2 categories XXH32 was about 60 % of encoding
+a checkpoint (see the README's durability section). Frames written with their own content checksum, before, read
+as they did (LZ4 checks it); a frame with neither checksum is refused. Checkpoints written before LZ4 (stored or
+deflated ``.npy`` members) read the same way.
 
 Exports add ``cell``, ``config``, ``categories`` (metadata only), ``events`` and ``log`` (the observation log,
 so the imported cell can itself be replayed) to the JSON member. Reading uses ``allow_pickle=False``, checks the
@@ -31,6 +36,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import re
 import zipfile
 from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field
@@ -38,6 +44,7 @@ from typing import TYPE_CHECKING, Any
 
 import lz4.frame
 import numpy as np
+import xxhash
 
 from schemas import MAX_ANGLE, MAX_COORD, MAX_OBJECTS, MAX_SCALE, MIN_SCALE
 from service.store.base import LogRow
@@ -63,8 +70,13 @@ MAX_MEMBERS = 64
 #: How checkpoints are compressed (:func:`encode`); archives written stored or deflated (before it) read as well.
 CHECKPOINT_COMPRESSION = "lz4"
 _LZ4 = ".npy.lz4"  # the name ending of an LZ4-framed member
+#: The checksum an LZ4 member's content carries in the JSON member: this prefix, then XXH3-64 in hex.
+_XXH3 = "xxh3-64:"
 #: Bytes inflated to read an LZ4 member's ``.npy`` header (numpy reads headers of at most 10000 bytes).
 _HEAD_BYTES = 16384
+#: Bytes an LZ4 member is inflated by at a time when it is read (see :func:`_lz4_member`; 1 MiB was the fastest
+#: of 256 KiB to 16 MiB).
+_CHUNK = 1 << 20
 #: How members may be compressed: stored or deflated, what :func:`encode` writes.
 _METHODS = {zipfile.ZIP_STORED: "stored", zipfile.ZIP_DEFLATED: "deflated"}
 
@@ -115,6 +127,13 @@ def encode(
 
 def _arrays(state: Mapping[str, Any], extra: Mapping[str, Any] | None) -> dict[str, np.ndarray]:
     """The archive's members by name: ``a0``, ``a1``, ... for the state's arrays, then the JSON member."""
+    arrays, names, rest = _split(state)
+    arrays[_META] = _meta(names, rest, extra)
+    return arrays
+
+
+def _split(state: Mapping[str, Any]) -> tuple[dict[str, np.ndarray], dict[str, str], dict[str, Any]]:
+    """The state's arrays by member name (``a0``, ``a1``, ...), the state key of each member, and the rest."""
     arrays: dict[str, np.ndarray] = {}
     names: dict[str, str] = {}
     rest: dict[str, Any] = {}
@@ -127,45 +146,68 @@ def _arrays(state: Mapping[str, Any], extra: Mapping[str, Any] | None) -> dict[s
             names[name] = key
         else:
             rest[key] = value
+    return arrays, names, rest
+
+
+def _meta(names: dict[str, str], rest: dict[str, Any], extra: Mapping[str, Any] | None,
+          checksums: dict[str, str] | None = None) -> np.ndarray:
+    """The JSON member: ``extra``, then the format, version, index and the rest of the state (and the checksums)."""
     meta: dict[str, Any] = dict(extra or {})
     meta.update({"format": FORMAT, "version": VERSION, "arrays": names, "state": rest})
+    if checksums is not None:
+        meta["checksums"] = checksums
     blob = json.dumps(meta, allow_nan=False, separators=(",", ":")).encode("utf-8")
-    arrays[_META] = np.frombuffer(blob, dtype=np.uint8)
-    return arrays
+    return np.frombuffer(blob, dtype=np.uint8)
+
+
+def _npy_head(array: np.ndarray) -> bytes:
+    head = io.BytesIO()
+    np.lib.format.write_array_header_2_0(head, np.lib.format.header_data_from_array_1_0(array))
+    return head.getvalue()
 
 
 def _encode_lz4(state: Mapping[str, Any], extra: Mapping[str, Any] | None) -> bytes:
-    # A stored zip: the JSON member as plain ``.npy``, every array as ``aN.npy.lz4``, one LZ4 frame of its ``.npy``
-    # bytes (header, then the array's own buffer: no copy of the array is made) with their size and a content
-    # checksum. The compressor releases the interpreter lock, so a background checkpoint barely holds it.
+    # A stored zip: every array as ``aN.npy.lz4``, one LZ4 frame of its ``.npy`` bytes (header, then the array's own
+    # buffer: no copy of the array is made) with their size, then the JSON member as plain ``.npy`` with the XXH3-64
+    # of each frame's content. The compressor and the hash release the interpreter lock, so a background
+    # checkpoint barely holds it.
+    arrays, names, rest = _split(state)
+    frames: dict[str, bytes] = {}
+    checksums: dict[str, str] = {}
+    for name, value in arrays.items():
+        array = np.ascontiguousarray(value)
+        head = _npy_head(array)
+        body = array.reshape(-1).view(np.uint8).data  # the array's own bytes, not a copy
+        packer = lz4.frame.LZ4FrameCompressor(compression_level=0, content_checksum=False)
+        frames[name] = (packer.begin(len(head) + body.nbytes) + packer.compress(head) + packer.compress(body)
+                        + packer.flush())
+        digest = xxhash.xxh3_64(head)
+        digest.update(body)
+        checksums[name] = _XXH3 + digest.hexdigest()
+    meta = _meta(names, rest, extra, checksums)
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as zf:
-        for name, value in _arrays(state, extra).items():
-            array = np.ascontiguousarray(value)
-            head = io.BytesIO()
-            np.lib.format.write_array_header_2_0(head, np.lib.format.header_data_from_array_1_0(array))
-            if name == _META:
-                zf.writestr(f"{name}.npy", head.getvalue() + array.tobytes())
-                continue
-            body = array.reshape(-1).view(np.uint8).data  # the array's own bytes, not a copy
-            packer = lz4.frame.LZ4FrameCompressor(compression_level=0, content_checksum=True)
-            frame = packer.begin(head.tell() + body.nbytes) + packer.compress(head.getvalue()) + packer.compress(body)
+        for name, frame in frames.items():
             with zf.open(f"{name}{_LZ4}", "w", force_zip64=True) as out:
-                out.write(frame + packer.flush())
+                out.write(frame)
+        zf.writestr(f"{_META}.npy", _npy_head(meta) + meta.tobytes())
     return buf.getvalue()
 
 
-def _lz4_size(zf: zipfile.ZipFile, info: zipfile.ZipInfo) -> int:
-    """The size an LZ4 member's frame declares for its content (read from the frame's header alone)."""
+def _lz4_size(zf: zipfile.ZipFile, info: zipfile.ZipInfo) -> tuple[int, bool]:
+    """The size an LZ4 member's frame declares for its content, and whether the frame checksums its content (read
+    from the frame's header alone)."""
     with zf.open(info) as f:
         head = f.read(32)
     try:
-        size = int(lz4.frame.get_frame_info(head)["content_size"])
+        frame = lz4.frame.get_frame_info(head)
+        size = int(frame["content_size"])
+        checked = bool(frame["content_checksum"])
     except (RuntimeError, KeyError, ValueError) as exc:
         raise SnapshotError(f"the snapshot member {info.filename!r} is not an LZ4 frame ({exc})") from None
     if size <= 0:
         raise SnapshotError(f"the snapshot member {info.filename!r} is an LZ4 frame that does not declare its size")
-    return size
+    return size, checked
 
 
 def _lz4_bytes(zf: zipfile.ZipFile, info: zipfile.ZipInfo, limit: int) -> bytes:
@@ -177,21 +219,56 @@ def _lz4_bytes(zf: zipfile.ZipFile, info: zipfile.ZipInfo, limit: int) -> bytes:
         raise SnapshotError(f"the snapshot has an unreadable member {info.filename!r} ({exc})") from None
 
 
-def _lz4_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo, size: int) -> np.ndarray:
-    """An LZ4 member's array: its frame inflated to exactly the ``size`` it declares and checked to end there (its
-    content checksum verified at that end)."""
+def _lz4_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo, size: int, checksum: str | None) -> np.ndarray:
+    """An LZ4 member's array: its frame inflated to exactly the ``size`` it declares and checked to end there (the
+    frame's own content checksum, if it has one, verified at that end), then its content against ``checksum`` (the
+    JSON member's, if any).
+
+    The frame is inflated :data:`_CHUNK` bytes at a time straight into the array's memory. Inflated whole, it
+    went into a fresh buffer as large as the array, then was copied into the array: a 160 MB member (1000 Ga2
+    categories) took 450-800 ms, now about 190 ms, most of the difference the first touch of the fresh buffer's
+    pages.
+    """
     d = lz4.frame.LZ4FrameDecompressor()
+    digest = xxhash.xxh3_64()
+    head = b""  # the content's first bytes until its .npy header can be read
+    layout: tuple[tuple[int, ...], bool, np.dtype[Any]] | None = None
+    body = np.empty(0, np.uint8)
+    done = filled = 0
     try:
-        raw = d.decompress(zf.read(info), max_length=size)
-        if len(raw) == size and not d.eof:
-            raw_more = d.decompress(b"", max_length=1)
-            if raw_more:
+        piece = d.decompress(zf.read(info), max_length=min(_CHUNK, size + 1))
+        while piece:
+            done += len(piece)
+            if done > size:
                 raise SnapshotError(f"the snapshot member {info.filename!r} inflates past the {size} bytes it declares")
+            digest.update(piece)
+            if layout is None:
+                head += piece
+                if len(head) >= min(size, _HEAD_BYTES):
+                    f = io.BytesIO(head)
+                    version = np.lib.format.read_magic(f)
+                    read = np.lib.format.read_array_header_1_0 if version == (1, 0) else \
+                        np.lib.format.read_array_header_2_0
+                    layout = read(f)
+                    body = np.empty(size - f.tell(), np.uint8)
+                    filled = len(head) - f.tell()
+                    body[:filled] = np.frombuffer(head, np.uint8, offset=f.tell())
+                    head = b""
+            else:
+                body[filled : filled + len(piece)] = np.frombuffer(piece, np.uint8)
+                filled += len(piece)
+            if d.eof:
+                break
+            piece = d.decompress(b"", max_length=min(_CHUNK, size + 1 - done))
     except RuntimeError as exc:
         raise SnapshotError(f"the snapshot has an unreadable member {info.filename!r} ({exc})") from None
-    if len(raw) != size or not d.eof:
+    if done != size or not d.eof or layout is None:
         raise SnapshotError(f"the snapshot member {info.filename!r} does not inflate to the {size} bytes it declares")
-    return np.lib.format.read_array(io.BytesIO(raw), allow_pickle=False)
+    if checksum is not None and _XXH3 + digest.hexdigest() != checksum:
+        raise SnapshotError(f"the snapshot member {info.filename!r} does not match its checksum: its content changed "
+                            "after it was written")
+    shape, fortran, dtype = layout
+    return body.view(dtype).reshape(shape, order="F" if fortran else "C")
 
 
 def _member(zf: zipfile.ZipFile, info: zipfile.ZipInfo) -> np.ndarray:
@@ -262,6 +339,7 @@ def _decode(zf: zipfile.ZipFile, max_bytes: int, inspect: Inspect | None) -> Sna
         raise SnapshotError(f"the snapshot has {len(infos)} members, more than the limit of {MAX_MEMBERS}")
     by_name: dict[str, zipfile.ZipInfo] = {}
     framed: dict[str, int] = {}  # LZ4 members: name -> the size their frame declares
+    self_checked: set[str] = set()  # LZ4 members whose frame checksums its own content
     for info in infos:
         ending = _LZ4 if info.filename.endswith(_LZ4) else ".npy"
         name = info.filename[: -len(ending)]
@@ -274,7 +352,9 @@ def _decode(zf: zipfile.ZipFile, max_bytes: int, inspect: Inspect | None) -> Sna
             )
         by_name[name] = info
         if ending == _LZ4:
-            framed[name] = _lz4_size(zf, info)
+            framed[name], checked = _lz4_size(zf, info)
+            if checked:
+                self_checked.add(name)
     total = sum(framed.get(name, info.file_size) for name, info in by_name.items())
     if total > max_bytes:
         raise SnapshotError(f"the snapshot inflates to {total} bytes, more than the limit of {max_bytes}")
@@ -307,6 +387,15 @@ def _decode(zf: zipfile.ZipFile, max_bytes: int, inspect: Inspect | None) -> Sna
         raise SnapshotError("the snapshot's JSON member lacks 'arrays' or 'state'")
     if set(names) != set(by_name):
         raise SnapshotError("the snapshot's array members do not match its index")
+    checksums = meta.pop("checksums", {})
+    if not isinstance(checksums, dict) or not all(
+        name in framed and isinstance(value, str) and re.fullmatch(_XXH3 + "[0-9a-f]{16}", value)
+        for name, value in checksums.items()
+    ):
+        raise SnapshotError("the snapshot's checksums are not an XXH3-64 checksum for each of some LZ4 members")
+    for name in framed:
+        if name not in checksums and name not in self_checked:
+            raise SnapshotError(f"the snapshot member {by_name[name].filename!r} carries no checksum of its content")
     declared: dict[str, tuple[tuple[int, ...], np.dtype[Any]]] = {}
     for name, key in names.items():
         if not isinstance(key, str) or key in rest or key in declared:
@@ -318,7 +407,8 @@ def _decode(zf: zipfile.ZipFile, max_bytes: int, inspect: Inspect | None) -> Sna
     for name, key in names.items():
         try:
             size = framed.get(name)
-            state[key] = _member(zf, by_name[name]) if size is None else _lz4_member(zf, by_name[name], size)
+            state[key] = (_member(zf, by_name[name]) if size is None
+                          else _lz4_member(zf, by_name[name], size, checksums.get(name)))
         except SnapshotError:
             raise
         except ValueError as exc:

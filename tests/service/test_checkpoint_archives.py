@@ -19,6 +19,7 @@ from typing import Any
 import lz4.frame
 import numpy as np
 import pytest
+import xxhash
 
 from service.artgrid import ARTgridConfig
 from service.core.replay import load, same_state
@@ -91,8 +92,8 @@ def _npy(array: np.ndarray[Any, Any]) -> bytes:
     return f.getvalue()
 
 
-def _meta(arrays: dict[str, str]) -> bytes:
-    text = json.dumps({"format": "artgrid-state", "version": 1, "arrays": arrays, "state": {}}).encode()
+def _meta(arrays: dict[str, str], **more: Any) -> bytes:
+    text = json.dumps({"format": "artgrid-state", "version": 1, "arrays": arrays, "state": {}, **more}).encode()
     return _npy(np.frombuffer(text, dtype=np.uint8))
 
 
@@ -221,3 +222,69 @@ def test_lz4_members_that_are_not_what_they_claim_are_refused() -> None:
     short = lz4.frame.compress(array[:-40], content_checksum=True)
     with pytest.raises(SnapshotError, match=r"declares shape \(10,\) of float32 \(40 bytes\) but holds 0 bytes"):
         decode(_stored({"__meta__.npy": meta, "a0.npy.lz4": short}))
+
+
+def _json_member(blob: bytes) -> dict[str, Any]:
+    with zipfile.ZipFile(io.BytesIO(blob)) as zf:
+        raw = np.lib.format.read_array(io.BytesIO(zf.read("__meta__.npy")))
+    return dict(json.loads(raw.tobytes()))
+
+
+def test_a_checkpoint_checksums_each_frame_s_content_in_its_json_member(tmp_path: Path) -> None:
+    store = SQLiteStore(tmp_path)
+    try:
+        net, _ = fill(store, "a", 4)
+    finally:
+        store.close()
+    state = net.state_dict()
+    blob = encode(state, {"x": 1}, compress="lz4")
+    meta = _json_member(blob)
+    with zipfile.ZipFile(io.BytesIO(blob)) as zf:
+        frames = {n[: -len(".npy.lz4")]: zf.read(n) for n in zf.namelist() if n.endswith(".npy.lz4")}
+    # Each frame's checksum is XXH3-64 of the .npy bytes it holds, and the frames carry none of their own.
+    assert set(meta["checksums"]) == set(frames) == set(meta["arrays"])
+    for name, frame in frames.items():
+        assert not lz4.frame.get_frame_info(frame)["content_checksum"]
+        assert meta["checksums"][name] == "xxh3-64:" + xxhash.xxh3_64_hexdigest(lz4.frame.decompress(frame))
+    snap = decode(blob)
+    assert snap.extra == {"x": 1}
+    assert same_state(snap.state, state)
+
+
+def _with_frame(blob: bytes, name: str, frame: bytes) -> bytes:
+    """``blob`` (stored members) with member ``name`` replaced by ``frame``: a valid zip, each CRC-32 right."""
+    with zipfile.ZipFile(io.BytesIO(blob)) as zf:
+        members = {n: (frame if n == name else zf.read(n)) for n in zf.namelist()}
+    return _stored(members)
+
+
+def test_a_frame_whose_content_changed_after_it_was_written_is_refused_by_name() -> None:
+    state = {"w": np.arange(64, dtype=np.float32), "b": np.ones(3, np.float64)}
+    blob = encode(state, compress="lz4")
+    assert same_state(decode(blob).state, state)
+    # The same bytes with one weight changed, compressed afresh: the frame and the zip's CRC-32 are sound, so only
+    # the checksum of the content shows it.
+    changed = bytearray(_npy(state["w"]))
+    changed[-4:] = np.float32(0.5).tobytes()
+    bad = _with_frame(blob, "a0.npy.lz4", lz4.frame.compress(bytes(changed)))
+    with pytest.raises(SnapshotError, match=r"member 'a0\.npy\.lz4' does not match its checksum"):
+        decode(bad)
+
+
+def test_a_frame_with_no_checksum_of_its_content_is_refused() -> None:
+    frame = lz4.frame.compress(_npy(np.arange(10, dtype=np.float32)))  # neither its own checksum nor one beside it
+    with pytest.raises(SnapshotError, match=r"member 'a0\.npy\.lz4' carries no checksum of its content"):
+        decode(_stored({"__meta__.npy": _meta({"a0": "w"}), "a0.npy.lz4": frame}))
+    right = "xxh3-64:" + xxhash.xxh3_64_hexdigest(_npy(np.arange(10, dtype=np.float32)))
+    snap = decode(_stored({"__meta__.npy": _meta({"a0": "w"}, checksums={"a0": right}), "a0.npy.lz4": frame}))
+    assert snap.state["w"].tolist() == list(range(10)) and snap.extra == {}
+
+
+@pytest.mark.parametrize("checksums", [
+    ["xxh3-64:0000000000000000"], {"a0": "md5:0000000000000000"}, {"a0": "xxh3-64:00"}, {"a0": 7},
+    {"a1": "xxh3-64:0000000000000000"},
+], ids=["not-a-mapping", "another-hash", "short", "not-text", "no-such-member"])
+def test_checksums_that_are_not_xxh3_of_lz4_members_are_refused(checksums: object) -> None:
+    frame = lz4.frame.compress(_npy(np.arange(10, dtype=np.float32)), content_checksum=True)
+    with pytest.raises(SnapshotError, match="checksums are not an XXH3-64 checksum"):
+        decode(_stored({"__meta__.npy": _meta({"a0": "w"}, checksums=checksums), "a0.npy.lz4": frame}))
