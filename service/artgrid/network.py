@@ -671,12 +671,14 @@ def _as_int(value: Any, name: str) -> int:
 
 
 def _array(state: Mapping[str, Any], key: str, dtype: Any, ndim: int) -> npt.NDArray[Any]:
+    """``state[key]`` as a ``dtype`` array, the state's own when it has that dtype: the loader only reads these
+    arrays (it keeps copies and values, never them), and copying 1000 categories' weights cost about 80 ms."""
     arr = np.asarray(state[key])
     if arr.ndim != ndim:
         raise ValueError(f"state {key} must be {ndim}-D, got shape {arr.shape}")
     if arr.size and not np.can_cast(arr.dtype, dtype, casting="same_kind"):
         raise ValueError(f"state {key} must have dtype {np.dtype(dtype)}, got {arr.dtype}")
-    return arr.astype(dtype, copy=True)
+    return arr.astype(dtype, copy=False)
 
 
 def _load_level(net: ARTgrid, number: int, name: str, state: Mapping[str, Any], ids_seen: set[int]) -> None:

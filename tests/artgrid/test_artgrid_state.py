@@ -54,6 +54,25 @@ def test_a_state_without_copies_holds_the_networks_own_weights_and_the_same_valu
         assert not np.shares_memory(copied[f"{name}.weights"], own)
 
 
+def test_a_loaded_network_shares_no_memory_with_the_state_it_was_loaded_from() -> None:
+    # The loader reads the state's arrays in place (no copies of them): it must keep none of them, so whatever
+    # happens to the state afterwards cannot reach the network, nor the network's learning the state.
+    state = _net().state_dict()
+    before = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in state.items()}
+    net = ARTgrid.from_state(state)
+    assert_same_state(net.state_dict(), before)
+    g = np.zeros(SHAPE)
+    g[1:5, 1:5] = 1.0
+    net.learn(g, [(103, 3.0, 3.0, 0.0)])
+    assert_same_state(state, before)
+    for value in state.values():
+        if isinstance(value, np.ndarray):
+            value[...] = 0
+    again = ARTgrid.from_state(before)
+    again.learn(g, [(103, 3.0, 3.0, 0.0)])
+    assert_same_state(net.state_dict(), again.state_dict())
+
+
 @pytest.mark.parametrize(
     ("change", "message"),
     [
