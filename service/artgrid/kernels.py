@@ -22,7 +22,8 @@ import numpy.typing as npt
 __all__ = ["BLOCK", "align_pick", "block_bounds", "block_shape", "block_sums", "checked_quantize",
            "checked_quantize_shifted", "compass", "intersect_at", "intersect_rows", "intersect_span", "intersect_spans",
            "learned_weights", "nonzero_box", "object_bounds", "pair_checks", "pair_costs", "partial_cut",
-           "search_bounds", "shadow", "shadow_into", "spans", "type_bounds", "type_keys", "typed_checks", "typed_pairs"]
+           "quantize_into", "search_bounds", "shadow", "shadow_into", "spans", "type_bounds", "type_keys",
+           "typed_checks", "typed_pairs"]
 
 # Side of the square blocks whose sums bound |I ^ W| before any cell is read: per block,
 # sum min(I, W) <= min(sum I, sum W). 8 was the best trade between the bound's tightness and its
@@ -902,6 +903,20 @@ def _checked_quantize(src: Any, out: Any) -> int:
     return 1 if bad > 0 or nonzero == 0 else 0
 
 
+def _quantize_rows(src: Any, out: Any) -> int:
+    """``quantize(src)`` of a float32 stack of rows into ``out`` in one pass; the cells outside [0, 1] or NaN (0: a
+    valid stack, all zero or not). The operations of :func:`_checked_quantize`, cell for cell."""
+    scale = np.float32(2.0**24)
+    bad = 0
+    for r in range(src.shape[0]):
+        for c in range(src.shape[1]):
+            v = src[r, c]
+            bad += 0 if v >= 0.0 else 1  # also NaN
+            bad += 0 if v <= 1.0 else 1
+            out[r, c] = np.float32(np.rint(v * scale)) / scale
+    return bad
+
+
 def _quantize_check(src: Any, a: int, b: int) -> tuple[int, int]:
     """The cells ``a:b`` of a source row, quantised and discarded: (cells outside [0, 1] or NaN, nonzero cells)."""
     scale = np.float32(2.0**24)
@@ -1126,6 +1141,8 @@ _quant_k = numba.njit(
     [_int(numba.types.Array(t, 2, layout), _f32_2d) for t in (numba.float32, numba.float64) for layout in ("C", "A")],
     **_OPTS
 )(_checked_quantize)
+_qrows_k = numba.njit([_int(numba.types.Array(numba.float32, 2, layout), _f32_2d) for layout in ("C", "A")],
+                      **_OPTS)(_quantize_rows)
 _qcheck_k = numba.njit(**_OPTS)(_quantize_check)  # compiled for the rows the kernel below hands it
 _quant_shift_k = numba.njit(
     [_int(numba.types.Array(t, 2, layout), _int, _int, _f32_2d, _i64_1d) for t in (numba.float32, numba.float64)
@@ -1438,6 +1455,18 @@ def checked_quantize(src: npt.NDArray[np.floating]) -> npt.NDArray[np.float32] |
     and not all zero, else None (nothing is said about why: see ``inputs.as_grid``)."""
     out = np.empty(src.shape, np.float32)
     return out if _quant_k(src, out) == 0 else None
+
+
+def quantize_into(src: npt.NDArray[np.float32], out: npt.NDArray[np.float32]) -> bool:
+    """``out[...] = quantize(src)`` (bit for bit) for float32 arrays of one shape, ``out`` C-contiguous, in one pass
+    without temporaries; False if a value of ``src`` is NaN or outside [0, 1] (``out`` is then written all the
+    same)."""
+    if src.shape != out.shape or not out.flags.c_contiguous:
+        raise ValueError(f"quantize_into needs two arrays of one shape, the second C-contiguous: {src.shape}, "
+                         f"{out.shape}")
+    if src.size == 0:
+        return True
+    return _qrows_k(src.reshape(-1, src.shape[-1]), out.reshape(-1, out.shape[-1])) == 0
 
 
 def checked_quantize_shifted(src: npt.NDArray[np.floating], dx: int, dy: int

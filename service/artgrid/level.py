@@ -187,8 +187,16 @@ class Level:
         """Append a category whose prototype copies ``grid`` (fast learning, eq. 3)."""
         if self.size == self.weights.shape[0]:
             self._grow()
+        self.weights[self.size] = grid
+        return self.add_written(cid, mto, parent, sequence, count)
+
+    def add_written(self, cid: int, mto: MTO, parent: int, sequence: tuple[int, ...] | None, count: int = 1) -> int:
+        """Append a category whose prototype is already written in the first free row of :attr:`weights`: a loader
+        writes the rows :meth:`reserve` made room for, all at once, then appends their categories in order (until it
+        has, the rows past the size are not all zero, so nothing else may use the level meanwhile)."""
+        if self.size == self.weights.shape[0]:
+            raise ValueError("no free row for the category: reserve room for it first")
         row = self.size
-        self.weights[row] = grid
         self._refresh_weights(row)
         self.size += 1
         self.ids.append(cid)

@@ -75,7 +75,6 @@ from .kernels import nonzero_box
 from .level import N_ALIGNED, N_ALIGNED_CHILDREN, Level, Scored, Search
 from .mto import MTO, MTOEntry, Objects
 from .partial import Partial, partial_match
-from .quantize import quantize
 from .ras import adapted, mtoc_compiled
 from .registration import centroid_shift, register, shift_grid
 from .resonance import Box, support_box
@@ -687,8 +686,11 @@ def _load_level(net: ARTgrid, number: int, name: str, state: Mapping[str, Any], 
     k = weights.shape[0]
     if weights.shape[1:] != shape:
         raise ValueError(f"state {name}.weights must have shape (K, {shape[0]}, {shape[1]}), got {weights.shape}")
-    # Two passes without temporaries: a NaN fails both comparisons, an infinity one of them.
-    if k and not (float(weights.min()) >= 0.0 and float(weights.max()) <= 1.0):
+    lv = net._ga1 if number == 1 else net._ga2
+    lv.reserve(k)
+    # The prototypes quantised straight into the rows they take, in the pass that checks their range (a NaN is out
+    # of it): no temporaries and no second copy; the categories are appended below, over those rows.
+    if not kernels.quantize_into(weights, lv.weights[lv.size : lv.size + k]):
         raise ValueError(f"state {name}.weights must lie in [0, 1]")
     ids = _array(state, f"{name}.ids", np.int64, 1)
     counts = _array(state, f"{name}.counts", np.int64, 1)
@@ -715,8 +717,6 @@ def _load_level(net: ARTgrid, number: int, name: str, state: Mapping[str, Any], 
         raise ValueError(f"state {name}.counts must be >= 1")
     if number == 1 and (parents != -1).any():
         raise ValueError("state ga1.parents must all be -1")
-    lv = net._ga1 if number == 1 else net._ga2
-    lv.reserve(k)
     for row in range(k):
         cid = int(ids[row])
         if cid in ids_seen or cid < 0:
@@ -733,4 +733,4 @@ def _load_level(net: ARTgrid, number: int, name: str, state: Mapping[str, Any], 
             if seq is None:
                 raise ValueError(f"state {name}.sequences[{row}] must not be empty")
         net._where[cid] = (number, lv.size)
-        lv.add(cid, quantize(weights[row]), mto, int(parents[row]), seq, count=int(counts[row]))
+        lv.add_written(cid, mto, int(parents[row]), seq, count=int(counts[row]))

@@ -45,6 +45,21 @@ def _valid(arr: np.ndarray) -> bool:
                 and quantize(a.astype(np.float32)).any())
 
 
+@settings(max_examples=300, deadline=None)
+@given(hnp.arrays(np.float32, st.tuples(st.integers(0, 4), st.integers(1, 6), st.integers(1, 9)),
+                  elements=st.one_of(st.sampled_from(_EDGES32), st.floats(0.0, 1.0, width=32, allow_subnormal=False))),
+       st.booleans())
+def test_quantize_into_is_quantize_bit_for_bit_and_says_whether_the_range_holds(arr: np.ndarray, strided: bool
+                                                                                ) -> None:
+    # The loader's pass over a level's prototypes (any stack of rows, all zero included), into spare rows.
+    src = arr[:, :, ::2] if strided else arr
+    out = np.full(src.shape, 7.0, np.float32)
+    ok = kernels.quantize_into(src, out)
+    a = src.astype(np.float64)
+    assert ok == bool(not a.size or (a.min() >= 0.0 and a.max() <= 1.0))  # a NaN fails both comparisons
+    assert out.tobytes() == quantize(src).tobytes()  # written whatever the range, sign of zero included
+
+
 @settings(max_examples=400, deadline=None)
 @given(st.one_of(_grids(np.float32), _grids(np.float64)), st.booleans())
 def test_checked_quantize_is_quantize_bit_for_bit_or_declines(arr: np.ndarray, strided: bool) -> None:
