@@ -14,11 +14,14 @@ parser is compiled: a trivial request costs about 0.5 ms less than with h11, mea
 - ``max_header_bytes`` (16 KiB, h11's bound, which uvicorn applies only to h11) for a request line and headers: a
   request whose headers run longer is answered 400 and its connection closed.
 
-Every 400 that ends a connection (those headers, or a request the parser refuses) closes it the way HTTP servers
-have long had to: the answer, then the end of the server's side of the stream, then whatever the client still sends
-read and dropped until it ends its side, for ``LINGER_SECONDS`` and ``LINGER_BYTES`` at most. Closing at once with
-the client still sending (its bytes cross the answer on the wire) makes the kernel answer those bytes with a reset,
-and a reset can throw the 400 away in the client's buffers before it is read.
+A connection the server ends while the client may still be sending is closed the way HTTP servers have long had
+to: the answer, then the end of the server's side of the stream, then whatever the client still sends read and
+dropped until it ends its side, for ``LINGER_SECONDS`` and ``LINGER_BYTES`` at most. That is every 400 that ends a
+connection (those headers, or a request the parser refuses), and every answer that closes its connection before the
+request's body was read (413 for a declared size over the limit, 408 for a body too slow). Closing at once with the
+client still sending (its bytes cross the answer on the wire) makes the kernel answer those bytes with a reset, and
+a reset can throw the answer away in the client's buffers before it is read, or make a proxy in front report a
+broken upstream instead of it. Any other close (after a complete request, an idle connection, a stop) is at once.
 
 The request body's own deadline (``--body-timeout``, answered 408) is the ASGI middleware's:
 :class:`service.api.limits.BodyLimitMiddleware`.
@@ -43,7 +46,7 @@ __all__ = [
 MAX_HEADER_BYTES = 16 * 1024
 #: After a 400 that ends a connection, what the client still sends is dropped for this long and this much at most.
 LINGER_SECONDS = 2.0
-LINGER_BYTES = 64 * 1024
+LINGER_BYTES = 1024 * 1024
 
 log = logging.getLogger(__name__)
 
@@ -94,6 +97,26 @@ def raise_open_file_limit(wanted: int) -> int:
     return int(soft)
 
 
+class _LingeringTransport:
+    """The transport uvicorn's protocol and its request cycles hold: its ``close`` asks the protocol whether to
+    linger (see the module docstring); everything else is the socket transport's own."""
+
+    def __init__(self, transport: asyncio.Transport, linger: Any) -> None:
+        self._transport = transport
+        self._linger = linger
+        self.lingering = False
+
+    def close(self) -> None:
+        if not self.lingering and not self._linger():
+            self._transport.close()
+
+    def is_closing(self) -> bool:
+        return self.lingering or self._transport.is_closing()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._transport, name)
+
+
 def guarded_protocol(
     *, max_connections: int, max_client_connections: int, header_timeout: float,
     max_header_bytes: int = MAX_HEADER_BYTES,
@@ -112,9 +135,10 @@ def guarded_protocol(
             # Bytes received since the current request began while its headers are incomplete.
             self._awaiting_headers = True
             self._header_bytes = 0
-            # After a 400 that ends the connection: the bytes still to drop before closing (None: not lingering).
+            # While lingering (the module docstring): the bytes still to drop before closing (None: not lingering).
             self._linger_left: int | None = None
             self._linger_timer: asyncio.TimerHandle | None = None
+            self._socket: asyncio.Transport | None = None
 
         def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
             peer = transport.get_extra_info("peername")
@@ -133,7 +157,8 @@ def guarded_protocol(
             refusals.accepted()
             self._address = address
             per_client[address] += 1
-            super().connection_made(transport)
+            self._socket = transport
+            super().connection_made(_LingeringTransport(transport, self._close_asked))  # type: ignore[arg-type]
             self._arm_header_timer()
 
         def connection_lost(self, exc: Exception | None) -> None:
@@ -155,8 +180,8 @@ def guarded_protocol(
                 return
             if self._linger_left is not None:
                 self._linger_left -= len(data)
-                if self._linger_left < 0:
-                    self.transport.close()
+                if self._linger_left < 0 and self._socket is not None:
+                    self._socket.close()
                 return
             if self._awaiting_headers:
                 self._header_bytes += len(data)
@@ -173,7 +198,8 @@ def guarded_protocol(
             if self._refused:
                 return
             if self._linger_left is not None:
-                self.transport.close()  # the client has ended its side too
+                if self._socket is not None:
+                    self._socket.close()  # the client has ended its side too
                 return
             super().eof_received()
 
@@ -186,13 +212,31 @@ def guarded_protocol(
             head += [b"content-type: text/plain; charset=utf-8\r\n", b"content-length: %d\r\n" % len(body),
                      b"connection: close\r\n\r\n"]
             self.transport.write(b"".join(head) + body)
+            self._linger()
+
+        def _close_asked(self) -> bool:
+            """uvicorn closes the connection: linger (True) if the request's body may still be on its way."""
+            if self.cycle is not None and self.cycle.more_body and self._linger_left is None:
+                self._linger()
+                return True
+            return False
+
+        def _linger(self) -> None:
+            """End the server's side of the stream and drop what the client still sends (the module docstring)."""
+            sock = self._socket
             self._cancel_header_timer()
-            if not self.transport.can_write_eof():
-                self.transport.close()
+            if sock is None or self._linger_left is not None:
                 return
-            self.transport.write_eof()
+            if not sock.can_write_eof():
+                sock.close()
+                return
+            if isinstance(self.transport, _LingeringTransport):
+                self.transport.lingering = True
+            if not sock.is_reading():
+                sock.resume_reading()  # uvicorn may have paused it while the body waited to be read
+            sock.write_eof()
             self._linger_left = LINGER_BYTES
-            self._linger_timer = self.loop.call_later(LINGER_SECONDS, self.transport.close)
+            self._linger_timer = self.loop.call_later(LINGER_SECONDS, sock.close)
 
         def on_headers_complete(self) -> None:
             self._awaiting_headers = False

@@ -130,7 +130,7 @@ def test_overlong_headers_are_refused_and_the_connection_closed(server) -> None:
                 raise AssertionError(f"still accepting {size}-byte sends after 30 s")
             except (BrokenPipeError, ConnectionResetError):
                 pass
-            # A trickle is closed by the time bound, a flood by the byte bound well before it (64 KiB: milliseconds).
+            # A trickle is closed by the time bound, a flood by the byte bound well before it (1 MiB: milliseconds).
             took = time.monotonic() - start
             assert took >= LINGER_SECONDS if pause else took < LINGER_SECONDS, (size, pause, took)
     # Headers just under the bound are served, on a connection that stays open for the next request.
@@ -145,5 +145,34 @@ def test_overlong_headers_are_refused_and_the_connection_closed(server) -> None:
                               if k.lower() == b"content-length"))
             while len(rest) < length:
                 rest += s.recv(4096)
+    with server.client() as c:
+        assert c.get("/healthz").status_code == 200
+
+
+def test_an_answer_before_the_body_is_read_whole_is_not_lost_to_a_reset(server) -> None:  # type: ignore[no-untyped-def]
+    # A declared body over the limit is answered 413 at once, while the client is still uploading it: the client
+    # reads the whole answer (the limit named) and then the end of the stream, and is never reset.
+    with socket.create_connection(("127.0.0.1", server.port)) as s:
+        s.settimeout(30)
+        s.sendall(b"POST /observe HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+                  b"Content-Length: 500000000\r\n\r\n" + b"x" * 1000)
+        reply = _head(s)
+        assert reply.startswith(b"HTTP/1.1 413"), reply[:200]
+        for _ in range(10):
+            s.sendall(b"x" * 10_000)
+        while chunk := s.recv(4096):
+            reply += chunk
+        body = reply.partition(b"\r\n\r\n")[2]
+        assert b'"payload_too_large"' in body and b"limit" in body, body[:300]
+    # A request read whole is closed at once when its answer says so: no lingering on a complete request.
+    with socket.create_connection(("127.0.0.1", server.port)) as s:
+        s.settimeout(30)
+        s.sendall(b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n")
+        start = time.monotonic()
+        reply = b""
+        while chunk := s.recv(4096):
+            reply += chunk
+        assert reply.startswith(b"HTTP/1.1 200"), reply[:200]
+        assert time.monotonic() - start < LINGER_SECONDS, "a complete request's connection lingered"
     with server.client() as c:
         assert c.get("/healthz").status_code == 200
