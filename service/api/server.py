@@ -234,7 +234,11 @@ def guarded_protocol(
                 self.transport.lingering = True
             if not sock.is_reading():
                 sock.resume_reading()  # uvicorn may have paused it while the body waited to be read
-            sock.write_eof()
+            try:
+                sock.write_eof()
+            except OSError:  # the client is gone already (it reset the connection): nothing to linger for
+                sock.close()
+                return
             self._linger_left = LINGER_BYTES
             self._linger_timer = self.loop.call_later(LINGER_SECONDS, sock.close)
 

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 import xxhash
 
-from service.artgrid import ARTgridConfig
+from service.artgrid import ARTgrid, ARTgridConfig
 from service.core.replay import load, same_state
 from service.store import SnapshotError, SQLiteStore, decode, encode
 from service.store.snapshot import MAX_STATE_BYTES
@@ -46,13 +46,17 @@ def test_an_old_checkpoint_still_loads(tmp_path: Path, compress: int, method: in
         store.close()
 
 
-def test_compressed_and_stored_archives_hold_the_same_state(tmp_path: Path) -> None:
+def _learned(tmp_path: Path, events: int) -> ARTgrid:
+    """The network of a cell that learned ``events`` events (in a store at ``tmp_path``, closed again)."""
     store = SQLiteStore(tmp_path)
     try:
-        net, _ = fill(store, "a", 6)
+        return fill(store, "a", events)[0]
     finally:
         store.close()
-    state = net.state_dict()
+
+
+def test_compressed_and_stored_archives_hold_the_same_state(tmp_path: Path) -> None:
+    state = _learned(tmp_path, 6).state_dict()
     blobs = {level: encode(state, {"x": level}, compress=level) for level in (False, True, 1, 9, "lz4")}
     assert members(blobs[False]) == {zipfile.ZIP_STORED}
     assert all(members(blobs[level]) == {zipfile.ZIP_DEFLATED} for level in (True, 1, 9))
@@ -231,12 +235,7 @@ def _json_member(blob: bytes) -> dict[str, Any]:
 
 
 def test_a_checkpoint_checksums_each_frame_s_content_in_its_json_member(tmp_path: Path) -> None:
-    store = SQLiteStore(tmp_path)
-    try:
-        net, _ = fill(store, "a", 4)
-    finally:
-        store.close()
-    state = net.state_dict()
+    state = _learned(tmp_path, 4).state_dict()
     blob = encode(state, {"x": 1}, compress="lz4")
     meta = _json_member(blob)
     with zipfile.ZipFile(io.BytesIO(blob)) as zf:

@@ -45,6 +45,20 @@ def _head(s: socket.socket) -> bytes:
     return reply
 
 
+def _answered_while_sending(port: int, request: bytes, status: bytes, more: bytes) -> bytes:
+    """Send ``request``, read its answer's head (status ``status``), send ``more`` as a client still sending does,
+    then read to the end of the stream (a reset raises): the whole answer."""
+    with socket.create_connection(("127.0.0.1", port)) as s:
+        s.settimeout(30)
+        s.sendall(request)
+        reply = _head(s)
+        assert reply.startswith(b"HTTP/1.1 " + status), reply[:200]
+        s.sendall(more)
+        while chunk := s.recv(4096):
+            reply += chunk
+        return reply
+
+
 def test_slow_and_numerous_sockets_are_bounded(spawn: Spawner) -> None:
     s = spawn("--header-timeout", "2", "--body-timeout", "2", "--max-client-connections", "16",
               "--max-connections", "64")
@@ -97,26 +111,13 @@ def test_overlong_headers_are_refused_and_the_connection_closed(server) -> None:
         assert reply.startswith(b"HTTP/1.1 400"), reply[:200]
     # A client still sending when the 400 comes (its slices cross the answer on the wire) reads the whole answer
     # and then the end of the stream, not a reset that can throw the answer away unread.
-    with socket.create_connection(("127.0.0.1", server.port)) as s:
-        s.settimeout(30)
-        s.sendall(b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Filler: " + b"a" * 17000)
-        reply = _head(s)
-        assert reply.startswith(b"HTTP/1.1 400"), reply[:200]
-        for _ in range(4):
-            s.sendall(b"a" * 1000)
-        while chunk := s.recv(4096):
-            reply += chunk
-        assert reply.endswith(b"Invalid HTTP request received."), reply[-200:]
+    reply = _answered_while_sending(server.port, b"GET /healthz HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Filler: "
+                                    + b"a" * 17000, b"400", b"a" * 4000)
+    assert reply.endswith(b"Invalid HTTP request received."), reply[-200:]
     # So does a request the parser refuses (here its request line) with more of it on the way.
-    with socket.create_connection(("127.0.0.1", server.port)) as s:
-        s.settimeout(30)
-        s.sendall(b"GET /healthz HTTP/1.1 and more\r\n")
-        reply = _head(s)
-        assert reply.startswith(b"HTTP/1.1 400"), reply[:200]
-        s.sendall(b"Host: 127.0.0.1\r\n" * 100)
-        while chunk := s.recv(4096):
-            reply += chunk
-        assert reply.endswith(b"Invalid HTTP request received."), reply[-200:]
+    reply = _answered_while_sending(server.port, b"GET /healthz HTTP/1.1 and more\r\n", b"400",
+                                    b"Host: 127.0.0.1\r\n" * 100)
+    assert reply.endswith(b"Invalid HTTP request received."), reply[-200:]
     # What a refused client may still send is bounded, by bytes and by time: its sends then fail.
     for size, pause in ((4096, 0.0), (1, 0.2)):
         with socket.create_connection(("127.0.0.1", server.port)) as s:
@@ -152,18 +153,11 @@ def test_overlong_headers_are_refused_and_the_connection_closed(server) -> None:
 def test_an_answer_before_the_body_is_read_whole_is_not_lost_to_a_reset(server) -> None:  # type: ignore[no-untyped-def]
     # A declared body over the limit is answered 413 at once, while the client is still uploading it: the client
     # reads the whole answer (the limit named) and then the end of the stream, and is never reset.
-    with socket.create_connection(("127.0.0.1", server.port)) as s:
-        s.settimeout(30)
-        s.sendall(b"POST /observe HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
-                  b"Content-Length: 500000000\r\n\r\n" + b"x" * 1000)
-        reply = _head(s)
-        assert reply.startswith(b"HTTP/1.1 413"), reply[:200]
-        for _ in range(10):
-            s.sendall(b"x" * 10_000)
-        while chunk := s.recv(4096):
-            reply += chunk
-        body = reply.partition(b"\r\n\r\n")[2]
-        assert b'"payload_too_large"' in body and b"limit" in body, body[:300]
+    reply = _answered_while_sending(server.port, b"POST /observe HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: "
+                                    b"application/json\r\nContent-Length: 500000000\r\n\r\n" + b"x" * 1000, b"413",
+                                    b"x" * 100_000)
+    body = reply.partition(b"\r\n\r\n")[2]
+    assert b'"payload_too_large"' in body and b"limit" in body, body[:300]
     # A request read whole is closed at once when its answer says so: no lingering on a complete request.
     with socket.create_connection(("127.0.0.1", server.port)) as s:
         s.settimeout(30)
