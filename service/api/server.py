@@ -36,7 +36,7 @@ import time
 from collections import Counter
 from typing import Any
 
-from uvicorn.protocols.http.httptools_impl import STATUS_LINE, HttpToolsProtocol
+from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
 __all__ = [
     "LINGER_BYTES", "LINGER_SECONDS", "MAX_HEADER_BYTES", "RefusalLog", "guarded_protocol", "raise_open_file_limit",
@@ -139,6 +139,7 @@ def guarded_protocol(
             self._linger_left: int | None = None
             self._linger_timer: asyncio.TimerHandle | None = None
             self._socket: asyncio.Transport | None = None
+            self._refusing = False  # a 400 is being sent: its close lingers
 
         def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
             peer = transport.get_extra_info("peername")
@@ -186,8 +187,7 @@ def guarded_protocol(
             if self._awaiting_headers:
                 self._header_bytes += len(data)
             super().data_received(data)
-            if (self._awaiting_headers and self._header_bytes > max_header_bytes and self._linger_left is None
-                    and not self.transport.is_closing()):
+            if self._awaiting_headers and self._header_bytes > max_header_bytes and not self.transport.is_closing():
                 # Still no end of the headers after this many bytes: all of them were request line and headers.
                 log.debug("closing a connection from %s: request headers beyond %d bytes", self._address,
                           max_header_bytes)
@@ -204,19 +204,14 @@ def guarded_protocol(
             super().eof_received()
 
         def send_400_response(self, msg: str) -> None:
-            # uvicorn's answer (and its parser's), the connection then closed as the module docstring says.
-            body = msg.encode("ascii")
-            head = [STATUS_LINE[400]]
-            for name, value in self.server_state.default_headers:
-                head += [name, b": ", value, b"\r\n"]
-            head += [b"content-type: text/plain; charset=utf-8\r\n", b"content-length: %d\r\n" % len(body),
-                     b"connection: close\r\n\r\n"]
-            self.transport.write(b"".join(head) + body)
-            self._linger()
+            # uvicorn's answer (and its parser's); the close it ends with then lingers (see _close_asked).
+            self._refusing = True
+            super().send_400_response(msg)
 
         def _close_asked(self) -> bool:
-            """uvicorn closes the connection: linger (True) if the request's body may still be on its way."""
-            if self.cycle is not None and self.cycle.more_body and self._linger_left is None:
+            """uvicorn closes the connection: linger (True) after a 400, or if the request's body may still be on its
+            way."""
+            if self._linger_left is None and (self._refusing or (self.cycle is not None and self.cycle.more_body)):
                 self._linger()
                 return True
             return False
