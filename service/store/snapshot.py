@@ -40,7 +40,7 @@ import re
 import zipfile
 from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import lz4.frame
 import numpy as np
@@ -246,10 +246,7 @@ def _lz4_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo, size: int, checksum:
                 head += piece
                 if len(head) >= min(size, _HEAD_BYTES):
                     f = io.BytesIO(head)
-                    version = np.lib.format.read_magic(f)
-                    read = np.lib.format.read_array_header_1_0 if version == (1, 0) else \
-                        np.lib.format.read_array_header_2_0
-                    layout = read(f)
+                    layout = _npy_layout(f, info)
                     body = np.empty(size - f.tell(), np.uint8)
                     filled = len(head) - f.tell()
                     body[:filled] = np.frombuffer(head, np.uint8, offset=f.tell())
@@ -276,18 +273,22 @@ def _member(zf: zipfile.ZipFile, info: zipfile.ZipInfo) -> np.ndarray:
         return np.lib.format.read_array(f, allow_pickle=False)
 
 
+def _npy_layout(f: IO[bytes], info: zipfile.ZipInfo) -> tuple[tuple[int, ...], bool, np.dtype[Any]]:
+    """The (shape, Fortran order, dtype) of the ``.npy`` header ``f`` starts with, ``f`` left at the array's data."""
+    version = np.lib.format.read_magic(f)
+    if version == (1, 0):
+        return np.lib.format.read_array_header_1_0(f)
+    if version == (2, 0):
+        return np.lib.format.read_array_header_2_0(f)
+    raise SnapshotError(f"the snapshot member {info.filename!r} has an unsupported .npy version {version}")
+
+
 def _header(zf: zipfile.ZipFile, info: zipfile.ZipInfo, lz4_size: int | None = None
             ) -> tuple[tuple[int, ...], np.dtype[Any]]:
     """The shape and dtype an ``.npy`` member declares, checked against the bytes the member holds (an LZ4
     member's: the ``lz4_size`` its frame declares, the header read from the frame's first bytes)."""
     with io.BytesIO(_lz4_bytes(zf, info, _HEAD_BYTES)) if lz4_size is not None else zf.open(info) as f:
-        version = np.lib.format.read_magic(f)
-        if version == (1, 0):
-            shape, _, dtype = np.lib.format.read_array_header_1_0(f)
-        elif version == (2, 0):
-            shape, _, dtype = np.lib.format.read_array_header_2_0(f)
-        else:
-            raise SnapshotError(f"the snapshot member {info.filename!r} has an unsupported .npy version {version}")
+        shape, _, dtype = _npy_layout(f, info)
         start = f.tell()
     if dtype.hasobject:
         raise SnapshotError(f"the snapshot member {info.filename!r} is an object (pickled) array; refused")
