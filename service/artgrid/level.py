@@ -6,6 +6,13 @@ when full, which keeps creation amortised O(1) without per-category arrays. Rows
 zero in every per-category array: a level only appends rows (:meth:`Level.add`, which a loaded state goes
 through too), and a grown or widened array starts as zeros.
 
+The weights live in a private anonymous mapping of their own (:func:`_mapped_zeros`), so that doubling the
+capacity moves the mapping's pages (``mremap``) instead of copying every filled row into fresh memory: on a
+2-core VM writing fresh memory runs at about 0.7 GB/s (page faults), and at 1000 categories one doubling of a
+200 x 200 level copied 160 MB. Where some other holder keeps a view of the weights (the mapping cannot move
+then), the level copies them as before. Huge pages are advised for the mapping as numpy advises them for its own
+large arrays (the search reads the weights; see the README on transparent huge pages).
+
 Beside the weights a level keeps what its search bounds need, updated with every change of a
 category: per-block sums of each prototype (``kernels.BLOCK`` cells square) and the MTOs padded
 into (capacity, entries) arrays. The search (:meth:`Level.search`) reads a prototype's cells and
@@ -16,8 +23,12 @@ returns.
 
 from __future__ import annotations
 
+import contextlib
 import copy as _copy
+import functools
 import heapq
+import math
+import mmap
 from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
@@ -59,14 +70,103 @@ _ROW_LISTS = frozenset({"ids", "counts", "parents", "sequences", "mtos", "childr
 def _filled_copy(value: npt.NDArray[Any], size: int, capacity: int | None = None) -> npt.NDArray[Any]:
     """A per-category array copied by its filled rows ``[0, size)`` into zeros of ``capacity`` rows (default its
     own): equal to ``value`` at its own capacity, since its rows beyond are zero (see the module docstring), while
-    the rest of a fresh array stays untouched zero pages.
+    the rest of a fresh array stays untouched zero pages. The copy of mapped weights (:func:`_mapped_zeros`) is
+    mapped in turn, so that it can grow in place later.
 
     A whole copy writes every row: at 1024 categories of 200 x 200 grown to 2048 rows, the catch-up copy of the
     weights took 0.16-0.62 s against 0.08 s this way (the catch-up after that growth 664-673 -> 99-106 ms).
     """
-    fresh = np.zeros((value.shape[0] if capacity is None else capacity, *value.shape[1:]), value.dtype)
+    rows = value.shape[0] if capacity is None else capacity
+    if _mapping_of(value) is not None:
+        fresh = _mapped_zeros(rows, value.shape[1:])
+    else:
+        fresh = np.zeros((rows, *value.shape[1:]), value.dtype)
     fresh[:size] = value[:size]
     return fresh
+
+
+# numpy advises huge pages for arrays from 4 MiB on; the mapped weights follow it, in mappings of whole huge pages.
+_HUGE_FROM = 4 << 20
+_HUGE_PAGE = 2 << 20
+
+
+def _length(nbytes: int) -> int:
+    """The length of a mapping for ``nbytes`` of weights: whole huge pages where huge pages are advised, so that
+    the kernel can place it, and move it, on huge-page boundaries."""
+    return -(-nbytes // _HUGE_PAGE) * _HUGE_PAGE if nbytes >= _HUGE_FROM else nbytes
+
+
+def _mapped_zeros(rows: int, shape: tuple[int, ...]) -> npt.NDArray[np.float32]:
+    """Zero float32 weights of ``rows`` rows of ``shape`` in a private anonymous mapping of their own, which
+    :func:`_grown` can extend in place; untouched pages cost no memory."""
+    count = rows * math.prod(shape)
+    if count == 0:
+        return np.zeros((rows, *shape), np.float32)
+    m = _mapping(_length(count * 4))
+    return np.frombuffer(m, np.float32, count).reshape(rows, *shape)
+
+
+def _mapping(length: int) -> mmap.mmap:
+    m = mmap.mmap(-1, length, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
+    _advise(m, length)
+    return m
+
+
+def _advise(m: mmap.mmap, length: int) -> None:
+    if length >= _HUGE_FROM and hasattr(mmap, "MADV_HUGEPAGE"):
+        with contextlib.suppress(OSError):  # a kernel without transparent huge pages
+            m.madvise(mmap.MADV_HUGEPAGE)
+
+
+@functools.cache
+def _moves_whole_huge_pages() -> bool:
+    """Whether this kernel puts a mapping of whole huge pages on a huge-page boundary (Linux does from 6.7 on), so
+    that moving it (``mremap``) keeps its huge pages. Where it does not, a moved mapping's huge pages would be split
+    into small ones, which slows the search (see the README on transparent huge pages): there :func:`_grown` copies
+    instead. Two mappings of different lengths are tried, so that chance alignment (1 in 512) does not pass."""
+    for length in (2 * _HUGE_PAGE, 3 * _HUGE_PAGE):
+        m = _mapping(length)
+        view = np.frombuffer(m, np.uint8)
+        aligned = view.ctypes.data % _HUGE_PAGE == 0
+        del view
+        m.close()
+        if not aligned:
+            return False
+    return True
+
+
+def _mapping_of(value: npt.NDArray[Any]) -> mmap.mmap | None:
+    """The mapping :func:`_mapped_zeros` made for ``value`` (None if ``value`` lives elsewhere)."""
+    base: object = value.base
+    while isinstance(base, np.ndarray):
+        base = base.base
+    obj = base.obj if isinstance(base, memoryview) else None
+    return obj if isinstance(obj, mmap.mmap) else None
+
+
+def _grown(level: Level, size: int, capacity: int) -> npt.NDArray[np.float32]:
+    """``level.weights`` grown to ``capacity`` rows (their first ``size`` rows kept, the rest zero): in place where
+    they are mapped, this kernel keeps a moved mapping's huge pages and nothing else holds a view of them; a copy
+    (:func:`_filled_copy`) otherwise.
+
+    ``level.weights`` is emptied first, since a resize needs every view of the mapping gone; the caller sets the
+    result.
+    """
+    value = level.weights
+    shape = value.shape[1:]
+    m = _mapping_of(value)
+    if m is None or capacity < value.shape[0] or not _moves_whole_huge_pages():
+        return _filled_copy(value, size, capacity)
+    level.weights = np.zeros((0, *shape), np.float32)
+    del value
+    count = capacity * math.prod(shape)
+    length = _length(count * 4)
+    try:
+        m.resize(length)
+    except BufferError:  # a view of the weights is held elsewhere: the mapping cannot move
+        return _filled_copy(np.frombuffer(m, np.float32, size * math.prod(shape)).reshape(size, *shape), size, capacity)
+    _advise(m, length)
+    return np.frombuffer(m, np.float32, count).reshape(capacity, *shape)
 
 
 @dataclass(frozen=True)
@@ -94,7 +194,7 @@ class Level:
         self.size = 0
         # Search with :meth:`search_exhaustive` instead (same results; for benchmarks and tests).
         self.exhaustive = False
-        self.weights = np.zeros((capacity, *shape), np.float32)
+        self.weights = _mapped_zeros(capacity, shape)
         self.norms = np.zeros(capacity, np.float64)
         self.ids: list[int] = []
         self.counts: list[int] = []
@@ -140,7 +240,10 @@ class Level:
 
     def _resize(self, cap: int) -> None:
         for name in _ROW_ARRAYS:
-            setattr(self, name, _filled_copy(getattr(self, name), self.size, cap))
+            if name == "weights":
+                self.weights = _grown(self, self.size, cap)
+            else:
+                setattr(self, name, _filled_copy(getattr(self, name), self.size, cap))
 
     def _refresh_types(self, row: int) -> None:
         per_type = self.mtos[row].type_activity()
@@ -223,6 +326,11 @@ class Level:
         for name, value in vars(src).items():
             if name in _ROW_ARRAYS:
                 mine = getattr(self, name)
+                if name == "weights" and mine.shape[0] < value.shape[0] and mine.shape[1:] == value.shape[1:]:
+                    # ``src`` doubled its capacity: the rows it kept are equal here, so grow this mapping (in
+                    # place) and copy the picked rows, among which are all the rows it added.
+                    del mine
+                    self.weights = mine = _grown(self, self.size, value.shape[0])
                 if mine.shape != value.shape or mine.dtype != value.dtype:
                     setattr(self, name, _filled_copy(value, src.size))
                 else:
