@@ -149,14 +149,15 @@ def _grown(level: Level, size: int, capacity: int) -> npt.NDArray[np.float32]:
     they are mapped, this kernel keeps a moved mapping's huge pages and nothing else holds a view of them; a copy
     (:func:`_filled_copy`) otherwise.
 
-    ``level.weights`` is emptied first, since a resize needs every view of the mapping gone; the caller sets the
-    result.
+    ``level.weights`` is emptied first, since a resize needs every view of the mapping gone, and set back to the
+    unmoved mapping if the resize fails; the caller sets the result.
     """
     value = level.weights
     shape = value.shape[1:]
     m = _mapping_of(value)
     if m is None or capacity < value.shape[0] or not _moves_whole_huge_pages():
         return _filled_copy(value, size, capacity)
+    rows = value.shape[0]
     level.weights = np.zeros((0, *shape), np.float32)
     del value
     count = capacity * math.prod(shape)
@@ -164,7 +165,11 @@ def _grown(level: Level, size: int, capacity: int) -> npt.NDArray[np.float32]:
     try:
         m.resize(length)
     except BufferError:  # a view of the weights is held elsewhere: the mapping cannot move
-        return _filled_copy(np.frombuffer(m, np.float32, size * math.prod(shape)).reshape(size, *shape), size, capacity)
+        level.weights = np.frombuffer(m, np.float32, rows * math.prod(shape)).reshape(rows, *shape)
+        return _filled_copy(level.weights, size, capacity)
+    except BaseException:  # e.g. no address space left: the mapping is as it was
+        level.weights = np.frombuffer(m, np.float32, rows * math.prod(shape)).reshape(rows, *shape)
+        raise
     _advise(m, length)
     return np.frombuffer(m, np.float32, count).reshape(capacity, *shape)
 

@@ -3,6 +3,10 @@ row into fresh memory, keeps every row, and falls back to a copy where the mappi
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 from states import assert_same_network
@@ -106,3 +110,45 @@ def test_a_levelled_copy_grows_its_weights_in_place_and_equals_the_learner() -> 
     assert_same_network(follower, learner)
     if _moves_whole_huge_pages():
         assert _mapping_of(follower._ga2.weights) is mapping
+
+
+_OUT_OF_ADDRESS_SPACE = """
+import resource, sys
+import numpy as np
+sys.path.insert(0, sys.argv[1])
+from service.artgrid.level import Level
+from service.artgrid.mto import MTO
+
+def add(lv, k):
+    grid = np.zeros((200, 200), np.float32)
+    grid[k, k] = 1.0
+    lv.add(k, grid, MTO(np.array([100]), np.array([[1.0, 2.0, 0.0]]), np.array([1.0])), -1, None)
+
+def intact(lv, n):
+    return all(lv.weights[k, k, k] == 1.0 and lv.weights[k].sum() == 1.0 for k in range(n)) and not lv.weights[n:].any()
+
+lv = Level((200, 200))
+for k in range(32):
+    add(lv, k)
+vm = next(int(line.split()[1]) * 1024 for line in open("/proc/self/status") if line.startswith("VmSize:"))
+resource.setrlimit(resource.RLIMIT_AS, (vm + (1 << 20), resource.RLIM_INFINITY))
+try:
+    add(lv, 32)  # 32 -> 64 rows: 5 MB more than the limit leaves
+except (MemoryError, OSError) as exc:
+    print("refused:", type(exc).__name__)
+else:
+    raise SystemExit("the growth did not fail")
+resource.setrlimit(resource.RLIMIT_AS, (resource.RLIM_INFINITY, resource.RLIM_INFINITY))
+assert lv.size == 32 and lv.weights.shape == (32, 200, 200), (lv.size, lv.weights.shape)
+assert intact(lv, 32)
+add(lv, 32)  # and it grows once there is room again
+assert intact(lv, 33)
+print("intact")
+"""
+
+
+def test_a_growth_that_finds_no_address_space_leaves_the_weights_as_they_were() -> None:
+    proc = subprocess.run([sys.executable, "-c", _OUT_OF_ADDRESS_SPACE, str(Path(__file__).resolve().parents[2])],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "refused:" in proc.stdout and "intact" in proc.stdout, proc.stdout
