@@ -29,6 +29,7 @@ import functools
 import heapq
 import math
 import mmap
+import sys
 from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
@@ -100,7 +101,7 @@ def _mapped_zeros(rows: int, shape: tuple[int, ...]) -> npt.NDArray[np.float32]:
     """Zero float32 weights of ``rows`` rows of ``shape`` in a private anonymous mapping of their own, which
     :func:`_grown` can extend in place; untouched pages cost no memory."""
     count = rows * math.prod(shape)
-    if count == 0:
+    if count == 0 or not hasattr(mmap, "MAP_ANONYMOUS"):  # (no such mappings on Windows: numpy's arrays, copied)
         return np.zeros((rows, *shape), np.float32)
     m = _mapping(_length(count * 4))
     return np.frombuffer(m, np.float32, count).reshape(rows, *shape)
@@ -123,7 +124,10 @@ def _moves_whole_huge_pages() -> bool:
     """Whether this kernel puts a mapping of whole huge pages on a huge-page boundary (Linux does from 6.7 on), so
     that moving it (``mremap``) keeps its huge pages. Where it does not, a moved mapping's huge pages would be split
     into small ones, which slows the search (see the README on transparent huge pages): there :func:`_grown` copies
-    instead. Two mappings of different lengths are tried, so that chance alignment (1 in 512) does not pass."""
+    instead. Two mappings of different lengths are tried, so that chance alignment (1 in 512) does not pass. Only
+    Linux moves a mapping (``mremap``)."""
+    if not sys.platform.startswith("linux"):
+        return False
     for length in (2 * _HUGE_PAGE, 3 * _HUGE_PAGE):
         m = _mapping(length)
         view = np.frombuffer(m, np.uint8)
