@@ -16,8 +16,8 @@ whatever grew. Both copies stay equal attribute for attribute (a property test c
 that learned the same events itself, array for array).
 
 Measured at 140 categories per level (200 x 200 grid): a learn event takes 5-10 ms, the catch-up's copy
-0.4-0.8 ms (more once per doubling of a level's capacity, as for the learn that grows it; it copies only
-the filled rows of a grown array, about 0.1 s at 1024 Ga2 categories), a full
+0.4-0.8 ms (a doubling of a level's capacity moves the weights' mapping in place in both copies, see
+:mod:`service.artgrid.level`; the smaller per-category arrays are copied by their filled rows), a full
 ``ARTgrid.copy()`` about 100 ms. Learning the event a second time, the earlier catch-up, doubled the CPU per
 event, and the CPU, not the fsync, bounds how many learns a second the service takes: with 16 clients on one
 cell (``artgrid bench service``, 100 categories at the start, shared machine) 79.7 learns/s and 12.7 ms of the
