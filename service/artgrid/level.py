@@ -9,7 +9,7 @@ through too), and a grown or widened array starts as zeros.
 The weights live in a private anonymous mapping of their own (:func:`_mapped_zeros`), so that doubling the
 capacity moves the mapping's pages (``mremap``) instead of copying every filled row into fresh memory, which the
 2-core benchmark machine writes at about 0.7 GB/s (first-touch page faults): the learn that doubles a 200 x 200 Ga2
-level from 1024 to 2048 rows took 330 ms copying its 160 MB, and takes 12 ms. Where some other holder keeps a
+level from 1024 to 2048 rows took 330-358 ms copying its 160 MB; it takes 11-19 ms. Where some other holder keeps a
 view of the weights (the mapping cannot move then), the level copies them as before. Huge pages are advised for
 the mapping as numpy advises them for its own large arrays (the search reads the weights; see the README on
 transparent huge pages).
