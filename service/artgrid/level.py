@@ -338,9 +338,11 @@ class Level:
                 mine = getattr(self, name)
                 if name == "weights" and mine.shape[0] < value.shape[0] and mine.shape[1:] == value.shape[1:]:
                     # ``src`` doubled its capacity: the rows it kept are equal here, so grow this mapping (in
-                    # place) and copy the picked rows, among which are all the rows it added.
+                    # place) and copy the picked rows, among which are all the rows it added. The size may be the
+                    # source's already (it is copied above): keep at most this array's rows.
+                    kept = min(self.size, mine.shape[0])
                     del mine
-                    self.weights = mine = _grown(self, self.size, value.shape[0])
+                    self.weights = mine = _grown(self, kept, value.shape[0])
                 if mine.shape != value.shape or mine.dtype != value.dtype:
                     setattr(self, name, _filled_copy(value, src.size))
                 else:

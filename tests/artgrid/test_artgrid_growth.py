@@ -95,7 +95,14 @@ def test_large_weights_stay_on_huge_page_boundaries_as_they_grow() -> None:
     _assert_rows(lv, 40)
 
 
-def test_a_levelled_copy_grows_its_weights_in_place_and_equals_the_learner() -> None:
+@pytest.mark.parametrize("moves", [True, False])
+def test_a_levelled_copy_grows_its_weights_in_place_and_equals_the_learner(
+    moves: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # ``moves=False``: a kernel where growth copies; the follower grows by copy as well.
+    if moves and not _moves_whole_huge_pages():
+        pytest.skip("this kernel does not place mappings on huge-page boundaries")
+    monkeypatch.setattr(level_module, "_moves_whole_huge_pages", lambda: moves)
     cfg = ARTgridConfig(shape=SHAPE).with_overrides({"registration": "none", "rho1": 0.99, "rho2": 0.99})
     learner = ARTgrid(cfg)
     follower = learner.copy()
@@ -108,8 +115,7 @@ def test_a_levelled_copy_grows_its_weights_in_place_and_equals_the_learner() -> 
     assert learner.n_ga2 == 20
     follower.level_with(learner, changed)
     assert_same_network(follower, learner)
-    if _moves_whole_huge_pages():
-        assert _mapping_of(follower._ga2.weights) is mapping
+    assert (_mapping_of(follower._ga2.weights) is mapping) == moves
 
 
 _OUT_OF_ADDRESS_SPACE = """
