@@ -101,11 +101,14 @@ def _length(nbytes: int) -> int:
 def _mapped_zeros(rows: int, shape: tuple[int, ...]) -> npt.NDArray[np.float32]:
     """Zero float32 weights of ``rows`` rows of ``shape`` in a private anonymous mapping of their own, which
     :func:`_grown` can extend in place; untouched pages cost no memory."""
-    count = rows * math.prod(shape)
-    if count == 0 or not hasattr(mmap, "MAP_ANONYMOUS"):  # (no such mappings on Windows: numpy's arrays, copied)
+    if rows * math.prod(shape) == 0 or not hasattr(mmap, "MAP_ANONYMOUS"):  # (none on Windows: numpy's, copied)
         return np.zeros((rows, *shape), np.float32)
-    m = _mapping(_length(count * 4))
-    return np.frombuffer(m, np.float32, count).reshape(rows, *shape)
+    return _view(_mapping(_length(rows * math.prod(shape) * 4)), rows, shape)
+
+
+def _view(m: mmap.mmap, rows: int, shape: tuple[int, ...]) -> npt.NDArray[np.float32]:
+    """The float32 weights of ``rows`` rows of ``shape`` at the start of ``m``."""
+    return np.frombuffer(m, np.float32, rows * math.prod(shape)).reshape(rows, *shape)
 
 
 def _mapping(length: int) -> mmap.mmap:
@@ -149,34 +152,35 @@ def _mapping_of(value: npt.NDArray[Any]) -> mmap.mmap | None:
     return obj if isinstance(obj, mmap.mmap) else None
 
 
-def _grown(level: Level, size: int, capacity: int) -> npt.NDArray[np.float32]:
-    """``level.weights`` grown to ``capacity`` rows (their first ``size`` rows kept, the rest zero): in place where
-    they are mapped, this kernel keeps a moved mapping's huge pages and nothing else holds a view of them; a copy
-    (:func:`_filled_copy`) otherwise.
+def _grown(level: Level, name: str, capacity: int) -> npt.NDArray[Any]:
+    """The per-category array ``name`` of ``level`` grown to ``capacity`` rows (its filled rows kept, the rest
+    zero): mapped weights in place where this kernel keeps a moved mapping's huge pages and nothing else holds a view
+    of them; a copy (:func:`_filled_copy`) otherwise.
 
-    ``level.weights`` is emptied first, since a resize needs every view of the mapping gone, and set back to the
-    unmoved mapping if the resize fails; the caller sets the result.
+    The attribute is emptied first, since a resize needs every view of the mapping gone, and set back to the
+    unmoved mapping if the resize fails; the caller sets the result. The rows kept are the level's size, or all the
+    array's where :meth:`Level.copy_rows` has already taken a larger size from its source (rows beyond the size are
+    zero, so either keeps every filled row).
     """
-    value = level.weights
-    shape = value.shape[1:]
+    value = getattr(level, name)
+    rows, shape = value.shape[0], value.shape[1:]
+    kept = min(level.size, rows)
     m = _mapping_of(value)
-    if m is None or capacity < value.shape[0] or not _moves_whole_huge_pages():
-        return _filled_copy(value, size, capacity)
-    rows = value.shape[0]
-    level.weights = np.zeros((0, *shape), np.float32)
+    if m is None or capacity < rows or not _moves_whole_huge_pages():
+        return _filled_copy(value, kept, capacity)
+    setattr(level, name, np.zeros((0, *shape), np.float32))
     del value
-    count = capacity * math.prod(shape)
-    length = _length(count * 4)
+    length = _length(capacity * math.prod(shape) * 4)
     try:
         m.resize(length)
     except BufferError:  # a view of the weights is held elsewhere: the mapping cannot move
-        level.weights = np.frombuffer(m, np.float32, rows * math.prod(shape)).reshape(rows, *shape)
-        return _filled_copy(level.weights, size, capacity)
+        setattr(level, name, _view(m, rows, shape))
+        return _filled_copy(getattr(level, name), kept, capacity)
     except BaseException:  # e.g. no address space left: the mapping is as it was
-        level.weights = np.frombuffer(m, np.float32, rows * math.prod(shape)).reshape(rows, *shape)
+        setattr(level, name, _view(m, rows, shape))
         raise
     _advise(m, length)
-    return np.frombuffer(m, np.float32, count).reshape(capacity, *shape)
+    return _view(m, capacity, shape)
 
 
 @dataclass(frozen=True)
@@ -250,10 +254,7 @@ class Level:
 
     def _resize(self, cap: int) -> None:
         for name in _ROW_ARRAYS:
-            if name == "weights":
-                self.weights = _grown(self, self.size, cap)
-            else:
-                setattr(self, name, _filled_copy(getattr(self, name), self.size, cap))
+            setattr(self, name, _grown(self, name, cap))
 
     def _refresh_types(self, row: int) -> None:
         per_type = self.mtos[row].type_activity()
@@ -324,11 +325,11 @@ class Level:
     def copy_rows(self, src: Level, rows: Iterable[int]) -> None:
         """Make this level equal to ``src``, which differs from it only in categories ``rows`` (changed or added).
 
-        Per-category arrays and lists are copied for those rows only; an array whose shape differs (``src``
-        grew its capacity, or widened its type or object columns) is copied by all its filled rows, and every
-        other attribute whole (a dict of type columns, the size, an attribute this method does not know), so the
-        two end up equal attribute for attribute. Nothing of ``src`` is written; nothing of it is shared but
-        immutable values.
+        Per-category arrays and lists are copied for those rows only; an array whose capacity ``src`` grew is grown
+        here first (:func:`_grown`), one whose type or object columns ``src`` widened is copied by all its filled
+        rows, and every other attribute whole (a dict of type columns, the size, an attribute this method does not
+        know), so the two end up equal attribute for attribute. Nothing of ``src`` is written; nothing of it is
+        shared but immutable values.
         """
         picked = sorted(set(rows))
         if picked and (picked[0] < 0 or picked[-1] >= src.size):
@@ -336,13 +337,12 @@ class Level:
         for name, value in vars(src).items():
             if name in _ROW_ARRAYS:
                 mine = getattr(self, name)
-                if name == "weights" and mine.shape[0] < value.shape[0] and mine.shape[1:] == value.shape[1:]:
-                    # ``src`` doubled its capacity: the rows it kept are equal here, so grow this mapping (in
-                    # place) and copy the picked rows, among which are all the rows it added. The size may be the
-                    # source's already (it is copied above): keep at most this array's rows.
-                    kept = min(self.size, mine.shape[0])
+                if mine.shape[0] < value.shape[0] and mine.shape[1:] == value.shape[1:] and mine.dtype == value.dtype:
+                    # ``src`` grew its capacity: the rows it kept are equal here, so grow this array too (mapped
+                    # weights in place) and copy the picked rows, among which are all the rows it added.
                     del mine
-                    self.weights = mine = _grown(self, kept, value.shape[0])
+                    setattr(self, name, _grown(self, name, value.shape[0]))
+                    mine = getattr(self, name)
                 if mine.shape != value.shape or mine.dtype != value.dtype:
                     setattr(self, name, _filled_copy(value, src.size))
                 else:
