@@ -799,6 +799,13 @@ def _shadow(window: Any, coeffs: Any, r0: int, c0: int, out: Any, stats: Any) ->
     Each max is a select in a fixed order, ``a if a > v else v`` (the first of equals kept, as a conditional
     update keeps it), so the row loops vectorise. A neighbour beyond the window is zero and the values are >= 0:
     taking the cell itself there instead changes no select.
+
+    The halos are raised on their int32 bit patterns. A float select stored back into the cell it read compiles to
+    a masked vector store, which this kind of CPU runs many times slower than a plain one (0.57 against 0.1 ns a
+    cell on the development machine's EPYC); an integer max is a plain vector max. It is the same max: a halo
+    starts at +0.0 and only rises, the products are >= +0.0 or -0.0 (from a -0.0 cell), the bit patterns of floats
+    >= +0.0 order as the floats do, and -0.0's is the least int32, so it never replaces a halo, as ``u > g`` with
+    ``g`` = +0.0 never lets it.
     """
     h = window.shape[0]
     w = window.shape[1]
@@ -807,6 +814,9 @@ def _shadow(window: Any, coeffs: Any, r0: int, c0: int, out: Any, stats: Any) ->
     cur = window.copy()
     nxt = np.empty_like(window)
     halo = np.zeros((levels, h, w), np.float32)
+    halo_bits = halo.view(np.int32)
+    product = np.empty(w, np.float32)
+    product_bits = product.view(np.int32)
     last = w - 1
     for d in range(1, reach + 1):
         for r in range(h):
@@ -839,9 +849,11 @@ def _shadow(window: Any, coeffs: Any, r0: int, c0: int, out: Any, stats: Any) ->
                 b = coeffs[s, d]
                 if b != 0.0:
                     for c in range(w):
-                        u = b * nxt[r, c]
-                        g = halo[s, r, c]
-                        halo[s, r, c] = u if u > g else g
+                        product[c] = b * nxt[r, c]
+                    for c in range(w):
+                        u = product_bits[c]
+                        g = halo_bits[s, r, c]
+                        halo_bits[s, r, c] = u if u > g else g
         cur, nxt = nxt, cur
     scale = np.float32(2.0**24)
     for s in range(levels):
