@@ -246,7 +246,7 @@ def test_shared_dilations_give_each_level_its_own_transform(grid: np.ndarray,
 
 @settings(max_examples=40, deadline=None)
 @given(arrays(np.float32, st.tuples(st.integers(1, 30), st.integers(1, 30)),
-              elements=st.one_of(st.just(0.0), st.just(0.0), st.floats(0, 1, width=32))),
+              elements=st.one_of(st.just(0.0), st.floats(0, 1, width=32))),
        st.lists(st.tuples(st.floats(0, 1), st.integers(1, 11), st.sampled_from([1, 2])), min_size=1, max_size=3))
 def test_shadow_levels_give_the_transforms_with_their_support_and_sum(grid: np.ndarray,
                                                                       specs: list[tuple[float, int, int]]) -> None:
@@ -374,6 +374,24 @@ def test_compiled_shadow_equals_the_cv2_dilations_bit_for_bit(grid: np.ndarray,
     for (alpha, lmax, k), (shadowed, _) in zip(specs, shadow_transforms(grid, specs), strict=True):
         assert shadowed.dtype == np.float32
         np.testing.assert_array_equal(shadowed.view(np.uint32), _shadow_by_cv2(grid, alpha, lmax, k).view(np.uint32))
+
+
+@settings(max_examples=40, deadline=None)
+@given(arrays(np.float32, st.tuples(st.integers(1, 30), st.integers(1, 30)),
+              elements=st.one_of(st.just(0.0), st.floats(0, 1, width=32))),
+       arrays(np.bool_, (30, 30)),
+       st.lists(st.tuples(st.floats(0, 1), st.integers(1, 11), st.sampled_from([1, 2])), min_size=1, max_size=3))
+def test_compiled_shadow_takes_negative_zeros_for_zeros(grid: np.ndarray, negative: np.ndarray,
+                                                        specs: list[tuple[float, int, int]]) -> None:
+    # -0.0 lies in [0, 1], so a grid may carry it. Such a cell is a zero cell: it takes the halo, and what the
+    # dilations carry out of it (-0.0 times b(d)) never raises a halo, whichever way the kernel takes its maxima.
+    grid = quantize(grid)
+    assume(bool((grid != 0).any()))
+    signed = grid.copy()
+    signed[(grid == 0) & negative[:grid.shape[0], :grid.shape[1]]] = -0.0
+    assume(bool(np.signbit(signed).any()))
+    for (plain, _), (got, _) in zip(shadow_transforms(grid, specs), shadow_transforms(signed, specs), strict=True):
+        np.testing.assert_array_equal(got.view(np.uint32), plain.view(np.uint32))
 
 
 @settings(max_examples=10, deadline=None)
