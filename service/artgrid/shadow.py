@@ -64,6 +64,8 @@ def shadow_transforms(
     ``(r0, r1, c0, c1)`` outside which it is zero.
     """
     src = _checked(grid, specs)
+    if src.size and not (np.isfinite(src).all() and float(src.min()) >= 0.0 and float(src.max()) <= 1.0):
+        raise ValueError("grid activities must be finite and lie in [0, 1]")
     box = kernels.nonzero_box(src)
     if box is None:
         whole = (0, src.shape[0], 0, src.shape[1])
@@ -76,7 +78,8 @@ def shadow_levels(
     grid: npt.NDArray[np.float32], specs: Sequence[tuple[float, int, int]], box: tuple[int, int, int, int]
 ) -> list[tuple[npt.NDArray[np.float32], tuple[int, int, int, int] | None, float]]:
     """:func:`shadow_transforms` of a grid whose nonzero cells have the bounding box ``box``, each copy with its own
-    support box and its sum |I| (float64, exact), from the same compiled pass."""
+    support box and its sum |I| (float64, exact), from the same compiled pass. The grid's activities must already
+    be checked finite and in [0, 1] (the network's inputs are); they are not checked again here."""
     src = _checked(grid, specs)
     full, stats, _ = _transforms(src, specs, box)
     out: list[tuple[npt.NDArray[np.float32], tuple[int, int, int, int] | None, float]] = []

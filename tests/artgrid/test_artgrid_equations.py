@@ -46,6 +46,15 @@ def test_shadow_lmax_one_is_identity() -> None:
     np.testing.assert_array_equal(shadow_transform(g, 0.9, 1), g)
 
 
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -0.25, 1.5])
+def test_shadow_refuses_activities_outside_the_unit_interval(bad: float) -> None:
+    # A NaN would otherwise spread into the halos (the compiled maxima are taken on bit patterns), a negative or
+    # too large activity would be quantised into a transform the network never makes.
+    g = np.array([[0.0, 0.25, 0.0], [0.0, bad, 0.0]], np.float32)
+    with pytest.raises(ValueError, match=r"finite and lie in \[0, 1\]"):
+        shadow_transform(g, 0.8, 3)
+
+
 def test_resonance_hand_computed() -> None:
     a = np.array([[1.0, 0.5], [0.0, 0.2]])
     w = np.array([[0.5, 1.0], [0.5, 0.0]])
