@@ -13,7 +13,10 @@ the service bench's generator, about one Ga2 category each):
 - throughput: ``--burst`` recognitions, pipelined puts on ``artgrid/<cell>/observe`` counted on
   ``artgrid/<cell>/result``, against ``--workers`` threads posting to ``/observe``; each on a server that
   recognizes in its own process and on one with ``--recognize-workers`` worker processes. The floor beside them
-  is what the host's cores can recognize at all: cores / median bare-network recognize time.
+  is what the host's cores can recognize at all: cores / median bare-network recognize time, and measured: the
+  bare network in as many processes as cores at once, beside one process alone, in alternate rounds (on the
+  2-core development machine two processes together recognized 1.4-1.7x what one did, not 2x: 870-960
+  recognitions/s at 100 categories).
 
 The aim checked at the end: median Zenoh recognize latency <= 1.5 x (median core + median bare Zenoh round trip).
 """
@@ -23,6 +26,7 @@ from __future__ import annotations
 import asyncio
 import json
 import os
+import pickle
 import signal
 import socket
 import statistics
@@ -126,10 +130,11 @@ class _Server:
 
 
 def _core_latency(
-    data: Path, scenes: list[list[dict[str, Any]]], probes: list[list[dict[str, Any]]]
+    data: Path, scenes: list[list[dict[str, Any]]], probes: list[list[dict[str, Any]]], state_path: Path
 ) -> tuple[list[float], list[float], tuple[int, int]]:
     """Learn ``scenes`` into a fresh store at ``data``; the in-process hub's and the bare network's recognize
-    times of ``probes``, and the memory's (Ga1, Ga2) categories."""
+    times of ``probes``, and the memory's (Ga1, Ga2) categories. The network's state is written to ``state_path``
+    (for :func:`_floor`)."""
     import schemas
     from service.core.hub import CellHub
     from service.core.replay import grid_for, net_objects
@@ -153,6 +158,8 @@ def _core_latency(
                 await hub.observe(o)
                 hub_times.append(time.perf_counter() - t0)
             net = hub._cells[CELL].front
+            with state_path.open("wb") as fh:
+                pickle.dump(net.state_dict(), fh)
             catalog = Catalog.default()
 
             def bare(probe: list[dict[str, Any]]) -> None:
@@ -164,6 +171,61 @@ def _core_latency(
             await hub.close()
 
     return asyncio.run(run())
+
+
+_FLOOR_ROUNDS = 6  # alternately one process alone and all at once
+
+
+def _floor_worker(index: int, state_path: str, probes: list[list[dict[str, Any]]], sync: Any, out: Any) -> None:
+    """Process ``index`` of :func:`_floor`: the bare network (``render`` + ``ARTgrid.recognize``) of ``probes`` in
+    each round where it runs (process 0 alone in the even rounds, every process in the odd ones), each round
+    started by every process together; puts ``(index, round, seconds)`` on ``out``."""
+    from service.artgrid import ARTgrid
+    from service.core.replay import grid_for, net_objects
+    from service.perception import Catalog, SceneObject
+
+    with open(state_path, "rb") as fh:
+        net = ARTgrid.from_state(pickle.load(fh))
+    catalog = Catalog.default()
+    scenes = [[SceneObject(catalog.resolve(o["type"]), o["x"], o["y"], o["rotation"]) for o in p] for p in probes]
+    for scene in scenes[:20]:  # compiled kernels load, caches warm
+        net.recognize(grid_for(scene, net.config.shape, catalog), net_objects(scene))
+    for rnd in range(_FLOOR_ROUNDS):
+        sync.wait()
+        if rnd % 2 == 1 or index == 0:
+            t0 = time.perf_counter()
+            for scene in scenes:
+                net.recognize(grid_for(scene, net.config.shape, catalog), net_objects(scene))
+            out.put((index, rnd, time.perf_counter() - t0))
+        sync.wait()  # the round ends when every process has ended it
+
+
+def _floor(state_path: Path, probes: list[list[dict[str, Any]]], processes: int) -> tuple[float, float]:
+    """Recognitions per second of one process running the bare network alone, and of ``processes`` processes
+    running it at once, each on its own copy of the memory (no service, no transport), in alternate rounds of the
+    same processes (medians over the rounds): what this host's cores give when they all recognize, which is less
+    than ``processes`` times the one where the cores share a physical core or its caches."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("spawn")  # a fresh interpreter: nothing of this process's threads
+    sync = ctx.Barrier(processes)
+    out = ctx.Queue()
+    procs = [ctx.Process(target=_floor_worker, args=(i, str(state_path), probes, sync, out))
+             for i in range(processes)]  # fmt: skip
+    for proc in procs:
+        proc.start()
+    runs = (_FLOOR_ROUNDS + 1) // 2 + _FLOOR_ROUNDS // 2 * processes  # one in each even round, all in the odd
+    try:
+        got: list[tuple[int, int, float]] = [out.get(timeout=600) for _ in range(runs)]
+    finally:
+        for proc in procs:
+            proc.join(30)
+            if proc.is_alive():
+                proc.kill()
+    alone = [t for _, rnd, t in got if rnd % 2 == 0]
+    together = [max(t for _, r, t in got if r == rnd) for rnd in range(1, _FLOOR_ROUNDS, 2)]
+    n = len(probes)
+    return n / statistics.median(alone), processes * n / statistics.median(together)
 
 
 def _bare_zenoh(n: int) -> list[float]:
@@ -290,11 +352,15 @@ def main(argv: list[str]) -> int:
     with tempfile.TemporaryDirectory(prefix="artgrid-bench-zenoh-") as tmpdir:
         tmp = Path(tmpdir)
         print(f"learning {args.learn} scenes; core (in-process hub, bare network) ...", flush=True)
-        hub_times, bare_times, (ga1, ga2) = _core_latency(tmp / "core", scenes, probes)
+        hub_times, bare_times, (ga1, ga2) = _core_latency(tmp / "core", scenes, probes, tmp / "state.pickle")
         results["memory"] = {"ga1": ga1, "ga2": ga2}
         results["core"] = _stats(hub_times)
         results["bare_network"] = _stats(bare_times)
         results["floor_obs_per_s"] = cores / (results["bare_network"]["median_ms"] / 1e3)
+        print(f"bare network in 1 and in {cores} processes at once ...", flush=True)
+        floor_probes = probes * max(1, -(-200 // len(probes)))  # long enough to time (the probes again)
+        one, many = _floor(tmp / "state.pickle", floor_probes, cores)
+        results["one_process_obs_per_s"], results["measured_floor_obs_per_s"] = one, many
         print("bare zenoh round trip ...", flush=True)
         results["bare_zenoh"] = _stats(_bare_zenoh(args.requests))
         designs = [("", 0)] + ([("_workers", args.recognize_workers)] if args.recognize_workers else [])
@@ -341,12 +407,16 @@ def main(argv: list[str]) -> int:
         what = f"{workers} recognize workers" if workers else "in process"
         z, r = results[f"zenoh_obs_per_s{suffix}"], results[f"rest_obs_per_s{suffix}"]
         print(f"sustained recognitions/s, {what}: zenoh puts {z:.0f}, REST ({args.workers} threads) {r:.0f}; "
-              f"zenoh puts / floor {z / results['floor_obs_per_s']:.2f}")  # fmt: skip
+              f"zenoh puts / floor {z / results['floor_obs_per_s']:.2f}, / measured floor "
+              f"{z / results['measured_floor_obs_per_s']:.2f}")  # fmt: skip
         raw = results[f"zenoh_raw{suffix}"]["median_ms"]
         print(f"  zenoh raw get, {what}: {raw - core_ms:+.2f} ms against the bare network, "
               f"{raw - results['core']['median_ms']:+.2f} ms against the in-process hub")  # fmt: skip
     print(f"floor: {cores} cores / {core_ms:.2f} ms bare-network recognize = {results['floor_obs_per_s']:.0f} "
           "recognitions/s")
+    one, many = results["one_process_obs_per_s"], results["measured_floor_obs_per_s"]
+    print(f"measured floor: the bare network in {cores} processes at once {many:.0f} recognitions/s, "
+          f"{many / one:.2f}x one process's {one:.0f}/s")
     verdict = "met" if results["aim_met"] else "NOT met"
     print(f"aim: zenoh median <= 1.5 x (core + bare zenoh) = {budget:.2f} ms: {verdict}")
     if args.json_path is not None:

@@ -18,5 +18,7 @@ def test_bench_writes_every_figure(tmp_path: Path) -> None:
         assert figures[name]["n"] == 5
         assert 0 < figures[name]["median_ms"] <= figures[name]["p99_ms"]
     assert figures["zenoh_obs_per_s"] > 0 and figures["rest_obs_per_s"] > 0
+    assert figures["one_process_obs_per_s"] > 0 and figures["measured_floor_obs_per_s"] > 0
+    assert "measured floor: the bare network in" in done.stdout
     assert isinstance(figures["aim_met"], bool)
     assert "zenoh get->reply" in done.stdout
