@@ -27,6 +27,7 @@ import asyncio
 import json
 import os
 import pickle
+import queue
 import signal
 import socket
 import statistics
@@ -215,13 +216,24 @@ def _floor(state_path: Path, probes: list[list[dict[str, Any]]], processes: int)
     for proc in procs:
         proc.start()
     runs = (_FLOOR_ROUNDS + 1) // 2 + _FLOOR_ROUNDS // 2 * processes  # one in each even round, all in the odd
+    got: list[tuple[int, int, float]] = []
+    finished = False
     try:
-        got: list[tuple[int, int, float]] = [out.get(timeout=600) for _ in range(runs)]
+        deadline = time.monotonic() + 600
+        while len(got) < runs:
+            try:
+                got.append(out.get(timeout=1))
+            except queue.Empty:
+                failed = [p.exitcode for p in procs if p.exitcode not in (None, 0)]
+                if failed or time.monotonic() > deadline:  # the others would wait at the barrier for ever
+                    raise RuntimeError(f"the floor's processes did not finish (exit codes {failed})") from None
+        finished = True
     finally:
         for proc in procs:
-            proc.join(30)
+            proc.join(30 if finished else 0)
             if proc.is_alive():
                 proc.kill()
+                proc.join()
     alone = [t for _, rnd, t in got if rnd % 2 == 0]
     together = [max(t for _, r, t in got if r == rnd) for rnd in range(1, _FLOOR_ROUNDS, 2)]
     n = len(probes)

@@ -246,7 +246,7 @@ def test_shared_dilations_give_each_level_its_own_transform(grid: np.ndarray,
 
 @settings(max_examples=40, deadline=None)
 @given(arrays(np.float32, st.tuples(st.integers(1, 30), st.integers(1, 30)),
-              elements=st.one_of(st.just(0.0), st.floats(0, 1, width=32))),
+              elements=st.one_of(st.just(0.0), st.just(0.0), st.floats(0, 1, width=32))),
        st.lists(st.tuples(st.floats(0, 1), st.integers(1, 11), st.sampled_from([1, 2])), min_size=1, max_size=3))
 def test_shadow_levels_give_the_transforms_with_their_support_and_sum(grid: np.ndarray,
                                                                       specs: list[tuple[float, int, int]]) -> None:

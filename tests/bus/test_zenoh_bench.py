@@ -5,7 +5,12 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
+
+import pytest
+
+from service.bench.zenoh import _floor
 
 
 def test_bench_writes_every_figure(tmp_path: Path) -> None:
@@ -22,3 +27,11 @@ def test_bench_writes_every_figure(tmp_path: Path) -> None:
     assert "measured floor: the bare network in" in done.stdout
     assert isinstance(figures["aim_met"], bool)
     assert "zenoh get->reply" in done.stdout
+
+
+def test_a_failed_floor_process_is_reported_not_waited_for(tmp_path: Path) -> None:
+    # A process that cannot load the memory exits; the others would wait for it at the round's barrier.
+    t0 = time.monotonic()
+    with pytest.raises(RuntimeError, match="did not finish"):
+        _floor(tmp_path / "no-such-state.pickle", [[{"type": 1, "x": 50.0, "y": 50.0, "rotation": 0.0}]], 2)
+    assert time.monotonic() - t0 < 120
