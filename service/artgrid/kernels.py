@@ -801,12 +801,12 @@ def _shadow(window: Any, coeffs: Any, r0: int, c0: int, out: Any, stats: Any) ->
     taking the cell itself there instead changes no select.
 
     The window's values must be finite and in [0, 1] (``shadow.shadow_transforms`` checks them). The halos are
-    raised on their int32 bit patterns. A float select stored back into the cell it read compiles to a masked vector
-    store, which this kind of CPU runs many times slower than a plain one (0.57 against 0.1 ns a cell on the
-    development machine's EPYC); an integer max is a plain vector max. It is the same max: a halo starts at +0.0 and
-    only rises, the products are >= +0.0 or -0.0 (from a -0.0 cell), the bit patterns of floats >= +0.0 order as the
-    floats do, and -0.0's is the least int32, so it never replaces a halo, as ``u > g`` with ``g`` = +0.0 never lets
-    it.
+    raised on their int32 bit patterns. Raised as floats, a select stored back into the cell it read
+    (``h = u if u > h else h``), the loop compiled to masked vector stores, which ran at 0.57 ns a cell on the
+    development machine's EPYC against 0.1 ns for this integer max (the same loops timed alone). It is the same max:
+    a halo starts at +0.0 and only rises, the products are >= +0.0 or -0.0 (from a -0.0 cell), the bit patterns of
+    floats >= +0.0 order as the floats do, and -0.0's is the least int32, so it never replaces a halo, as ``u > g``
+    with ``g`` = +0.0 never lets it.
     """
     h = window.shape[0]
     w = window.shape[1]
