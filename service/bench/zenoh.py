@@ -138,8 +138,6 @@ def _core_latency(
     (for :func:`_floor`)."""
     import schemas
     from service.core.hub import CellHub
-    from service.core.replay import grid_for, net_objects
-    from service.perception import Catalog, SceneObject
     from service.settings import Settings
 
     async def run() -> tuple[list[float], list[float], tuple[int, int]]:
@@ -161,17 +159,26 @@ def _core_latency(
             net = hub._cells[CELL].front
             with state_path.open("wb") as fh:
                 pickle.dump(net.state_dict(), fh)
-            catalog = Catalog.default()
-
-            def bare(probe: list[dict[str, Any]]) -> None:
-                scene = [SceneObject(catalog.resolve(o["type"]), o["x"], o["y"], o["rotation"]) for o in probe]
-                net.recognize(grid_for(scene, net.config.shape, catalog), net_objects(scene))
-
-            return hub_times, _timed(bare, probes), (info.ga1_categories, info.ga2_categories)
+            return hub_times, _timed(_bare_network(net), probes), (info.ga1_categories, info.ga2_categories)
         finally:
             await hub.close()
 
     return asyncio.run(run())
+
+
+def _bare_network(net: Any) -> Callable[[list[dict[str, Any]]], None]:
+    """The bare network's work for one probe, as every figure of it here times it: the scene's objects, ``render``
+    and ``ARTgrid.recognize`` on ``net`` (what any transport has to wait for)."""
+    from service.core.replay import grid_for, net_objects
+    from service.perception import Catalog, SceneObject
+
+    catalog = Catalog.default()
+
+    def bare(probe: list[dict[str, Any]]) -> None:
+        scene = [SceneObject(catalog.resolve(o["type"]), o["x"], o["y"], o["rotation"]) for o in probe]
+        net.recognize(grid_for(scene, net.config.shape, catalog), net_objects(scene))
+
+    return bare
 
 
 _FLOOR_ROUNDS = 6  # alternately one process alone and all at once
@@ -182,21 +189,17 @@ def _floor_worker(index: int, state_path: str, probes: list[list[dict[str, Any]]
     each round where it runs (process 0 alone in the even rounds, every process in the odd ones), each round
     started by every process together; puts ``(index, round, seconds)`` on ``out``."""
     from service.artgrid import ARTgrid
-    from service.core.replay import grid_for, net_objects
-    from service.perception import Catalog, SceneObject
 
     with open(state_path, "rb") as fh:
-        net = ARTgrid.from_state(pickle.load(fh))
-    catalog = Catalog.default()
-    scenes = [[SceneObject(catalog.resolve(o["type"]), o["x"], o["y"], o["rotation"]) for o in p] for p in probes]
-    for scene in scenes[:20]:  # compiled kernels load, caches warm
-        net.recognize(grid_for(scene, net.config.shape, catalog), net_objects(scene))
+        bare = _bare_network(ARTgrid.from_state(pickle.load(fh)))
+    for probe in probes[:20]:  # compiled kernels load, caches warm
+        bare(probe)
     for rnd in range(_FLOOR_ROUNDS):
         sync.wait()
         if rnd % 2 == 1 or index == 0:
             t0 = time.perf_counter()
-            for scene in scenes:
-                net.recognize(grid_for(scene, net.config.shape, catalog), net_objects(scene))
+            for probe in probes:
+                bare(probe)
             out.put((index, rnd, time.perf_counter() - t0))
         sync.wait()  # the round ends when every process has ended it
 
