@@ -930,18 +930,17 @@ def _quantize_rows(src: Any, out: Any) -> int:
     return bad
 
 
-def _quantize_check(src: Any, a: int, b: int) -> tuple[int, int]:
-    """The cells ``a:b`` of a source row, quantised and discarded: (cells outside [0, 1] or NaN, nonzero cells)."""
+def _quantize_check(src: Any, a: int, b: int) -> tuple[bool, bool]:
+    """The cells ``a:b`` of a source row, quantised and discarded: (all finite in [0, 1], one nonzero)."""
     scale = np.float32(2.0**24)
-    bad = 0
-    nonzero = 0
+    ok = True
+    nonzero = False
     for c in range(a, b):
         v = src[c]
-        bad += 0 if v >= 0.0 else 1
-        bad += 0 if v <= 1.0 else 1
+        ok = ok & (v >= 0.0) & (v <= 1.0)  # False for NaN too
         q = np.float32(np.rint(np.float32(v) * scale)) / scale
-        nonzero += 0 if q == 0.0 else 1
-    return bad, nonzero
+        nonzero = nonzero | (q != 0.0)
+    return ok, nonzero
 
 
 def _checked_quantize_shifted(src: Any, dx: int, dy: int, out: Any, box: Any) -> int:
@@ -949,60 +948,68 @@ def _checked_quantize_shifted(src: Any, dx: int, dy: int, out: Any, box: Any) ->
     entry, same shape; what leaves it is dropped, as ``registration.shift_grid`` drops it), and the bounding box of
     the nonzero cells written into ``box`` (as :func:`_nonzero_box` gives it, all -1 if none), in the one pass.
     Returns 0, or 1 where :func:`_checked_quantize` returns 1 (every cell of ``src`` is checked, on the grid after
-    the move or not). Counts, minima and maxima instead of flags and early exits, so the row loops vectorise."""
+    the move or not).
+
+    The row loops keep no counts and no column indices: the checks and "nonzero" are boolean and/or reductions, and
+    the box's columns come from one flag per column of ``out`` (set where a row wrote a nonzero cell), read once at
+    the end. Counts and per-row first/last columns in int64 (the previous form) made every 8 float32 lanes widen
+    into 64-bit lanes; this form took half the time for a 200 x 200 grid.
+    """
     scale = np.float32(2.0**24)
     rows, cols = src.shape
-    bad = 0
-    nonzero = 0
+    ok = True
+    nonzero = False
     # Source columns whose destination is on the grid.
     a = max(0, -dx)
     b = min(cols, cols - dx)
     r0 = -1
     r1 = -1
-    c0 = cols
-    c1 = -1
+    written = np.zeros(cols, np.bool_)  # a nonzero cell was written in this column of ``out``
     for r in range(rows):
         line = src[r]
         rr = r + dy
         if rr < 0 or rr >= rows or a >= b:
             got = _qcheck_k(line, 0, cols)
-            bad += got[0]
-            nonzero += got[1]
+            ok = ok & got[0]
+            nonzero = nonzero | got[1]
             continue
         left = _qcheck_k(line, 0, a)
         right = _qcheck_k(line, b, cols)
-        bad += left[0] + right[0]
-        nonzero += left[1] + right[1]
+        ok = ok & left[0] & right[0]
+        nonzero = nonzero | left[1] | right[1]
         # Slices indexed from 0: no negative-index guard in the loop.
         dst = out[rr, a + dx:b + dx]
+        flags = written[a + dx:b + dx]
         part = line[a:b]
-        first = cols
-        last = -1
+        row_nonzero = False
         for c in range(b - a):
             v = part[c]
-            bad += 0 if v >= 0.0 else 1  # also NaN
-            bad += 0 if v <= 1.0 else 1
+            ok = ok & (v >= 0.0) & (v <= 1.0)  # False for NaN too
             q = np.float32(np.rint(np.float32(v) * scale)) / scale
             dst[c] = q
             on = q != 0.0
-            nonzero += 1 if on else 0
-            first = min(first, c if on else cols)
-            last = max(last, c if on else -1)
-        if last < 0:
+            row_nonzero = row_nonzero | on
+            flags[c] = flags[c] | on
+        if not row_nonzero:
             continue
+        nonzero = True
         if r0 < 0:
             r0 = rr
         r1 = rr + 1
-        c0 = min(c0, first + a + dx)
-        c1 = max(c1, last + a + dx + 1)
     if r0 < 0:
         box[0] = box[1] = box[2] = box[3] = -1
     else:
+        c0 = 0
+        while not written[c0]:
+            c0 += 1
+        c1 = cols
+        while not written[c1 - 1]:
+            c1 -= 1
         box[0] = r0
         box[1] = r1
         box[2] = c0
         box[3] = c1
-    return 1 if bad > 0 or nonzero == 0 else 0
+    return 0 if ok and nonzero else 1
 
 
 def _learned(w: Any, i: Any, beta: float, keep: float, fuzzy: bool, out: Any) -> None:
