@@ -857,38 +857,39 @@ def _shadow(window: Any, coeffs: Any, r0: int, c0: int, out: Any, stats: Any) ->
                         halo_bits[s, r, c] = u if u > g else g
         cur, nxt = nxt, cur
     scale = np.float32(2.0**24)
+    # The box's columns: a flag per column of the window, set where a row wrote a nonzero cell, read once per level
+    # (scanning each nonzero row from both ends for its first and last nonzero cell cost a tenth of the pass).
+    written = np.zeros(w, np.bool_)
     for s in range(levels):
         os = out[s]
         b0 = -1
         b1 = -1
-        d0 = w
-        d1 = -1
         total = 0.0
+        for c in range(w):
+            written[c] = False
         for r in range(h):
             dst = os[r0 + r, c0:c0 + w]
             for c in range(w):
                 v = window[r, c]
                 v = halo[s, r, c] if v == 0.0 else v
-                dst[c] = np.float32(np.rint(v * scale)) / scale
+                q = np.float32(np.rint(v * scale)) / scale
+                dst[c] = q
+                written[c] = written[c] | (q != 0.0)
             line = _total_k(dst)
             if line > 0.0:  # the values are >= 0: some cell of the row is nonzero
                 if b0 < 0:
                     b0 = r
                 b1 = r + 1
-                first = 0
-                while dst[first] == 0.0:
-                    first += 1
-                end = w - 1
-                while dst[end] == 0.0:
-                    end -= 1
-                if first < d0:
-                    d0 = first
-                if end + 1 > d1:
-                    d1 = end + 1
                 total += line
         if b0 < 0:
             stats[s, 0] = stats[s, 1] = stats[s, 2] = stats[s, 3] = -1.0
         else:
+            d0 = 0
+            while not written[d0]:
+                d0 += 1
+            d1 = w
+            while not written[d1 - 1]:
+                d1 -= 1
             stats[s, 0] = r0 + b0
             stats[s, 1] = r0 + b1
             stats[s, 2] = c0 + d0
