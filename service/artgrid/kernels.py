@@ -900,35 +900,34 @@ def _shadow(window: Any, coeffs: Any, r0: int, c0: int, out: Any, stats: Any) ->
 def _checked_quantize(src: Any, out: Any) -> int:
     """``quantize(float32(src))`` into ``out`` in one pass; 0 if every value is finite in [0, 1] and one is
     nonzero, else 1 (the caller's slow path names the problem). Each cell: the float32 conversion, a product
-    and a quotient by a power of two (exact) and ``rint`` (half to even), as numpy computes them."""
+    and a quotient by a power of two (exact) and ``rint`` (half to even), as numpy computes them. The checks are
+    boolean and/or reductions (no branch, no 64-bit count: see :func:`_checked_quantize_shifted`), so the loop
+    vectorises on float32 lanes."""
     scale = np.float32(2.0**24)
     rows, cols = src.shape
-    bad = 0
-    nonzero = 0
+    ok = True
+    nonzero = False
     for r in range(rows):
-        # Counts instead of flags set in branches, so that the loop vectorises.
         for c in range(cols):
             v = src[r, c]
-            bad += 0 if v >= 0.0 else 1  # also NaN
-            bad += 0 if v <= 1.0 else 1
+            ok = ok & (v >= 0.0) & (v <= 1.0)  # False for NaN too
             q = np.float32(np.rint(np.float32(v) * scale)) / scale
             out[r, c] = q
-            nonzero += 0 if q == 0.0 else 1
-    return 1 if bad > 0 or nonzero == 0 else 0
+            nonzero = nonzero | (q != 0.0)
+    return 0 if ok and nonzero else 1
 
 
 def _quantize_rows(src: Any, out: Any) -> int:
-    """``quantize(src)`` of a float32 stack of rows into ``out`` in one pass; the cells outside [0, 1] or NaN (0: a
-    valid stack, all zero or not). The operations of :func:`_checked_quantize`, cell for cell."""
+    """``quantize(src)`` of a float32 stack of rows into ``out`` in one pass; 0 if every value is finite in [0, 1]
+    (all zero or not), else 1. The operations of :func:`_checked_quantize`, cell for cell."""
     scale = np.float32(2.0**24)
-    bad = 0
+    ok = True
     for r in range(src.shape[0]):
         for c in range(src.shape[1]):
             v = src[r, c]
-            bad += 0 if v >= 0.0 else 1  # also NaN
-            bad += 0 if v <= 1.0 else 1
+            ok = ok & (v >= 0.0) & (v <= 1.0)  # False for NaN too
             out[r, c] = np.float32(np.rint(v * scale)) / scale
-    return bad
+    return 0 if ok else 1
 
 
 def _quantize_check(src: Any, a: int, b: int) -> tuple[bool, bool]:
