@@ -777,6 +777,17 @@ def _cut_sums(weight: Any, grid: Any, box: Any, region: Any, mask: Any, out: Any
     out[4] = cut_w
 
 
+def _flagged(flags: Any) -> tuple[int, int]:
+    """The first set flag of ``flags`` and one past the last (at least one must be set)."""
+    first = 0
+    while not flags[first]:
+        first += 1
+    end = flags.shape[0]
+    while not flags[end - 1]:
+        end -= 1
+    return first, end
+
+
 def _row_total(line: Any) -> float:
     """The float64 sum of a row of multiples of 2**-24 (exact in any order: compiled to reorder and vectorise)."""
     acc = 0.0
@@ -884,12 +895,7 @@ def _shadow(window: Any, coeffs: Any, r0: int, c0: int, out: Any, stats: Any) ->
         if b0 < 0:
             stats[s, 0] = stats[s, 1] = stats[s, 2] = stats[s, 3] = -1.0
         else:
-            d0 = 0
-            while not written[d0]:
-                d0 += 1
-            d1 = w
-            while not written[d1 - 1]:
-                d1 -= 1
+            d0, d1 = _flagged_k(written)
             stats[s, 0] = r0 + b0
             stats[s, 1] = r0 + b1
             stats[s, 2] = c0 + d0
@@ -999,12 +1005,7 @@ def _checked_quantize_shifted(src: Any, dx: int, dy: int, out: Any, box: Any) ->
     if r0 < 0:
         box[0] = box[1] = box[2] = box[3] = -1
     else:
-        c0 = 0
-        while not written[c0]:
-            c0 += 1
-        c1 = cols
-        while not written[c1 - 1]:
-            c1 -= 1
+        c0, c1 = _flagged_k(written)
         box[0] = r0
         box[1] = r1
         box[2] = c0
@@ -1163,6 +1164,7 @@ _quant_k = numba.njit(
 )(_checked_quantize)
 _qrows_k = numba.njit([_int(numba.types.Array(numba.float32, 2, layout), _f32_2d) for layout in ("C", "A")],
                       **_OPTS)(_quantize_rows)
+_flagged_k = numba.njit(**_OPTS)(_flagged)  # compiled for the flags of the two kernels that call it
 _qcheck_k = numba.njit(**_OPTS)(_quantize_check)  # compiled for the rows the kernel below hands it
 _quant_shift_k = numba.njit(
     [_int(numba.types.Array(t, 2, layout), _int, _int, _f32_2d, _i64_1d) for t in (numba.float32, numba.float64)
