@@ -18,7 +18,11 @@ the service bench's generator, about one Ga2 category each):
   2-core development machine two processes together recognized 1.4-1.7x what one did, not 2x: 870-960
   recognitions/s at 100 categories).
 
-The aim checked at the end: median Zenoh recognize latency <= 1.5 x (median core + median bare Zenoh round trip).
+Checked at the end, each with its figures: the latency aim, median Zenoh recognize latency <= 1.5 x (median core +
+median bare Zenoh round trip); and the two targets of the network's performance work, a get->reply recognize within
+0.5 ms of the in-process hub's (``latency_target_met``) and 1000 recognize puts a second (``puts_target_met``), the
+best of the servers measured, printed beside the measured floor, since puts cannot outrun what the host's cores
+recognize without any service at all.
 """
 
 from __future__ import annotations
@@ -48,6 +52,9 @@ from schemas.session import zenoh_config
 __all__ = ["main"]
 
 CELL = "bench"
+#: The targets checked at the end (see the module docstring).
+LATENCY_TARGET_MS = 0.5
+PUTS_TARGET = 1000
 
 
 def _free_port() -> int:
@@ -405,6 +412,11 @@ def main(argv: list[str]) -> int:
     budget = 1.5 * (results["core"]["median_ms"] + results["bare_zenoh"]["median_ms"])
     results["aim_ms"] = budget
     results["aim_met"] = results["zenoh"]["median_ms"] <= budget
+    latency_target = results["core"]["median_ms"] + LATENCY_TARGET_MS
+    results["latency_target_ms"] = latency_target
+    results["latency_target_met"] = results["zenoh"]["median_ms"] <= latency_target
+    best_puts = max(results[f"zenoh_obs_per_s{suffix}"] for suffix, _ in designs)
+    results["puts_target_met"] = best_puts >= PUTS_TARGET
     print()
     print(f"memory: {ga1} Ga1 / {ga2} Ga2 categories from {args.learn} scenes; {cores} cores")
     print(f"{'recognize latency':<34}{'median ms':>11}{'p99 ms':>10}")
@@ -434,6 +446,12 @@ def main(argv: list[str]) -> int:
           f"{many / one:.2f}x one process's {one:.0f}/s")
     verdict = "met" if results["aim_met"] else "NOT met"
     print(f"aim: zenoh median <= 1.5 x (core + bare zenoh) = {budget:.2f} ms: {verdict}")
+    verdict = "met" if results["latency_target_met"] else "NOT met"
+    print(f"target: zenoh get->reply median <= in-process hub + {LATENCY_TARGET_MS} ms = {latency_target:.2f} ms: "
+          f"{verdict} ({results['zenoh']['median_ms'] - results['core']['median_ms']:+.2f} ms)")
+    verdict = "met" if results["puts_target_met"] else "NOT met"
+    print(f"target: >= {PUTS_TARGET} recognize puts/s: {verdict} (best {best_puts:.0f}/s; the measured floor "
+          f"{many:.0f}/s{', itself below the target' if many < PUTS_TARGET else ''})")
     if args.json_path is not None:
         args.json_path.write_text(json.dumps(results, indent=2) + "\n", encoding="utf-8")
         print(f"wrote {args.json_path}")

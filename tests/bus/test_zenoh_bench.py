@@ -26,6 +26,12 @@ def test_bench_writes_every_figure(tmp_path: Path) -> None:
     assert figures["one_process_obs_per_s"] > 0 and figures["measured_floor_obs_per_s"] > 0
     assert "measured floor: the bare network in" in done.stdout
     assert isinstance(figures["aim_met"], bool)
+    # The verdicts follow from the figures written beside them.
+    assert figures["latency_target_met"] == (figures["zenoh"]["median_ms"] <= figures["core"]["median_ms"] + 0.5)
+    best = max(v for k, v in figures.items() if k.startswith("zenoh_obs_per_s"))
+    assert figures["puts_target_met"] == (best >= 1000)
+    assert "target: zenoh get->reply median <= in-process hub + 0.5 ms" in done.stdout
+    assert "target: >= 1000 recognize puts/s" in done.stdout
     assert "zenoh get->reply" in done.stdout
 
 
