@@ -19,7 +19,7 @@ the service bench's generator, about one Ga2 category each):
   recognitions/s at 100 categories).
 
 Checked at the end, each with its figures: the latency aim, median Zenoh recognize latency <= 1.5 x (median core +
-median bare Zenoh round trip); and the two targets of the network's performance work, a get->reply recognize within
+median bare Zenoh round trip); and the two targets the service's Zenoh path is held to, a get->reply recognize within
 0.5 ms of the in-process hub's (``latency_target_met``) and 1000 recognize puts a second (``puts_target_met``), the
 best of the servers measured, printed beside the measured floor, since puts cannot outrun what the host's cores
 recognize without any service at all.
