@@ -22,7 +22,7 @@ import numpy.typing as npt
 __all__ = ["BLOCK", "align_pick", "block_bounds", "block_shape", "block_sums", "checked_quantize",
            "checked_quantize_shifted", "compass", "intersect_at", "intersect_rows", "intersect_span", "intersect_spans",
            "learned_weights", "nonzero_box", "object_bounds", "pair_checks", "pair_costs", "partial_cut",
-           "quantize_into", "search_bounds", "shadow", "shadow_into", "spans", "type_bounds", "type_keys",
+           "quantize_into", "score_run", "search_bounds", "shadow", "shadow_into", "spans", "type_bounds", "type_keys",
            "typed_checks", "typed_pairs"]
 
 # Side of the square blocks whose sums bound |I ^ W| before any cell is read: per block,
@@ -702,6 +702,137 @@ def _align_pick(weights: Any, rows: Any, first_top: Any, r_type: Any, norms: Any
     return out
 
 
+def _score_run(weights: Any, rows: Any, bound: Any, gain_top: Any, norms: Any, grid: Any, runs: Any, norm: float,
+               known_k: Any, known: Any, in_types: Any, in_poses: Any, shift_k: Any, shifts: Any, share: Any,
+               obj_types: Any, obj_x: Any, obj_y: Any, obj_act: Any, obj_count: Any, act_total: Any,
+               with_objects: bool, d_min: float, d_max: float, v: Any, limit: float, pairings: int, start: int,
+               given: Any, order: Any, best: Any, paired: Any, near: Any, state: Any) -> int:
+    """The score-mode loop of ``level._Bounded.run`` (its Python form, ``_Bounded.run_python``, step by step).
+
+    Candidates are taken by falling ``bound``, in the order a first call (``start`` 0) writes into ``order``, from
+    position ``start``. The Python form breaks ties by row; here they stay in candidate order, which reports the
+    same candidates: a candidate is passed over only when its bound is below the last reported m' (strictly), so
+    the reported ones are the best by (-m', row) of all in either order.
+
+    Candidate ``known_k[j]`` was already read: ``known[j]`` is its ``(|I ^ W|, m)``, m < 0 where it was read at
+    (0, 0) (m is derived from |I ^ W| and m' bounded with it), else it was aligned and m' is not bounded.
+    Candidate ``shift_k[j]`` is scored at shift ``shifts[j]`` (its objects moved by it, as ``Objects.shifted``
+    moves them). A candidate scored exactly enters ``best`` (rows ``(k, m, gain, m')``, best first, ``state[0]`` of
+    them, at most ``best.shape[0]``) with the pairs its assignment found in ``paired[slot]`` (rows ``(input,
+    entry)``) and ``near[slot]`` (their distances), ``state[1 + slot]`` of them (-1: none kept). The checks are
+    those of ``ras.mtoc_compiled`` and the gain that of ``ras.adapted``, in their float operations and order.
+
+    Returns -1 when the search is done, or the position of a candidate whose per-type pairing is ambiguous
+    (``typed_pairs`` declines): the caller finds its checks with the general assignment and calls again from
+    that position with them in ``given`` (``given[0]`` 1, ``given[1:4]`` mtoc2..mtoc4).
+    """
+    n = rows.shape[0]
+    if start == 0:
+        order[:] = np.argsort(-bound, kind="mergesort")
+    inter_of = np.full(n, -1.0)
+    m_of = np.full(n, -1.0)
+    for j in range(known_k.shape[0]):
+        inter_of[known_k[j]] = known[j, 0]
+        m_of[known_k[j]] = known[j, 1]
+    moved = np.full(n, -1)
+    for j in range(shift_k.shape[0]):
+        moved[shift_k[j]] = j
+    want = best.shape[0]
+    n_in = in_types.shape[0]
+    width = obj_types.shape[1]
+    st_poses = np.zeros((max(width, 1), 3), np.float64)
+    seen = np.empty((n_in, 3), np.float64)
+    rws = np.empty(n_in, np.int64)
+    cls = np.empty(n_in, np.int64)
+    nr = np.empty(n_in, np.float64)
+    out = np.zeros(4, np.float64)
+    for p in range(start, n):
+        k = order[p]
+        kept = state[0]
+        full = kept == want
+        if full and bound[k] < best[kept - 1, 3]:
+            break
+        row = rows[k]
+        inter = inter_of[k]
+        if inter < 0.0:
+            inter = _ssum(weights[row], grid, runs, 0, 0)
+        if m_of[k] < 0.0:
+            mk = inter / (norm + norms[k] - inter)
+            tighter = mk + gain_top[k] * (1.0 - mk) + 1e-9 if with_objects else mk
+        else:
+            mk = m_of[k]
+            tighter = 2.0
+        if full and tighter < best[kept - 1, 3]:
+            continue
+        got = -1
+        if with_objects:
+            if p == start and given[0] == 1.0:
+                out[1] = given[1]
+                out[2] = given[2]
+                out[3] = given[3]
+            else:
+                e = obj_count[row]
+                if e == 0:
+                    got = 0
+                    out[1] = 0.0
+                    out[2] = 0.0
+                    out[3] = 0.0
+                else:
+                    for j in range(e):
+                        st_poses[j, 0] = obj_x[row, j]
+                        st_poses[j, 1] = obj_y[row, j]
+                    q = moved[k]
+                    for i in range(n_in):
+                        seen[i, 0] = in_poses[i, 0] if q < 0 else in_poses[i, 0] + np.float64(shifts[q, 0])
+                        seen[i, 1] = in_poses[i, 1] if q < 0 else in_poses[i, 1] + np.float64(shifts[q, 1])
+                        seen[i, 2] = in_poses[i, 2]
+                    dist = np.empty((n_in, e), np.float64)
+                    got = _typed_checks_k(in_types, seen, obj_types[row, :e], st_poses[:e], obj_act[row, :e],
+                                          pairings, d_min, d_max, act_total[row], dist, rws, cls, nr, out)
+                    if got < 0:
+                        return p
+            r = 0.0
+            r += v[0] * (2.0 * share[k] - 1.0)
+            r += v[1] * (2.0 * out[1] - 1.0)
+            r += v[2] * (2.0 * out[2] - 1.0)
+            r += v[3] * (2.0 * out[3] - 1.0)
+            gain = limit * r * (1.0 - mk)
+            score = mk + gain
+        else:
+            gain = 0.0
+            score = mk
+        # Into the ranking by (-m', row), keeping the best ``want``.
+        pos = kept
+        while pos > 0 and (best[pos - 1, 3] < score
+                           or (best[pos - 1, 3] == score and rows[int(best[pos - 1, 0])] > row)):
+            pos -= 1
+        if pos >= want:
+            continue
+        last = kept if kept < want else want - 1
+        for q in range(last, pos, -1):
+            best[q, 0] = best[q - 1, 0]
+            best[q, 1] = best[q - 1, 1]
+            best[q, 2] = best[q - 1, 2]
+            best[q, 3] = best[q - 1, 3]
+            state[1 + q] = state[q]
+            for i in range(max(state[q], 0)):
+                paired[q, i, 0] = paired[q - 1, i, 0]
+                paired[q, i, 1] = paired[q - 1, i, 1]
+                near[q, i] = near[q - 1, i]
+        best[pos, 0] = k
+        best[pos, 1] = mk
+        best[pos, 2] = gain
+        best[pos, 3] = score
+        state[1 + pos] = got
+        for i in range(max(got, 0)):
+            paired[pos, i, 0] = rws[i]
+            paired[pos, i, 1] = cls[i]
+            near[pos, i] = nr[i]
+        if kept < want:
+            state[0] = kept + 1
+    return -1
+
+
 def _cut_mask(region: Any, lone: Any, kept: Any, reach2: float, mask: Any) -> None:
     """``mask[i, j]`` (region r0..r1 x c0..c1): the cell centre's squared distance to the nearest ``lone`` centre
     is below ``reach2`` and below that to the nearest ``kept`` centre.
@@ -1201,6 +1332,13 @@ _pick_k = numba.njit(
             _int, _int, _int, _int, numba.boolean, _i64_1d, _i64_2d, _f64_2d, _f64_2d),
     **_OPTS,
 )(_align_pick)
+_score_k = numba.njit(
+    _int(_f32_3d, _i64_1d, _f64_1d, _f64_1d, _f64_1d, _f32_2d, _i64_2d, _real, _i64_1d, _f64_2d, _i64_1d, _f64_2any,
+         _i64_1d, _i64_2d, _f64_1d, _i64_2d, _f64_2d, _f64_2d, _f64_2d, _i64_1d, _f64_1d, numba.boolean, _real, _real,
+         _f64_1d, _real, _int, _int, _f64_1d, _i64_1d, _f64_2d, numba.types.Array(numba.int64, 3, "C"), _f64_2d,
+         _i64_1d),
+    **_OPTS,
+)(_score_run)
 _types_k = numba.njit(numba.void(_f64_2d, _f64_2d, _f64_1d, _i64_1d, _i64_1d, _f64_1d, _real, _f64_2d),
                       **_OPTS)(_type_bounds)
 _keys_k = numba.njit(numba.void(_f64_2d, _f64_1d, _f64_1d, _real, _f64_2d), **_OPTS)(_type_keys)
@@ -1432,6 +1570,27 @@ def align_pick(weights: npt.NDArray[np.float32], rows: npt.NDArray[np.int64], fi
                   float(alpha), float(limit), grid, runs, float(norm), int(want), int(x0), int(x1), int(y0), int(y1),
                   bool(inside), steps, moves, read, picked)
     return read[:got[0]], picked[:got[1]]
+
+
+def score_run(weights: npt.NDArray[np.float32], rows: npt.NDArray[np.int64], bound: npt.NDArray[np.float64],
+              gain_top: npt.NDArray[np.float64], norms: npt.NDArray[np.float64], grid: npt.NDArray[np.float32],
+              runs: npt.NDArray[np.int64], norm: float, known_k: npt.NDArray[np.int64], known: npt.NDArray[np.float64],
+              in_types: npt.NDArray[np.int64], in_poses: npt.NDArray[np.float64], shift_k: npt.NDArray[np.int64],
+              shifts: npt.NDArray[np.int64], share: npt.NDArray[np.float64], level: Any, d_min: float, d_max: float,
+              ras_weights: tuple[float, ...], limit: float, start: int, given: npt.NDArray[np.float64],
+              order: npt.NDArray[np.int64], best: npt.NDArray[np.float64], paired: npt.NDArray[np.int64],
+              near: npt.NDArray[np.float64], state: npt.NDArray[np.int64]) -> int:
+    """The score-mode loop of a bounded search from position ``start`` (see :func:`_score_run`); ``level`` is the
+    :class:`~service.artgrid.level.Level` whose padded object arrays are read, and the input has objects if
+    ``in_types`` is not empty. Returns -1 when done, else the position in ``order`` of a candidate that needs the
+    general assignment."""
+    c = np.ascontiguousarray
+    got: int = _score_k(weights, rows, c(bound), c(gain_top), c(norms), grid, runs, float(norm), known_k, known,
+                        c(in_types, np.int64), in_poses, shift_k, shifts, c(share), level.obj_types, level.obj_x,
+                        level.obj_y, level.obj_act, level.obj_count, level.act_total, in_types.shape[0] > 0,
+                        float(d_min), float(d_max), np.asarray(ras_weights, np.float64), float(limit), PAIRINGS_LIMIT,
+                        int(start), given, order, best, paired, near, state)
+    return got
 
 
 def partial_cut(weight: npt.NDArray[np.float32], grid: npt.NDArray[np.float32], box: tuple[int, int, int, int],

@@ -32,13 +32,13 @@ import math
 import mmap
 import sys
 from collections.abc import Iterable
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 
 from . import kernels
+from . import mto as _mto
 from .alignment import Shift, Window, align_candidates, best_shift
 from .config import LevelConfig
 from .mto import MTO, Objects, learn_mto
@@ -61,6 +61,9 @@ PRUNE_ACTIVITY = 0.01
 # ``artgrid experiment paper``) Ga1 made 5.6 categories instead of 5.4 (ARI 0.971 against 0.985).
 N_ALIGNED = 3
 N_ALIGNED_CHILDREN = 1
+# Whether a bounded score-mode search runs its loop as one compiled call (``_Bounded.run_compiled``); off only to
+# check it against its Python form.
+COMPILED_RUN = True
 # What :meth:`Level.copy_rows` copies row by row: arrays indexed by row first, lists with one item per row (an
 # MTO's arrays and a children list are copied, the other items are immutable). Any other attribute is copied
 # whole.
@@ -183,8 +186,10 @@ def _grown(level: Level, name: str, capacity: int) -> npt.NDArray[Any]:
     return _view(m, capacity, shape)
 
 
-@dataclass(frozen=True)
-class Scored:
+class Scored(NamedTuple):
+    """A candidate scored exactly. A named tuple, not a frozen dataclass: a search makes several, and a tuple is
+    made in a third of the time."""
+
     row: int
     resonance: float
     gain: float
@@ -194,8 +199,7 @@ class Scored:
     partial: Partial | None = None  # set when it passed as a partial match (see ``partial``)
 
 
-@dataclass(frozen=True)
-class Search:
+class Search(NamedTuple):
     winner: Scored | None
     ranked: tuple[Scored, ...]
 
@@ -582,6 +586,10 @@ def search_bounds_reference(lv: Level, idx: npt.NDArray[np.intp], grid: npt.NDAr
 
 
 _UNBOUNDED = 2.0  # above any m' (m' <= 1): "evaluate exactly"
+# Empty operands of ``kernels.score_run`` (no candidate read or moved yet).
+_NO_ROWS = np.zeros(0, np.int64)
+_NO_KNOWN = np.zeros((0, 2), np.float64)
+_NO_SHIFTS = np.zeros((0, 2), np.int64)
 
 
 class _Bounded:
@@ -604,6 +612,7 @@ class _Bounded:
         self.norm_list: list[float] = self.norms.tolist()
         self.row_list: list[int] = idx.tolist()
         self.share = np.zeros(idx.size) if checks is None else checks[:, 0]
+        self.gain_arr = got[3]
         self.gain_top: list[float] = got[3].tolist()
         self.bound = got[4]
         self.known: dict[int, tuple[float, float, float]] = {}  # k -> (|I ^ W|, m, bound of m' with that m)
@@ -675,6 +684,74 @@ class _Bounded:
             self.align(window)
         if self.choice == "fuzzy":
             return self._fuzzy()
+        if COMPILED_RUN and _mto.CACHE_PAIRS and _mto.PAIR_BY_TYPE:
+            return self.run_compiled()
+        return self.run_python()
+
+    def run_compiled(self) -> Search:
+        """:meth:`run_python` in one compiled call (``kernels.score_run``): the same candidates read and scored in
+        the same order, the same floats. A candidate whose per-type pairing is ambiguous is scored here with the
+        general assignment and the loop goes on from it.
+
+        The pairs the assignments found are kept on the input as :func:`~service.artgrid.ras.mtoc_compiled` keeps
+        them (later steps of the event pair it with the reported candidates again: the partial match, learning),
+        for the first reported candidate and for the others whose moved input already exists; moving the input
+        only to keep them costs more than pairing again where it is needed.
+        """
+        lv, cfg, objects = self.lv, self.cfg, self.objects
+        n = self.idx.size
+        if self.known:
+            known_k = np.fromiter(self.known, np.int64, len(self.known))
+            known = np.array([(inter, mk if tight == _UNBOUNDED else -1.0)
+                              for inter, mk, tight in self.known.values()], np.float64)
+        else:
+            known_k, known = _NO_ROWS, _NO_KNOWN
+        if self.shifts:
+            shift_k = np.fromiter(self.shifts, np.int64, len(self.shifts))
+            shifts = np.array(list(self.shifts.values()), np.int64)
+        else:
+            shift_k, shifts = _NO_ROWS, _NO_SHIFTS
+        given = np.zeros(4)
+        order = np.empty(n, np.int64)
+        best = np.empty((N_REPORTED, 4))
+        paired = np.empty((N_REPORTED, len(objects), 2), np.int64)
+        near = np.empty((N_REPORTED, len(objects)))
+        state = np.zeros(1 + N_REPORTED, np.int64)
+        start = 0
+        while True:
+            start = kernels.score_run(lv.weights, self.rows64, self.bound, self.gain_arr, self.norms, self.grid,
+                                      self.runs, self.norm, known_k, known, objects.types, objects.poses, shift_k,
+                                      shifts, self.share, lv, cfg.d_min, cfg.d_max, cfg.ras_weights, cfg.ras_limit,
+                                      start, given, order, best, paired, near, state)
+            if start < 0:
+                break
+            k = int(order[start])
+            row = self.row_list[k]
+            seen = objects.shifted(*self.shifts[k]) if k in self.shifts else objects
+            checks = mtoc_compiled(seen, lv.mtos[row], cfg.d_min, cfg.d_max, float(self.share[k]),
+                                   float(lv.act_total[row]))
+            given[:] = (1.0, *checks[1:])
+        ranked: list[Scored] = []
+        vigilance = cfg.vigilance
+        for q, (kf, mk, gain, score) in enumerate(best[: int(state[0])].tolist()):
+            k = int(kf)
+            row = self.row_list[k]
+            shift = self.shifts.get(k, (0, 0))
+            got = int(state[1 + q])
+            if got >= 0 and len(objects):
+                moved: Objects | None = objects
+                if shift != (0, 0):
+                    moved = objects.shifted(*shift) if q == 0 else objects.kept_shift(*shift)
+                mto = lv.mtos[row]
+                if moved is not None and _mto.kept_pairs(moved, mto) is None:
+                    _mto.keep_pairs(moved, mto, (paired[q, :got, 0].copy(), paired[q, :got, 1].copy(),
+                                                 near[q, :got].copy()))
+            ranked.append(Scored(row, mk, gain, score, score >= vigilance, shift))
+        first = ranked[0]
+        return Search(first if first.passed else None, tuple(ranked))
+
+    def run_python(self) -> Search:
+        """The score-mode search, step by step (the reference :meth:`run_compiled` is checked against)."""
         best: list[Scored] = []
         for k in np.lexsort((self.idx, -self.bound)).tolist():
             full = len(best) == N_REPORTED

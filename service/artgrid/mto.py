@@ -85,6 +85,10 @@ class Objects:
             self._counts.append((kinds, counts))
         return self._counts[0]
 
+    def kept_shift(self, dx: float, dy: float) -> Objects | None:
+        """The objects :meth:`shifted` already made for ``(dx, dy)``, None if it has not."""
+        return self._moved.get((dx, dy))
+
     def shifted(self, dx: float, dy: float) -> Objects:
         """The objects moved by ``(dx, dy)``, kept: the same shift returns the same object (never written, like
         every ``Objects``; see :func:`assign`)."""

@@ -22,6 +22,8 @@ What it measures, honestly:
   the exhaustive reference search (``exhaustive_search = True``, the previous design: every
   candidate's prototype read, assignments bounded by type counts only), which returns the same
   results.
+- ``python-loop`` is the two-level memory again with the bounded search's score loop in Python
+  (``level.COMPILED_RUN`` off while it is timed), the previous design of that loop, which returns the same results.
 - ``flat`` is the paper's single-level baseline: the flat memory searched exhaustively, every one of
   its categories' prototypes read (what the two-level hierarchy is there to avoid). The same memory
   with the bounded search is ``flat-bounded``: its bounds skip most categories unread, so it shows
@@ -53,7 +55,7 @@ import numpy.typing as npt
 
 from schemas.cli import doc
 from schemas.cli import parser as make_parser
-from service.artgrid import ARTgrid, ARTgridConfig, FuzzyART, ObjectTuple
+from service.artgrid import ARTgrid, ARTgridConfig, FuzzyART, ObjectTuple, level
 
 __all__ = ["main"]
 
@@ -64,7 +66,8 @@ Obj = ObjectTuple
 EXHAUSTIVE = "exhaustive"  # the two-level memory searched by the reference search
 CENTROID = "centroid"  # a two-level memory learned and searched with centroid registration
 FLAT_BOUNDED = "flat-bounded"  # the flat memory with the bounded search (``flat`` searches it exhaustively)
-MODES = ("two-level", CENTROID, EXHAUSTIVE, "flat", FLAT_BOUNDED, "fuzzy-art")
+PYTHON_LOOP = "python-loop"  # the two-level memory with the bounded search's score loop in Python
+MODES = ("two-level", CENTROID, EXHAUSTIVE, "flat", FLAT_BOUNDED, PYTHON_LOOP, "fuzzy-art")
 #: Fuzzy ART is timed on at most this many of the observations: about a second a call at 1000 categories, it would
 #: otherwise take most of a run with many repeats, and its median is steady long before.
 FUZZY_REPEATS = 20
@@ -147,6 +150,17 @@ def _times(fn: Callable[..., Any], items: Sequence[Any], star: bool = False) -> 
     return out
 
 
+def _python_loop(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """``fn`` called with the bounded search's score loop in Python (see ``level.COMPILED_RUN``)."""
+    def call(*args: Any) -> Any:
+        level.COMPILED_RUN = False
+        try:
+            return fn(*args)
+        finally:
+            level.COMPILED_RUN = True
+    return call
+
+
 def _turns(i: int) -> tuple[str, ...]:
     """The order the models are timed in on observation ``i``: :data:`MODES` rotated by ``i``.
 
@@ -197,6 +211,7 @@ def run(sizes: Sequence[int], repeats: int, seed: int = 0, out: Callable[[str], 
         tests = [probe.next() for _ in range(repeats)]
         nets[EXHAUSTIVE] = nets["two-level"].copy()
         nets[EXHAUSTIVE].exhaustive_search = True
+        nets[PYTHON_LOOP] = nets["two-level"].copy()
         nets[FLAT_BOUNDED] = nets["flat"].copy()
         nets["flat"].exhaustive_search = True  # the paper's single-level baseline reads every category
         nets = {mode: nets[mode] for mode in MODES[:-1]}
@@ -206,7 +221,9 @@ def run(sizes: Sequence[int], repeats: int, seed: int = 0, out: Callable[[str], 
         for verb, models, times in (("recognize", nets, recog), ("learn", learners, learn)):
             for i, (grid, objs) in enumerate(tests):
                 for mode in _turns(i):
-                    if mode != "fuzzy-art":
+                    if mode == PYTHON_LOOP:
+                        times[mode] += _times(_python_loop(getattr(models[mode], verb)), [(grid, objs)], star=True)
+                    elif mode != "fuzzy-art":
                         times[mode] += _times(getattr(models[mode], verb), [(grid, objs)], star=True)
                     elif i < FUZZY_REPEATS:
                         times[mode] += _times(getattr(art, verb), [grid])
@@ -253,7 +270,8 @@ def _report(rows: Sequence[Row], out: Callable[[str], None]) -> None:
                 )
         out(" ".join(parts))
     out("(flat: the flat memory searched exhaustively, every category read, the paper's single-level baseline; "
-        "flat-bounded: the same memory with the bounded search)")
+        "flat-bounded: the same memory with the bounded search; python-loop: two-level with the bounded search's "
+        "score loop in Python, the previous design)")
 
 
 def _sizes(text: str) -> list[int]:
