@@ -62,7 +62,7 @@ PRUNE_ACTIVITY = 0.01
 N_ALIGNED = 3
 N_ALIGNED_CHILDREN = 1
 # Whether a bounded score-mode search runs its loop as one compiled call (``_Bounded.run_compiled``); off only to
-# check it against its Python form.
+# check it against its Python form and to time that beside it (``artgrid bench core``'s python-loop row).
 COMPILED_RUN = True
 # What :meth:`Level.copy_rows` copies row by row: arrays indexed by row first, lists with one item per row (an
 # MTO's arrays and a children list are copied, the other items are immutable). Any other attribute is copied
@@ -689,9 +689,11 @@ class _Bounded:
         return self.run_python()
 
     def run_compiled(self) -> Search:
-        """:meth:`run_python` in one compiled call (``kernels.score_run``): the same candidates read and scored in
-        the same order, the same floats. A candidate whose per-type pairing is ambiguous is scored here with the
-        general assignment and the loop goes on from it.
+        """:meth:`run_python` in one compiled call (``kernels.score_run``): the same candidates reported, with the
+        same floats (candidates of equal bound are taken in candidate order, not by row, which reports the same
+        ones; see the kernel). A candidate whose per-type pairing is ambiguous is scored here with the general
+        assignment and the loop goes on from it. Against the Python loop, 1.08-1.10x for a whole recognize or learn
+        at 100 and 1000 Ga2 categories (in turn on the same inputs, one process).
 
         The pairs the assignments found are kept on the input as :func:`~service.artgrid.ras.mtoc_compiled` keeps
         them (later steps of the event pair it with the reported candidates again: the partial match, learning),
