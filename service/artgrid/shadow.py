@@ -13,6 +13,7 @@ The design fixes the transform as this single pass from the original structure (
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import numpy as np
@@ -104,16 +105,25 @@ def _checked(grid: npt.ArrayLike, specs: Sequence[tuple[float, int, int]]) -> np
 def _transforms(src: npt.NDArray[np.float32], specs: Sequence[tuple[float, int, int]], box: tuple[int, int, int, int]
                 ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float64], tuple[int, int, int, int]]:
     """The transforms (levels, m, n), their support boxes and sums (see ``kernels.shadow_into``) and the window."""
+    coeffs = _coefficients(tuple((float(alpha), int(lmax), int(k)) for alpha, lmax, k in specs))
     # The halo reaches at most lmax - 1 cells beyond the support, so work on that window only.
-    reach = max(0, max(int(lmax) for _, lmax, _ in specs) - 1)
+    reach = coeffs.shape[1] - 1
     r0, r1 = max(0, box[0] - reach), min(src.shape[0], box[1] + reach)
     c0, c1 = max(0, box[2] - reach), min(src.shape[1], box[3] + reach)
     window = np.ascontiguousarray(src[r0:r1, c0:c1])
-    # b(d) per level as float32 (the factor the halo is multiplied by), 0 from its l_max on.
-    coeffs = np.zeros((len(specs), reach + 1), np.float32)
-    for s, (alpha, lmax, k) in enumerate(specs):
-        for d in range(1, int(lmax)):
-            coeffs[s, d] = np.float32(alpha / d**k)
     full = np.zeros((len(specs), *src.shape), np.float32)
     stats = kernels.shadow_into(window, coeffs, (r0, c0), full)
     return full, stats, (r0, r1, c0, c1)
+
+
+@functools.lru_cache(maxsize=64)
+def _coefficients(specs: tuple[tuple[float, int, int], ...]) -> npt.NDArray[np.float32]:
+    """b(d) per level as float32 (the factor the halo is multiplied by), 0 from its l_max on, for d up to the
+    largest l_max - 1. Made once per set of levels (a network's levels keep theirs): building it took about 8 us of
+    each input's 0.2 ms preparation. Only the compiled pass reads it."""
+    reach = max(0, max(lmax for _, lmax, _ in specs) - 1)
+    coeffs = np.zeros((len(specs), reach + 1), np.float32)
+    for s, (alpha, lmax, k) in enumerate(specs):
+        for d in range(1, lmax):
+            coeffs[s, d] = np.float32(alpha / d**k)
+    return coeffs
