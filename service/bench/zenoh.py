@@ -9,7 +9,8 @@ the service bench's generator, about one Ga2 category each):
 - bare zenoh: get->reply round trip to a queryable that answers at once from Zenoh's thread (two sessions of
   this process, the same client mode and loopback TCP), i.e. the transport alone;
 - zenoh / rest recognize: one request at a time, median and p99, through the Python clients; "zenoh raw" sends
-  the same JSON with a bare ``Session.get`` and does not parse the reply (what the service itself costs);
+  the same JSON with a bare ``Session.get`` and does not parse the reply (what the service itself costs), timed
+  in turn with the client's get on each probe;
 - throughput: ``--burst`` recognitions, pipelined puts on ``artgrid/<cell>/observe`` counted on
   ``artgrid/<cell>/result``, against ``--workers`` threads posting to ``/observe``; each on a server that
   recognizes in its own process and on one with ``--recognize-workers`` worker processes. The floor beside them
@@ -96,6 +97,23 @@ def _timed(fn: Callable[[Any], object], inputs: list[Any], warmup: int = 20) -> 
         t0 = time.perf_counter()
         fn(x)
         out.append(time.perf_counter() - t0)
+    return out
+
+
+def _timed_in_turn(fns: dict[str, Callable[[Any], object]], inputs: list[Any], warmup: int = 20
+                   ) -> dict[str, list[float]]:
+    """:func:`_timed` of each of ``fns`` on every input in turn, the order rotated from one input to the next, so
+    that the machine's moments fall on all of them alike (the client library's get against a bare one)."""
+    names = list(fns)
+    for k in range(warmup):
+        for name in names:
+            fns[name](inputs[k % len(inputs)])
+    out: dict[str, list[float]] = {name: [] for name in names}
+    for i, x in enumerate(inputs):
+        for name in names[i % len(names):] + names[:i % len(names)]:
+            t0 = time.perf_counter()
+            fns[name](x)
+            out[name].append(time.perf_counter() - t0)
     return out
 
 
@@ -401,8 +419,10 @@ def main(argv: list[str]) -> int:
                     ))  # fmt: skip
                 with ZenohClient(server.endpoint, timeout=30) as zc:
                     print(f"zenoh recognize{suffix} ...", flush=True)
-                    results[f"zenoh{suffix}"] = _stats(_timed(lambda x: zc.recognize(x, cell=CELL), probes))
-                    results[f"zenoh_raw{suffix}"] = _stats(_timed(lambda x: _raw_get(zc.session, x), probes))
+                    gets = _timed_in_turn({"lib": lambda x: zc.recognize(x, cell=CELL),
+                                           "raw": lambda x: _raw_get(zc.session, x)}, probes)
+                    results[f"zenoh{suffix}"] = _stats(gets["lib"])
+                    results[f"zenoh_raw{suffix}"] = _stats(gets["raw"])
                 print(f"throughput{suffix} ...", flush=True)
                 results[f"zenoh_obs_per_s{suffix}"] = _zenoh_throughput(server.endpoint, probes, args.burst)
                 results[f"rest_obs_per_s{suffix}"] = _rest_throughput(server.url, probes, args.burst, args.workers)
