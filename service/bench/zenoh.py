@@ -90,20 +90,15 @@ def _stats(samples: list[float]) -> dict[str, float]:
 
 
 def _timed(fn: Callable[[Any], object], inputs: list[Any], warmup: int = 20) -> list[float]:
-    for k in range(warmup):
-        fn(inputs[k % len(inputs)])
-    out = []
-    for x in inputs:
-        t0 = time.perf_counter()
-        fn(x)
-        out.append(time.perf_counter() - t0)
-    return out
+    """Seconds of ``fn`` on each of ``inputs``, after ``warmup`` calls."""
+    return _timed_in_turn({"fn": fn}, inputs, warmup)["fn"]
 
 
 def _timed_in_turn(fns: dict[str, Callable[[Any], object]], inputs: list[Any], warmup: int = 20
                    ) -> dict[str, list[float]]:
-    """:func:`_timed` of each of ``fns`` on every input in turn, the order rotated from one input to the next, so
-    that the machine's moments fall on all of them alike (the client library's get against a bare one)."""
+    """Seconds of each of ``fns`` on each of ``inputs`` (after ``warmup`` calls of each), taken in turn on every
+    input, the order rotated from one input to the next, so that the machine's moments fall on all of them alike
+    (the client library's get against a bare one)."""
     names = list(fns)
     for k in range(warmup):
         for name in names:
