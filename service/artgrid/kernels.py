@@ -704,9 +704,9 @@ def _align_pick(weights: Any, rows: Any, first_top: Any, r_type: Any, norms: Any
 
 def _score_run(weights: Any, rows: Any, bound: Any, gain_top: Any, norms: Any, grid: Any, runs: Any, norm: float,
                known_k: Any, known: Any, in_types: Any, in_poses: Any, shift_k: Any, shifts: Any, share: Any,
-               obj_types: Any, obj_x: Any, obj_y: Any, obj_act: Any, obj_count: Any, act_total: Any,
-               with_objects: bool, d_min: float, d_max: float, v: Any, limit: float, pairings: int, start: int,
-               given: Any, order: Any, best: Any, paired: Any, near: Any, state: Any) -> int:
+               obj_types: Any, obj_x: Any, obj_y: Any, obj_act: Any, obj_count: Any, act_total: Any, d_min: float,
+               d_max: float, v: Any, limit: float, pairings: int, start: int, given: Any, order: Any, best: Any,
+               paired: Any, near: Any, state: Any) -> int:
     """The score-mode loop of ``level._Bounded.run`` (its Python form, ``_Bounded.run_python``, step by step).
 
     Candidates are taken by falling ``bound``, in the order a first call (``start`` 0) writes into ``order``, from
@@ -739,6 +739,7 @@ def _score_run(weights: Any, rows: Any, bound: Any, gain_top: Any, norms: Any, g
         moved[shift_k[j]] = j
     want = best.shape[0]
     n_in = in_types.shape[0]
+    with_objects = n_in > 0
     width = obj_types.shape[1]
     st_poses = np.zeros((max(width, 1), 3), np.float64)
     seen = np.empty((n_in, 3), np.float64)
@@ -761,7 +762,7 @@ def _score_run(weights: Any, rows: Any, bound: Any, gain_top: Any, norms: Any, g
             tighter = mk + gain_top[k] * (1.0 - mk) + 1e-9 if with_objects else mk
         else:
             mk = m_of[k]
-            tighter = 2.0
+            tighter = 2.0  # above any m': evaluated exactly (``level._UNBOUNDED``)
         if full and tighter < best[kept - 1, 3]:
             continue
         got = -1
@@ -1334,9 +1335,8 @@ _pick_k = numba.njit(
 )(_align_pick)
 _score_k = numba.njit(
     _int(_f32_3d, _i64_1d, _f64_1d, _f64_1d, _f64_1d, _f32_2d, _i64_2d, _real, _i64_1d, _f64_2d, _i64_1d, _f64_2any,
-         _i64_1d, _i64_2d, _f64_1d, _i64_2d, _f64_2d, _f64_2d, _f64_2d, _i64_1d, _f64_1d, numba.boolean, _real, _real,
-         _f64_1d, _real, _int, _int, _f64_1d, _i64_1d, _f64_2d, numba.types.Array(numba.int64, 3, "C"), _f64_2d,
-         _i64_1d),
+         _i64_1d, _i64_2d, _f64_1d, _i64_2d, _f64_2d, _f64_2d, _f64_2d, _i64_1d, _f64_1d, _real, _real, _f64_1d, _real,
+         _int, _int, _f64_1d, _i64_1d, _f64_2d, numba.types.Array(numba.int64, 3, "C"), _f64_2d, _i64_1d),
     **_OPTS,
 )(_score_run)
 _types_k = numba.njit(numba.void(_f64_2d, _f64_2d, _f64_1d, _i64_1d, _i64_1d, _f64_1d, _real, _f64_2d),
@@ -1587,9 +1587,9 @@ def score_run(weights: npt.NDArray[np.float32], rows: npt.NDArray[np.int64], bou
     c = np.ascontiguousarray
     got: int = _score_k(weights, rows, c(bound), c(gain_top), c(norms), grid, runs, float(norm), known_k, known,
                         c(in_types, np.int64), in_poses, shift_k, shifts, c(share), level.obj_types, level.obj_x,
-                        level.obj_y, level.obj_act, level.obj_count, level.act_total, in_types.shape[0] > 0,
-                        float(d_min), float(d_max), np.asarray(ras_weights, np.float64), float(limit), PAIRINGS_LIMIT,
-                        int(start), given, order, best, paired, near, state)
+                        level.obj_y, level.obj_act, level.obj_count, level.act_total, float(d_min), float(d_max),
+                        np.asarray(ras_weights, np.float64), float(limit), PAIRINGS_LIMIT, int(start), given, order,
+                        best, paired, near, state)
     return got
 
 
