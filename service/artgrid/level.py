@@ -31,7 +31,7 @@ import heapq
 import math
 import mmap
 import sys
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -64,6 +64,18 @@ N_ALIGNED_CHILDREN = 1
 # Whether a bounded score-mode search runs its loop as one compiled call (``_Bounded.run_compiled``); off only to
 # check it against its Python form and to time that beside it (``artgrid bench core``'s python-loop row).
 COMPILED_RUN = True
+
+
+@contextlib.contextmanager
+def python_loop() -> Iterator[None]:
+    """Within the block, bounded score-mode searches run their loop in Python (see :data:`COMPILED_RUN`)."""
+    global COMPILED_RUN
+    before, COMPILED_RUN = COMPILED_RUN, False
+    try:
+        yield
+    finally:
+        COMPILED_RUN = before
+
 # What :meth:`Level.copy_rows` copies row by row: arrays indexed by row first, lists with one item per row (an
 # MTO's arrays and a children list are copied, the other items are immutable). Any other attribute is copied
 # whole.

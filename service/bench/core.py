@@ -151,13 +151,10 @@ def _times(fn: Callable[..., Any], items: Sequence[Any], star: bool = False) -> 
 
 
 def _python_loop(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """``fn`` called with the bounded search's score loop in Python (see ``level.COMPILED_RUN``)."""
+    """``fn`` called with the bounded search's score loop in Python (``level.python_loop``)."""
     def call(*args: Any) -> Any:
-        level.COMPILED_RUN = False
-        try:
+        with level.python_loop():
             return fn(*args)
-        finally:
-            level.COMPILED_RUN = True
     return call
 
 

@@ -1,9 +1,10 @@
 """The bounded search's compiled score-mode loop (``_Bounded.run_compiled``) against its Python form.
 
-Both take the candidates in the order of their m' bounds (ties by row, rows in any order), read and score them
-exactly until no further one can enter the reported places, and must report the same candidates with the same
-floats. Where a candidate's per-type pairing is ambiguous the compiled loop hands it back to the general
-assignment and goes on; the pairs it keeps on the input must be the assignment's own.
+Both take the candidates in the order of their m' bounds (rows in any order; the Python loop breaks ties by row,
+the compiled one takes them in candidate order), read and score them exactly until no further one can enter the
+reported places, and must report the same candidates with the same floats. Where a candidate's per-type pairing
+is ambiguous the compiled loop hands it back to the general assignment and goes on; the pairs it keeps on the input
+must be the assignment's own.
 """
 
 from __future__ import annotations
@@ -26,15 +27,6 @@ from service.artgrid.quantize import quantize
 from service.artgrid.resonance import support_box
 
 SHAPE = (30, 26)
-
-
-@contextmanager
-def python_loop() -> Iterator[None]:
-    level.COMPILED_RUN = False
-    try:
-        yield
-    finally:
-        level.COMPILED_RUN = True
 
 
 @contextmanager
@@ -100,7 +92,7 @@ def _compare(stored: list[tuple[int, list[tuple[int, float, float]], float]], ro
         return _Bounded(lv, idx, grid, box, norm, objects, cfg, "score", 0.001).run(window), objects
 
     got, objects = search()
-    with python_loop():
+    with level.python_loop():
         expect, _ = search()
     assert got == expect
     for s in got.ranked:
@@ -171,7 +163,7 @@ def test_networks_with_either_loop_learn_and_recognize_alike(seed: int, registra
     stream = _twins_stream(seed, 30)
     with counted_fallbacks() as fallbacks:
         fast_results = [(fast.learn(g, o), fast.recognize(g, o)) for g, o in stream]
-    with python_loop():
+    with level.python_loop():
         reference_results = [(reference.learn(g, o), reference.recognize(g, o)) for g, o in stream]
     assert fast_results == reference_results
     assert_same_state(fast.state_dict(), reference.state_dict())
