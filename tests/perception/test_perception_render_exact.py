@@ -60,7 +60,7 @@ def test_render_equals_the_whole_canvas_rendering(
 
 
 @settings(max_examples=150, deadline=None)
-@given(objects=_scenes(), factor=st.sampled_from([2, 4, 8]), shape=_shapes)
+@given(objects=_scenes(), factor=st.sampled_from([2, 3, 4, 6, 8]), shape=_shapes)
 def test_coverage_patch_equals_the_whole_canvas_patch(
     objects: list[tuple[int, float, float, float, float]], factor: int, shape: tuple[int, int]
 ) -> None:
