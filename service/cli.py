@@ -312,7 +312,7 @@ def _run_server(settings: Settings, rest: socket.socket) -> int:
     import uvicorn
 
     from service.api.app import create_app
-    from service.api.server import guarded_protocol, raise_open_file_limit
+    from service.api.server import EVENT_LOOP, guarded_protocol, raise_open_file_limit
 
     logging.basicConfig(level=settings.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     app = create_app(settings)
@@ -340,6 +340,7 @@ def _run_server(settings: Settings, rest: socket.socket) -> int:
             log_level=settings.log_level,
             access_log=False,
             timeout_graceful_shutdown=5,
+            loop=EVENT_LOOP,
             http=guarded_protocol(
                 max_connections=settings.max_connections, max_client_connections=settings.max_client_connections,
                 header_timeout=settings.header_timeout,

@@ -25,22 +25,53 @@ broken upstream instead of it. Any other close (after a complete request, an idl
 
 The request body's own deadline (``--body-timeout``, answered 408) is the ASGI middleware's:
 :class:`service.api.limits.BodyLimitMiddleware`.
+
+The service runs on uvloop's event loop where it is installed (a dependency except on Windows; :data:`EVENT_LOOP`),
+asyncio's otherwise. Measured with the same code and memory, two servers side by side and their rounds alternated
+(100 Ga2 categories, two recognize workers): 968 recognize puts/s over Zenoh against 907 on asyncio's loop, and one
+client's REST recognize and Zenoh get 0.06 ms sooner (4.19 against 4.25 ms, 3.23 against 3.30 ms in a slow moment).
+The loop's own work (callbacks, futures, the pipes of the recognize workers, the self-pipe Zenoh's threads wake it
+with) runs in compiled code there.
 """
 
 from __future__ import annotations
 
 import asyncio
+import importlib.util
 import logging
 import resource
 import time
 from collections import Counter
-from typing import Any
+from collections.abc import Callable, Coroutine
+from typing import Any, TypeVar
 
 from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
 
 __all__ = [
-    "LINGER_BYTES", "LINGER_SECONDS", "MAX_HEADER_BYTES", "RefusalLog", "guarded_protocol", "raise_open_file_limit",
+    "EVENT_LOOP", "LINGER_BYTES", "LINGER_SECONDS", "MAX_HEADER_BYTES", "RefusalLog", "guarded_protocol",
+    "raise_open_file_limit", "run_on_service_loop",
 ]
+
+#: The event loop the service runs on (uvicorn's ``loop`` setting): uvloop's where it is installed.
+EVENT_LOOP = "uvloop" if importlib.util.find_spec("uvloop") is not None else "asyncio"
+
+_T = TypeVar("_T")
+
+
+def _new_loop() -> asyncio.AbstractEventLoop:
+    if EVENT_LOOP == "uvloop":
+        import uvloop
+
+        return uvloop.new_event_loop()
+    return asyncio.new_event_loop()
+
+
+def run_on_service_loop(main: Coroutine[Any, Any, _T]) -> _T:
+    """``asyncio.run(main)`` on the kind of event loop the service runs on (the benches' in-process hub, timed
+    beside the server, runs on the same loop)."""
+    factory: Callable[[], asyncio.AbstractEventLoop] = _new_loop
+    with asyncio.Runner(loop_factory=factory) as runner:
+        return runner.run(main)
 
 #: The request line and headers of one request may take this many bytes at most (h11's default bound).
 MAX_HEADER_BYTES = 16 * 1024

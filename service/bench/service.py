@@ -512,7 +512,9 @@ def main(argv: list[str]) -> int:
         proc = None
 
         # In process: the same recognitions, and the learn observations in the same order as the server saw.
-        local_fig = asyncio.run(_in_process(local, recognize, learn_all))
+        from service.api.server import run_on_service_loop
+
+        local_fig = run_on_service_loop(_in_process(local, recognize, learn_all))
     finally:
         if proc is not None and proc.poll() is None:
             proc.kill()

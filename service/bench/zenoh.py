@@ -28,7 +28,6 @@ recognize without any service at all.
 
 from __future__ import annotations
 
-import asyncio
 import json
 import os
 import pickle
@@ -157,6 +156,7 @@ def _core_latency(
     times of ``probes``, and the memory's (Ga1, Ga2) categories. The network's state is written to ``state_path``
     (for :func:`_floor`)."""
     import schemas
+    from service.api.server import run_on_service_loop
     from service.core.hub import CellHub
     from service.settings import Settings
 
@@ -183,7 +183,7 @@ def _core_latency(
         finally:
             await hub.close()
 
-    return asyncio.run(run())
+    return run_on_service_loop(run())
 
 
 def _bare_network(net: Any) -> Callable[[list[dict[str, Any]]], None]:
