@@ -31,18 +31,19 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, cast, get_args
 
+import numba
 import numpy as np
 
 from schemas.files import load_structured
 from schemas.parts import PART_TYPES, Shape
 from service.perception.errors import CatalogError, UnknownObjectType
 
-__all__ = ["SHAPES", "Catalog", "ObjectType", "Shape"]
+__all__ = ["SHAPES", "Catalog", "ObjectType", "Shape", "placed_footprints"]
 
 SHAPES: tuple[Shape, ...] = get_args(Shape)
 
@@ -148,6 +149,56 @@ class ObjectType:
 
 #: Polygons of at most this many vertices are turned on plain floats (:meth:`ObjectType.footprint`).
 _SHORT = 8
+
+
+def _place(local: Any, starts: Any, poses: Any, out: Any) -> None:
+    # Polygon k's local vertices ``local[starts[k]:starts[k + 1]]`` placed at ``poses[k] = (cos, sin, x, y,
+    # scale)`` into ``out``: the operations of :meth:`ObjectType.footprint` in its order (each product and sum
+    # rounded once, no fused multiply-adds), so every vertex comes out bit for bit as that method gives it.
+    for k in range(starts.shape[0] - 1):
+        c = poses[k, 0]
+        s = poses[k, 1]
+        x = poses[k, 2]
+        y = poses[k, 3]
+        scale = poses[k, 4]
+        for i in range(starts[k], starts[k + 1]):
+            px = local[i, 0] * scale
+            py = local[i, 1] * scale
+            out[i, 0] = (px * c + py * s) + x
+            out[i, 1] = ((-px) * s + py * c) + y
+
+
+_place_k = numba.njit(
+    numba.void(numba.float64[:, ::1], numba.int64[::1], numba.float64[:, ::1], numba.float64[:, ::1]),
+    nogil=True, cache=True, boundscheck=False,
+)(_place)
+
+
+def placed_footprints(placed: Sequence[tuple[ObjectType, float, float, float, float]]
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """The footprints of several ``(type, x, y, rotation, scale)`` in one array of vertices ``(N, 2)``, polygon
+    ``k`` in rows ``starts[k]:starts[k + 1]``: each polygon bit for bit :meth:`ObjectType.footprint` of its pose,
+    in one compiled pass (the grid renderer's form: about 5 us a block as separate arrays).
+
+    Returns
+    -------
+    vertices, starts
+        ``float64`` ``(N, 2)`` and ``int64`` ``(len(placed) + 1,)``.
+    """
+    locals_ = []
+    poses = np.empty((len(placed), 5), np.float64)
+    for k, (t, x, y, rotation, scale) in enumerate(placed):
+        locals_.append(_local_polygon(t.shape, t.size))
+        r = math.radians(rotation)
+        poses[k] = (math.cos(r), math.sin(r), x, y, scale)
+    starts = np.zeros(len(placed) + 1, np.int64)
+    if not locals_:
+        return np.zeros((0, 2), np.float64), starts
+    np.cumsum([len(v) for v in locals_], out=starts[1:])
+    local = np.concatenate(locals_)
+    out = np.empty_like(local)
+    _place_k(local, starts, poses, out)
+    return out, starts
 
 
 @functools.lru_cache(maxsize=256)

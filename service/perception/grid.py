@@ -13,10 +13,10 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from service.perception.catalog import Catalog
+from service.perception.catalog import Catalog, placed_footprints
 from service.perception.errors import InvalidObjectError
 from service.perception.objects import SceneObject, to_scene_objects
-from service.perception.raster import coverage
+from service.perception.raster import coverage_vertices
 
 __all__ = ["GRID_SIZE", "footprints", "render"]
 
@@ -75,4 +75,7 @@ def render(
     (400.0, 1.0, 0.0)
     """
     shape = _grid_shape(size)
-    return coverage(footprints(objects, catalog), shape)
+    cat = catalog or Catalog.default()
+    scene: list[SceneObject] = to_scene_objects(objects, cat)
+    verts, starts = placed_footprints([(cat[o.type], o.x, o.y, o.rotation, o.scale) for o in scene])
+    return coverage_vertices(verts, starts, shape)

@@ -25,7 +25,7 @@ import cv2
 import numba
 import numpy as np
 
-__all__ = ["coverage", "coverage_patch", "inset"]
+__all__ = ["coverage", "coverage_patch", "coverage_vertices", "inset"]
 
 _SHIFT = 8  # fractional bits of the fixed-point vertex coordinates
 _FAR = 1 << 62  # beyond any fixed-point vertex (int32)
@@ -161,13 +161,13 @@ _fixed_k = numba.njit(
 )(_fixed_points)
 
 
-def _fixed_all(polygons: list[np.ndarray], verts: np.ndarray, starts: np.ndarray, factor: int,
-               origin: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, dict[int, np.ndarray]]:
+def _fixed_all(verts: np.ndarray, starts: np.ndarray, factor: int, origin: tuple[int, int]
+               ) -> tuple[np.ndarray, np.ndarray, dict[int, np.ndarray]]:
     # :func:`_fixed` of every polygon (``verts[starts[k]:starts[k + 1]]``): the fixed-point vertices (N, 2) of the
     # polygons the compiled `_fixed_points` takes (bit for bit `_fixed`), each polygon's box of its fixed-point
     # vertices (x0, y0, x1, y1), and `_fixed` itself for the polygons that kernel leaves out (by index: their
     # vertices can be fewer, `inset` drops degenerate edges).
-    k_all = len(polygons)
+    k_all = starts.shape[0] - 1
     out = np.empty(verts.shape, np.int32)
     boxes = np.empty((k_all, 4), np.int64)
     ok = np.empty(k_all, np.int64)
@@ -176,7 +176,7 @@ def _fixed_all(polygons: list[np.ndarray], verts: np.ndarray, starts: np.ndarray
     flags = ok.tolist()
     if 0 in flags:
         for k in [k for k, good in enumerate(flags) if not good]:
-            pts = _fixed(polygons[k], factor, origin)
+            pts = _fixed(verts[starts[k] : starts[k + 1]], factor, origin)
             q = pts.reshape(-1, 2)
             boxes[k, :2] = q.min(axis=0)
             boxes[k, 2:] = q.max(axis=0)
@@ -355,9 +355,15 @@ def coverage(
     numpy.ndarray
         ``float32`` array of shape ``shape`` with values in ``[0, 1]``.
     """
+    return coverage_vertices(*_vertices(polygons), shape, factor)
+
+
+def coverage_vertices(verts: np.ndarray, starts: np.ndarray, shape: tuple[int, int], factor: int = 8) -> np.ndarray:
+    """:func:`coverage` of the polygons ``verts[starts[k]:starts[k + 1]]`` (``float64`` ``(N, 2)``, ``int64``
+    ``(K + 1,)``; :func:`service.perception.catalog.placed_footprints` gives them in this form)."""
     h, w = shape
     out = np.zeros((h, w), dtype=np.float32)
-    small, (y0, x0) = _covered(polygons, shape, factor)
+    small, (y0, x0) = _covered(verts, starts, shape, factor)
     if small is not None:
         # The patch's cells scaled straight into their place (the same float32 products as coverage_patch's).
         np.multiply(small, _SCALE, out=out[y0 : y0 + small.shape[0], x0 : x0 + small.shape[1]])
@@ -374,21 +380,28 @@ def coverage_patch(
     Returns the ``float32`` patch and its top-left ``(row, column)``; the patch is empty when
     nothing falls inside the raster.
     """
-    small, origin = _covered(polygons, shape, factor)
+    small, origin = _covered(*_vertices(polygons), shape, factor)
     if small is None:
         return np.zeros((0, 0), dtype=np.float32), (0, 0)
     return small.astype(np.float32) * _SCALE, origin
 
 
-def _covered(polygons: Sequence[np.ndarray], shape: tuple[int, int], factor: int
+def _vertices(polygons: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    # The polygons as one float64 array of vertices (N, 2) and each one's first row (and the end).
+    if not polygons:
+        return np.zeros((0, 2), np.float64), np.zeros(1, np.int64)
+    polys = [np.asarray(p, dtype=np.float64) for p in polygons]
+    starts = np.array([0, *itertools.accumulate(len(p) for p in polys)], np.int64)
+    return np.ascontiguousarray(np.concatenate(polys).reshape(-1, 2)), starts
+
+
+def _covered(verts: np.ndarray, starts: np.ndarray, shape: tuple[int, int], factor: int
              ) -> tuple[np.ndarray | None, tuple[int, int]]:
     # The patch of :func:`coverage_patch` in 255ths (uint8) and its corner; None when nothing falls inside.
     h, w = shape
-    if not polygons:
+    n = starts.shape[0] - 1
+    if n == 0:
         return None, (0, 0)
-    polys = [np.asarray(p, dtype=np.float64) for p in polygons]
-    starts = np.array([0, *itertools.accumulate(len(p) for p in polys)], np.int64)
-    verts = np.ascontiguousarray(np.concatenate(polys).reshape(-1, 2))
     # Only the bounding box of all polygons is drawn finely; the rest of the raster stays zero.
     canvas = np.empty(4, np.int64)
     if not _box_k(verts, w, h, canvas):
@@ -397,8 +410,7 @@ def _covered(polygons: Sequence[np.ndarray], shape: tuple[int, int], factor: int
     if x1 <= x0 or y1 <= y0:
         return None, (0, 0)
     shape_cells = (y1 - y0, x1 - x0)
-    fixed, boxes, alone = _fixed_all(polys, verts, starts, factor, (x0, y0))
-    n = len(polys)
+    fixed, boxes, alone = _fixed_all(verts, starts, factor, (x0, y0))
     cells = np.empty((n, 4), np.int64)
     order = np.empty(n, np.int64)
     spans = np.empty((n, 6), np.int64)

@@ -4,8 +4,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from service.perception import Catalog, CatalogError, UnknownObjectType
+from service.perception.catalog import placed_footprints
 
 
 def test_default_catalog_has_the_four_blocks_of_the_design() -> None:
@@ -143,3 +146,24 @@ def test_bad_catalog_files_are_named(tmp_path: Path, text: str, fragment: str) -
 def test_missing_catalog_file(tmp_path: Path) -> None:
     with pytest.raises(CatalogError, match="cannot read catalog file"):
         Catalog.from_file(tmp_path / "nope.yaml")
+
+
+_pose = st.tuples(
+    st.sampled_from(list(Catalog.default().ids)),
+    st.floats(-1e4, 1e4, allow_nan=False), st.floats(-1e4, 1e4, allow_nan=False),
+    st.floats(-1e5, 1e5, allow_nan=False), st.floats(0.05, 20.0),
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(poses=st.lists(_pose, max_size=12))
+def test_placed_footprints_are_each_types_footprint_bit_for_bit(
+    poses: list[tuple[int, float, float, float, float]],
+) -> None:
+    cat = Catalog.default()
+    verts, starts = placed_footprints([(cat[t], x, y, r, s) for t, x, y, r, s in poses])
+    assert starts.tolist()[0] == 0 and len(starts) == len(poses) + 1 and verts.shape == (int(starts[-1]), 2)
+    for k, (t, x, y, r, s) in enumerate(poses):
+        want = cat[t].footprint(x, y, r, s)
+        got = verts[starts[k] : starts[k + 1]]
+        assert got.dtype == want.dtype and np.array_equal(got, want)
