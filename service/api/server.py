@@ -42,7 +42,7 @@ import logging
 import resource
 import time
 from collections import Counter
-from collections.abc import Callable, Coroutine
+from collections.abc import Coroutine
 from typing import Any, TypeVar
 
 from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
@@ -69,8 +69,7 @@ def _new_loop() -> asyncio.AbstractEventLoop:
 def run_on_service_loop(main: Coroutine[Any, Any, _T]) -> _T:
     """``asyncio.run(main)`` on the kind of event loop the service runs on (the benches' in-process hub, timed
     beside the server, runs on the same loop)."""
-    factory: Callable[[], asyncio.AbstractEventLoop] = _new_loop
-    with asyncio.Runner(loop_factory=factory) as runner:
+    with asyncio.Runner(loop_factory=_new_loop) as runner:
         return runner.run(main)
 
 #: The request line and headers of one request may take this many bytes at most (h11's default bound).

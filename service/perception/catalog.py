@@ -178,7 +178,7 @@ def placed_footprints(placed: Sequence[tuple[ObjectType, float, float, float, fl
                       ) -> tuple[np.ndarray, np.ndarray]:
     """The footprints of several ``(type, x, y, rotation, scale)`` in one array of vertices ``(N, 2)``, polygon
     ``k`` in rows ``starts[k]:starts[k + 1]``: each polygon bit for bit :meth:`ObjectType.footprint` of its pose,
-    in one compiled pass (the grid renderer's form: about 5 us a block as separate arrays).
+    in one compiled pass (the grid renderer's input; that method takes about 5 us a block, one array each).
 
     Returns
     -------

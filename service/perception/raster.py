@@ -189,11 +189,12 @@ def _layout(boxes: Any, factor: int, h: int, w: int, fixed: Any, starts: Any, ce
     # Each polygon's cells (row0, col0, row1, col1) from the box of its fixed-point vertices (x0, y0, x1, y1):
     # fillPoly sets no pixel outside that box, and one cell of margin on each side covers the rounding; clipped to
     # the canvas (h, w). Then the polygons with a non-empty cell box grouped into chains of overlapping boxes
-    # (union-find, as `_clusters` of the reference groups them): ``order`` lists the polygons cluster by cluster,
+    # (union-find, each chain's root its first polygon): ``order`` lists the polygons cluster by cluster,
     # each cluster's in input order and the clusters by their first polygon, ``spans[g] = (first, end, row0, col0,
     # row1, col1)`` cluster g's slice of ``order`` and the box of its polygons' cells, and ``moved`` the fixed-point
     # vertices of each polygon less its cluster's corner (whole fine pixels, as fillPoly draws them on the
-    # cluster's own canvas). Returns the clusters' count.
+    # cluster's own canvas; the rows of a polygon `_fixed_points` left out are not read). Returns the clusters'
+    # count.
     n = boxes.shape[0]
     root = np.empty(n, np.int64)
     for k in range(n):
