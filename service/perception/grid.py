@@ -18,7 +18,7 @@ from service.perception.errors import InvalidObjectError
 from service.perception.objects import SceneObject, to_scene_objects
 from service.perception.raster import coverage_vertices
 
-__all__ = ["GRID_SIZE", "footprints", "render"]
+__all__ = ["GRID_SIZE", "render"]
 
 GRID_SIZE = 200
 _MAX_GRID = 4096
@@ -36,13 +36,6 @@ def _grid_shape(size: int | tuple[int, int]) -> tuple[int, int]:
     if not (0 < h <= _MAX_GRID and 0 < w <= _MAX_GRID):
         raise InvalidObjectError(f"grid size must be 1..{_MAX_GRID} per side, got {size!r}")
     return h, w
-
-
-def footprints(objects: Iterable[object], catalog: Catalog | None = None) -> list[np.ndarray]:
-    """Footprint polygons ``(N, 2)`` in workspace units, one per object, in input order."""
-    cat = catalog or Catalog.default()
-    scene: list[SceneObject] = to_scene_objects(objects, cat)
-    return [cat[o.type].footprint(o.x, o.y, o.rotation, o.scale) for o in scene]
 
 
 def render(
