@@ -13,7 +13,7 @@ from servers import ServiceProcess
 
 from service.api.server import EVENT_LOOP, run_on_service_loop
 
-pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="uvloop is a dependency on Linux")
+pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/<pid>/maps")
 
 
 def test_the_served_process_runs_uvloop(tmp_path: Path) -> None:
@@ -22,7 +22,7 @@ def test_the_served_process_runs_uvloop(tmp_path: Path) -> None:
         assert svc.process is not None
         r = httpx.post(f"{svc.url}/observe", json={"cell": "c", "mode": "recognize",
                                                     "objects": [{"type": "cube", "x": 100, "y": 100}]})
-        assert r.status_code in (200, 404), r.text  # served (a cell nobody taught may be unknown)
+        assert r.status_code == 404 and r.json()["error"] == "cell_not_found", r.text  # served: nobody taught "c"
         maps = Path(f"/proc/{svc.process.pid}/maps").read_text()
     # uvicorn loads the loop's compiled module only when it runs on it.
     assert any("uvloop" in line and line.rstrip().endswith(".so") for line in maps.splitlines())
