@@ -106,6 +106,34 @@ def test_nonzero_box_is_the_numpy_support_box(grid: np.ndarray, r: int, c: int) 
         assert kernels.nonzero_box(g) == _reference_box(g)
 
 
+def _runs_reference(grid: np.ndarray, box: tuple[int, int, int, int]) -> list[list[int]]:
+    """The maximal runs of nonzero cells of each row of ``box``, from numpy's flags: (row, first, end)."""
+    r0, r1, c0, c1 = box
+    out: list[list[int]] = []
+    for r in range(r0, r1):
+        flags = np.concatenate(([False], grid[r, c0:c1] != 0, [False]))
+        edges = np.flatnonzero(flags[1:] != flags[:-1]).reshape(-1, 2)
+        out += [[r, c0 + int(a), c0 + int(b)] for a, b in edges]
+    return out
+
+
+@settings(max_examples=400, deadline=None)
+@given(hnp.arrays(np.float32, st.tuples(st.integers(1, 12), st.integers(1, 40)),
+                  elements=st.sampled_from([0.0, -0.0, 2.0**-24, 0.5, 1.0, np.nan])), st.data())
+def test_spans_are_the_maximal_nonzero_runs_of_the_box(grid: np.ndarray, data: st.DataObject) -> None:
+    # Rows up to 40 wide, any box in the grid: runs that cross or end on the 8-cell words the kernel reads, -0.0
+    # taken as zero, NaN as nonzero.
+    rows, cols = grid.shape
+    r0 = data.draw(st.integers(0, rows))
+    r1 = data.draw(st.integers(r0, rows))
+    c0 = data.draw(st.integers(0, cols))
+    c1 = data.draw(st.integers(c0, cols))
+    box = (r0, r1, c0, c1)
+    got = kernels.spans(np.ascontiguousarray(grid), box)
+    assert got.dtype == np.int64 and got.shape[1:] == (3,)
+    assert got.tolist() == _runs_reference(grid, box)
+
+
 @given(st.lists(st.tuples(st.integers(-5, 500), st.floats(allow_nan=True, allow_infinity=True),
                           st.floats(-1e3, 1e3), st.floats(-720, 720)), max_size=8))
 def test_plain_tuples_parse_as_the_general_path_parses_them(objects: list[tuple[int, float, float, float]]) -> None:

@@ -376,6 +376,35 @@ def test_compiled_shadow_equals_the_cv2_dilations_bit_for_bit(grid: np.ndarray,
         np.testing.assert_array_equal(shadowed.view(np.uint32), _shadow_by_cv2(grid, alpha, lmax, k).view(np.uint32))
 
 
+@settings(max_examples=60, deadline=None)
+@given(arrays(np.float32, st.tuples(st.integers(1, 40), st.integers(1, 40)),
+              elements=st.one_of(st.just(0.0), st.floats(0, 1, width=32))),
+       st.data(),
+       st.lists(st.tuples(st.floats(0, 1), st.integers(1, 11), st.sampled_from([1, 2])), min_size=1, max_size=3))
+def test_compiled_shadow_of_a_small_support_equals_the_cv2_dilations_bit_for_bit(
+        grid: np.ndarray, data: st.DataObject, specs: list[tuple[float, int, int]]) -> None:
+    # The activity kept to a box inside the grid (with -0.0 cells around it, or +0.0): the transforms are made on a
+    # window of that box grown by the halo's reach; what lies beyond must be what the whole-grid dilations give.
+    from service.artgrid.resonance import support_box
+    from service.artgrid.shadow import shadow_levels
+
+    rows, cols = grid.shape
+    r0 = data.draw(st.integers(0, rows - 1))
+    r1 = data.draw(st.integers(r0 + 1, rows))
+    c0 = data.draw(st.integers(0, cols - 1))
+    c1 = data.draw(st.integers(c0 + 1, cols))
+    small = np.full_like(grid, -0.0) if data.draw(st.booleans()) else np.zeros_like(grid)
+    small[r0:r1, c0:c1] = quantize(grid[r0:r1, c0:c1])
+    box = support_box(small)
+    assume(box is not None)
+    together = shadow_transforms(small, specs)
+    levels = shadow_levels(small, specs, box)
+    for (alpha, lmax, k), (shadowed, _), (got, _, _) in zip(specs, together, levels, strict=True):
+        expected = _shadow_by_cv2(np.where(small == 0, np.float32(0), small), alpha, lmax, k).view(np.uint32)
+        np.testing.assert_array_equal(shadowed.view(np.uint32), expected)
+        np.testing.assert_array_equal(got.view(np.uint32), expected)
+
+
 @settings(max_examples=40, deadline=None)
 @given(arrays(np.float32, st.tuples(st.integers(1, 30), st.integers(1, 30)),
               elements=st.one_of(st.just(0.0), st.floats(0, 1, width=32))),
