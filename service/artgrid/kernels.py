@@ -1706,7 +1706,7 @@ def type_bounds(level: Any, rows: npt.NDArray[np.int64], type_counts: tuple[npt.
     ``type_counts`` is the input's ``np.unique(types, return_counts=True)``; it must count at least one object.
     """
     kinds, counts = type_counts
-    n = float(counts.sum())
+    n = float(sum(counts.tolist()))  # a handful of counts: a Python sum (exact, integers) without numpy's dispatch
     if n <= 0:
         raise ValueError("type_bounds needs at least one input object")
     cols = np.array([level.type_cols.get(int(t), -1) for t in kinds.tolist()], np.int64)

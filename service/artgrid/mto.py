@@ -26,7 +26,8 @@ from scipy.optimize import linear_sum_assignment
 
 from . import kernels
 
-__all__ = ["MTO", "MTOEntry", "Objects", "assign", "keep_pairs", "kept_pairs", "learn_mto", "learn_mto_reference"]
+__all__ = ["MTO", "MTOEntry", "Objects", "assign", "keep_pairs", "kept_pairs", "learn_mto", "learn_mto_reference",
+           "moved_by"]
 
 
 @dataclass(frozen=True)
@@ -42,6 +43,15 @@ class MTOEntry:
 
 #: Most objects :meth:`Objects.type_counts` counts in plain Python.
 _TALLY = 64
+
+
+def moved_by(dx: float, dy: float) -> npt.NDArray[np.float64]:
+    """The row a (N, 3) array of poses is added to, to move x by ``dx`` and y by ``dy``: ``(dx, dy, -0.0)``.
+
+    x and y are the two column additions; a rotation plus -0.0 is the same rotation bit for bit (-0.0 is the
+    identity of IEEE addition, +0.0 + -0.0 = +0.0 included), so one addition over whole rows, cheaper than two
+    column additions into a copy, moves the objects without touching their rotations."""
+    return np.array((dx, dy, -0.0), np.float64)
 
 
 @dataclass(frozen=True)
@@ -95,9 +105,7 @@ class Objects:
         key = (dx, dy)
         out = self._moved.get(key)
         if out is None:
-            poses = self.poses.copy()
-            poses[:, :2] += (dx, dy)  # each column plus its shift, as two column additions give it
-            out = Objects(self.types, poses)  # the same types, never written
+            out = Objects(self.types, self.poses + moved_by(dx, dy))  # the same types, never written
             out._counts.extend(self._counts)  # the same types
             self._moved[key] = out
         return out

@@ -73,7 +73,7 @@ from .config import ARTgridConfig, LevelConfig
 from .inputs import InputObjects, as_grid, as_objects, as_sequence
 from .kernels import nonzero_box
 from .level import N_ALIGNED, N_ALIGNED_CHILDREN, Level, Scored, Search
-from .mto import MTO, MTOEntry, Objects
+from .mto import MTO, MTOEntry, Objects, moved_by
 from .partial import Partial, partial_match
 from .ras import adapted, mtoc_compiled
 from .registration import centroid_shift, register, shift_grid
@@ -200,7 +200,10 @@ def _registered(grid: npt.ArrayLike, objects: InputObjects, shape: tuple[int, in
     got = kernels.checked_quantize_shifted(grid, dx, dy)
     if got is None:
         return None
-    return got[0], objs.shifted(dx, dy), (float(dx), float(dy)), got[1]
+    # ``objs`` was made above and nothing else holds it: moved in place, it is what ``objs.shifted(dx, dy)`` would
+    # give (the same additions) without a second copy.
+    np.add(objs.poses, moved_by(dx, dy), out=objs.poses)
+    return got[0], objs, (float(dx), float(dy)), got[1]
 
 
 class _Frame(NamedTuple):

@@ -1,5 +1,6 @@
 """The compiled input checks equal the numpy reference bit for bit: quantising a grid (also straight into its
-registered place), its support box, the plain-float centroid and the plain-tuple path of the object parser."""
+registered place), its support box, its runs of nonzero cells, the plain-float centroid, the plain-tuple path of the
+object parser and the objects moved by a shift."""
 
 from __future__ import annotations
 
@@ -203,3 +204,20 @@ def test_plain_float_centroid_is_numpys_mean_bit_for_bit(points: list[tuple[floa
     objs = Objects(np.zeros(len(points), np.int64), np.array([(x, y, 0.0) for x, y in points], np.float64))
     got, want = centroid(objs), centroid_reference(objs)
     assert np.array(got).tobytes() == np.array(want).tobytes()  # NaN and inf included
+
+
+_pose_values = st.one_of(st.sampled_from([0.0, -0.0, 1e-300, -1e-300, 5e-324]), st.floats(-1e6, 1e6))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(_pose_values, _pose_values, _pose_values), min_size=1, max_size=9),
+       st.one_of(st.integers(-200, 200), _pose_values), st.one_of(st.integers(-200, 200), _pose_values))
+def test_shifted_objects_move_x_and_y_and_keep_each_rotation_bit_for_bit(poses: list[tuple[float, float, float]],
+                                                                         dx: float, dy: float) -> None:
+    # Rotations of -0.0 and +0.0 among them: one addition over whole rows must leave every rotation's bits alone.
+    objs = Objects(np.arange(len(poses), dtype=np.int64), np.array(poses, np.float64))
+    moved = objs.shifted(dx, dy)
+    expected = np.array([(x + dx, y + dy, r) for x, y, r in poses], np.float64)
+    assert moved.poses.tobytes() == expected.tobytes()
+    assert objs.poses.tobytes() == np.array(poses, np.float64).tobytes()  # the input is not written
+    assert objs.shifted(dx, dy) is moved
