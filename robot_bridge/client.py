@@ -116,7 +116,8 @@ class ArmClient:
             # a reader left running would tear down the new connection when its old socket ends
             await self._teardown(ArmDisconnected("replaced by a new connection"))
         try:
-            reader, writer = await asyncio.wait_for(asyncio.open_connection(self.host, self.port), self.connect_timeout)
+            async with asyncio.timeout(self.connect_timeout):
+                reader, writer = await asyncio.open_connection(self.host, self.port)
         except (OSError, TimeoutError) as exc:
             raise ArmDisconnected(f"cannot connect to arm at {self.host}:{self.port}: {exc}") from None
         self._conn, self._writer, self._lost, self._waiters = Connection(Role.CLIENT), writer, None, {}
@@ -166,7 +167,8 @@ class ArmClient:
         try:
             while True:
                 try:
-                    data = await asyncio.wait_for(reader.read(4096), self.idle_timeout)
+                    async with asyncio.timeout(self.idle_timeout):
+                        data = await reader.read(4096)
                 except TimeoutError:
                     raise ArmDisconnected(f"arm silent for {self.idle_timeout} s (no heartbeat)") from None
                 events = conn.receive_eof() if not data else conn.receive_data(data)
@@ -249,15 +251,19 @@ class ArmClient:
         except (OSError, RuntimeError) as exc:
             await self._teardown(ArmDisconnected(f"connection to arm lost while sending: {exc}"))
             raise ArmDisconnected(str(exc)) from None
+        # asyncio.timeout, not wait_for: Python 3.11's wait_for returns the answer and drops a cancellation that
+        # arrives in the loop iteration the answer does (a bridge cancelled just as a DONE came in went on building).
         try:
-            first = await asyncio.wait_for(asyncio.shield(waiter.ack), self.ack_timeout)
+            async with asyncio.timeout(self.ack_timeout):
+                first = await asyncio.shield(waiter.ack)
         except TimeoutError:
             raise ArmTimeout(f"no ACK for {seq} {verb} within {self.ack_timeout:g} s") from None
         if first.kind == "ERR":
             raise ArmCommandError(first)
         limit = self.done_timeout if done_timeout is None else done_timeout
         try:
-            final = await asyncio.wait_for(asyncio.shield(waiter.done), limit)
+            async with asyncio.timeout(limit):
+                final = await asyncio.shield(waiter.done)
         except TimeoutError:
             raise ArmTimeout(f"no DONE for {seq} {verb} within {limit:g} s") from None
         if final.kind == "ERR":

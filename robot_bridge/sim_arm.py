@@ -338,8 +338,9 @@ class SimArm:
         motion = _Motion(start, target, loop.time(), sim_seconds / self.time_scale)
         self._motion = motion
         try:
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(motion.stop.wait(), motion.duration)
+            with contextlib.suppress(TimeoutError):  # asyncio.timeout: see ArmClient.request on wait_for
+                async with asyncio.timeout(motion.duration):
+                    await motion.stop.wait()
         finally:
             now = loop.time()
             self._pose = motion.target if not motion.stop.is_set() else motion.at(now)
@@ -518,7 +519,8 @@ class SimArmServer:
         async def pump_notices() -> None:
             while True:
                 try:
-                    notice = await asyncio.wait_for(notices.get(), self.hb_interval)
+                    async with asyncio.timeout(self.hb_interval):
+                        notice = await notices.get()
                 except TimeoutError:
                     notice = Notice("HB", params={"t": format_number(self.arm.sim_time)})
                 send(conn.send_notice(notice))

@@ -289,3 +289,26 @@ def test_a_verb_without_a_handler_is_answered_unknown_not_timed_out() -> None:
             writer.close()
 
     asyncio.run(main())
+
+
+def test_a_request_cancelled_as_its_answer_arrives_is_cancelled() -> None:
+    # The cancellation and the DONE land in one loop iteration (the cancel is asked for while the DONE is being
+    # dispatched): the request must still raise CancelledError. Python 3.11's asyncio.wait_for returned the answer
+    # there and dropped the cancellation, so a bridge cancelled at that moment went on with the build.
+    async def main() -> str:
+        async with SimArmServer(SimArm(time_scale=50), port=0, hb_interval=5) as srv:
+            jobs: list[asyncio.Task[object]] = []
+
+            def on_line(direction: str, line: str) -> None:
+                if direction == "recv" and " DONE" in line and jobs:
+                    jobs[0].cancel()
+
+            async with ArmClient("127.0.0.1", srv.port, on_line=on_line) as c:
+                jobs.append(asyncio.create_task(c.request(Verb.STATUS)))
+                try:
+                    await jobs[0]
+                except asyncio.CancelledError:
+                    return "cancelled"
+                return "answered"
+
+    assert asyncio.run(main()) == "cancelled"

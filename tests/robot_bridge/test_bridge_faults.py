@@ -207,13 +207,15 @@ def test_cancelling_the_build_aborts_the_move_under_way(tmp_path: Path) -> None:
         arm = SimArm(_sim_parts(), time_scale=2)
         async with SimArmServer(arm, port=0, hb_interval=0.2) as srv:
             bridge = Bridge(BridgeConfig(arm_port=srv.port), log_path=log)
-            job = asyncio.create_task(bridge.execute(ORDER))
-            while not arm.moving or arm.action_count < 2:
-                await asyncio.sleep(0.005)
-            job.cancel()
-            with pytest.raises(asyncio.CancelledError):
-                await job
-            bridge.close()
+            try:
+                job = asyncio.create_task(bridge.execute(ORDER))
+                while not arm.moving or arm.action_count < 2:
+                    await asyncio.sleep(0.005)
+                job.cancel()
+                with pytest.raises(asyncio.CancelledError):
+                    await job
+            finally:
+                bridge.close()  # also when the test fails: its log file must not outlive it
 
     asyncio.run(main())
     lines = [json.loads(line)["line"] for line in log.read_text().splitlines() if '"line"' in line]
