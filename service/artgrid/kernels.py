@@ -422,12 +422,12 @@ def _spans(grid: Any, r0: int, r1: int, c0: int, c1: int) -> Any:
     w = max(0, c1 - c0)
     most = max(0, r1 - r0) * ((w + 1) // 2)
     buf = np.empty((most, 3), np.int64)
+    if w == 0:
+        return buf
     count = w // 8 + 1
     edges = np.zeros(count * 8, np.uint8)  # bytes w + 1 on stay 0
     words = edges.view(np.uint64)
     k = 0
-    if w == 0:
-        return buf[:0].copy()
     for r in range(r0, r1):
         line = grid[r, c0:c1]
         edges[0] = line[0] != 0.0
