@@ -244,17 +244,20 @@ def test_a_burst_of_1000_recognitions_is_answered_in_order(service: Service, raw
     for i in range(n):
         put(raw, "artgrid/burst/observe", body, attachment=f"id={i}")
 
-    def ids() -> list[int]:
+    def numbered() -> list[tuple[int, bytes]]:
+        # The burst's own results, by their ids. Not the warm-up puts' (id=w), nor the learn's: its result is
+        # published after the learn was answered, so this subscription, declared after that answer, may see it too.
         out = []
-        for _, attachment in rec.on("artgrid/burst/result"):
+        for payload, attachment in rec.on("artgrid/burst/result"):
             params = dict(part.split("=", 1) for part in (attachment or "").split(";") if "=" in part)
             if params.get("id", "w").isdigit():
-                out.append(int(params["id"]))
+                out.append((int(params["id"]), payload))
         return out
 
-    wait_for(lambda: len(ids()) >= n, 120.0, f"{n} results")
-    assert ids() == list(range(n))  # none lost, none doubled, and a cell's puts are handled in arrival order
-    replies = [ObserveReply.model_validate_json(p) for p, a in rec.on("artgrid/burst/result") if a and "id=w" not in a]
+    wait_for(lambda: len(numbered()) >= n, 120.0, f"{n} results")
+    got = numbered()
+    assert [i for i, _ in got] == list(range(n))  # none lost, none doubled, and a cell's puts are handled in order
+    replies = [ObserveReply.model_validate_json(p) for _, p in got]
     assert all(r.recognized and r.mode == "recognize" for r in replies)
     sub.undeclare()
 
